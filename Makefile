@@ -1,0 +1,35 @@
+# The two quick-start commands: `make demo` and `make test`.
+# Each creates .venv (Python 3.11+) and installs the project from pyproject.toml itself.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+OUT    ?= out
+PYTEST_ARGS ?=
+
+.PHONY: demo test bench lint clean venv
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(PY)
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/gcs-planner demo --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -n 2 --timeout 600 $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(PY) bench/run_all.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check gcs_planner sim tests bench
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .hypothesis build *.egg-info

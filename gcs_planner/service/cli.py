@@ -1,0 +1,85 @@
+"""``gcs-planner`` command line: dispatch to sub-command modules and map errors to exit codes.
+
+Each sub-command lives in its own ``cmd_*`` module exposing ``register(subparsers)``; the parser
+it adds sets ``func`` to a callable taking the parsed namespace and returning an exit code.
+Errors derived from :class:`~gcs_planner.errors.PlannerError` are printed as one or a few lines
+on stderr and mapped to their ``exit_code``; a traceback is shown only with ``--debug``.
+
+Exit codes (INTERFACES.md): 0 success; 2 usage or configuration error; 3 bad map or plan input;
+4 no path; 5 trajectory infeasible or not verified; 6 link or upload failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from gcs_planner.errors import PlannerError
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+
+#: Sub-command modules, in the order ``--help`` lists them.
+COMMAND_MODULES = (
+    "gcs_planner.service.cmd_demo",
+    "gcs_planner.service.cmd_map",
+    "gcs_planner.service.cmd_plan",
+    "gcs_planner.service.cmd_link",
+    "gcs_planner.service.cmd_serve",
+    "gcs_planner.service.cmd_replay",
+    "gcs_planner.service.cmd_version",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that exits with code 2 and a one-line message (its default, made explicit)."""
+
+    def error(self, message: str) -> None:  # pragma: no cover - argparse contract
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every sub-command registered."""
+    parser = _Parser(
+        prog="gcs-planner",
+        description="Path service for small unmanned aircraft among tall buildings.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    try:
+        return int(func(args) or 0)
+    except PlannerError as exc:
+        if args.debug:
+            raise
+        print(f"gcs-planner {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("gcs-planner: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
