@@ -1,16 +1,147 @@
-"""``gcs-planner plan``: placeholder until its issue lands."""
+"""``gcs-planner plan``: one plan, seed or optimal, with every output file."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
+
+from gcs_planner.errors import ConfigError
+from gcs_planner.frames import GeoPoint
+from gcs_planner.mission.items import Firmware, VehicleKind
+from gcs_planner.service.request import (
+    PRESETS,
+    Method,
+    PlanRequest,
+    ScenarioName,
+    SearchName,
+    parse_position,
+)
+from gcs_planner.units import parse_length_m
+
+
+def add_plan_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``plan`` and ``serve`` requests."""
+    p.add_argument("--map", help="GeoJSON city map (default: the preset's)")
+    p.add_argument("--preset", choices=sorted(PRESETS), help="fill in the paper's query")
+    p.add_argument("--start", help="'LAT,LON' or local 'X,Y' with units ('200ft,200ft')")
+    p.add_argument("--goal", help="'LAT,LON' or local 'X,Y' with units ('2630ft,2650ft')")
+    p.add_argument("--method", default="optimal", help="seed | optimal (default optimal)")
+    p.add_argument("--scenario", default="heading", help="heading | speed (default heading)")
+    p.add_argument("--search", default="best",
+                   help="channel search: first (the paper's Triplanner) | best (default)")
+    p.add_argument("--radius", help="seed clearance radius, e.g. 68ft (default: turn radius)")
+    p.add_argument("--alt-cap", default=None, help="altitude cap (default 600ft)")
+    p.add_argument("--vertical-margin", default=None, help="margin below the cap (default 50ft)")
+    p.add_argument("--cruise-alt", default=None, help="cruise altitude above home (default: cap)")
+    p.add_argument("--level-height", default=None, help="storey height for levels (default 4m)")
+    p.add_argument("--origin", help="ENU origin 'LAT,LON' (default: preset's or map SW corner)")
+    p.add_argument("--area", help="area size 'WIDTH,HEIGHT' east/north of the origin ('5600ft,2800ft')")
+    p.add_argument("--firmware", default="ardupilot", help="px4 | ardupilot (default ardupilot)")
+    p.add_argument("--vehicle", default="plane", help="plane | copter (default plane)")
+    p.add_argument("--no-blend", action="store_true",
+                   help="speed scenario: do not also solve from the max-speed-radius corridor")
+
+
+def request_from_args(args: argparse.Namespace) -> PlanRequest:
+    """Build a validated :class:`PlanRequest` from CLI arguments."""
+    changes: dict = {}
+    if args.map:
+        changes["map_path"] = Path(args.map)
+    if args.start:
+        changes["start"] = parse_position(args.start, "--start")
+    if args.goal:
+        changes["goal"] = parse_position(args.goal, "--goal")
+    changes["method"] = Method.parse(args.method)
+    changes["scenario"] = ScenarioName.parse(args.scenario)
+    changes["search"] = SearchName.parse(args.search)
+    if args.radius:
+        changes["radius_m"] = parse_length_m(args.radius, "--radius")
+    if args.alt_cap:
+        changes["alt_cap_m"] = parse_length_m(args.alt_cap, "--alt-cap")
+    if args.vertical_margin:
+        changes["vertical_margin_m"] = parse_length_m(args.vertical_margin, "--vertical-margin")
+    if args.cruise_alt:
+        changes["cruise_alt_m"] = parse_length_m(args.cruise_alt, "--cruise-alt")
+    if args.level_height:
+        changes["level_height_m"] = parse_length_m(args.level_height, "--level-height")
+    if args.origin:
+        pos = parse_position(args.origin, "--origin")
+        if pos.geo is None:
+            raise ConfigError("--origin: expected 'LAT,LON' in degrees")
+        changes["origin"] = GeoPoint(pos.geo.lat_deg, pos.geo.lon_deg)
+    if args.area:
+        parts = args.area.split(",")
+        if len(parts) != 2:
+            raise ConfigError(f"--area: expected 'WIDTH,HEIGHT', got {args.area!r}")
+        changes["area_size_m"] = (parse_length_m(parts[0], "--area width"),
+                                  parse_length_m(parts[1], "--area height"))
+    changes["firmware"] = Firmware.parse(args.firmware)
+    changes["vehicle"] = VehicleKind.parse(args.vehicle)
+    changes["blend"] = not args.no_blend
+    if args.preset:
+        return PRESETS[args.preset](**changes)
+    missing = [n for n in ("map_path", "start", "goal") if n not in changes]
+    if missing:
+        flags = ", ".join("--" + n.split("_")[0] for n in missing)
+        raise ConfigError(f"missing {flags} (or use --preset chicago-paper)")
+    return PlanRequest(**changes)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plan", help="(not implemented yet)")
+    p = sub.add_parser(
+        "plan", help="plan a path (seed or optimal) and write plan files",
+        description="Plan a minimum-time path among tall buildings and write plan.json, "
+        "trajectory.csv, path.geojson, mission.plan/.waypoints/.kml, plan.png, states.png.",
+    )
+    add_plan_options(p)
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--json", action="store_true", help="print plan.json to stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    print("gcs-planner plan: not implemented yet", file=sys.stderr)
-    return 2
+    from gcs_planner.service.pipeline import run_plan
+
+    request = request_from_args(args)
+
+    def progress(stage: str, fraction: float, message: str) -> None:
+        if not args.quiet and not args.json:
+            print(f"[{fraction * 100:5.1f}%] {stage}: {message}", file=sys.stderr, flush=True)
+
+    outcome = run_plan(request, Path(args.out), progress=progress)
+    if args.json:
+        print(json.dumps(outcome.plan_json, indent=2, default=str))
+    else:
+        print(format_summary(outcome.plan_json))
+    if outcome.error:
+        print(f"gcs-planner plan: {outcome.error}", file=sys.stderr)
+    return outcome.exit_code
+
+
+def format_summary(pj: dict) -> str:
+    """A short human summary of a plan.json."""
+    seed = pj["seed"]
+    lines = [
+        f"status     {pj['status']}",
+        f"obstacles  {pj['obstacles_count']} above {pj['obstacle_cutoff_m']:.1f} m",
+        f"seed       R = {seed['radius_m']:.2f} m, length {seed['length_m']:.1f} m, "
+        f"{seed['objective_s']:.1f} s, query {seed['query_ms']:.2f} ms, "
+        f"{seed['corridor_triangles']} corridor triangles",
+    ]
+    opt = pj.get("optimal")
+    if opt and "objective_s" in opt:
+        lines.append(
+            f"optimal    {opt['objective_s']:.2f} s in {opt['solve_time_s']:.2f} s, "
+            f"verified {opt['verified']} (re-integration error "
+            f"{opt['max_reintegration_error_m']:.3f} m, min obstacle distance "
+            f"{opt['min_obstacle_distance_m']:.2f} m)"
+        )
+    if pj.get("lower_bound_s") is not None:
+        lines.append(f"lower bound {pj['lower_bound_s']:.2f} s")
+    lines.append(f"mission    {pj['mission']['items']} items, "
+                 f"{pj['mission']['fence_polygons']} fence polygons")
+    lines.append(f"files      {', '.join(pj.get('files', []))}")
+    return "\n".join(lines)

@@ -1,0 +1,222 @@
+"""Plan requests: what a user asks for, validated, with positions and units resolved.
+
+Shared by ``gcs-planner plan``, the demo and the daemon, so that all three accept the same
+inputs and give the same errors.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field, replace
+from enum import Enum
+from pathlib import Path
+
+from gcs_planner.errors import ConfigError
+from gcs_planner.frames import GeoPoint, LocalFrame
+from gcs_planner.mission.items import Firmware, VehicleKind
+from gcs_planner.units import parse_length_m
+
+REPO_GEODATA_DIR = Path(__file__).resolve().parents[2] / "geodata"
+
+
+class Method(Enum):
+    """``seed``: the geometric planner only; ``optimal``: seed plus the optimal-control solve."""
+
+    SEED = "seed"
+    OPTIMAL = "optimal"
+
+    @classmethod
+    def parse(cls, text: str) -> Method:
+        try:
+            return cls(str(text).lower())
+        except ValueError:
+            raise ConfigError(
+                f"method: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
+            ) from None
+
+
+class ScenarioName(Enum):
+    """The paper's two scenarios: heading-rate control only, or heading-rate and speed control."""
+
+    HEADING = "heading"
+    SPEED = "speed"
+
+    @classmethod
+    def parse(cls, text: str) -> ScenarioName:
+        try:
+            return cls(str(text).lower())
+        except ValueError:
+            raise ConfigError(
+                f"scenario: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
+            ) from None
+
+
+class SearchName(Enum):
+    """Channel search: ``first`` is the paper's Triplanner; ``best`` is within 1 % of exact."""
+
+    FIRST = "first"
+    BEST = "best"
+
+    @classmethod
+    def parse(cls, text: str) -> SearchName:
+        try:
+            return cls(str(text).lower())
+        except ValueError:
+            raise ConfigError(
+                f"search: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
+            ) from None
+
+
+@dataclass(frozen=True)
+class Position:
+    """A start or goal: either geodetic (``geo``) or local ENU metres (``xy_m``), exactly one."""
+
+    geo: GeoPoint | None = None
+    xy_m: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.geo is None) == (self.xy_m is None):
+            raise ConfigError("Position: give exactly one of a lat/lon or a local x/y")
+        if self.xy_m is not None:
+            x, y = (float(v) for v in self.xy_m)
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ConfigError(f"Position: local x/y must be finite, got {self.xy_m!r}")
+            object.__setattr__(self, "xy_m", (x, y))
+
+    def to_enu(self, frame: LocalFrame) -> tuple[float, float]:
+        """ENU (x_m, y_m) of this position in ``frame``."""
+        if self.xy_m is not None:
+            return self.xy_m
+        assert self.geo is not None
+        x, y, _ = frame.point_to_enu(self.geo)
+        return x, y
+
+    def as_text(self) -> str:
+        if self.xy_m is not None:
+            return f"{self.xy_m[0]:.3f}m,{self.xy_m[1]:.3f}m"
+        assert self.geo is not None
+        return f"{self.geo.lat_deg:.7f},{self.geo.lon_deg:.7f}"
+
+
+_NUMBER_ONLY = re.compile(r"^\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*$")
+
+
+def parse_position(text: str, what: str = "position") -> Position:
+    """``"LAT,LON"`` (degrees) or ``"X,Y"`` in local ENU with units (``"200ft,200ft"``, ``"61m,61m"``).
+
+    Two bare numbers are latitude and longitude in degrees (INTERFACES.md); local coordinates
+    must carry a unit on both numbers.
+    """
+    if not isinstance(text, str) or text.count(",") != 1:
+        raise ConfigError(
+            f"{what}: expected 'LAT,LON' in degrees or 'X,Y' with units such as '200ft,200ft', "
+            f"got {text!r}"
+        )
+    a, b = (part.strip() for part in text.split(","))
+    bare = [bool(_NUMBER_ONLY.match(p)) for p in (a, b)]
+    if all(bare):
+        lat, lon = float(a), float(b)
+        try:
+            return Position(geo=GeoPoint(lat, lon))
+        except ConfigError as exc:
+            raise ConfigError(f"{what}: {exc}") from None
+    if any(bare):
+        raise ConfigError(
+            f"{what}: {text!r} mixes a bare number with a unit; write 'LAT,LON' (two bare "
+            f"numbers, degrees) or 'X,Y' with a unit on both (e.g. '200ft,200ft')"
+        )
+    x = parse_length_m(a, f"{what} x")
+    y = parse_length_m(b, f"{what} y")
+    return Position(xy_m=(x, y))
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """Everything one plan needs, SI.  ``None`` fields take the preset's (or the default) value.
+
+    Parameters
+    ----------
+    map_path : Path
+        GeoJSON city map.
+    start, goal : Position
+    method : Method
+    scenario : ScenarioName
+    radius_m : float or None
+        Seed clearance radius; ``None`` → the scenario's turn radius (v_max/ω_max for heading,
+        v_min/ω_max for speed).
+    alt_cap_m, vertical_margin_m, cruise_alt_m : float
+        Altitude cap, margin below it (obstacles are buildings taller than cap − margin), and the
+        cruise altitude relative to home.
+    origin : GeoPoint or None
+        ENU origin (south-west corner of the area); ``None`` → the preset's or the map's.
+    area_size_m : (width, height) or None
+        Area of interest east/north extent from the origin; ``None`` → preset's or map bbox.
+    """
+
+    map_path: Path
+    start: Position
+    goal: Position
+    method: Method = Method.OPTIMAL
+    scenario: ScenarioName = ScenarioName.HEADING
+    search: SearchName = SearchName.BEST
+    radius_m: float | None = None
+    alt_cap_m: float = parse_length_m("600ft")
+    vertical_margin_m: float = parse_length_m("50ft")
+    cruise_alt_m: float | None = None
+    origin: GeoPoint | None = None
+    area_size_m: tuple[float, float] | None = None
+    firmware: Firmware = Firmware.ARDUPILOT
+    vehicle: VehicleKind = VehicleKind.PLANE
+    preset: str | None = None
+    blend: bool = True
+    level_height_m: float = 4.0
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "map_path", Path(self.map_path))
+        for name in ("alt_cap_m", "vertical_margin_m", "level_height_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"PlanRequest.{name}: expected a finite length >= 0, got {v!r}")
+        if self.radius_m is not None and not (math.isfinite(self.radius_m) and self.radius_m > 0):
+            raise ConfigError(f"PlanRequest.radius_m: expected > 0, got {self.radius_m!r}")
+        if self.vertical_margin_m > self.alt_cap_m:
+            raise ConfigError(
+                f"PlanRequest.vertical_margin_m ({self.vertical_margin_m:.1f} m) exceeds the "
+                f"altitude cap ({self.alt_cap_m:.1f} m)"
+            )
+        if self.cruise_alt_m is not None and not (0 < self.cruise_alt_m <= self.alt_cap_m + 1e-9):
+            raise ConfigError(
+                f"PlanRequest.cruise_alt_m: expected within (0, alt cap {self.alt_cap_m:.1f} m], "
+                f"got {self.cruise_alt_m!r}"
+            )
+
+    @property
+    def cruise_alt_rel_home_m(self) -> float:
+        """Cruise altitude (default: the altitude cap)."""
+        return self.alt_cap_m if self.cruise_alt_m is None else self.cruise_alt_m
+
+    def with_(self, **changes) -> PlanRequest:
+        return replace(self, **changes)
+
+
+def chicago_paper_request(**overrides) -> PlanRequest:
+    """The paper's query on the embedded map (``--preset chicago-paper``)."""
+    from gcs_planner.presets import CHICAGO_PAPER as P
+
+    base = dict(
+        map_path=REPO_GEODATA_DIR / P.map_file,
+        start=Position(xy_m=P.start_xy_m),
+        goal=Position(xy_m=P.goal_xy_m),
+        alt_cap_m=P.alt_cap_m,
+        vertical_margin_m=P.vertical_margin_m,
+        origin=GeoPoint(P.origin_lat_deg, P.origin_lon_deg),
+        area_size_m=(P.width_m, P.height_m),
+        preset=P.name,
+    )
+    base.update(overrides)
+    return PlanRequest(**base)
+
+
+PRESETS = {"chicago-paper": chicago_paper_request}
