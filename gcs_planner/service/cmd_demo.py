@@ -1,16 +1,48 @@
-"""``gcs-planner demo``: placeholder until its issue lands."""
+"""``gcs-planner demo``: the paper's two scenarios on the embedded Chicago map."""
 
 from __future__ import annotations
 
 import argparse
-import sys
+from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="(not implemented yet)")
+    p = sub.add_parser(
+        "demo", help="the main job: the paper's scenarios on the embedded Chicago map",
+        description="Seed and optimal trajectories for both paper scenarios on "
+        "geodata/chicago_loop.geojson, a Table-2-style comparison, the paper's figures, a "
+        "report.md, and a SITL flight of the scenario-2 result.",
+    )
+    p.add_argument("--out", default="out", help="output directory (default out/)")
+    p.add_argument("--quick", action="store_true", help="faster settings (used by the tests)")
+    p.add_argument("--no-fly", action="store_true", help="skip the SITL flight")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    print("gcs-planner demo: not implemented yet", file=sys.stderr)
-    return 2
+    from gcs_planner.service.demo import Progress, format_table, run_demo
+
+    result = run_demo(Path(args.out), quick=args.quick, fly=not args.no_fly, progress=Progress())
+    print()
+    print("Table 2 — ours beside the paper's (Chicago, embedded map)")
+    print(format_table(result.rows))
+    if result.flight:
+        f = result.flight
+        if f.get("ok"):
+            print(f"\nSITL flight of scenario 2 ({f.get('autopilot')}, {f.get('mode')} mode): "
+                  f"{f.get('items_reached')} of {f.get('items_total')} items reached, "
+                  f"max cross-track error {f.get('max_cross_track_m', float('nan')):.2f} m, "
+                  f"min obstacle distance {f.get('min_obstacle_distance_m', float('nan')):.2f} m")
+        else:
+            print(f"\nSITL flight: failed — {f.get('error')}")
+    print(f"\nFiles in {result.out_dir}/: report.md, demo.json, "
+          f"{', '.join(result.figures)}, scenario1/, scenario2/"
+          + (", flight/" if result.flight else ""))
+    print(f"Demo finished in {result.elapsed_s:.1f} s.")
+    failed = [k for k, o in result.outcomes.items() if o.status != "ok"]
+    if failed:
+        print(f"Not verified: {', '.join(failed)}")
+        return 5
+    if result.flight and not result.flight.get("ok"):
+        return 6
+    return 0

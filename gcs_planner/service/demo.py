@@ -1,0 +1,255 @@
+"""The main job: the paper's two scenarios on the embedded Chicago map (``gcs-planner demo``).
+
+Scenario 1 — heading-rate control at max speed, seeded at R = 68 ft; scenario 2 — speed and
+heading-rate control, seeded at R = 22.9 ft (plus corridor blending from the 68 ft corridor).
+For each: the seed and the optimal trajectory, a Table-2-style comparison with the paper's
+numbers and the lower bound, the paper's figures (6–11) as PNG, an altitude/speed profile, a
+``report.md``, and a flight of the scenario-2 result in the built-in SITL with its
+planned-vs-flown summary.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gcs_planner.service.pipeline import PlanContext, PlanOutcome, run_plan
+from gcs_planner.service.request import Method, ScenarioName, SearchName, chicago_paper_request
+from gcs_planner.units import m_to_ft
+
+log = logging.getLogger(__name__)
+
+#: Table 2 of the paper: (control, method, seed, objective s, compute time text).
+PAPER_TABLE = (
+    ("ψ", "Triplanner (R = 68 ft)", "—", 134.0, "4.07 ms"),
+    ("ψ", "GPOPS-II", "Triplanner", 129.9, "2.12 s"),
+    ("a, ψ", "Triplanner (R = 22.9 ft, flown at 10 ft/s)", "—", 364.0, "10.4 ms"),
+    ("a, ψ", "GPOPS-II", "Triplanner", 120.4, "2.9 s"),
+)
+
+
+@dataclass
+class DemoRow:
+    control: str
+    method: str
+    seed: str
+    objective_s: float | None
+    compute_time: str
+    compute_time_s: float | None
+    paper_objective_s: float
+    paper_time: str
+    lower_bound_s: float | None
+    verified: bool | None = None
+
+
+@dataclass
+class DemoResult:
+    out_dir: Path
+    rows: list[DemoRow]
+    outcomes: dict[str, PlanOutcome]
+    figures: list[str]
+    flight: dict | None
+    elapsed_s: float
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {
+            "rows": [r.__dict__ for r in self.rows],
+            "figures": self.figures,
+            "flight": self.flight,
+            "elapsed_s": self.elapsed_s,
+            "plans": {k: v.plan_json for k, v in self.outcomes.items()},
+            "notes": self.notes,
+        }
+
+
+class Progress:
+    """Progress lines on stderr: ``[ 12.3 s] step: message``."""
+
+    def __init__(self, stream=sys.stderr, enabled: bool = True) -> None:
+        self.t0 = time.perf_counter()
+        self.stream = stream
+        self.enabled = enabled
+
+    def __call__(self, step: str, message: str) -> None:
+        if self.enabled:
+            dt = time.perf_counter() - self.t0
+            print(f"[{dt:6.1f} s] {step}: {message}", file=self.stream, flush=True)
+
+
+def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
+             progress: Progress | None = None) -> DemoResult:
+    """Run both scenarios, write figures and report, fly scenario 2 in the SITL."""
+    progress = progress or Progress()
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    base = chicago_paper_request(search=SearchName.FIRST)
+    progress("map", f"loading {base.map_path.name}, triangulating free space")
+    context = PlanContext.load(base)
+    om = context.obstacle_map
+    progress("map", f"{len(om.obstacles)} obstacles above "
+             f"{m_to_ft(base.alt_cap_m - base.vertical_margin_m):.0f} ft; mesh built in "
+             f"{context.build_time_s * 1e3:.0f} ms")
+
+    def stage_progress(name):
+        return lambda stage, frac, msg: progress(name, f"{stage} {frac * 100:3.0f}% {msg}")
+
+    outcomes: dict[str, PlanOutcome] = {}
+    method = Method.OPTIMAL
+    for key, scenario in (("scenario1", ScenarioName.HEADING), ("scenario2", ScenarioName.SPEED)):
+        progress(key, f"{scenario.value} scenario: seed and optimal")
+        req = base.with_(method=method, scenario=scenario)
+        outcomes[key] = run_plan(req, out_dir / key, progress=stage_progress(key),
+                                 context=context)
+
+    rows = table_rows(outcomes)
+    progress("figures", "paper figures 6-11 and the profile")
+    figures = write_figures(out_dir, om, outcomes)
+    flight = None
+    notes: list[str] = []
+    if fly:
+        progress("flight", "flying scenario 2 in the SITL (ArduPilot, mission mode)")
+        try:
+            from gcs_planner.service.demo_flight import fly_in_sitl
+
+            flight = fly_in_sitl(out_dir / "scenario2", out_dir / "flight",
+                                 speedup=50.0 if not quick else 100.0,
+                                 progress=lambda m: progress("flight", m))
+        except Exception as exc:  # noqa: BLE001 - the demo reports, never hides, a failed flight
+            log.exception("SITL flight failed")
+            notes.append(f"SITL flight failed: {exc}")
+            flight = {"ok": False, "error": str(exc)}
+    elapsed = time.perf_counter() - t0
+    result = DemoResult(out_dir, rows, outcomes, figures, flight, elapsed, notes)
+    write_report(out_dir, result, context)
+    (out_dir / "demo.json").write_text(json.dumps(result.to_json(), indent=2, default=str))
+    return result
+
+
+def table_rows(outcomes: dict[str, PlanOutcome]) -> list[DemoRow]:
+    """Table 2 rows, ours beside the paper's."""
+    rows = []
+    for key, (seed_row, opt_row) in (("scenario1", PAPER_TABLE[0:2]),
+                                      ("scenario2", PAPER_TABLE[2:4])):
+        pj = outcomes[key].plan_json
+        seed = pj["seed"]
+        limits = pj["limits"]
+        if key == "scenario1":
+            seed_obj = seed["length_m"] / limits["speed_max_m_s"]
+        else:  # the paper flies the min-radius seed at min speed (10 ft/s)
+            seed_obj = seed["length_m"] / limits["speed_min_m_s"]
+        rows.append(DemoRow(seed_row[0], f"seed, Triplanner-style (R = "
+                            f"{m_to_ft(seed['radius_m']):.1f} ft)", "—", seed_obj,
+                            f"{seed['query_ms']:.2f} ms", seed["query_ms"] / 1e3, seed_row[3],
+                            seed_row[4], pj.get("lower_bound_s")))
+        opt = pj.get("optimal") or {}
+        rows.append(DemoRow(opt_row[0], "optimal (LGR + IPOPT)", "seed",
+                            opt.get("objective_s"),
+                            f"{opt['solve_time_s']:.2f} s" if "solve_time_s" in opt else "failed",
+                            opt.get("solve_time_s"), opt_row[3], opt_row[4],
+                            pj.get("lower_bound_s"), opt.get("verified")))
+    return rows
+
+
+def format_table(rows: list[DemoRow]) -> str:
+    """A terminal table (also valid Markdown)."""
+    head = ("control", "method", "seed", "objective (s)", "compute time", "paper objective (s)",
+            "paper time", "lower bound (s)", "verified")
+    body = []
+    for r in rows:
+        body.append((
+            r.control, r.method, r.seed,
+            "—" if r.objective_s is None else f"{r.objective_s:.1f}",
+            r.compute_time, f"{r.paper_objective_s:.1f}", r.paper_time,
+            "—" if r.lower_bound_s is None else f"{r.lower_bound_s:.1f}",
+            "" if r.verified is None else ("yes" if r.verified else "NO"),
+        ))
+    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
+
+    def line(cells):
+        return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
+
+    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
+    return "\n".join([line(head), sep, *(line(b) for b in body)])
+
+
+def write_figures(out_dir: Path, om, outcomes: dict[str, PlanOutcome]) -> list[str]:
+    """The paper's figures: 6/9 seeds over corridors, 7/10 optimal over seed, 8/11 states."""
+    from gcs_planner.figures.plan import plot_optimal_figure, plot_seed_figure
+    from gcs_planner.figures.profile import plot_profile
+    from gcs_planner.figures.states import plot_states
+
+    names = []
+    spec = (("scenario1", "fig06_seed_R68ft.png", "fig07_optimal_heading.png",
+             "fig08_states_heading.png", "Scenario 1 (heading-rate control, 30 ft/s)"),
+            ("scenario2", "fig09_seed_R22.9ft.png", "fig10_optimal_speed.png",
+             "fig11_states_speed.png", "Scenario 2 (speed and heading-rate control)"))
+    for key, f_seed, f_opt, f_states, label in spec:
+        oc = outcomes[key]
+        seed = oc.seed
+        plot_seed_figure(out_dir / f_seed, om, seed,
+                         title=f"{label}: seed path, R = {m_to_ft(seed.radius_m):.1f} ft, "
+                         f"{seed.length_m:.0f} m, query {seed.query_time_s * 1e3:.2f} ms")
+        names.append(f_seed)
+        if oc.trajectory is not None:
+            plot_optimal_figure(out_dir / f_opt, om, seed, oc.trajectory,
+                                title=f"{label}: optimal {oc.trajectory.objective_s:.1f} s "
+                                f"over its seed")
+            names.append(f_opt)
+            plot_states(out_dir / f_states, optimal=oc.trajectory, seed=oc.seed_trajectory,
+                        title=f"{label}: states and controls (seed guess dashed)")
+            names.append(f_states)
+    best = outcomes["scenario2"]
+    traj = best.trajectory if best.status == "ok" else best.seed_trajectory
+    plot_profile(out_dir / "profile_altitude_speed.png", traj,
+                 cruise_alt_m=best.plan_json["cruise_alt_rel_home_m"],
+                 alt_cap_m=best.plan_json["alt_cap_m"],
+                 cutoff_m=best.plan_json["obstacle_cutoff_m"],
+                 title="Scenario 2: altitude and speed along the route")
+    names.append("profile_altitude_speed.png")
+    return names
+
+
+def write_report(out_dir: Path, result: DemoResult, context: PlanContext) -> None:
+    """``report.md`` embedding the figures, with machine and versions."""
+    from gcs_planner.service.cmd_version import dependency_versions
+
+    vers = dependency_versions()
+    lines = [
+        "# gcs-planner demo: the paper's scenarios on the embedded Chicago map",
+        "",
+        f"Machine: {platform.machine()}, {platform.processor() or 'cpu'}, "
+        f"Python {platform.python_version()}, {platform.system()} {platform.release()}",
+        "",
+        "Versions: " + ", ".join(f"{k} {v}" for k, v in vers.items()),
+        "",
+        f"Map: `geodata/chicago_loop.geojson`, {len(context.obstacle_map.obstacles)} obstacles "
+        f"above 550 ft, mesh built in {context.build_time_s * 1e3:.0f} ms. Total demo time "
+        f"{result.elapsed_s:.1f} s.",
+        "",
+        "## Table 2, ours beside the paper's",
+        "",
+        format_table(result.rows),
+        "",
+        "The paper's building polygons are not published, so objective values are not "
+        "comparable number for number; compare seed query time, optimal solve time, the "
+        "improvement of each optimal objective over its seed, and the distance from the lower "
+        "bound (shortest clearance path / max speed).",
+        "",
+        "## Figures",
+        "",
+    ]
+    for name in result.figures:
+        lines += [f"![{name}]({name})", ""]
+    if result.flight:
+        lines += ["## SITL flight of scenario 2", "", "```",
+                  json.dumps(result.flight, indent=2, default=str), "```", ""]
+    for note in result.notes:
+        lines.append(f"- {note}")
+    (out_dir / "report.md").write_text("\n".join(lines) + "\n")
