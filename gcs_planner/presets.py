@@ -33,8 +33,11 @@ class AreaPreset:
 CHICAGO_PAPER = AreaPreset(
     name="chicago-paper",
     map_file="chicago_loop.geojson",
-    origin_lat_deg=41.8790,   # placeholder until geodata/README.md fixes it
-    origin_lon_deg=-87.6400,  # placeholder until geodata/README.md fixes it
+    # SW corner chosen in geodata/README.md: on the west bank of the river at Monroe/Canal, so
+    # the start-goal line crosses the Wacker Drive towers (Franklin Center, 111/71 S Wacker,
+    # One N Wacker, Chase, Daley ...) and a route must thread between them.
+    origin_lat_deg=41.87990,
+    origin_lon_deg=-87.63795,
     width_m=ft_to_m(5600.0),
     height_m=ft_to_m(2800.0),
     start_xy_m=(ft_to_m(200.0), ft_to_m(200.0)),

@@ -1,0 +1,256 @@
+"""Reading a city map: GeoJSON (RFC 7946, WGS84 lon/lat) of building footprints → :class:`CityMap`.
+
+``load_map(path)`` is the only place the core reads a file.  Everything wrong with the file is a
+:class:`~gcs_planner.errors.GeodataError` naming the file, the feature index and the field:
+
+* missing/unreadable file, bad UTF-8, bad JSON (with line and column);
+* a top level that is not a ``FeatureCollection``, ``features`` that is not a list;
+* a ``crs`` member naming anything but WGS84 lon/lat (``CRS84`` / ``EPSG:4326``);
+* a feature that is not a ``Feature``, geometry that is missing, empty, not a ``Polygon`` /
+  ``MultiPolygon``, has malformed positions, non-finite or out-of-range coordinates
+  (lon ∉ [-180, 180], lat ∉ [-90, 90]) or rings with fewer than 3 distinct positions;
+* an unreadable height property (see :mod:`gcs_planner.maps.heights`).
+
+Invalid but repairable rings (self-intersections, unclosed rings, wrong orientation, duplicate
+points) are repaired with shapely's ``make_valid`` and counted; a ring that repairs to no area is
+rejected with its feature index.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import shapely
+from shapely.geometry import MultiPolygon, Polygon
+
+from gcs_planner.errors import GeodataError
+from gcs_planner.maps.heights import HeightInfo, read_height
+
+log = logging.getLogger(__name__)
+
+#: ``crs`` names accepted as WGS84 longitude/latitude.
+WGS84_CRS_NAMES = frozenset({
+    "urn:ogc:def:crs:ogc:1.3:crs84", "urn:ogc:def:crs:ogc::crs84", "ogc:crs84", "crs84",
+    "epsg:4326", "urn:ogc:def:crs:epsg::4326", "urn:ogc:def:crs:epsg:6.6:4326",
+    "http://www.opengis.net/def/crs/ogc/1.3/crs84", "http://www.opengis.net/def/crs/epsg/0/4326",
+})
+
+
+@dataclass(frozen=True)
+class Building:
+    """One building footprint read from the map.
+
+    Attributes
+    ----------
+    index : int
+        Position of the feature in the file's ``features`` (for messages).
+    footprint_lonlat : Polygon or MultiPolygon
+        Valid footprint, WGS84 degrees (x = lon, y = lat).
+    height : HeightInfo
+        Height facts from the properties.
+    name : str or None
+        ``name`` property if any.
+    repaired : bool
+        True when the geometry needed ``make_valid`` (or ring closing).
+    """
+
+    index: int
+    footprint_lonlat: Polygon | MultiPolygon
+    height: HeightInfo
+    name: str | None = None
+    repaired: bool = False
+
+
+@dataclass(frozen=True)
+class CityMap:
+    """A validated city map: building footprints in WGS84 lon/lat with their height facts."""
+
+    path: str | None
+    buildings: tuple[Building, ...]
+    features_read: int
+    repaired_count: int
+    name: str | None = None
+    properties: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    @property
+    def bbox_lonlat(self) -> tuple[float, float, float, float]:
+        """(min_lon, min_lat, max_lon, max_lat) of all footprints, degrees."""
+        if not self.buildings:
+            raise GeodataError("the map has no buildings", path=self.path, field="features")
+        bounds = shapely.bounds([b.footprint_lonlat for b in self.buildings])
+        return (float(bounds[:, 0].min()), float(bounds[:, 1].min()),
+                float(bounds[:, 2].max()), float(bounds[:, 3].max()))
+
+
+def load_map(path: str | Path) -> CityMap:
+    """Read a GeoJSON FeatureCollection of building footprints.
+
+    Parameters
+    ----------
+    path : str or Path
+        GeoJSON file (RFC 7946, WGS84 lon/lat).
+
+    Raises
+    ------
+    GeodataError
+        Anything wrong with the file (see the module docstring).
+    """
+    name = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise GeodataError("file not found", path=name) from None
+    except OSError as exc:
+        raise GeodataError(f"cannot read: {exc.strerror or exc}", path=name) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise GeodataError(f"not UTF-8 text (byte {exc.start})", path=name) from None
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise GeodataError(f"bad JSON at line {exc.lineno} column {exc.colno}: {exc.msg}",
+                           path=name) from None
+    except (ValueError, RecursionError) as exc:
+        raise GeodataError(f"bad JSON: {exc}", path=name) from None
+    return parse_feature_collection(doc, path=name)
+
+
+def _reject_constant(token: str) -> float:
+    raise ValueError(f"{token} is not valid JSON")
+
+
+def parse_feature_collection(doc: Any, *, path: str | None = None) -> CityMap:
+    """Validate a decoded GeoJSON document and return the :class:`CityMap` (see ``load_map``)."""
+    if not isinstance(doc, dict):
+        raise GeodataError(f"top level must be a JSON object, got {type(doc).__name__}",
+                           path=path, field="type")
+    if doc.get("type") != "FeatureCollection":
+        raise GeodataError(f"expected type 'FeatureCollection', got {doc.get('type')!r}",
+                           path=path, field="type")
+    _check_crs(doc.get("crs"), path=path, index=None)
+    features = doc.get("features")
+    if not isinstance(features, list):
+        raise GeodataError("'features' must be a list", path=path, field="features")
+    buildings = []
+    repaired = 0
+    for index, feature in enumerate(features):
+        building = _parse_feature(feature, index=index, path=path)
+        repaired += building.repaired
+        buildings.append(building)
+    if repaired:
+        log.info("%s: repaired %d invalid footprint(s)", path, repaired)
+    name = doc.get("name") if isinstance(doc.get("name"), str) else None
+    return CityMap(path=path, buildings=tuple(buildings), features_read=len(features),
+                   repaired_count=repaired, name=name)
+
+
+def _check_crs(crs: Any, *, path: str | None, index: int | None) -> None:
+    if crs is None:
+        return
+    crs_name = None
+    if isinstance(crs, dict) and isinstance(crs.get("properties"), dict):
+        crs_name = crs["properties"].get("name")
+    if not isinstance(crs_name, str) or crs_name.strip().lower() not in WGS84_CRS_NAMES:
+        raise GeodataError(
+            f"coordinates must be WGS84 lon/lat (RFC 7946); crs {crs_name or crs!r} is not "
+            "supported -- reproject the file to EPSG:4326 first",
+            path=path, feature_index=index, field="crs")
+
+
+def _parse_feature(feature: Any, *, index: int, path: str | None) -> Building:
+    if not isinstance(feature, dict) or feature.get("type") != "Feature":
+        got = feature.get("type") if isinstance(feature, dict) else type(feature).__name__
+        raise GeodataError(f"expected a 'Feature', got {got!r}", path=path,
+                           feature_index=index, field="type")
+    _check_crs(feature.get("crs"), path=path, index=index)
+    properties = feature.get("properties")
+    if properties is not None and not isinstance(properties, dict):
+        raise GeodataError("'properties' must be an object or null", path=path,
+                           feature_index=index, field="properties")
+    geometry = feature.get("geometry")
+    if geometry is None:
+        raise GeodataError("missing geometry", path=path, feature_index=index, field="geometry")
+    if not isinstance(geometry, dict):
+        raise GeodataError("geometry must be an object", path=path, feature_index=index,
+                           field="geometry")
+    gtype = geometry.get("type")
+    coords = geometry.get("coordinates")
+    where = {"path": path, "feature_index": index}
+    if gtype not in ("Polygon", "MultiPolygon"):
+        raise GeodataError(f"a building must be a Polygon or MultiPolygon, got {gtype!r}",
+                           field="geometry.type", **where)
+    if not isinstance(coords, list) or not coords:
+        raise GeodataError("empty geometry", field="geometry.coordinates", **where)
+    polygons = [coords] if gtype == "Polygon" else coords
+    parts = []
+    repaired = False
+    for p_index, rings in enumerate(polygons):
+        if not isinstance(rings, list) or not rings:
+            raise GeodataError(f"polygon {p_index} has no rings", field="geometry.coordinates",
+                               **where)
+        shell, fixed = _ring(rings[0], where=where, what=f"polygon {p_index} exterior ring")
+        holes = []
+        for r_index, ring in enumerate(rings[1:], start=1):
+            hole, hole_fixed = _ring(ring, where=where, what=f"polygon {p_index} ring {r_index}")
+            holes.append(hole)
+            fixed |= hole_fixed
+        repaired |= fixed
+        parts.append(Polygon(shell, holes))
+    geom: Polygon | MultiPolygon = parts[0] if len(parts) == 1 else MultiPolygon(parts)
+    if not geom.is_valid:
+        geom = _polygonal(shapely.make_valid(geom))
+        repaired = True
+    if geom is None or geom.is_empty or geom.area <= 0.0:
+        raise GeodataError("invalid footprint that cannot be repaired to a polygon with area",
+                           field="geometry.coordinates", **where)
+    height = read_height(properties, index=index, path=path)
+    name = properties.get("name") if properties else None
+    return Building(index=index, footprint_lonlat=geom, height=height,
+                    name=name if isinstance(name, str) else None, repaired=repaired)
+
+
+def _ring(ring: Any, *, where: dict, what: str) -> tuple[list[tuple[float, float]], bool]:
+    """Validate one linear ring; returns its (lon, lat) positions and whether it was closed."""
+    field_name = "geometry.coordinates"
+    if not isinstance(ring, list):
+        raise GeodataError(f"{what} must be a list of positions", field=field_name, **where)
+    points = []
+    for pos in ring:
+        if (not isinstance(pos, list) or not 2 <= len(pos) <= 3
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in pos)):
+            raise GeodataError(f"{what}: bad position {pos!r} (expected [lon, lat])",
+                               field=field_name, **where)
+        lon, lat = float(pos[0]), float(pos[1])
+        if not (math.isfinite(lon) and math.isfinite(lat)):
+            raise GeodataError(f"{what}: non-finite coordinate {pos!r}", field=field_name, **where)
+        if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
+            raise GeodataError(
+                f"{what}: coordinate {pos!r} out of range (lon within [-180, 180], lat within "
+                "[-90, 90]; is the file projected, or lat/lon swapped?)",
+                field=field_name, **where)
+        points.append((lon, lat))
+    if len(set(points)) < 3:
+        raise GeodataError(f"{what} has fewer than 3 distinct positions", field=field_name,
+                           **where)
+    closed = points[0] == points[-1]
+    if not closed:
+        points.append(points[0])
+    return points, not closed
+
+
+def _polygonal(geom: Any) -> Polygon | MultiPolygon | None:
+    """The polygonal part of a (repaired) geometry, or None."""
+    if isinstance(geom, (Polygon, MultiPolygon)):
+        return geom
+    polys = [g for g in getattr(geom, "geoms", []) if isinstance(g, (Polygon, MultiPolygon))]
+    if not polys:
+        return None
+    merged = shapely.unary_union(polys)
+    return merged if isinstance(merged, (Polygon, MultiPolygon)) else None

@@ -1,0 +1,359 @@
+"""From a :class:`CityMap` to 2-D obstacles in local ENU metres: :class:`ObstacleMap`.
+
+A building is an obstacle when its height exceeds ``alt_cap_m - vertical_margin_m`` (the paper:
+600 ft cap, 50 ft margin → buildings above 550 ft = 167.64 m).  Obstacles are projected into the
+``LocalFrame`` (x east, y north, metres), their holes are filled (a courtyard is no way through
+for an aircraft that must stay below the cap), overlapping footprints are merged, the result is
+clipped to the area of interest and exploded into valid, hole-free, counter-clockwise Polygons.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.polygon import orient
+
+from gcs_planner.errors import ConfigError, GeodataError
+from gcs_planner.frames import LocalFrame
+from gcs_planner.maps.citymap import CityMap, load_map
+from gcs_planner.maps.heights import DEFAULT_LEVEL_HEIGHT_M, HeightSource
+
+log = logging.getLogger(__name__)
+
+
+class UnknownHeight(Enum):
+    """What to do with a building whose height is unknown."""
+
+    OBSTACLE = "obstacle"  #: treat it as taller than the cap (the safe side; default)
+    IGNORE = "ignore"      #: leave it out
+    ERROR = "error"        #: raise GeodataError naming the feature
+
+    @classmethod
+    def parse(cls, text: str | UnknownHeight) -> UnknownHeight:
+        """From a CLI/config string; the error lists the valid names."""
+        if isinstance(text, cls):
+            return text
+        try:
+            return cls(str(text).strip().lower())
+        except ValueError:
+            valid = ", ".join(m.value for m in cls)
+            raise ConfigError(f"unknown-height: {text!r} is not one of {valid}") from None
+
+
+@dataclass(frozen=True)
+class ObstacleSummary:
+    """Counts from building an :class:`ObstacleMap` (what ``map info`` reports).
+
+    Attributes
+    ----------
+    features_read : int
+        Features in the file.
+    repaired : int
+        Footprints repaired by ``make_valid``.
+    heights_by_source : dict
+        ``HeightSource.value`` → number of buildings.
+    unknown_height_as_obstacle, unknown_height_ignored : int
+        Buildings of unknown height made obstacles / left out.
+    below_cutoff : int
+        Buildings not taller than the cut-off.
+    slivers_dropped : int
+        Obstacle footprints (or clipped fragments) smaller than ``min_area_m2``.
+    outside_area : int
+        Obstacle footprints entirely outside the area.
+    obstacles_before_merge : int
+        Buildings above the cut-off that touch the area (before merging).
+    obstacles : int
+        Final obstacle polygons.
+    merged : int
+        Footprints absorbed by merging overlapping/touching ones.
+    segments : int
+        Boundary segments of all final obstacles.
+    """
+
+    features_read: int
+    repaired: int
+    heights_by_source: dict[str, int]
+    unknown_height_as_obstacle: int
+    unknown_height_ignored: int
+    below_cutoff: int
+    slivers_dropped: int
+    outside_area: int
+    obstacles_before_merge: int
+    obstacles: int
+    merged: int
+    segments: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ObstacleMap:
+    """Obstacles above the cut-off, in local ENU metres, inside an area of interest.
+
+    Attributes
+    ----------
+    frame : LocalFrame
+        ENU frame of every coordinate here.
+    area : Polygon
+        Area of interest, ENU m.
+    obstacles : tuple of Polygon
+        Valid, hole-free, counter-clockwise, merged, clipped to ``area``; ENU m.
+    heights_m : tuple of float
+        Height of each obstacle (max of its buildings), m; ``nan`` when unknown.
+    cutoff_m : float
+        Buildings taller than this are obstacles, m.
+    alt_cap_m : float
+        Altitude cap, m.
+    summary : ObstacleSummary
+        Counts.
+    """
+
+    frame: LocalFrame
+    area: Polygon
+    obstacles: tuple[Polygon, ...]
+    heights_m: tuple[float, ...]
+    cutoff_m: float
+    alt_cap_m: float
+    summary: ObstacleSummary
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.area, Polygon) or self.area.is_empty or not self.area.is_valid:
+            raise ConfigError(f"ObstacleMap.area: expected a valid non-empty Polygon, "
+                              f"got {type(self.area).__name__}")
+        if len(self.obstacles) != len(self.heights_m):
+            raise ConfigError(f"ObstacleMap.heights_m: {len(self.heights_m)} heights for "
+                              f"{len(self.obstacles)} obstacles")
+        if self.obstacles:
+            arr = np.asarray(self.obstacles, dtype=object)
+            if not all(isinstance(p, Polygon) for p in self.obstacles):
+                raise ConfigError("ObstacleMap.obstacles: every obstacle must be a Polygon")
+            if not shapely.is_valid(arr).all():
+                raise ConfigError("ObstacleMap.obstacles: every obstacle must be valid")
+            if any(len(p.interiors) for p in self.obstacles):
+                raise ConfigError("ObstacleMap.obstacles: obstacles must have no holes")
+        if not (math.isfinite(self.cutoff_m) and math.isfinite(self.alt_cap_m)):
+            raise ConfigError("ObstacleMap.cutoff_m / alt_cap_m must be finite")
+
+    @property
+    def segment_count(self) -> int:
+        """Number of obstacle boundary segments."""
+        return _segments(self.obstacles)
+
+    def to_geojson(self) -> dict[str, Any]:
+        """Obstacles as a GeoJSON FeatureCollection in WGS84 lon/lat (property ``height_m``)."""
+        features = []
+        for poly, h in zip(self.obstacles, self.heights_m):
+            xy = np.asarray(poly.exterior.coords)
+            lat, lon, _ = self.frame.enu_to_geodetic(xy[:, 0], xy[:, 1])
+            ring = [[round(float(a), 7), round(float(b), 7)] for a, b in zip(lon, lat)]
+            features.append({
+                "type": "Feature",
+                "properties": {"kind": "obstacle",
+                               "height_m": None if math.isnan(h) else round(h, 2)},
+                "geometry": {"type": "Polygon", "coordinates": [ring]},
+            })
+        return {"type": "FeatureCollection", "features": features}
+
+
+def _segments(polys: tuple[Polygon, ...] | list[Polygon]) -> int:
+    if not polys:
+        return 0
+    return int(shapely.get_num_coordinates(np.asarray(polys, dtype=object)).sum()) - len(polys)
+
+
+def to_enu(geom: Any, frame: LocalFrame) -> Any:
+    """Project a lon/lat shapely geometry into ``frame`` ENU metres."""
+    def project(lonlat: np.ndarray) -> np.ndarray:
+        x, y, _ = frame.geodetic_to_enu(lonlat[:, 1], lonlat[:, 0])
+        return np.column_stack([x, y])
+    return shapely.transform(geom, project)
+
+
+def _fill_parts(geom: Any) -> list[Polygon]:
+    """Explode into Polygons with their holes filled."""
+    if geom is None or geom.is_empty:
+        return []
+    if isinstance(geom, Polygon):
+        return [Polygon(geom.exterior)]
+    out: list[Polygon] = []
+    for part in getattr(geom, "geoms", []):
+        out.extend(_fill_parts(part))
+    return out
+
+
+def build_obstacles(
+    city: CityMap,
+    *,
+    frame: LocalFrame,
+    area_m: Polygon | None,
+    alt_cap_m: float,
+    vertical_margin_m: float,
+    level_height_m: float = DEFAULT_LEVEL_HEIGHT_M,
+    unknown_height: UnknownHeight = UnknownHeight.OBSTACLE,
+    min_area_m2: float = 1.0,
+) -> ObstacleMap:
+    """Obstacles of ``city`` for an altitude cap and vertical margin, in ``frame`` ENU metres.
+
+    Parameters
+    ----------
+    city : CityMap
+        From :func:`load_map`.
+    frame : LocalFrame
+        ENU frame of the result.
+    area_m : Polygon or None
+        Area of interest in ENU m; None = the bounding box of every footprint.
+    alt_cap_m, vertical_margin_m : float
+        Altitude cap and margin, m; buildings taller than ``alt_cap_m - vertical_margin_m``
+        are obstacles.
+    level_height_m : float
+        Metres per storey for heights given as storeys.
+    unknown_height : UnknownHeight
+        Buildings without height: obstacle (default), ignore, or error.
+    min_area_m2 : float
+        Obstacle footprints and clipped fragments smaller than this are dropped (counted).
+
+    Raises
+    ------
+    ConfigError
+        Bad parameters.
+    GeodataError
+        ``unknown_height=ERROR`` and a building has no height (names the feature).
+    """
+    unknown_height = UnknownHeight.parse(unknown_height)
+    for name, value in (("alt_cap_m", alt_cap_m), ("vertical_margin_m", vertical_margin_m),
+                        ("level_height_m", level_height_m), ("min_area_m2", min_area_m2)):
+        if not math.isfinite(value) or value < 0:
+            raise ConfigError(f"build_obstacles: {name} must be finite and >= 0, got {value!r}")
+    if level_height_m <= 0:
+        raise ConfigError(f"build_obstacles: level_height_m must be > 0, got {level_height_m!r}")
+    cutoff_m = alt_cap_m - vertical_margin_m
+    if cutoff_m <= 0:
+        raise ConfigError(f"build_obstacles: alt_cap_m - vertical_margin_m must be > 0, got "
+                          f"{alt_cap_m!r} - {vertical_margin_m!r}")
+    by_source = {s.value: 0 for s in HeightSource}
+    unknown_obstacle = unknown_ignored = below = 0
+    candidates: list[tuple[Any, float]] = []
+    for b in city.buildings:
+        by_source[b.height.source.value] += 1
+        h = b.height.resolve_m(level_height_m)
+        if h is None:
+            if unknown_height is UnknownHeight.ERROR:
+                raise GeodataError("building has no height (height, height_m, height_ft, "
+                                   "height_roof_ft, render_height or storeys)",
+                                   path=city.path, feature_index=b.index, field="properties")
+            if unknown_height is UnknownHeight.IGNORE:
+                unknown_ignored += 1
+                continue
+            unknown_obstacle += 1
+            h = math.nan
+        elif h <= cutoff_m:
+            below += 1
+            continue
+        candidates.append((b.footprint_lonlat, h))
+    enu = [to_enu(g, frame) for g, _ in candidates] if candidates else []
+    if area_m is None:
+        if not city.buildings:
+            raise GeodataError("the map has no buildings; an area is needed", path=city.path,
+                               field="features")
+        every = [to_enu(b.footprint_lonlat, frame) for b in city.buildings]
+        area_m = shapely.box(*shapely.total_bounds(np.asarray(every, dtype=object)))
+    if not isinstance(area_m, Polygon) or not area_m.is_valid or area_m.area <= 0:
+        raise ConfigError("build_obstacles: area_m must be a valid Polygon with area")
+    slivers = outside = 0
+    kept: list[Polygon] = []
+    kept_h: list[float] = []
+    for geom, (_, h) in zip(enu, candidates):
+        filled = shapely.unary_union(_fill_parts(geom))
+        if filled.area < min_area_m2:
+            slivers += 1
+            continue
+        if not filled.intersects(area_m):
+            outside += 1
+            continue
+        kept.extend(_fill_parts(filled))
+        kept_h.extend([h] * len(_fill_parts(filled)))
+    before_merge = len(candidates) - slivers - outside
+    obstacles, heights, fragments = _merge_and_clip(kept, kept_h, area_m, min_area_m2)
+    slivers += fragments
+    summary = ObstacleSummary(
+        features_read=city.features_read, repaired=city.repaired_count,
+        heights_by_source=by_source, unknown_height_as_obstacle=unknown_obstacle,
+        unknown_height_ignored=unknown_ignored, below_cutoff=below, slivers_dropped=slivers,
+        outside_area=outside, obstacles_before_merge=before_merge, obstacles=len(obstacles),
+        merged=max(0, before_merge - len(obstacles)), segments=_segments(obstacles))
+    log.info("obstacles: %d buildings above %.1f m -> %d polygons", before_merge, cutoff_m,
+             len(obstacles))
+    return ObstacleMap(frame=frame, area=orient(area_m, 1.0), obstacles=tuple(obstacles),
+                       heights_m=tuple(heights), cutoff_m=cutoff_m, alt_cap_m=alt_cap_m,
+                       summary=summary)
+
+
+def _merge_and_clip(
+    polys: list[Polygon], heights: list[float], area: Polygon, min_area_m2: float
+) -> tuple[list[Polygon], list[float], int]:
+    """Union, fill holes, clip to area, explode; heights = max over the source footprints."""
+    if not polys:
+        return [], [], 0
+    merged = _fill_parts(shapely.unary_union(polys))
+    merged = _fill_parts(shapely.unary_union(merged))  # union of filled parts may touch again
+    tree = shapely.STRtree(polys)
+    h_arr = np.asarray(heights, float)
+    out: list[Polygon] = []
+    out_h: list[float] = []
+    fragments = 0
+    for m in merged:
+        src = tree.query(m, predicate="intersects")
+        hs = h_arr[src]
+        finite = hs[np.isfinite(hs)]
+        h = float(finite.max()) if finite.size == hs.size and finite.size else math.nan
+        clipped = m if area.contains(m) else m.intersection(area)
+        for part in _fill_parts(clipped):
+            if part.area < min_area_m2:
+                fragments += 1
+                continue
+            if not part.is_valid:
+                part = shapely.make_valid(part)
+                parts = _fill_parts(part)
+            else:
+                parts = [part]
+            for p in parts:
+                out.append(orient(p, 1.0))
+                out_h.append(h)
+    return out, out_h, fragments
+
+
+def default_geodata_dir() -> Path:
+    """The repository's ``geodata/`` folder (beside the package)."""
+    return Path(__file__).resolve().parents[2] / "geodata"
+
+
+def paper_area_m(width_m: float, height_m: float) -> Polygon:
+    """A rectangle with its south-west corner at the ENU origin."""
+    return shapely.box(0.0, 0.0, width_m, height_m)
+
+
+def chicago_paper_obstacles(repo_geodata_dir: str | Path | None = None) -> ObstacleMap:
+    """The paper's preset on ``geodata/chicago_loop.geojson`` (``presets.CHICAGO_PAPER``).
+
+    Area: the 5600 × 2800 ft rectangle whose south-west corner is the ENU origin; cut-off
+    600 ft - 50 ft = 550 ft.
+    """
+    from gcs_planner.presets import CHICAGO_PAPER as P
+
+    folder = Path(repo_geodata_dir) if repo_geodata_dir is not None else default_geodata_dir()
+    city = load_map(folder / P.map_file)
+    return build_obstacles(
+        city, frame=LocalFrame(P.origin_lat_deg, P.origin_lon_deg),
+        area_m=paper_area_m(P.width_m, P.height_m), alt_cap_m=P.alt_cap_m,
+        vertical_margin_m=P.vertical_margin_m)
+

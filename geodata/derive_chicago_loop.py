@@ -1,0 +1,169 @@
+"""Derive ``geodata/chicago_loop.geojson`` from public facts (run by hand, not by the package).
+
+Usage::
+
+    .venv/bin/python geodata/derive_chicago_loop.py ../shared/geodata geodata/chicago_loop.geojson
+
+What it does (see geodata/README.md):
+
+* every City of Chicago footprint (2018 extract) with >= 30 storeys (~120 m at 4 m/storey) or
+  matched to a Wikipedia top-50 tower becomes one *approximate* polygon: its minimum rotated
+  rectangle when the footprint fills >= 80 % of it, otherwise the footprint simplified with a
+  2.5 m tolerance (corners rounded to 1e-6 deg, ~0.1 m) -- a derived shape, not the city's ring;
+* ``height_m`` is the Wikipedia architectural height when the tower is in the top-50 list,
+  otherwise storeys x 4.0 m capped at 190 m (a building absent from the top-50 list is below
+  the list's last entry, NBC Tower, 191 m);
+* top-50 towers with no usable city record (built after the snapshot, or no storey count) get a
+  hand-estimated rectangle centred on the Wikipedia coordinate (dimensions in TOWERS_BY_HAND).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import shapely
+from shapely.geometry import Point, Polygon, mapping, shape
+
+from gcs_planner.frames import LocalFrame
+
+FRAME = LocalFrame(41.8835, -87.6300)
+MIN_LEVELS = 30
+LEVEL_HEIGHT_M = 4.0
+CAP_NOT_LISTED_M = 190.0
+#: area of the Wikipedia-listed region kept ("in and near" the paper's area), ENU of FRAME, m
+KEEP_BOX = shapely.box(-1300.0, -1000.0, 1600.0, 1100.0)
+
+CITY = "City of Chicago Building Footprints (2018 extract, Alek-S/chicago-traffic-visualizer)"
+WIKI = "Wikipedia, List of tallest buildings in Chicago (via AllStreets/Chicago-Open-World)"
+
+#: name -> (east-west size m, north-south size m, rotation deg CCW, note)
+TOWERS_BY_HAND = {
+    "St. Regis Chicago": (40.0, 90.0, 0.0, "three linked towers in a north-south row"),
+    "Salesforce Tower Chicago": (55.0, 45.0, 0.0, "Wolf Point South"),
+    "The Legacy at Millennium Park": (30.0, 40.0, 0.0, "slender tower behind a retained facade"),
+    "110 North Wacker": (55.0, 120.0, 0.0, "long slab along the river"),
+    "300 North LaSalle": (60.0, 55.0, 0.0, ""),
+    "Aqua": (40.0, 55.0, 0.0, ""),
+    "BMO Tower": (35.0, 65.0, 0.0, "over the Union Station tracks"),
+    "150 North Riverside": (36.0, 64.0, 0.0, "upper floor plate (narrow base below)"),
+    "Wolf Point East Tower": (30.0, 50.0, 0.0, ""),
+    "OneEleven": (45.0, 30.0, 0.0, ""),
+    "River East Center": (40.0, 55.0, 0.0, ""),
+    "One Bennett Park": (30.0, 45.0, 0.0, ""),
+    "400 Lake Shore Drive North Tower": (30.0, 40.0, 0.0, "under construction (2027)"),
+    "One Chicago East Tower": (35.0, 50.0, 0.0, ""),
+    "Lake Point Tower": (55.0, 55.0, 0.0, "three-wing Y plan, bounding square"),
+}
+#: top-50 towers whose Wikipedia point falls inside a city footprint with a stale storey count
+USE_CONTAINING_FOOTPRINT = {
+    "Franklin Center", "Blue Cross Blue Shield Tower", "155 North Wacker", "55 East Erie Street",
+}
+
+
+def to_enu(geom):
+    return shapely.transform(geom, lambda xy: _enu(xy))
+
+
+def _enu(xy):
+    import numpy as np
+    e, n, _ = FRAME.geodetic_to_enu(xy[:, 1], xy[:, 0])
+    return np.column_stack([e, n])
+
+
+def to_lonlat(geom):
+    import numpy as np
+
+    def f(xy):
+        lat, lon, _ = FRAME.enu_to_geodetic(xy[:, 0], xy[:, 1])
+        return np.column_stack([np.round(lon, 6), np.round(lat, 6)])
+    return shapely.transform(geom, f)
+
+
+def approximate(poly_enu) -> Polygon:
+    """Minimum rotated rectangle, or a 2.5 m simplification for non-rectangular shapes."""
+    hull = poly_enu if isinstance(poly_enu, Polygon) else poly_enu.convex_hull
+    geom = shapely.unary_union(poly_enu)
+    if geom.geom_type == "MultiPolygon":
+        geom = max(geom.geoms, key=lambda g: g.area) if max(
+            g.area for g in geom.geoms) > 0.9 * geom.area else geom.convex_hull
+    geom = Polygon(geom.exterior)
+    mrr = geom.minimum_rotated_rectangle
+    if geom.area >= 0.8 * mrr.area:
+        return mrr
+    simple = geom.simplify(2.5, preserve_topology=True)
+    del hull
+    return simple if simple.is_valid else mrr
+
+
+def rectangle(cx, cy, w, h, rot_deg) -> Polygon:
+    c, s = math.cos(math.radians(rot_deg)), math.sin(math.radians(rot_deg))
+    pts = [(-w / 2, -h / 2), (w / 2, -h / 2), (w / 2, h / 2), (-w / 2, h / 2)]
+    return Polygon([(cx + c * x - s * y, cy + s * x + c * y) for x, y in pts])
+
+
+def feature(poly_enu, props):
+    poly = shapely.geometry.polygon.orient(to_lonlat(poly_enu), 1.0)
+    return {"type": "Feature", "properties": props, "geometry": mapping(poly)}
+
+
+def main(shared: Path, out: Path) -> None:
+    city = json.loads((shared / "chicago_loop_city_footprints_2018.geojson").read_text())
+    ref = json.loads((shared / "chicago_tallest_reference_wikipedia.json").read_text())["buildings"]
+    feats = []
+    used_ref = set()
+    polys = [(to_enu(shape(f["geometry"])), f["properties"]) for f in city["features"]]
+    for ref_b in ref:
+        x, y, _ = FRAME.geodetic_to_enu(ref_b["lat"], ref_b["lon"])
+        ref_b["_pt"] = Point(float(x), float(y))
+    for geom, p in polys:
+        name = p.get("ref_name")
+        if name is None and p["levels"] < MIN_LEVELS:
+            continue
+        if name is not None:
+            rb = next(b for b in ref if b["name"] == name)
+            used_ref.add(name)
+            props = {"name": name, "height_m": float(rb["height_m"]),
+                     "source": f"footprint: {CITY} record {p['source_id']} ({p['name'] or 'unnamed'}), "
+                               f"approximated; height: {WIKI} (rank {rb['rank']})"}
+        else:
+            props = {"name": (p["name"] or "").title() or f"unnamed ({p['source_id']})",
+                     "height_m": min(p["levels"] * LEVEL_HEIGHT_M, CAP_NOT_LISTED_M),
+                     "building:levels": int(p["levels"]),
+                     "source": f"footprint and storeys: {CITY} record {p['source_id']}, approximated; "
+                               f"height estimated {LEVEL_HEIGHT_M} m/storey, capped {CAP_NOT_LISTED_M} m "
+                               "(not in the Wikipedia top-50)"}
+        feats.append(feature(approximate(geom), props))
+    for rb in ref:
+        name = rb["name"]
+        if name in used_ref or not KEEP_BOX.contains(rb["_pt"]):
+            continue
+        src_pos = f"position and height: {WIKI} (rank {rb['rank']})"
+        if name in USE_CONTAINING_FOOTPRINT:
+            geom, p = next((g, p) for g, p in polys if g.contains(rb["_pt"]))
+            props = {"name": name, "height_m": float(rb["height_m"]),
+                     "source": f"{src_pos}; footprint: {CITY} record {p['source_id']} "
+                               f"({p['name']}, storeys {p['levels']} stale), approximated"}
+            feats.append(feature(approximate(geom), props))
+        elif name in TOWERS_BY_HAND:
+            w, h, rot, note = TOWERS_BY_HAND[name]
+            props = {"name": name, "height_m": float(rb["height_m"]),
+                     "source": f"{src_pos}; footprint: hand-estimated {w:.0f} x {h:.0f} m rectangle "
+                               f"centred on the Wikipedia point{', ' + note if note else ''}"}
+            feats.append(feature(rectangle(rb["_pt"].x, rb["_pt"].y, w, h, rot), props))
+        else:
+            raise SystemExit(f"no footprint rule for {name}")
+        used_ref.add(name)
+    doc = {"type": "FeatureCollection", "name": "chicago_loop",
+           "description": "Towers of downtown Chicago above ~120 m, approximate footprints "
+                          "(see geodata/README.md)",
+           "features": feats}
+    text = json.dumps(doc, indent=None, separators=(",", ":"))
+    out.write_text(text.replace('{"type":"Feature"', '\n{"type":"Feature"') + "\n")
+    print(f"wrote {out}: {len(feats)} features")
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]), Path(sys.argv[2]))
