@@ -1,0 +1,531 @@
+"""MAVLink mission protocol client (mavlink.io "Mission Protocol"): upload, download, clear, set
+current, for the mission, fence and rally types, with the spec's timeouts and retries.
+
+Upload::
+
+    GCS  MISSION_COUNT(n)                 ->  vehicle
+         <- MISSION_REQUEST_INT(seq)  (or legacy MISSION_REQUEST)
+    GCS  MISSION_ITEM_INT(seq)            ->      ... once per request received
+         <- MISSION_ACK(MAV_MISSION_ACCEPTED | error)
+
+Download::
+
+    GCS  MISSION_REQUEST_LIST             ->
+         <- MISSION_COUNT(n)
+    GCS  MISSION_REQUEST_INT(seq)         ->      seq = 0 .. n-1
+         <- MISSION_ITEM_INT(seq)  (legacy MISSION_ITEM accepted)
+    GCS  MISSION_ACK(ACCEPTED)            ->
+
+Timeouts: every wait is ``timeout_s`` (default 1.5 s); after a timeout the last message is re-sent,
+at most ``retries`` times in a row (default 5) without progress, then :class:`LinkError`.  Each
+request the vehicle sends is answered once (a re-sent request gets the item again but is not
+progress).  Replies are taken only from the target system/component and addressed to us.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs_planner.errors import ConfigError, LinkError, UploadRejected
+from gcs_planner.link.dialect import mavlink, mission_result_name, mission_result_text
+from gcs_planner.link.receive import TargetReceiver
+from gcs_planner.link.transport import Transport
+from gcs_planner.mission.items import GLOBAL_FRAMES, Firmware, MissionItem, MissionType
+
+log = logging.getLogger(__name__)
+
+ProgressCallback = Callable[[int, int], None]
+
+#: Frames that mean the same datum (the _INT variant only changes the x/y encoding).
+_FRAME_CLASS = {0: 0, 5: 0, 3: 3, 6: 3, 10: 10, 11: 10}
+
+
+class ReadbackMismatch(LinkError):
+    """The mission read back from the vehicle differs from what was uploaded."""
+
+    def __init__(self, message: str, *, mismatches: Sequence[ItemMismatch] = (),
+                 endpoint: str | None = None) -> None:
+        self.mismatches = tuple(mismatches)
+        super().__init__(message, endpoint=endpoint)
+
+
+@dataclass(frozen=True)
+class ItemMismatch:
+    """One difference between an uploaded item and its read-back (``seq`` -1: the count)."""
+
+    seq: int
+    field: str
+    sent: object
+    received: object
+
+    def __str__(self) -> str:
+        if self.seq < 0:
+            return f"item count: sent {self.sent}, vehicle has {self.received}"
+        return f"item {self.seq} {self.field}: sent {self.sent!r}, vehicle has {self.received!r}"
+
+
+@dataclass(frozen=True)
+class UploadResult:
+    """What an upload achieved.
+
+    ``verified`` is true only when the mission was downloaded again and matched item by item
+    (:meth:`MissionClient.upload_verified`); a plain :meth:`MissionClient.upload` returns
+    ``verified=False``.  An upload that failed raises instead of returning.
+    """
+
+    mission_type: MissionType
+    count: int
+    verified: bool
+    items: tuple[MissionItem, ...]
+    readback: tuple[MissionItem, ...] | None = None
+    retries: int = 0
+    duplicate_requests: int = 0
+    legacy_requests: bool = False
+    duration_s: float = 0.0
+    endpoint: str = ""
+    notes: tuple[str, ...] = field(default=())
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Read-back comparison tolerances: degE7 x/y (counts), floats relative (and absolute)."""
+
+    dege7: int = 1
+    rel: float = 1e-5
+    abs: float = 1e-6
+
+
+def _floats_close(a: float, b: float, tol: Tolerances) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return abs(a - b) <= max(tol.abs, tol.rel * max(abs(a), abs(b)))
+
+
+def _xy_tolerance(value: int, frame: int, tol: Tolerances, float32_xy: bool) -> float:
+    if not float32_xy:
+        return tol.dege7
+    scale = 1e7 if frame in GLOBAL_FRAMES else 1.0
+    spacing = float(np.spacing(np.float32(abs(value) / scale))) * scale
+    return max(tol.dege7, math.ceil(spacing))
+
+
+def compare_items(
+    sent: Sequence[MissionItem],
+    received: Sequence[MissionItem],
+    *,
+    firmware: Firmware | None = None,
+    tolerances: Tolerances = Tolerances(),
+    float32_xy: bool = False,
+) -> list[ItemMismatch]:
+    """Differences between an uploaded list and its read-back, within ``tolerances``.
+
+    ``float32_xy``: the read-back came as legacy MISSION_ITEM (x/y as float32 degrees), so x/y
+    are compared to within the float32 rounding of the value.
+
+    ``current`` is not compared (the vehicle reports its own current item).  Frames compare by
+    datum (``GLOBAL_RELATIVE_ALT`` equals ``GLOBAL_RELATIVE_ALT_INT``).  For ArduPilot missions
+    the home item (seq 0) is compared by command only: the firmware rewrites it with its home.
+    """
+    out: list[ItemMismatch] = []
+    if len(sent) != len(received):
+        out.append(ItemMismatch(-1, "count", len(sent), len(received)))
+    for a, b in zip(sent, received, strict=False):
+        home = (
+            firmware is Firmware.ARDUPILOT and a.mission_type == MissionType.MISSION and a.seq == 0
+        )
+        if b.seq != a.seq:
+            out.append(ItemMismatch(a.seq, "seq", a.seq, b.seq))
+        if b.command != a.command:
+            out.append(ItemMismatch(a.seq, "command", a.command, b.command))
+            continue
+        if home:
+            continue
+        if _FRAME_CLASS.get(a.frame, a.frame) != _FRAME_CLASS.get(b.frame, b.frame):
+            out.append(ItemMismatch(a.seq, "frame", a.frame, b.frame))
+        if a.autocontinue != b.autocontinue:
+            out.append(ItemMismatch(a.seq, "autocontinue", a.autocontinue, b.autocontinue))
+        if int(a.mission_type) != int(b.mission_type):
+            out.append(ItemMismatch(a.seq, "mission_type", int(a.mission_type), int(b.mission_type)))
+        for name in ("param1", "param2", "param3", "param4", "z"):
+            va, vb = getattr(a, name), getattr(b, name)
+            if not _floats_close(va, vb, tolerances):
+                out.append(ItemMismatch(a.seq, name, va, vb))
+        for name in ("x", "y"):
+            va, vb = getattr(a, name), getattr(b, name)
+            if abs(va - vb) > _xy_tolerance(va, a.frame, tolerances, float32_xy):
+                out.append(ItemMismatch(a.seq, name, va, vb))
+    return out
+
+
+def _item_to_msg(mav, item: MissionItem, target_system: int, target_component: int):
+    return mav.mission_item_int_encode(
+        target_system, target_component, item.seq, item.frame, item.command, item.current,
+        item.autocontinue, item.param1, item.param2, item.param3, item.param4,
+        item.x, item.y, item.z, int(item.mission_type),
+    )
+
+
+def item_from_msg(msg, mission_type: MissionType) -> MissionItem:
+    """A :class:`MissionItem` from a MISSION_ITEM_INT or legacy MISSION_ITEM message."""
+    x, y = msg.x, msg.y
+    if msg.get_type() == "MISSION_ITEM":
+        if msg.frame in GLOBAL_FRAMES:
+            x, y = int(round(float(x) * 1e7)), int(round(float(y) * 1e7))
+        else:
+            x, y = int(round(float(x))), int(round(float(y)))
+    return MissionItem(
+        seq=int(msg.seq), frame=int(msg.frame), command=int(msg.command),
+        current=1 if msg.current else 0, autocontinue=1 if msg.autocontinue else 0,
+        param1=float(msg.param1), param2=float(msg.param2), param3=float(msg.param3),
+        param4=float(msg.param4), x=int(x), y=int(y), z=float(msg.z),
+        mission_type=MissionType(int(getattr(msg, "mission_type", mission_type))),
+    )
+
+
+def _same_type(msg, mission_type: MissionType) -> bool:
+    # MAVLink 1 peers cannot carry mission_type (it is an extension): they mean MISSION.
+    return int(getattr(msg, "mission_type", 0)) == int(mission_type)
+
+
+class MissionClient:
+    """Mission protocol client for one vehicle over a :class:`Transport`.
+
+    Parameters
+    ----------
+    transport : Transport
+    target_system : int
+        The vehicle's MAVLink system id.
+    target_component : int
+        Its autopilot component id (default 1, MAV_COMP_ID_AUTOPILOT1).
+    timeout_s : float
+        Wait for each reply before re-sending (s); the spec's default 1.5 s.
+    retries : int
+        Re-sends in a row without progress before giving up (default 5).
+    firmware : Firmware, optional
+        Used by :meth:`upload_verified` to compare ArduPilot's home item loosely.
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        target_system: int,
+        target_component: int = 1,
+        *,
+        timeout_s: float = 1.5,
+        retries: int = 5,
+        firmware: Firmware | None = None,
+        observer: Callable[[object], None] | None = None,
+    ) -> None:
+        if not timeout_s > 0:
+            raise ConfigError(f"timeout_s: expected > 0 s, got {timeout_s!r}")
+        if int(retries) < 0:
+            raise ConfigError(f"retries: expected >= 0, got {retries!r}")
+        self.transport = transport
+        self.target_system = int(target_system)
+        self.target_component = int(target_component)
+        self.timeout_s = float(timeout_s)
+        self.retries = int(retries)
+        self.firmware = firmware
+        #: True when the last download got legacy MISSION_ITEM replies (float32 x/y).
+        self.last_download_legacy = False
+        self._rx = TargetReceiver(transport, target_system, target_component, observer=observer)
+
+    @property
+    def endpoint(self) -> str:
+        return self.transport.endpoint
+
+    def _now(self) -> float:
+        return self.transport.clock.monotonic()
+
+    def _give_up(self, what: str, extra: str = "") -> LinkError:
+        return LinkError(
+            f"no {what} from system {self.target_system} component {self.target_component} "
+            f"after {self.retries} retries of {self.timeout_s:g} s{extra}",
+            endpoint=self.endpoint,
+        )
+
+    # -- upload -------------------------------------------------------------------------------
+    def upload(
+        self,
+        items: Sequence[MissionItem],
+        mission_type: MissionType | None = None,
+        progress: ProgressCallback | None = None,
+    ) -> UploadResult:
+        """Upload ``items`` (seq 0..n-1) as ``mission_type`` (default: the items' type).
+
+        Returns an :class:`UploadResult` with ``verified=False`` once the vehicle ACKs
+        MAV_MISSION_ACCEPTED.  ``progress(sent, total)`` is called each time a new item is sent.
+
+        Raises
+        ------
+        UploadRejected
+            The vehicle answered with a MAV_MISSION_RESULT error (code, name, item index).
+        LinkError
+            No answer after the retries; nothing is reported as uploaded.
+        """
+        items = tuple(items)
+        mtype = self._check_items(items, mission_type)
+        mav = self.transport.mav
+        ts, tc = self.target_system, self.target_component
+        count = len(items)
+        start_s = self._now()
+        sent: set[int] = set()
+        last_seq: int | None = None
+        resent_item = False
+        retries_total = 0
+        misses = 0
+        duplicates = 0
+        legacy = False
+
+        def send_count() -> None:
+            self.transport.send(mav.mission_count_encode(ts, tc, count, int(mtype)))
+
+        log.info("uploading %d %s items to %d/%d", count, mtype.name, ts, tc)
+        send_count()
+        deadline_s = self._now() + self.timeout_s
+        while True:
+            msg = self._rx.wait_for(
+                ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), deadline_s,
+                accept=lambda m: _same_type(m, mtype),
+            )
+            if msg is None:
+                misses += 1
+                retries_total += 1
+                if misses > self.retries:
+                    waited = "MISSION_REQUEST" if not sent else (
+                        "MISSION_ACK" if len(sent) == count else "next MISSION_REQUEST")
+                    raise self._give_up(
+                        waited, f" ({len(sent)}/{count} items sent); nothing was uploaded"
+                    )
+                if last_seq is None:
+                    log.info("no request yet: re-sending MISSION_COUNT (retry %d)", misses)
+                    send_count()
+                else:
+                    log.info("timeout: re-sending item %d (retry %d)", last_seq, misses)
+                    self.transport.send(_item_to_msg(mav, items[last_seq], ts, tc))
+                    resent_item = True
+                deadline_s = self._now() + self.timeout_s
+                continue
+            mtype_name = msg.get_type()
+            if mtype_name == "MISSION_ACK":
+                code = int(msg.type)
+                if code == mavlink.MAV_MISSION_ACCEPTED:
+                    if count > 0 and not sent:
+                        log.debug("ignoring a stale MISSION_ACK before any request")
+                        continue
+                    if len(sent) < count:
+                        missing = sorted(set(range(count)) - sent)
+                        raise LinkError(
+                            f"vehicle accepted the {mtype.name} upload after only "
+                            f"{len(sent)}/{count} items (never requested {missing[:10]}); "
+                            "treating it as failed",
+                            endpoint=self.endpoint,
+                        )
+                    break
+                if code == mavlink.MAV_MISSION_INVALID_SEQUENCE and resent_item:
+                    log.info("vehicle NACKed a re-sent item (invalid sequence): ignored")
+                    continue
+                name = mission_result_name(code)
+                raise UploadRejected(
+                    f"vehicle rejected the {mtype.name.lower()} upload: {mission_result_text(code)}"
+                    + (f" (MAV_CMD {items[last_seq].command})" if last_seq is not None else ""),
+                    result_code=code, result_name=name, item_index=last_seq,
+                    endpoint=self.endpoint,
+                )
+            # a request
+            seq = int(msg.seq)
+            if mtype_name == "MISSION_REQUEST":
+                legacy = True
+            if not 0 <= seq < count:
+                log.warning("vehicle requested item %d of %d: ignored", seq, count)
+                continue
+            self.transport.send(_item_to_msg(mav, items[seq], ts, tc))
+            last_seq = seq
+            resent_item = False
+            if seq in sent:
+                duplicates += 1
+                continue
+            sent.add(seq)
+            misses = 0
+            deadline_s = self._now() + self.timeout_s
+            if progress is not None:
+                progress(len(sent), count)
+        return UploadResult(
+            mission_type=mtype, count=count, verified=False, items=items,
+            retries=retries_total, duplicate_requests=duplicates, legacy_requests=legacy,
+            duration_s=self._now() - start_s, endpoint=self.endpoint,
+        )
+
+    def _check_items(self, items: tuple[MissionItem, ...], mission_type) -> MissionType:
+        mtype = MissionType(int(mission_type)) if mission_type is not None else (
+            items[0].mission_type if items else MissionType.MISSION)
+        for i, item in enumerate(items):
+            if not isinstance(item, MissionItem):
+                raise ConfigError(f"items[{i}]: expected MissionItem, got {type(item).__name__}")
+            if item.seq != i:
+                raise ConfigError(f"items[{i}]: seq is {item.seq}, expected {i}")
+            if item.mission_type != mtype:
+                raise ConfigError(
+                    f"items[{i}]: mission_type {item.mission_type.name}, expected {mtype.name}"
+                )
+        if len(items) > 65535:
+            raise ConfigError(f"items: at most 65535 items, got {len(items)}")
+        return mtype
+
+    # -- download -----------------------------------------------------------------------------
+    def download(self, mission_type: MissionType = MissionType.MISSION) -> tuple[MissionItem, ...]:
+        """Read the vehicle's list of ``mission_type``.
+
+        Raises
+        ------
+        LinkError
+            No answer after the retries, or the vehicle NACKed the request.
+        """
+        mtype = MissionType(int(mission_type))
+        mav = self.transport.mav
+        ts, tc = self.target_system, self.target_component
+        count_msg = self._request_with_retries(
+            lambda: self.transport.send(mav.mission_request_list_encode(ts, tc, int(mtype))),
+            ("MISSION_COUNT", "MISSION_ACK"),
+            accept=lambda m: _same_type(m, mtype),
+            what="MISSION_COUNT",
+        )
+        if count_msg.get_type() == "MISSION_ACK":
+            code = int(count_msg.type)
+            raise LinkError(
+                f"vehicle refused the {mtype.name.lower()} download: "
+                f"{mission_result_text(code)} ({mission_result_name(code)})",
+                endpoint=self.endpoint,
+            )
+        count = int(count_msg.count)
+        items: list[MissionItem] = []
+        self.last_download_legacy = False
+        for seq in range(count):
+            def accept(m, seq=seq) -> bool:
+                return m.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM") and (
+                    int(m.seq) == seq and _same_type(m, mtype))
+
+            msg = self._request_with_retries(
+                lambda seq=seq: self.transport.send(
+                    mav.mission_request_int_encode(ts, tc, seq, int(mtype))),
+                ("MISSION_ITEM_INT", "MISSION_ITEM"), accept=accept,
+                what=f"MISSION_ITEM_INT {seq}/{count}",
+            )
+            if msg.get_type() == "MISSION_ITEM":
+                self.last_download_legacy = True
+            try:
+                items.append(item_from_msg(msg, mtype))
+            except ConfigError as exc:
+                raise LinkError(f"vehicle sent an invalid item {seq}: {exc}",
+                                endpoint=self.endpoint) from exc
+        self.transport.send(
+            mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_ACCEPTED, int(mtype)))
+        return tuple(items)
+
+    def _request_with_retries(self, send, types, *, accept, what: str):
+        send()
+        for attempt in range(self.retries + 1):
+            msg = self._rx.wait_for(types, self._now() + self.timeout_s, accept=accept)
+            if msg is not None:
+                return msg
+            if attempt < self.retries:
+                log.info("timeout waiting for %s: re-sending (retry %d)", what, attempt + 1)
+                send()
+        raise self._give_up(what)
+
+    # -- verified upload ------------------------------------------------------------------------
+    def upload_verified(
+        self,
+        items: Sequence[MissionItem],
+        mission_type: MissionType | None = None,
+        progress: ProgressCallback | None = None,
+        *,
+        firmware: Firmware | None = None,
+        tolerances: Tolerances = Tolerances(),
+    ) -> UploadResult:
+        """Upload, download again and compare item by item; ``verified=True`` only if equal.
+
+        Raises
+        ------
+        ReadbackMismatch
+            The read-back differs (``.mismatches`` lists each difference).
+        UploadRejected, LinkError
+            As :meth:`upload` / :meth:`download`.
+        """
+        result = self.upload(items, mission_type, progress)
+        readback = self.download(result.mission_type)
+        mismatches = compare_items(
+            result.items, readback, firmware=firmware or self.firmware, tolerances=tolerances,
+            float32_xy=self.last_download_legacy)
+        if mismatches:
+            shown = "; ".join(str(m) for m in mismatches[:5])
+            more = f" (+{len(mismatches) - 5} more)" if len(mismatches) > 5 else ""
+            raise ReadbackMismatch(
+                f"{result.mission_type.name.lower()} read back from the vehicle differs from "
+                f"the upload: {shown}{more}",
+                mismatches=mismatches, endpoint=self.endpoint,
+            )
+        from dataclasses import replace
+
+        return replace(result, verified=True, readback=readback)
+
+    # -- clear / set current ------------------------------------------------------------------
+    def clear_all(self, mission_type: MissionType = MissionType.MISSION) -> None:
+        """MISSION_CLEAR_ALL for ``mission_type``; waits for MISSION_ACK.
+
+        Raises
+        ------
+        UploadRejected
+            The vehicle NACKed the clear.
+        LinkError
+            No answer after the retries.
+        """
+        mtype = int(mission_type)
+        mav = self.transport.mav
+        ack = self._request_with_retries(
+            lambda: self.transport.send(
+                mav.mission_clear_all_encode(self.target_system, self.target_component, mtype)),
+            ("MISSION_ACK",),
+            accept=lambda m: int(getattr(m, "mission_type", 0)) == mtype,
+            what="MISSION_ACK for MISSION_CLEAR_ALL",
+        )
+        code = int(ack.type)
+        if code != mavlink.MAV_MISSION_ACCEPTED:
+            raise UploadRejected(
+                f"vehicle refused to clear: {mission_result_text(code)}",
+                result_code=code, result_name=mission_result_name(code), endpoint=self.endpoint,
+            )
+
+    def set_current(self, seq: int, *, use_command: bool = False) -> None:
+        """Make ``seq`` the current mission item.
+
+        With MISSION_SET_CURRENT (default) waits for MISSION_CURRENT reporting ``seq``; with
+        ``use_command`` sends MAV_CMD_DO_SET_MISSION_CURRENT (224) and waits for its COMMAND_ACK.
+
+        Raises
+        ------
+        LinkError
+            No confirmation after the retries, or the command was refused.
+        """
+        seq = int(seq)
+        if not 0 <= seq < 65536:
+            raise ConfigError(f"seq: expected 0..65535, got {seq}")
+        mav = self.transport.mav
+        ts, tc = self.target_system, self.target_component
+        if use_command:
+            from gcs_planner.link.vehicle import send_command
+
+            send_command(self.transport, ts, tc, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT,
+                         (float(seq), 0, 0, 0, 0, 0, 0), timeout_s=self.timeout_s,
+                         retries=self.retries)
+            return
+        self._request_with_retries(
+            lambda: self.transport.send(mav.mission_set_current_encode(ts, tc, seq)),
+            ("MISSION_CURRENT",), accept=lambda m: int(m.seq) == seq,
+            what=f"MISSION_CURRENT {seq}",
+        )

@@ -1,0 +1,311 @@
+"""Vehicle command helpers (COMMAND_LONG with COMMAND_ACK), flight modes per firmware, vehicle
+discovery by heartbeat, and a mission follower (MISSION_CURRENT / MISSION_ITEM_REACHED).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+from gcs_planner.errors import ConfigError, LinkError
+from gcs_planner.link.dialect import COMMAND_RESULTS, mavlink
+from gcs_planner.link.receive import TargetReceiver, own_ids
+from gcs_planner.link.transport import Transport
+from gcs_planner.mission.items import Firmware, VehicleKind
+
+log = logging.getLogger(__name__)
+
+
+class CommandRejected(LinkError):
+    """A COMMAND_LONG answered with a MAV_RESULT other than ACCEPTED."""
+
+    def __init__(self, message: str, *, command: int, result_code: int,
+                 endpoint: str | None = None) -> None:
+        self.command = command
+        self.result_code = result_code
+        self.result_name = COMMAND_RESULTS.get(result_code, f"MAV_RESULT_{result_code}")
+        super().__init__(f"{message} [{self.result_name}]", endpoint=endpoint)
+
+
+class FlightMode(Enum):
+    """Flight modes the GCS asks for, mapped per firmware by :func:`mode_parameters`."""
+
+    MISSION = "mission"  # PX4 AUTO.MISSION, ArduPilot AUTO
+    OFFBOARD = "offboard"  # PX4 OFFBOARD, ArduPilot GUIDED
+    HOLD = "hold"  # PX4 AUTO.LOITER, ArduPilot LOITER
+    RTL = "rtl"
+
+
+#: PX4 custom main / sub modes (px4_custom_mode.h).
+PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 4, 6
+PX4_SUB_LOITER, PX4_SUB_MISSION, PX4_SUB_RTL = 3, 4, 5
+#: ArduPilot mode numbers.
+ARDUPLANE_MODES = {FlightMode.MISSION: 10, FlightMode.OFFBOARD: 15, FlightMode.HOLD: 12,
+                   FlightMode.RTL: 11}
+ARDUCOPTER_MODES = {FlightMode.MISSION: 3, FlightMode.OFFBOARD: 4, FlightMode.HOLD: 5,
+                    FlightMode.RTL: 6}
+
+
+def mode_parameters(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode
+                    ) -> tuple[float, float, float]:
+    """MAV_CMD_DO_SET_MODE params 1-3: base mode (CUSTOM_MODE_ENABLED), custom (main) mode, sub."""
+    base = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    if firmware is Firmware.PX4:
+        main, sub = {
+            FlightMode.MISSION: (PX4_MAIN_AUTO, PX4_SUB_MISSION),
+            FlightMode.OFFBOARD: (PX4_MAIN_OFFBOARD, 0),
+            FlightMode.HOLD: (PX4_MAIN_AUTO, PX4_SUB_LOITER),
+            FlightMode.RTL: (PX4_MAIN_AUTO, PX4_SUB_RTL),
+        }[mode]
+        return base, float(main), float(sub)
+    table = ARDUPLANE_MODES if vehicle is VehicleKind.PLANE else ARDUCOPTER_MODES
+    return base, float(table[mode]), 0.0
+
+
+@dataclass(frozen=True)
+class VehicleInfo:
+    """What a vehicle's HEARTBEAT says about it."""
+
+    system_id: int
+    component_id: int
+    autopilot: int  # MAV_AUTOPILOT
+    mav_type: int  # MAV_TYPE
+    base_mode: int
+    custom_mode: int
+
+    @property
+    def firmware(self) -> Firmware | None:
+        if self.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return Firmware.ARDUPILOT
+        if self.autopilot == mavlink.MAV_AUTOPILOT_PX4:
+            return Firmware.PX4
+        return None
+
+    @property
+    def vehicle(self) -> VehicleKind:
+        rotary = {mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_TYPE_HEXAROTOR,
+                  mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_TYPE_TRICOPTER,
+                  mavlink.MAV_TYPE_HELICOPTER, mavlink.MAV_TYPE_COAXIAL}
+        return VehicleKind.COPTER if self.mav_type in rotary else VehicleKind.PLANE
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+_NON_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                      mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_CAMERA}
+
+
+def wait_vehicle(transport: Transport, *, timeout_s: float = 10.0, system_id: int | None = None,
+                 heartbeat: Callable[[], None] | None = None) -> VehicleInfo:
+    """Wait for a vehicle HEARTBEAT (an autopilot, not another GCS) and describe it.
+
+    ``heartbeat`` is called about once a second while waiting (to send our own heartbeat when
+    no background sender runs).
+
+    Raises
+    ------
+    LinkError
+        No vehicle heartbeat within ``timeout_s``.
+    """
+    clock = transport.clock
+    deadline_s = clock.monotonic() + timeout_s
+    own_sys, _ = own_ids(transport)
+    next_hb_s = clock.monotonic()
+    while clock.monotonic() < deadline_s:
+        if heartbeat is not None and clock.monotonic() >= next_hb_s:
+            heartbeat()
+            next_hb_s = clock.monotonic() + 1.0
+        msg = transport.recv(min(0.5, max(0.0, deadline_s - clock.monotonic())))
+        if msg is None or msg.get_type() != "HEARTBEAT":
+            continue
+        if msg.type in _NON_VEHICLE_TYPES or msg.get_srcSystem() == own_sys:
+            continue
+        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            continue
+        if system_id is not None and msg.get_srcSystem() != system_id:
+            continue
+        return VehicleInfo(msg.get_srcSystem(), msg.get_srcComponent(), int(msg.autopilot),
+                           int(msg.type), int(msg.base_mode), int(msg.custom_mode))
+    raise LinkError(f"no vehicle heartbeat within {timeout_s:g} s", endpoint=transport.endpoint)
+
+
+def send_command(
+    transport: Transport,
+    target_system: int,
+    target_component: int,
+    command: int,
+    params: Sequence[float] = (0, 0, 0, 0, 0, 0, 0),
+    *,
+    timeout_s: float = 1.5,
+    retries: int = 5,
+    observer: Callable[[Any], None] | None = None,
+) -> None:
+    """COMMAND_LONG ``command`` with ``params`` (7 floats); wait for its COMMAND_ACK.
+
+    Re-sent with an incremented ``confirmation`` after each timeout (MAVLink command protocol);
+    MAV_RESULT_IN_PROGRESS extends the wait.
+
+    Raises
+    ------
+    CommandRejected
+        The ACK carried a MAV_RESULT other than ACCEPTED.
+    LinkError
+        No ACK after the retries.
+    """
+    p = [float(v) for v in params] + [0.0] * (7 - len(params))
+    if len(p) != 7:
+        raise ConfigError(f"params: expected up to 7 values, got {len(params)}")
+    rx = TargetReceiver(transport, target_system, target_component, observer=observer)
+    clock = transport.clock
+    for confirmation in range(retries + 1):
+        transport.send(transport.mav.command_long_encode(
+            target_system, target_component, int(command), confirmation % 256, *p))
+        deadline_s = clock.monotonic() + timeout_s
+        while True:
+            ack = rx.wait_for(("COMMAND_ACK",), deadline_s,
+                              accept=lambda m: int(m.command) == int(command))
+            if ack is None:
+                break
+            if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                deadline_s = clock.monotonic() + timeout_s
+                continue
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise CommandRejected(f"vehicle refused command {int(command)}",
+                                      command=int(command), result_code=int(ack.result),
+                                      endpoint=transport.endpoint)
+            return
+        log.info("no COMMAND_ACK for %d (attempt %d)", command, confirmation + 1)
+    raise LinkError(f"no COMMAND_ACK for command {int(command)} after {retries} retries of "
+                    f"{timeout_s:g} s", endpoint=transport.endpoint)
+
+
+class VehicleCommander:
+    """Command helpers bound to one vehicle (firmware/vehicle kind decide mode numbers)."""
+
+    def __init__(self, transport: Transport, target_system: int, target_component: int = 1, *,
+                 firmware: Firmware = Firmware.ARDUPILOT,
+                 vehicle: VehicleKind = VehicleKind.PLANE, timeout_s: float = 1.5,
+                 retries: int = 5) -> None:
+        self.transport = transport
+        self.target_system = int(target_system)
+        self.target_component = int(target_component)
+        self.firmware = firmware
+        self.vehicle = vehicle
+        self.timeout_s = timeout_s
+        self.retries = retries
+
+    def command(self, command: int, *params: float) -> None:
+        send_command(self.transport, self.target_system, self.target_component, command, params,
+                     timeout_s=self.timeout_s, retries=self.retries)
+
+    def arm(self, *, force: bool = False) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 1 (param2 21196 forces)."""
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0 if force else 0.0)
+
+    def disarm(self, *, force: bool = False) -> None:
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0)
+
+    def set_mode(self, mode: FlightMode) -> None:
+        """MAV_CMD_DO_SET_MODE with this firmware's numbers for ``mode``."""
+        self.command(mavlink.MAV_CMD_DO_SET_MODE,
+                     *mode_parameters(self.firmware, self.vehicle, mode))
+
+    def takeoff(self, alt_m: float, *, pitch_deg: float = 15.0) -> None:
+        """MAV_CMD_NAV_TAKEOFF to ``alt_m`` (param7; relative to home on ArduPilot)."""
+        nan = float("nan")
+        self.command(mavlink.MAV_CMD_NAV_TAKEOFF, pitch_deg, 0.0, 0.0, nan, nan, nan,
+                     float(alt_m))
+
+    def start_mission(self, first_seq: int = 0, last_seq: int = 0) -> None:
+        """MAV_CMD_MISSION_START (300)."""
+        self.command(mavlink.MAV_CMD_MISSION_START, float(first_seq), float(last_seq))
+
+
+@dataclass(frozen=True)
+class MissionProgressEvent:
+    """A mission progress report: ``current`` item, items ``reached`` so far, ``last`` seq."""
+
+    current: int
+    reached: int | None
+    last: int
+    time_s: float
+
+
+class MissionFollower:
+    """Follows MISSION_CURRENT / MISSION_ITEM_REACHED until the last item is reached.
+
+    Parameters
+    ----------
+    last_seq : int
+        The seq of the mission's last item.
+    stall_timeout_s : float
+        Give up when no progress message arrives for this long (s, transport clock).
+    """
+
+    def __init__(self, transport: Transport, target_system: int, target_component: int = 1, *,
+                 last_seq: int, stall_timeout_s: float = 30.0,
+                 observer: Callable[[Any], None] | None = None) -> None:
+        self.rx = TargetReceiver(transport, target_system, target_component, observer=observer)
+        self.transport = transport
+        self.last_seq = int(last_seq)
+        self.stall_timeout_s = float(stall_timeout_s)
+        self.reached: list[int] = []
+        self.current = -1
+
+    def follow(self, progress: Callable[[MissionProgressEvent], None] | None = None,
+               *, total_timeout_s: float = 3600.0, tick: Callable[[], None] | None = None
+               ) -> list[int]:
+        """Block until the last item is reached; returns the seqs reached in order.
+
+        ``tick`` is called between reads (e.g. to keep a heartbeat going).
+
+        Raises
+        ------
+        LinkError
+            No progress for ``stall_timeout_s``, or ``total_timeout_s`` passed.
+        """
+        clock = self.transport.clock
+        end_s = clock.monotonic() + total_timeout_s
+        last_progress_s = clock.monotonic()
+        while True:
+            now_s = clock.monotonic()
+            if now_s > end_s:
+                raise LinkError(f"mission not finished within {total_timeout_s:g} s",
+                                endpoint=self.transport.endpoint)
+            if now_s - last_progress_s > self.stall_timeout_s:
+                raise LinkError(
+                    f"no mission progress for {self.stall_timeout_s:g} s (current item "
+                    f"{self.current}, reached {self.reached[-1:] or 'none'})",
+                    endpoint=self.transport.endpoint)
+            if tick is not None:
+                tick()
+            msg = self.rx.wait_for(("MISSION_CURRENT", "MISSION_ITEM_REACHED"),
+                                   min(end_s, now_s + 0.5))
+            if msg is None:
+                continue
+            if msg.get_type() == "MISSION_ITEM_REACHED":
+                seq = int(msg.seq)
+                if not self.reached or self.reached[-1] != seq:
+                    self.reached.append(seq)
+                    last_progress_s = clock.monotonic()
+                    if progress is not None:
+                        progress(MissionProgressEvent(self.current, seq, self.last_seq,
+                                                      clock.monotonic()))
+                if seq >= self.last_seq:
+                    return list(self.reached)
+            else:
+                seq = int(msg.seq)
+                if seq != self.current:
+                    self.current = seq
+                    last_progress_s = clock.monotonic()
+                    if progress is not None:
+                        progress(MissionProgressEvent(seq, None, self.last_seq,
+                                                      clock.monotonic()))
+                state = int(getattr(msg, "mission_state", 0))
+                if state == 5 and self.reached:  # MISSION_STATE_COMPLETE
+                    return list(self.reached)
