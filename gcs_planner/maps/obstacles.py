@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import shapely
-from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
 from gcs_planner.errors import ConfigError, GeodataError
@@ -152,10 +152,10 @@ class ObstacleMap:
     def to_geojson(self) -> dict[str, Any]:
         """Obstacles as a GeoJSON FeatureCollection in WGS84 lon/lat (property ``height_m``)."""
         features = []
-        for poly, h in zip(self.obstacles, self.heights_m):
+        for poly, h in zip(self.obstacles, self.heights_m, strict=True):
             xy = np.asarray(poly.exterior.coords)
             lat, lon, _ = self.frame.enu_to_geodetic(xy[:, 0], xy[:, 1])
-            ring = [[round(float(a), 7), round(float(b), 7)] for a, b in zip(lon, lat)]
+            ring = [[round(float(a), 7), round(float(b), 7)] for a, b in zip(lon, lat, strict=True)]
             features.append({
                 "type": "Feature",
                 "properties": {"kind": "obstacle",
@@ -272,7 +272,7 @@ def build_obstacles(
     slivers = outside = 0
     kept: list[Polygon] = []
     kept_h: list[float] = []
-    for geom, (_, h) in zip(enu, candidates):
+    for geom, (_, h) in zip(enu, candidates, strict=True):
         filled = shapely.unary_union(_fill_parts(geom))
         if filled.area < min_area_m2:
             slivers += 1

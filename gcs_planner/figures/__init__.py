@@ -1,0 +1,1 @@
+"""Figures (matplotlib, Agg backend; shell side).  ``common`` holds the shared map helpers."""

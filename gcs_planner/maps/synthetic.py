@@ -1,0 +1,242 @@
+"""Seeded synthetic cities for tests and benchmarks: blocks, streets, towers of random height.
+
+The city is a grid of blocks separated by streets of random width (12–36 m); each block is cut
+into 1–4 lots and each lot holds one building: mostly axis-aligned rectangles, some rotated
+rectangles and some L-shapes, inset in their lot so that buildings never touch (each obstacle is
+a valid, hole-free polygon by construction, no union needed).  Heights are random; buildings
+above the cut-off are the obstacles, and exactly enough of them are kept tall to reach the
+requested number of obstacle boundary segments (rectangles have 4, L-shapes 6).
+
+``synthetic_city`` returns the :class:`~gcs_planner.maps.obstacles.ObstacleMap` directly in ENU;
+``synthetic_city_geojson`` returns the same city (tall and low buildings) as a GeoJSON dict in
+WGS84 lon/lat for ingestion tests.  Deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from gcs_planner.errors import ConfigError
+from gcs_planner.frames import LocalFrame
+from gcs_planner.maps.heights import HeightSource
+from gcs_planner.maps.obstacles import ObstacleMap, ObstacleSummary
+from gcs_planner.presets import CHICAGO_PAPER
+
+MAX_SEGMENTS = 60_000
+_ROTATED_P = 0.15
+_L_SHAPE_P = 0.15
+_TALL_P = 0.35           #: fraction of lots that are candidate towers
+_LOT_PITCH_M = 80.0      #: mean lot pitch used to size the city when no size is given
+_SEG_PER_OBSTACLE = 4.0 + 2.0 * _L_SHAPE_P
+
+
+@dataclass(frozen=True)
+class SyntheticCity:
+    """Every building of a synthetic city (ENU m), its height and whether it is an obstacle."""
+
+    frame: LocalFrame
+    area: Polygon
+    rings_m: tuple[np.ndarray, ...]   #: closed exterior rings, (k, 2) ENU m, CCW
+    heights_m: np.ndarray
+    is_obstacle: np.ndarray
+    cutoff_m: float
+    alt_cap_m: float
+
+
+def _axis(rng: np.random.Generator, length_m: float) -> list[tuple[float, float]]:
+    """Block intervals (start, end) along one axis, separated by random-width streets."""
+    out = []
+    pos = rng.uniform(12.0, 36.0) / 2.0
+    while True:
+        block = rng.uniform(60.0, 130.0)
+        if pos + block > length_m - 6.0:
+            break
+        out.append((pos, pos + block))
+        pos += block + rng.uniform(12.0, 36.0)
+    return out
+
+
+def _lot_shapes(rng: np.random.Generator, lots: np.ndarray) -> list[np.ndarray]:
+    """One building ring per lot (x0, y0, x1, y1), inset 2–8 m, some rotated or L-shaped."""
+    n = len(lots)
+    inset = rng.uniform(2.0, 8.0, size=(n, 4))
+    x0 = lots[:, 0] + inset[:, 0]
+    y0 = lots[:, 1] + inset[:, 1]
+    x1 = lots[:, 2] - inset[:, 2]
+    y1 = lots[:, 3] - inset[:, 3]
+    kind = rng.random(n)
+    angle = rng.uniform(-0.6, 0.6, size=n)
+    fx = rng.uniform(0.35, 0.65, size=n)
+    fy = rng.uniform(0.35, 0.65, size=n)
+    corner = rng.integers(0, 4, size=n)
+    rings: list[np.ndarray] = []
+    for i in range(n):
+        w, h = x1[i] - x0[i], y1[i] - y0[i]
+        cx, cy = (x0[i] + x1[i]) / 2, (y0[i] + y1[i]) / 2
+        if kind[i] < _ROTATED_P:
+            # the largest rectangle of the lot's aspect rotated by `a` that fits in the lot
+            a = angle[i]
+            c, s = abs(math.cos(a)), abs(math.sin(a))
+            scale = min(w / (w * c + h * s), h / (w * s + h * c))
+            hw, hh = w * scale / 2, h * scale / 2
+            ca, sa = math.cos(a), math.sin(a)
+            pts = [(-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)]
+            ring = np.array([(cx + ca * px - sa * py, cy + sa * px + ca * py) for px, py in pts])
+        elif kind[i] < _ROTATED_P + _L_SHAPE_P:
+            # an L: the lot rectangle minus one corner rectangle
+            mx, my = x0[i] + fx[i] * w, y0[i] + fy[i] * h
+            ring = np.array([(x0[i], y0[i]), (x1[i], y0[i]), (x1[i], my), (mx, my), (mx, y1[i]),
+                             (x0[i], y1[i])])
+            ring = _rotate_corner(ring, corner[i], cx, cy)
+        else:
+            ring = np.array([(x0[i], y0[i]), (x1[i], y0[i]), (x1[i], y1[i]), (x0[i], y1[i])])
+        rings.append(np.vstack([ring, ring[:1]]))
+    return rings
+
+
+def _rotate_corner(ring: np.ndarray, k: int, cx: float, cy: float) -> np.ndarray:
+    """Mirror the L so the missing corner is any of the four (keeps CCW orientation)."""
+    out = ring.copy()
+    if k & 1:
+        out[:, 0] = 2 * cx - out[:, 0]
+    if k & 2:
+        out[:, 1] = 2 * cy - out[:, 1]
+    if (k & 1) ^ ((k >> 1) & 1):
+        out = out[::-1]
+    return out
+
+
+def generate_city(
+    seed: int,
+    *,
+    n_segments: int,
+    width_m: float | None = None,
+    height_m: float | None = None,
+    alt_cap_m: float = CHICAGO_PAPER.alt_cap_m,
+    vertical_margin_m: float = CHICAGO_PAPER.vertical_margin_m,
+    origin_lat_deg: float = CHICAGO_PAPER.origin_lat_deg,
+    origin_lon_deg: float = CHICAGO_PAPER.origin_lon_deg,
+) -> SyntheticCity:
+    """Generate every building of a seeded city (see the module docstring).
+
+    Parameters
+    ----------
+    seed : int
+        Random seed (deterministic output).
+    n_segments : int
+        Obstacle boundary segments wanted (1 … 60,000); the result has between ``n_segments``
+        and ``n_segments + 5``.
+    width_m, height_m : float, optional
+        Extent of the city (east, north), m; by default a square sized for ``n_segments``.
+    alt_cap_m, vertical_margin_m : float
+        Obstacles are buildings taller than ``alt_cap_m - vertical_margin_m``.
+    origin_lat_deg, origin_lon_deg : float
+        Geodetic position of the ENU origin (the city's south-west corner).
+    """
+    if not isinstance(n_segments, (int, np.integer)) or not 1 <= n_segments <= MAX_SEGMENTS:
+        raise ConfigError(f"synthetic_city: n_segments must be an integer in 1..{MAX_SEGMENTS},"
+                          f" got {n_segments!r}")
+    cutoff_m = alt_cap_m - vertical_margin_m
+    if not cutoff_m > 0:
+        raise ConfigError("synthetic_city: alt_cap_m - vertical_margin_m must be > 0")
+    if width_m is None or height_m is None:
+        side = _LOT_PITCH_M * math.sqrt(n_segments / _SEG_PER_OBSTACLE / _TALL_P) * 1.1 + 200.0
+        width_m = side if width_m is None else width_m
+        height_m = side if height_m is None else height_m
+    if not (width_m > 50 and height_m > 50 and math.isfinite(width_m * height_m)):
+        raise ConfigError(f"synthetic_city: width_m and height_m must be > 50 m, got "
+                          f"{width_m!r}, {height_m!r}")
+    rng = np.random.default_rng(seed)
+    lots = []
+    columns = _axis(rng, width_m)
+    rows = _axis(rng, height_m)
+    for bx0, bx1 in columns:
+        for by0, by1 in rows:
+            nx_, ny_ = rng.integers(1, 3), rng.integers(1, 3)
+            xs = np.linspace(bx0, bx1, nx_ + 1)
+            ys = np.linspace(by0, by1, ny_ + 1)
+            for i in range(nx_):
+                for j in range(ny_):
+                    lots.append((xs[i], ys[j], xs[i + 1], ys[j + 1]))
+    if not lots:
+        raise ConfigError("synthetic_city: the area is too small for a single block")
+    rings = _lot_shapes(rng, np.asarray(lots))
+    n = len(rings)
+    segs = np.array([len(r) - 1 for r in rings])
+    tall_candidate = rng.random(n) < _TALL_P
+    order = np.concatenate([rng.permutation(np.flatnonzero(tall_candidate)),
+                            rng.permutation(np.flatnonzero(~tall_candidate))])
+    cum = np.cumsum(segs[order])
+    k = int(np.searchsorted(cum, n_segments)) + 1
+    if k > n or cum[-1] < n_segments:
+        raise ConfigError(f"synthetic_city: a {width_m:.0f} x {height_m:.0f} m city holds at most "
+                          f"{int(cum[-1])} obstacle segments; asked for {n_segments}")
+    is_obstacle = np.zeros(n, bool)
+    is_obstacle[order[:k]] = True
+    heights = np.where(is_obstacle, rng.uniform(cutoff_m + 5.0, cutoff_m + 260.0, n),
+                       rng.uniform(8.0, cutoff_m - 5.0, n))
+    return SyntheticCity(frame=LocalFrame(origin_lat_deg, origin_lon_deg),
+                         area=shapely.box(0.0, 0.0, width_m, height_m), rings_m=tuple(rings),
+                         heights_m=np.round(heights, 1), is_obstacle=is_obstacle,
+                         cutoff_m=cutoff_m, alt_cap_m=alt_cap_m)
+
+
+def synthetic_city(
+    seed: int, *, n_segments: int, width_m: float | None = None, height_m: float | None = None,
+    **kwargs: Any,
+) -> ObstacleMap:
+    """A seeded synthetic city's obstacles, ENU metres (see :func:`generate_city`)."""
+    city = generate_city(seed, n_segments=n_segments, width_m=width_m, height_m=height_m,
+                         **kwargs)
+    idx = np.flatnonzero(city.is_obstacle)
+    polys = [Polygon(city.rings_m[i]) for i in idx]
+    heights = tuple(float(h) for h in city.heights_m[idx])
+    n_all = len(city.rings_m)
+    segments = int(sum(len(city.rings_m[i]) - 1 for i in idx))
+    summary = ObstacleSummary(
+        features_read=n_all, repaired=0,
+        heights_by_source={s.value: (n_all if s is HeightSource.HEIGHT_M else 0)
+                           for s in HeightSource},
+        unknown_height_as_obstacle=0, unknown_height_ignored=0,
+        below_cutoff=int(n_all - len(idx)), slivers_dropped=0, outside_area=0,
+        obstacles_before_merge=len(idx), obstacles=len(idx), merged=0, segments=segments)
+    return ObstacleMap(frame=city.frame, area=city.area, obstacles=tuple(polys),
+                       heights_m=heights, cutoff_m=city.cutoff_m, alt_cap_m=city.alt_cap_m,
+                       summary=summary)
+
+
+def synthetic_city_geojson(
+    seed: int, *, n_segments: int, width_m: float | None = None, height_m: float | None = None,
+    **kwargs: Any,
+) -> dict[str, Any]:
+    """The same city as :func:`synthetic_city` (all buildings) as GeoJSON, WGS84 lon/lat.
+
+    Each feature has ``height_m`` and ``name``; the collection carries ``origin_lat_deg``,
+    ``origin_lon_deg``, ``width_m``, ``height_m`` members so a test can rebuild the frame/area.
+    """
+    city = generate_city(seed, n_segments=n_segments, width_m=width_m, height_m=height_m,
+                         **kwargs)
+    sizes = [len(r) for r in city.rings_m]
+    xy = np.vstack(city.rings_m)
+    lat, lon, _ = city.frame.enu_to_geodetic(xy[:, 0], xy[:, 1])
+    lonlat = np.round(np.column_stack([lon, lat]), 9).tolist()
+    features = []
+    start = 0
+    for i, size in enumerate(sizes):
+        features.append({
+            "type": "Feature",
+            "properties": {"name": f"synthetic {i}", "height_m": float(city.heights_m[i])},
+            "geometry": {"type": "Polygon", "coordinates": [lonlat[start:start + size]]},
+        })
+        start += size
+    minx, miny, maxx, maxy = city.area.bounds
+    return {"type": "FeatureCollection", "name": f"synthetic-city-{seed}",
+            "origin_lat_deg": city.frame.origin_lat_deg,
+            "origin_lon_deg": city.frame.origin_lon_deg,
+            "width_m": maxx - minx, "height_m": maxy - miny, "features": features}
