@@ -255,11 +255,15 @@ class MissionClient:
         items: Sequence[MissionItem],
         mission_type: MissionType | None = None,
         progress: ProgressCallback | None = None,
+        *,
+        normalize_current: bool = True,
     ) -> UploadResult:
         """Upload ``items`` (seq 0..n-1) as ``mission_type`` (default: the items' type).
 
         Returns an :class:`UploadResult` with ``verified=False`` once the vehicle ACKs
         MAV_MISSION_ACCEPTED.  ``progress(sent, total)`` is called each time a new item is sent.
+        With ``normalize_current`` a mission (type MISSION) whose items do not have exactly one
+        ``current=1`` is sent with seq 0 as the current item (MAVSDK and PX4 refuse otherwise).
 
         Raises
         ------
@@ -270,6 +274,13 @@ class MissionClient:
         """
         items = tuple(items)
         mtype = self._check_items(items, mission_type)
+        notes: list[str] = []
+        if (normalize_current and mtype == MissionType.MISSION and items
+                and sum(i.current for i in items) != 1):
+            items = tuple(i.with_seq(i.seq, current=1 if i.seq == 0 else 0) for i in items)
+            notes.append("current flag normalised: seq 0 is the current item")
+            log.info("mission had %s current items; seq 0 made current",
+                     "no" if not any(i.current for i in items) else "several")
         mav = self.transport.mav
         ts, tc = self.target_system, self.target_component
         count = len(items)
@@ -358,7 +369,7 @@ class MissionClient:
         return UploadResult(
             mission_type=mtype, count=count, verified=False, items=items,
             retries=retries_total, duplicate_requests=duplicates, legacy_requests=legacy,
-            duration_s=self._now() - start_s, endpoint=self.endpoint,
+            duration_s=self._now() - start_s, endpoint=self.endpoint, notes=tuple(notes),
         )
 
     def _check_items(self, items: tuple[MissionItem, ...], mission_type) -> MissionType:
@@ -447,6 +458,7 @@ class MissionClient:
         *,
         firmware: Firmware | None = None,
         tolerances: Tolerances = Tolerances(),
+        normalize_current: bool = True,
     ) -> UploadResult:
         """Upload, download again and compare item by item; ``verified=True`` only if equal.
 
@@ -457,7 +469,7 @@ class MissionClient:
         UploadRejected, LinkError
             As :meth:`upload` / :meth:`download`.
         """
-        result = self.upload(items, mission_type, progress)
+        result = self.upload(items, mission_type, progress, normalize_current=normalize_current)
         readback = self.download(result.mission_type)
         mismatches = compare_items(
             result.items, readback, firmware=firmware or self.firmware, tolerances=tolerances,

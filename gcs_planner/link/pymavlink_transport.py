@@ -1,0 +1,240 @@
+"""The real transport: pymavlink's ``mavutil`` over UDP/TCP/serial, MAVLink 2, GCS ids 255/190,
+a 1 Hz GCS heartbeat, and optional tlog recording of both directions.
+
+The wire protocol and dialect are pinned here in code (``MAVLINK20=1``, dialect
+``ardupilotmega``) before ``mavutil`` is imported or asked for a connection, so no variable the
+user set can change what we speak.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import struct
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from gcs_planner.errors import LinkError
+from gcs_planner.link.connection import ConnectionSpec, LinkKind, parse_connection
+from gcs_planner.link.dialect import DIALECT, mavlink
+from gcs_planner.link.transport import (
+    GCS_COMPONENT_ID,
+    GCS_SYSTEM_ID,
+    Clock,
+    SystemClock,
+    Transport,
+)
+
+os.environ["MAVLINK20"] = "1"  # pymavlink reads this when (re)selecting its dialect module
+os.environ["MAVLINK_DIALECT"] = DIALECT
+from pymavlink import mavutil  # noqa: E402  (must follow the pinning above)
+
+log = logging.getLogger(__name__)
+
+
+def _pin_dialect() -> None:
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect(DIALECT)
+    if mavutil.mavlink is not mavlink:  # pragma: no cover - defensive
+        raise LinkError(f"pymavlink selected {mavutil.mavlink.__name__}, expected {mavlink.__name__}")
+
+
+class TlogWriter:
+    """Writes a ``.tlog``: each message as an 8-byte big-endian µs UNIX timestamp + raw bytes."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "ab")  # noqa: SIM115 - closed by close()
+        self._lock = threading.Lock()
+
+    def write(self, raw: bytes) -> None:
+        usec = int(time.time() * 1e6)
+        with self._lock:
+            if self._fh.closed:
+                return
+            self._fh.write(struct.pack(">Q", usec) + bytes(raw))
+
+    def close(self) -> None:
+        with self._lock:
+            if not self._fh.closed:
+                self._fh.flush()
+                self._fh.close()
+
+
+class PymavlinkTransport:
+    """A :class:`~gcs_planner.link.transport.Transport` over ``mavutil.mavlink_connection``.
+
+    Parameters
+    ----------
+    conn : str or ConnectionSpec
+        Connection string (see :mod:`gcs_planner.link.connection`).
+    source_system, source_component : int
+        Our ids (GCS 255 / 190 by default).
+    clock : Clock, optional
+        Only reported through ``.clock``; socket waits are in real time.
+    tlog_path : path, optional
+        Record every message sent and received to this tlog.
+    """
+
+    def __init__(
+        self,
+        conn: str | ConnectionSpec,
+        *,
+        source_system: int = GCS_SYSTEM_ID,
+        source_component: int = GCS_COMPONENT_ID,
+        clock: Clock | None = None,
+        tlog_path: str | Path | None = None,
+    ) -> None:
+        self.spec = conn if isinstance(conn, ConnectionSpec) else parse_connection(conn)
+        self._clock = clock or SystemClock()
+        self._lock = threading.Lock()
+        _pin_dialect()
+        kwargs: dict[str, Any] = dict(
+            source_system=int(source_system), source_component=int(source_component),
+            dialect=DIALECT, autoreconnect=True,
+        )
+        if self.spec.kind is LinkKind.SERIAL:
+            kwargs["baud"] = self.spec.baud
+        try:
+            self._conn = mavutil.mavlink_connection(self.spec.to_pymavlink(), **kwargs)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot open: {exc}", endpoint=str(self.spec)) from exc
+        self.mav = self._conn.mav
+        self.mav.robust_parsing = True
+        self._tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+        self._closed = False
+        log.info("opened %s as %d/%d", self.spec, source_system, source_component)
+
+    @property
+    def endpoint(self) -> str:
+        return str(self.spec)
+
+    @property
+    def clock(self) -> Clock:
+        return self._clock
+
+    @property
+    def tlog_path(self) -> Path | None:
+        return self._tlog.path if self._tlog is not None else None
+
+    def send(self, msg: Any) -> None:
+        if self._closed:
+            raise LinkError("send on a closed link", endpoint=self.endpoint)
+        with self._lock:
+            try:
+                self.mav.send(msg)
+            except OSError as exc:
+                raise LinkError(f"send failed: {exc}", endpoint=self.endpoint) from exc
+            if self._tlog is not None:
+                self._tlog.write(msg.get_msgbuf())
+
+    def recv(self, timeout_s: float) -> Any | None:
+        if self._closed:
+            return None
+        try:
+            msg = self._conn.recv_match(blocking=True, timeout=max(0.0, float(timeout_s)))
+        except OSError as exc:
+            raise LinkError(f"receive failed: {exc}", endpoint=self.endpoint) from exc
+        if msg is not None and self._tlog is not None and msg.get_type() != "BAD_DATA":
+            self._tlog.write(msg.get_msgbuf())
+        return msg
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._conn.close()
+        finally:
+            if self._tlog is not None:
+                self._tlog.close()
+
+    def __enter__(self) -> PymavlinkTransport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def send_gcs_heartbeat(transport: Transport) -> None:
+    """One HEARTBEAT as a ground station (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, active)."""
+    transport.send(transport.mav.heartbeat_encode(
+        mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE))
+
+
+class HeartbeatSender:
+    """Sends the GCS heartbeat at ``rate_hz`` (1 Hz) from a daemon thread, or on :meth:`tick`.
+
+    Use it as a context manager (thread) or call :meth:`tick` from your own loop (no thread,
+    deterministic with a fake clock).
+    """
+
+    def __init__(self, transport: Transport, *, rate_hz: float = 1.0) -> None:
+        self.transport = transport
+        self.period_s = 1.0 / float(rate_hz)
+        self._last_s: float | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.sent = 0
+
+    def tick(self) -> bool:
+        """Send a heartbeat if one is due on the transport's clock; True when sent."""
+        now_s = self.transport.clock.monotonic()
+        if self._last_s is not None and now_s - self._last_s < self.period_s:
+            return False
+        self._last_s = now_s
+        try:
+            send_gcs_heartbeat(self.transport)
+        except LinkError as exc:
+            log.warning("heartbeat not sent: %s", exc)
+            return False
+        self.sent += 1
+        return True
+
+    def start(self) -> HeartbeatSender:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="gcs-heartbeat", daemon=True)
+            self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            send_gcs_heartbeat_safe(self.transport)
+            self.sent += 1
+            self._stop.wait(self.period_s)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def __enter__(self) -> HeartbeatSender:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def send_gcs_heartbeat_safe(transport: Transport) -> None:
+    try:
+        send_gcs_heartbeat(transport)
+    except LinkError as exc:  # a closed link ends the thread's usefulness, not the program
+        log.debug("heartbeat not sent: %s", exc)
+
+
+def open_transport(
+    conn: str | ConnectionSpec,
+    *,
+    source_system: int = GCS_SYSTEM_ID,
+    source_component: int = GCS_COMPONENT_ID,
+    clock: Clock | None = None,
+    tlog_path: str | Path | None = None,
+) -> PymavlinkTransport:
+    """Open a pymavlink transport for ``conn`` (validated first; :class:`ConfigError` if bad)."""
+    return PymavlinkTransport(conn, source_system=source_system,
+                              source_component=source_component, clock=clock,
+                              tlog_path=tlog_path)
