@@ -1,0 +1,432 @@
+"""The daemon's core: plan jobs, upload jobs, the automated-upload policy, recovery.
+
+:class:`Daemon` wires the store, the planning process pool, the vehicle sessions and the inbox
+watcher together; the HTTP app (``app.py``) is a thin layer over it.  Every state change goes to
+the store first, then to the structured log (one JSON line per event, with the plan, upload and
+vehicle ids).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import logging
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from gcs_planner.errors import LinkError, PlanFileError, PlannerError
+from gcs_planner.service.daemon.jobs import PlanRunner, _jsonable
+from gcs_planner.service.daemon.settings import DaemonSettings
+from gcs_planner.service.daemon.store import (
+    DB_FILE_NAME,
+    PlanRecord,
+    PlanState,
+    Store,
+    UploadRecord,
+    UploadState,
+)
+from gcs_planner.service.daemon.vehicles import (
+    TransportFactory,
+    VehicleManager,
+    default_transport_factory,
+    firmware_of,
+    start_mission,
+)
+
+log = logging.getLogger(__name__)
+events_log = logging.getLogger("gcs_planner.service.daemon.events")
+
+#: How long an upload waits for the vehicle's heartbeat before failing.
+VEHICLE_WAIT_S = 10.0
+
+
+class Conflict(PlannerError):
+    """A request that cannot be served in the resource's current state (HTTP 409)."""
+
+
+class NotFound(PlannerError, LookupError):
+    """No such plan, upload or file (HTTP 404)."""
+
+
+def new_id(prefix: str) -> str:
+    return f"{prefix}-{secrets.token_hex(6)}"
+
+
+MissionClientFactory = Callable[..., Any]
+
+
+def default_mission_client(transport, target_system: int, *, target_component: int = 1,
+                           firmware=None):
+    from gcs_planner.link.mission_client import MissionClient
+
+    return MissionClient(transport, target_system, target_component, firmware=firmware)
+
+
+def default_plan_reader(path: Path):
+    from gcs_planner.mission import read_qgc_plan
+
+    return read_qgc_plan(path)
+
+
+class Daemon:
+    """Everything ``gcs-planner serve`` runs besides the HTTP server.
+
+    Parameters
+    ----------
+    settings : DaemonSettings
+    init_fn, run_fn : callables, optional
+        Planning worker functions (default: the plan pipeline; tests inject stand-ins).
+    transport_factory : callable, optional
+        Connection string → transport (default: the link layer's ``open_transport``).
+    mission_client_factory : callable, optional
+        ``(transport, target_system)`` → an object with ``upload_verified(items, mission_type=,
+        progress=)`` (default: the link layer's ``MissionClient``).
+    """
+
+    def __init__(
+        self,
+        settings: DaemonSettings,
+        *,
+        init_fn: Callable[..., Any] | None = None,
+        run_fn: Callable[..., dict[str, Any]] | None = None,
+        transport_factory: TransportFactory = default_transport_factory,
+        mission_client_factory: MissionClientFactory = default_mission_client,
+        plan_reader: Callable[[Path], Any] = default_plan_reader,
+    ) -> None:
+        self.settings = settings
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        settings.plans_dir.mkdir(parents=True, exist_ok=True)
+        self.store = Store(settings.data_dir / DB_FILE_NAME)
+        self.runner = PlanRunner(
+            map_path=settings.map_path, workers=settings.workers, sink=self._on_worker_report,
+            init_fn=init_fn, run_fn=run_fn, preset=settings.preset,
+        )
+        self.vehicles = VehicleManager(
+            settings.connections, tlog_dir=settings.tlog_dir, signing_key=settings.signing_key,
+            heartbeat_period_s=settings.heartbeat_period_s, link_timeout_s=settings.link_timeout_s,
+            transport_factory=transport_factory, on_event=self._on_vehicle_event,
+        )
+        self._mission_client_factory = mission_client_factory
+        self._plan_reader = plan_reader
+        self._uploads = cf.ThreadPoolExecutor(max_workers=4, thread_name_prefix="upload")
+        self._futures: dict[str, cf.Future] = {}
+        self._futures_lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._plan_listeners: list[Callable[[PlanRecord], None]] = []
+        self.inbox = None
+        self.started_s: float | None = None
+
+    # --------------------------------------------------------------- life cycle
+    def start(self) -> None:
+        queued_plans, queued_uploads = self.store.recover()
+        self.event("daemon.start", data={"resume_plans": len(queued_plans),
+                                         "resume_uploads": len(queued_uploads),
+                                         "data_dir": str(self.settings.data_dir)})
+        self.runner.start()
+        self.vehicles.start()
+        for rec in queued_plans:
+            self._submit(rec.id, rec.request)
+        for up in queued_uploads:
+            self._uploads.submit(self._run_upload, up.id)
+        if self.settings.inbox_dir is not None:
+            from gcs_planner.service.daemon.inbox import InboxWatcher
+
+            self.inbox = InboxWatcher(self, self.settings.inbox_dir,
+                                      poll_s=self.settings.inbox_poll_s)
+            self.inbox.start()
+        self.started_s = time.time()
+
+    def stop(self) -> None:
+        """Graceful stop: no new work; queued plans stay queued (resumed on the next start)."""
+        if self._stopping.is_set():
+            return
+        self._stopping.set()
+        self.event("daemon.stopping")
+        if self.inbox is not None:
+            self.inbox.stop()
+        self.runner.shutdown(cancel_pending=True)
+        self._uploads.shutdown(wait=True, cancel_futures=True)
+        self.vehicles.stop()
+        self.event("daemon.stopped")
+        self.store.close()
+
+    # ------------------------------------------------------------------ events
+    def event(self, kind: str, *, plan_id=None, upload_id=None, system_id=None, data=None,
+              store: bool = True, level: int = logging.INFO) -> None:
+        if store:
+            self.store.add_event(kind, plan_id=plan_id, upload_id=upload_id, system_id=system_id,
+                                 data=data)
+        self._log(kind, plan_id=plan_id, upload_id=upload_id, system_id=system_id, data=data,
+                  level=level)
+
+    def _log(self, kind, *, plan_id=None, upload_id=None, system_id=None, data=None,
+             level=logging.INFO) -> None:
+        extra = {"event": kind}
+        for key, value in (("plan_id", plan_id), ("upload_id", upload_id),
+                           ("system_id", system_id)):
+            if value is not None:
+                extra[key] = value
+        if data:
+            extra["data"] = data
+        events_log.log(level, kind, extra={"fields": extra})
+
+    def _on_vehicle_event(self, kind: str, **data: Any) -> None:
+        system_id = data.pop("system_id", None)
+        level = logging.WARNING if kind in ("link.lost", "link.open_failed") else logging.INFO
+        # a link that cannot open retries every few seconds: log it, do not fill the store
+        self.event(kind, system_id=system_id, data=data, store=kind != "link.open_failed",
+                   level=level)
+
+    # ------------------------------------------------------------------- plans
+    def submit_plan(self, request: dict[str, Any], *, source: str = "api") -> PlanRecord:
+        """Store a validated, normalised request as queued and hand it to the pool."""
+        if self._stopping.is_set():
+            raise Conflict("daemon is shutting down")
+        plan_id = new_id("p")
+        rec = self.store.insert_plan(plan_id, request, source=source)
+        self._log("plan.queued", plan_id=plan_id, data={"source": source,
+                                                        "method": request.get("method")})
+        self._submit(plan_id, request)
+        return rec
+
+    def plan_dir(self, plan_id: str) -> Path:
+        return self.settings.plans_dir / plan_id
+
+    def _submit(self, plan_id: str, request: dict[str, Any]) -> None:
+        future = self.runner.submit(plan_id, request, self.plan_dir(plan_id))
+        with self._futures_lock:
+            self._futures[plan_id] = future
+        future.add_done_callback(lambda f, pid=plan_id: self._on_plan_done(pid, f))
+
+    def _on_worker_report(self, plan_id: str, kind: str, payload: dict[str, Any]) -> None:
+        if kind == "started":
+            if self.store.set_plan_state(plan_id, PlanState.PLANNING,
+                                         only_if=frozenset({PlanState.QUEUED})):
+                self._log("plan.planning", plan_id=plan_id, data=payload)
+        else:
+            self.store.set_plan_progress(plan_id, payload)
+
+    def _on_plan_done(self, plan_id: str, future: cf.Future) -> None:
+        with self._futures_lock:
+            self._futures.pop(plan_id, None)
+        if future.cancelled():
+            return  # shutdown: it stays queued and resumes on the next start
+        exc = future.exception()
+        if exc is not None:
+            if isinstance(exc, cf.process.BrokenProcessPool) and not self._stopping.is_set():
+                self.runner.renew_if_broken(exc)
+                rec = self.store.get_plan(plan_id)
+                if rec is not None and rec.state is PlanState.QUEUED:
+                    self._submit(plan_id, rec.request)  # never started: try again
+                    return
+                error = "the planning process died"
+            elif self._stopping.is_set():
+                return  # the store says planning; the next start marks it interrupted
+            else:
+                error = f"{type(exc).__name__}: {exc}"
+            self.store.set_plan_state(plan_id, PlanState.FAILED, status="failed", verified=False,
+                                      error=error)
+            self._log("plan.failed", plan_id=plan_id, data={"error": error},
+                      level=logging.WARNING)
+            self._notify(plan_id)
+            return
+        result = future.result()
+        status = str(result.get("status", "failed"))
+        plan_json = self._read_plan_json(plan_id, result.get("plan_json"))
+        files = [str(f) for f in result.get("files") or []]
+        verified = bool(result.get("verified"))
+        if status == "failed" or result.get("error_type"):
+            state = PlanState.FAILED
+        else:
+            state = PlanState.DONE
+        self.store.set_plan_state(plan_id, state, status=status, verified=verified,
+                                  plan_json=plan_json, files=files, error=result.get("error"))
+        self._log(f"plan.{state.value}", plan_id=plan_id,
+                  data={"status": status, "verified": verified, "error": result.get("error")},
+                  level=logging.INFO if state is PlanState.DONE else logging.WARNING)
+        if (state is PlanState.DONE and verified
+                and self.settings.auto_upload_system_id is not None and not self._stopping.is_set()):
+            try:
+                self.request_upload(plan_id, {"system_id": self.settings.auto_upload_system_id,
+                                              "mode": "mission", "fence": True, "start": False},
+                                    source="auto")
+            except PlannerError as exc:
+                self.event("upload.auto_skipped", plan_id=plan_id, data={"error": str(exc)},
+                           level=logging.WARNING)
+        elif state is PlanState.DONE and self.settings.auto_upload_system_id is not None:
+            self.event("upload.auto_skipped", plan_id=plan_id,
+                       data={"reason": f"plan not verified (status {status})"})
+        self._notify(plan_id)
+
+    def _read_plan_json(self, plan_id: str, fallback: Any) -> dict[str, Any] | None:
+        path = self.plan_dir(plan_id) / "plan.json"
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None if fallback is None else _jsonable(fallback)
+
+    def add_plan_listener(self, fn: Callable[[PlanRecord], None]) -> None:
+        self._plan_listeners.append(fn)
+
+    def _notify(self, plan_id: str) -> None:
+        rec = self.store.get_plan(plan_id)
+        if rec is None:
+            return
+        for fn in list(self._plan_listeners):
+            try:
+                fn(rec)
+            except Exception:  # a listener (the inbox) must not break plan completion
+                log.exception("plan listener failed for %s", plan_id)
+
+    def plan_view(self, rec: PlanRecord) -> dict[str, Any]:
+        """The API's view of a plan."""
+        return {
+            "id": rec.id,
+            "state": rec.state.value,
+            "source": rec.source,
+            "created_s": rec.created_s,
+            "updated_s": rec.updated_s,
+            "request": rec.request,
+            "progress": rec.progress,
+            "status": rec.status,
+            "verified": rec.verified,
+            "error": rec.error,
+            "files": rec.files,
+            "plan": rec.plan_json,
+            "uploads": [u.id for u in self.store.list_uploads(plan_id=rec.id)],
+        }
+
+    def plan_file(self, plan_id: str, name: str) -> Path:
+        """The path of one output file of a finished plan; ``NotFound`` for anything else."""
+        rec = self.store.get_plan(plan_id)
+        if rec is None:
+            raise NotFound(f"plan {plan_id}: no such plan")
+        base = self.plan_dir(plan_id).resolve()
+        if not name or name in (".", "..") or "/" in name or "\\" in name or "\x00" in name:
+            raise NotFound(f"plan {plan_id}: no file {name!r}")
+        path = (base / name).resolve()
+        if path.parent != base or not path.is_file():
+            raise NotFound(f"plan {plan_id}: no file {name!r}")
+        return path
+
+    # ----------------------------------------------------------------- uploads
+    def request_upload(self, plan_id: str, body: dict[str, Any], *, source: str = "api"
+                       ) -> UploadRecord:
+        """Queue an upload of a finished, verified plan to one vehicle."""
+        if self._stopping.is_set():
+            raise Conflict("daemon is shutting down")
+        rec = self.store.get_plan(plan_id)
+        if rec is None:
+            raise NotFound(f"plan {plan_id}: no such plan")
+        if rec.state is not PlanState.DONE:
+            raise Conflict(f"plan {plan_id} is {rec.state.value}; only a done plan is uploaded")
+        if not rec.verified:
+            raise Conflict(f"plan {plan_id} is not verified (status {rec.status}); "
+                           f"unverified plans are never uploaded")
+        if body.get("mode", "mission") != "mission":
+            raise Conflict("mode 'offboard': not available in this daemon yet; use 'mission'")
+        upload_id = new_id("u")
+        up = self.store.insert_upload(upload_id, plan_id, body, source=source)
+        self._log("upload.queued", plan_id=plan_id, upload_id=upload_id,
+                  system_id=body.get("system_id"), data={"source": source})
+        self._uploads.submit(self._run_upload, upload_id)
+        return up
+
+    def _run_upload(self, upload_id: str) -> None:
+        up = self.store.get_upload(upload_id)
+        if up is None or up.state is not UploadState.QUEUED:
+            return
+        sysid = int(up.request["system_id"])
+        ids = {"plan_id": up.plan_id, "upload_id": upload_id, "system_id": sysid}
+        with self.vehicles.job_lock(sysid):
+            if self._stopping.is_set():
+                return
+            self.store.set_upload_state(upload_id, UploadState.UPLOADING)
+            self._log("upload.uploading", **ids)
+            try:
+                result = self._upload(up, sysid)
+            except (PlannerError, OSError) as exc:
+                self.store.set_upload_state(upload_id, UploadState.FAILED,
+                                            error=f"{type(exc).__name__}: {exc}")
+                self._log("upload.failed", **ids, data={"error": str(exc)},
+                          level=logging.WARNING)
+                return
+            self.store.set_upload_state(upload_id, UploadState.DONE, result=result)
+            self._log("upload.done", **ids, data=result)
+
+    def _upload(self, up: UploadRecord, sysid: int) -> dict[str, Any]:
+        from gcs_planner.mission.items import MissionType
+
+        plan_path = self.plan_dir(up.plan_id) / "mission.plan"
+        if not plan_path.is_file():
+            raise PlanFileError("plan folder has no mission.plan", path=str(plan_path))
+        mission, fence = self._plan_reader(plan_path)
+        tel = self.vehicles.wait_for_vehicle(sysid, VEHICLE_WAIT_S)
+        transport = self.vehicles.transport_for(sysid)
+        progress: dict[str, Any] = {"stage": "mission", "sent": 0, "total": len(mission.items)}
+        try:
+            firmware, _ = firmware_of(tel)
+            client = self._mission_client_factory(transport, sysid,
+                                                  target_component=tel.component_id,
+                                                  firmware=firmware)
+
+            def on_progress(sent: int, total: int, stage: str = "mission") -> None:
+                progress.update(stage=stage, sent=int(sent), total=int(total))
+                self.store.set_upload_progress(up.id, dict(progress))
+
+            result: dict[str, Any] = {"system_id": sysid, "verified": False}
+            res = client.upload_verified(
+                mission.items, mission_type=MissionType.MISSION,
+                progress=lambda s, t: on_progress(s, t, "mission"),
+            )
+            result["mission"] = _upload_result_json(res, len(mission.items))
+            n_fence = len(fence.items) if fence is not None else 0
+            if up.request.get("fence") and n_fence:
+                res_f = client.upload_verified(
+                    fence.items, mission_type=MissionType.FENCE,
+                    progress=lambda s, t: on_progress(s, t, "fence"),
+                )
+                result["fence"] = _upload_result_json(res_f, n_fence)
+            result["verified"] = all(result[k]["verified"] for k in ("mission", "fence")
+                                     if k in result)
+            if not result["verified"]:
+                raise LinkError("upload read back differs from the plan (not verified)",
+                                endpoint=transport.endpoint)
+            self.vehicles.note_mission(sysid, len(mission.items), up.plan_id)
+            if up.request.get("start"):
+                self.store.set_upload_state(up.id, UploadState.STARTING)
+                self._log("upload.starting", plan_id=up.plan_id, upload_id=up.id, system_id=sysid)
+                result["start"] = start_mission(transport, tel)
+            return result
+        finally:
+            transport.close()
+
+    def upload_view(self, up: UploadRecord) -> dict[str, Any]:
+        return {
+            "id": up.id,
+            "plan_id": up.plan_id,
+            "state": up.state.value,
+            "source": up.source,
+            "created_s": up.created_s,
+            "updated_s": up.updated_s,
+            "request": up.request,
+            "progress": up.progress,
+            "result": up.result,
+            "verified": bool(up.result and up.result.get("verified")),
+            "error": up.error,
+        }
+
+
+def _upload_result_json(res: Any, n_items: int) -> dict[str, Any]:
+    """The link layer's UploadResult as JSON (whatever fields it carries)."""
+    out = _jsonable(res)
+    if not isinstance(out, dict):
+        out = {"result": out}
+    out.setdefault("items", n_items)
+    verified = getattr(res, "verified", None)
+    out["verified"] = bool(verified) if verified is not None else True
+    return {k: v for k, v in out.items() if not isinstance(v, list) or len(v) <= 20}

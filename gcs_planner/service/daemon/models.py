@@ -1,0 +1,175 @@
+"""Request bodies of the daemon's API (pydantic), validated with messages naming the field.
+
+Positions are accepted as ``"LAT,LON"`` in degrees, ``"X,Y"`` in the local ENU frame with
+units (``"200ft,200ft"``, ``"61m,61m"``), ``{"lat_deg", "lon_deg"}`` or ``{"x_m", "y_m"}``;
+they are normalised to one of the two objects.  Quantities in ``options`` accept unit strings
+(``"68ft"``) or plain numbers (SI).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from gcs_planner.errors import ConfigError
+from gcs_planner.units import parse_length_m
+
+PRESETS = ("chicago-paper",)
+
+
+def _finite(value: float, what: str) -> float:
+    if not math.isfinite(value):
+        raise ValueError(f"{what} must be finite, got {value!r}")
+    return value
+
+
+def _lat_lon(lat: float, lon: float) -> dict[str, float]:
+    lat, lon = float(lat), float(lon)
+    if not (math.isfinite(lat) and -90.0 <= lat <= 90.0):
+        raise ValueError(f"latitude must be within [-90, 90] degrees, got {lat!r}")
+    if not (math.isfinite(lon) and -180.0 <= lon <= 180.0):
+        raise ValueError(f"longitude must be within [-180, 180] degrees, got {lon!r}")
+    return {"lat_deg": lat, "lon_deg": lon}
+
+
+def _length(text: Any, what: str) -> float:
+    if isinstance(text, bool):
+        raise ValueError(f"{what}: expected a length such as '61m' or '200ft', got {text!r}")
+    try:
+        return _finite(parse_length_m(text, what), what)
+    except ConfigError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def normalize_position(value: Any) -> dict[str, float]:
+    """A position in any accepted spelling → ``{"lat_deg", "lon_deg"}`` or ``{"x_m", "y_m"}``."""
+    if isinstance(value, str):
+        parts = [p.strip() for p in value.split(",")]
+        if len(parts) != 2 or not all(parts):
+            raise ValueError(f"expected 'LAT,LON' or 'X,Y' with units, got {value!r}")
+        if any(c.isalpha() for c in "".join(parts)):
+            return {"x_m": _length(parts[0], "x"), "y_m": _length(parts[1], "y")}
+        try:
+            return _lat_lon(float(parts[0]), float(parts[1]))
+        except ValueError as exc:
+            raise ValueError(f"{value!r}: {exc}") from None
+    if isinstance(value, dict):
+        keys = set(value)
+        if keys == {"lat_deg", "lon_deg"}:
+            for k in ("lat_deg", "lon_deg"):
+                if isinstance(value[k], bool) or not isinstance(value[k], int | float):
+                    raise ValueError(f"{k}: expected a number, got {value[k]!r}")
+            return _lat_lon(value["lat_deg"], value["lon_deg"])
+        if keys == {"x_m", "y_m"}:
+            return {"x_m": _length(value["x_m"], "x_m"), "y_m": _length(value["y_m"], "y_m")}
+        raise ValueError(
+            f"expected keys {{lat_deg, lon_deg}} or {{x_m, y_m}}, got {sorted(keys)}"
+        )
+    raise ValueError(f"expected a string 'LAT,LON' / 'X,Y' or an object, got {type(value).__name__}")
+
+
+class PlanOptions(BaseModel):
+    """Optional planning parameters (unit strings or SI numbers)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    radius: str | float | None = Field(default=None, description="seed clearance radius, e.g. '68ft'")
+    alt_cap: str | float | None = Field(default=None, description="altitude cap, e.g. '600ft'")
+    vertical_margin: str | float | None = Field(default=None, description="e.g. '50ft'")
+    cruise_alt: str | float | None = Field(default=None, description="cruise altitude rel. home")
+    origin: str | dict[str, float] | None = Field(default=None, description="ENU origin 'LAT,LON'")
+    firmware: Literal["px4", "ardupilot"] | None = None
+    vehicle: Literal["plane", "copter"] | None = None
+    figures: bool = Field(default=True, description="write plan.png and states.png")
+
+    @field_validator("radius", "alt_cap", "vertical_margin", "cruise_alt")
+    @classmethod
+    def _check_length(cls, value: Any, info) -> Any:
+        if value is None:
+            return None
+        metres = _length(value, info.field_name)
+        if metres < 0 or (info.field_name == "radius" and metres <= 0):
+            raise ValueError(f"{info.field_name} must be positive, got {value!r}")
+        return value
+
+    @field_validator("origin")
+    @classmethod
+    def _check_origin(cls, value: Any) -> Any:
+        if value is None:
+            return None
+        pos = normalize_position(value)
+        if "lat_deg" not in pos:
+            raise ValueError("origin must be 'LAT,LON' in degrees")
+        return value
+
+    def normalized(self) -> dict[str, Any]:
+        """Options with lengths in metres (``radius_m`` ...), origin as lat/lon degrees."""
+        out: dict[str, Any] = {}
+        for name in ("radius", "alt_cap", "vertical_margin", "cruise_alt"):
+            value = getattr(self, name)
+            if value is not None:
+                out[f"{name}_m"] = _length(value, name)
+        if self.origin is not None:
+            out["origin"] = normalize_position(self.origin)
+        if self.firmware is not None:
+            out["firmware"] = self.firmware
+        if self.vehicle is not None:
+            out["vehicle"] = self.vehicle
+        if not self.figures:
+            out["figures"] = False
+        return out
+
+
+class PlanRequestBody(BaseModel):
+    """``POST /v1/plans``: what to plan.  start/goal may be left out when a preset gives them."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    start: str | dict[str, Any] | None = Field(
+        default=None, description="'LAT,LON', 'X,Y' with units, {lat_deg, lon_deg} or {x_m, y_m}"
+    )
+    goal: str | dict[str, Any] | None = Field(default=None, description="as start")
+    method: Literal["seed", "optimal"] = "optimal"
+    scenario: Literal["heading", "speed"] = "heading"
+    preset: Literal["chicago-paper"] | None = None
+    options: PlanOptions = Field(default_factory=PlanOptions)
+
+    @field_validator("start", "goal")
+    @classmethod
+    def _check_position(cls, value: Any) -> Any:
+        if value is None:
+            return None
+        normalize_position(value)
+        return value
+
+    @model_validator(mode="after")
+    def _need_endpoints(self) -> PlanRequestBody:
+        if self.preset is None:
+            for name in ("start", "goal"):
+                if getattr(self, name) is None:
+                    raise ValueError(f"{name}: required unless a preset gives it")
+        return self
+
+    def normalized(self) -> dict[str, Any]:
+        """The request as stored and handed to the planning worker (SI, normalised positions)."""
+        return {
+            "start": None if self.start is None else normalize_position(self.start),
+            "goal": None if self.goal is None else normalize_position(self.goal),
+            "method": self.method,
+            "scenario": self.scenario,
+            "preset": self.preset,
+            "options": self.options.normalized(),
+        }
+
+
+class UploadRequestBody(BaseModel):
+    """``POST /v1/plans/{id}/upload``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    system_id: int = Field(ge=1, le=255, description="MAVLink system id of the vehicle")
+    mode: Literal["mission", "offboard"] = "mission"
+    fence: bool = Field(default=False, description="also upload the obstacle fence")
+    start: bool = Field(default=False, description="arm and start the mission after upload")

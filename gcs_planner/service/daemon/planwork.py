@@ -1,0 +1,136 @@
+"""What a planning worker process runs: the daemon's request → the plan pipeline.
+
+:func:`load_context` is the worker initializer's job (map and navigation mesh built once per
+worker); :func:`run_request` turns a stored, normalised request into a
+:class:`~gcs_planner.service.request.PlanRequest` and runs
+:func:`~gcs_planner.service.pipeline.run_plan` with the worker's context.  Requests whose map
+parameters differ from the daemon's (another altitude cap, origin...) get their own context,
+cached per worker (a few at most).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+from gcs_planner.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+_MAX_CONTEXTS = 4
+
+
+class WorkerContexts:
+    """Plan contexts of one worker, keyed by the map parameters (LRU, a few entries)."""
+
+    def __init__(self, map_path: str, preset: str | None) -> None:
+        self.map_path = map_path
+        self.preset = preset
+        self._cache: OrderedDict[tuple, Any] = OrderedDict()
+
+    def get(self, request) -> Any:
+        from gcs_planner.service.pipeline import PlanContext
+
+        key = PlanContext.key_for(request)
+        ctx = self._cache.get(key)
+        if ctx is None:
+            ctx = PlanContext.load(request)
+            self._cache[key] = ctx
+            while len(self._cache) > _MAX_CONTEXTS:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(key)
+        return ctx
+
+
+def base_request(map_path: str, preset: str | None):
+    """The request that defines the daemon's default context (the preset's, or the map's)."""
+    from gcs_planner.service.request import PRESETS, PlanRequest, Position
+
+    if preset is not None:
+        try:
+            factory = PRESETS[preset]
+        except KeyError:
+            raise ConfigError(f"preset: unknown {preset!r}; valid: {', '.join(PRESETS)}") from None
+        return factory(map_path=Path(map_path))
+    return PlanRequest(map_path=Path(map_path), start=Position(xy_m=(0.0, 0.0)),
+                       goal=Position(xy_m=(0.0, 0.0)))
+
+
+def load_context(map_path: str, preset: str | None) -> WorkerContexts:
+    """Worker initializer: load the map and build the mesh of the daemon's default context."""
+    contexts = WorkerContexts(map_path, preset)
+    contexts.get(base_request(map_path, preset))
+    return contexts
+
+
+def to_plan_request(map_path: str, default_preset: str | None, req: dict[str, Any]):
+    """A stored request (``PlanRequestBody.normalized()``) → ``PlanRequest``."""
+    from gcs_planner.frames import GeoPoint
+    from gcs_planner.mission.items import Firmware, VehicleKind
+    from gcs_planner.service.request import Method, Position, ScenarioName
+
+    preset = req.get("preset") or default_preset
+    base = base_request(map_path, preset)
+    changes: dict[str, Any] = {
+        "method": Method.parse(req.get("method", "optimal")),
+        "scenario": ScenarioName.parse(req.get("scenario", "heading")),
+    }
+    for name in ("start", "goal"):
+        pos = req.get(name)
+        if pos is None:
+            if preset is None:
+                raise ConfigError(f"{name}: required unless a preset gives it")
+            continue
+        if "lat_deg" in pos:
+            changes[name] = Position(geo=GeoPoint(pos["lat_deg"], pos["lon_deg"]))
+        else:
+            changes[name] = Position(xy_m=(pos["x_m"], pos["y_m"]))
+    opts = req.get("options") or {}
+    for key in ("radius_m", "alt_cap_m", "vertical_margin_m", "cruise_alt_m"):
+        if key in opts:
+            changes[key] = float(opts[key])
+    if "origin" in opts:
+        changes["origin"] = GeoPoint(opts["origin"]["lat_deg"], opts["origin"]["lon_deg"])
+    if "firmware" in opts:
+        changes["firmware"] = Firmware.parse(opts["firmware"])
+    if "vehicle" in opts:
+        changes["vehicle"] = VehicleKind.parse(opts["vehicle"])
+    return base.with_(**changes)
+
+
+def is_verified(status: str, plan_json: dict[str, Any] | None) -> bool:
+    """A plan safe to upload: status ``ok`` and, for an optimal plan, independently verified."""
+    if status != "ok" or not plan_json:
+        return False
+    optimal = plan_json.get("optimal")
+    if plan_json.get("method") == "optimal" or optimal:
+        return bool(optimal and optimal.get("verified") is True)
+    return True
+
+
+def run_request(
+    contexts: WorkerContexts, req: dict[str, Any], out_dir: Path, progress
+) -> dict[str, Any]:
+    """Plan one stored request into ``out_dir``; returns ``{status, verified, plan_json, files}``."""
+    from gcs_planner.service.pipeline import run_plan
+
+    request = to_plan_request(contexts.map_path, contexts.preset, req)
+    context = contexts.get(request)
+    figures = bool((req.get("options") or {}).get("figures", True))
+
+    def report(stage: str, fraction: float, message: str) -> None:
+        progress({"stage": stage, "fraction": round(float(fraction), 3), "message": message})
+
+    outcome = run_plan(request, out_dir, progress=report, context=context, write_figures=figures)
+    files = sorted({Path(f).name for f in outcome.files})
+    return {
+        "status": outcome.status,
+        "verified": is_verified(outcome.status, outcome.plan_json),
+        "plan_json": outcome.plan_json,
+        "files": files,
+        "error": outcome.error,
+        "exit_code": outcome.exit_code,
+    }
