@@ -139,6 +139,8 @@ class MemoryTransport:
         self.peer: MemoryTransport | None = None
         self.faults = FaultPlan()
         self.sent: list[Any] = []
+        self.sent_times_s: list[float] = []
+        self._send_lock = threading.RLock()
         self.handler: Callable[[Any], None] | None = None
         self._inbox: deque[Any] = deque()
         self._cond = threading.Condition()
@@ -182,9 +184,11 @@ class MemoryTransport:
         """Encode ``msg`` with this end's ids and deliver it to the peer (through the faults)."""
         if self._closed:
             return
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
-        self.sent.append(msg)
+        with self._send_lock:
+            buf = msg.pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            self.sent.append(msg)
+            self.sent_times_s.append(self._clock.monotonic())
         peer = self.peer
         if peer is None or peer._closed:
             return
