@@ -1,0 +1,299 @@
+"""A flyable path (trajectory or seed samples) → a :class:`MissionPlan` for PX4 or ArduPilot.
+
+Item layout (``seq`` in brackets)::
+
+    ArduPilot: [0] home (frame GLOBAL, NAV_WAYPOINT, AMSL)  [1] NAV_TAKEOFF  [2] DO_CHANGE_SPEED
+               [3..] NAV_WAYPOINT ... (DO_CHANGE_SPEED after the waypoint where a new speed starts)
+               [last] end: NAV_LOITER_UNLIM / NAV_LAND at the goal, or a goal waypoint + RTL
+    PX4:       the same without the home item (home is the plan's ``home``)
+
+Position items use ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (6, altitude relative to home); commands
+without a position (DO_CHANGE_SPEED, RTL) use ``MAV_FRAME_MISSION`` (2), as QGroundControl does.
+Exactly one item has ``current = 1``: seq 0 (MAVSDK refuses an upload otherwise).
+
+Parameter meanings per firmware and vehicle (MAVLink common, ArduPilot and PX4 mission docs):
+
+================  =====================================  =====================================
+command           ArduPilot                              PX4
+================  =====================================  =====================================
+NAV_TAKEOFF       p1 pitch (deg, Plane; 0 for Copter)    p1 pitch (deg, fixed wing), p4 yaw NaN
+NAV_WAYPOINT      p1 hold s, p2 acceptance radius m      p1 hold s, p2 acceptance radius m,
+                  (Plane; 0 = firmware's turn distance;  p4 yaw NaN (keep heading mode)
+                  Copter uses WPNAV_RADIUS), ≤ 255 m
+DO_CHANGE_SPEED   p1 speed type 0 airspeed (Plane),      p1 1 ground speed, p2 m/s, p3 −1
+                  1 ground speed (Copter), p2 m/s,
+                  p3 throttle −1 (no change)
+NAV_LOITER_UNLIM  p3 radius m (+ clockwise)              p3 radius m (+ clockwise), p4 NaN
+================  =====================================  =====================================
+
+Both firmwares run the DO commands that follow a NAV command once that NAV command is reached
+(ArduPilot's ``advance_current_nav_cmd`` starts them as it loads the next NAV command), so a
+DO_CHANGE_SPEED placed after waypoint k sets the speed of the leg that leaves k.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import ArrayLike
+from shapely.geometry import Point, Polygon
+
+from gcs_planner.errors import ConfigError
+from gcs_planner.frames import GeoPoint, LocalFrame
+from gcs_planner.mission.items import (
+    Firmware,
+    MavCmd,
+    MavFrame,
+    MissionItem,
+    MissionPlan,
+    MissionType,
+    VehicleKind,
+)
+from gcs_planner.mission.waypoint_select import WaypointSelection, select_waypoints
+from gcs_planner.units import deg_to_dege7
+
+log = logging.getLogger(__name__)
+
+NAN = float("nan")
+
+
+class EndAction(Enum):
+    """What the mission does at the goal."""
+
+    LOITER = "loiter"  # NAV_LOITER_UNLIM at the goal
+    LAND = "land"  # NAV_LAND at the goal
+    RTL = "rtl"  # goal waypoint, then NAV_RETURN_TO_LAUNCH (the return leg is not obstacle-checked)
+
+    @classmethod
+    def parse(cls, text: str) -> EndAction:
+        try:
+            return cls(str(text).lower())
+        except ValueError:
+            raise ConfigError(
+                f"end: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
+            ) from None
+
+
+@dataclass(frozen=True)
+class FirmwareProfile:
+    """Parameter conventions of one firmware/vehicle pair (see the module table)."""
+
+    firmware: Firmware
+    vehicle: VehicleKind
+
+    @property
+    def has_home_item(self) -> bool:
+        return self.firmware is Firmware.ARDUPILOT
+
+    @property
+    def speed_type(self) -> float:
+        """DO_CHANGE_SPEED param1: 0 airspeed, 1 ground speed."""
+        if self.firmware is Firmware.ARDUPILOT and self.vehicle is VehicleKind.PLANE:
+            return 0.0
+        return 1.0
+
+    @property
+    def yaw_param(self) -> float:
+        """param4 (yaw) of position items: NaN (PX4: keep yaw mode), 0 (ArduPilot ignores)."""
+        return NAN if self.firmware is Firmware.PX4 else 0.0
+
+    def default_acceptance_radius_m(self, turn_radius_m: float) -> float:
+        if self.firmware is Firmware.ARDUPILOT:
+            return 0.0  # Plane: firmware's own turn distance; Copter: WPNAV_RADIUS
+        return turn_radius_m if self.vehicle is VehicleKind.PLANE else 2.0
+
+
+def _geo(frame: LocalFrame, x: float, y: float) -> tuple[int, int]:
+    lat, lon, _ = frame.enu_to_geodetic(x, y, 0.0)
+    return deg_to_dege7(float(lat)), deg_to_dege7(float(lon))
+
+
+def build_mission(
+    xy_m: ArrayLike,
+    speed_m_s: ArrayLike,
+    *,
+    frame: LocalFrame,
+    obstacles: Sequence[Polygon],
+    clearance_m: float,
+    turn_radius_m: float,
+    cruise_alt_rel_home_m: float,
+    firmware: Firmware,
+    vehicle: VehicleKind,
+    home: GeoPoint,
+    end: EndAction = EndAction.LOITER,
+    takeoff: bool = True,
+    takeoff_pitch_deg: float = 15.0,
+    acceptance_radius_m: float | None = None,
+    loiter_radius_m: float | None = None,
+    speed_change_threshold_m_s: float = 0.5,
+    tracking_margin_m: float = 0.0,
+    area: Polygon | None = None,
+) -> MissionPlan:
+    """Mission items that fly ``xy_m`` at ``cruise_alt_rel_home_m`` keeping ``clearance_m``.
+
+    Parameters
+    ----------
+    xy_m : array (N, 2)
+        The flyable path (trajectory or seed samples), local ENU metres in ``frame``.
+    speed_m_s : array (N,)
+        Planned speed at each sample, m/s (> 0).
+    frame : LocalFrame
+        The ENU frame of ``xy_m`` and ``obstacles``.
+    obstacles : sequence of shapely Polygon
+        Original obstacle footprints, ENU metres.
+    clearance_m : float
+        Distance every flown leg (widened by its turn allowance) keeps from every obstacle, m.
+        Must be below the path's own clearance (see :mod:`.waypoint_select`).
+    turn_radius_m : float
+        The vehicle's turn radius at cruise speed, metres.
+    cruise_alt_rel_home_m : float
+        Altitude of takeoff target and waypoints, metres above home.
+    firmware, vehicle : Firmware, VehicleKind
+        Parameter conventions (module docstring).
+    home : GeoPoint
+        Home position (``alt_m`` AMSL goes into ArduPilot's seq-0 home item).
+    end : EndAction
+        Loiter (default), land or RTL at the goal.
+    takeoff : bool
+        Start with NAV_TAKEOFF at the path start. Without it, the first waypoint is the start.
+    takeoff_pitch_deg : float
+        NAV_TAKEOFF param1 for planes (degrees).
+    acceptance_radius_m : float, optional
+        NAV_WAYPOINT param2; default per profile (ArduPilot 0 = firmware default; PX4 plane the
+        turn radius, PX4 copter 2 m).
+    loiter_radius_m : float, optional
+        NAV_LOITER_UNLIM param3; default the turn radius (planes), 0 (copters hover).
+    speed_change_threshold_m_s : float
+        A DO_CHANGE_SPEED is added where the leg speed differs from the commanded one by more.
+    tracking_margin_m : float
+        Extra cross-track allowance on every leg, metres.
+    area : shapely Polygon, optional
+        When given, every leg must lie inside it.
+
+    Returns
+    -------
+    MissionPlan
+        ``mission_type`` MISSION; ``notes`` records the leg check and any caveat.
+    """
+    xy = np.asarray(xy_m, float)
+    v = np.asarray(speed_m_s, float)
+    if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 2:
+        raise ConfigError(f"xy_m: expected shape (N>=2, 2), got {xy.shape}")
+    if v.shape != (len(xy),):
+        raise ConfigError(f"speed_m_s: expected shape ({len(xy)},), got {v.shape}")
+    if not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise ConfigError("speed_m_s: expected finite speeds > 0")
+    if not (math.isfinite(cruise_alt_rel_home_m) and cruise_alt_rel_home_m > 0):
+        raise ConfigError(
+            f"cruise_alt_rel_home_m: expected a finite altitude > 0, got {cruise_alt_rel_home_m!r}"
+        )
+    if speed_change_threshold_m_s < 0:
+        raise ConfigError(f"speed_change_threshold_m_s: expected >= 0, got {speed_change_threshold_m_s}")
+    firmware = Firmware(firmware)
+    vehicle = VehicleKind(vehicle)
+    end = EndAction(end)
+    profile = FirmwareProfile(firmware, vehicle)
+    acc = profile.default_acceptance_radius_m(turn_radius_m) if acceptance_radius_m is None \
+        else float(acceptance_radius_m)
+    if not (math.isfinite(acc) and acc >= 0):
+        raise ConfigError(f"acceptance_radius_m: expected >= 0, got {acceptance_radius_m!r}")
+    if firmware is Firmware.ARDUPILOT and acc > 255:
+        raise ConfigError(f"acceptance_radius_m: ArduPilot stores it in one byte (<= 255 m), got {acc}")
+    if loiter_radius_m is None:
+        loiter_radius_m = turn_radius_m if vehicle is VehicleKind.PLANE else 0.0
+
+    sel = select_waypoints(
+        xy, obstacles, clearance_m=clearance_m, turn_radius_m=turn_radius_m,
+        tracking_margin_m=tracking_margin_m, area=area,
+    )
+    leg_speeds = _leg_speeds(v, sel)
+    notes = [
+        f"legs: {len(sel.xy_m) - 1}, min clearance margin {sel.report.min_margin_m:.2f} m "
+        f"(clearance_m {clearance_m:.2f}, turn_radius_m {turn_radius_m:.2f})"
+    ]
+    alt = float(cruise_alt_rel_home_m)
+    rel = int(MavFrame.GLOBAL_RELATIVE_ALT_INT)
+    items: list[dict] = []
+
+    def add(**kw) -> None:
+        items.append(kw)
+
+    if profile.has_home_item:
+        add(frame=int(MavFrame.GLOBAL), command=int(MavCmd.NAV_WAYPOINT),
+            x=deg_to_dege7(home.lat_deg), y=deg_to_dege7(home.lon_deg), z=float(home.alt_m))
+    start_lat, start_lon = _geo(frame, *sel.xy_m[0])
+    if takeoff:
+        pitch = float(takeoff_pitch_deg) if vehicle is VehicleKind.PLANE else 0.0
+        add(frame=rel, command=int(MavCmd.NAV_TAKEOFF), param1=pitch, param4=profile.yaw_param,
+            x=start_lat, y=start_lon, z=alt)
+
+    def speed_item(speed: float) -> None:
+        add(frame=int(MavFrame.MISSION), command=int(MavCmd.DO_CHANGE_SPEED),
+            param1=profile.speed_type, param2=float(round(speed, 3)), param3=-1.0, param4=0.0)
+
+    def waypoint(lat: int, lon: int) -> None:
+        add(frame=rel, command=int(MavCmd.NAV_WAYPOINT), param1=0.0, param2=acc, param3=0.0,
+            param4=profile.yaw_param, x=lat, y=lon, z=alt)
+
+    commanded = leg_speeds[0]
+    speed_item(commanded)
+    n_changes = 0
+    if not takeoff:
+        waypoint(start_lat, start_lon)
+    last = len(sel.xy_m) - 1
+    for k in range(1, last + 1):
+        lat, lon = _geo(frame, *sel.xy_m[k])
+        if k < last:
+            waypoint(lat, lon)
+            if abs(leg_speeds[k] - commanded) > speed_change_threshold_m_s:
+                commanded = leg_speeds[k]
+                speed_item(commanded)
+                n_changes += 1
+            continue
+        if end is EndAction.LOITER:
+            add(frame=rel, command=int(MavCmd.NAV_LOITER_UNLIM), param3=float(loiter_radius_m),
+                param4=profile.yaw_param, x=lat, y=lon, z=alt)
+            notes += _loiter_note(sel.xy_m[k], loiter_radius_m, obstacles, clearance_m)
+        elif end is EndAction.LAND:
+            add(frame=rel, command=int(MavCmd.NAV_LAND), param4=profile.yaw_param,
+                x=lat, y=lon, z=0.0)
+        else:
+            waypoint(lat, lon)
+            add(frame=int(MavFrame.MISSION), command=int(MavCmd.NAV_RETURN_TO_LAUNCH))
+            notes.append("RTL: the return leg to home is not obstacle-checked")
+    if n_changes:
+        notes.append(f"speed changes: {n_changes}")
+    built = tuple(
+        MissionItem(seq=i, current=1 if i == 0 else 0, mission_type=MissionType.MISSION, **kw)
+        for i, kw in enumerate(items)
+    )
+    log.info("mission: %d items (%d waypoints) for %s %s", len(built), len(sel.xy_m) - 1,
+             firmware.value, vehicle.value)
+    return MissionPlan(built, MissionType.MISSION, firmware, vehicle, home, tuple(notes))
+
+
+def _leg_speeds(v: np.ndarray, sel: WaypointSelection) -> list[float]:
+    """Mean planned speed over the samples of each leg (one value per leg)."""
+    out = []
+    idx = sel.sample_index
+    for a, b in zip(idx[:-1], idx[1:], strict=True):
+        out.append(float(np.mean(v[a : b + 1])))
+    return out
+
+
+def _loiter_note(center_xy, radius_m, obstacles, clearance_m) -> list[str]:
+    if radius_m <= 0 or not obstacles:
+        return []
+    ring = Point(float(center_xy[0]), float(center_xy[1])).buffer(radius_m, quad_segs=32).exterior
+    d = min(float(ring.distance(o)) for o in obstacles)
+    if d < clearance_m:
+        msg = (f"loiter circle (radius {radius_m:.1f} m) at the goal comes {d:.2f} m from an "
+               f"obstacle, below clearance_m {clearance_m:.2f}; consider end=land or rtl")
+        log.warning(msg)
+        return [msg]
+    return []

@@ -1,0 +1,117 @@
+"""GeoJSON (RFC 7946, lon/lat) of a plan: the ``path.geojson`` INTERFACES.md describes.
+
+Features carry ``properties.kind``: ``seed`` / ``optimal`` (LineString), ``corridor`` (Polygon
+per triangle, ``phase``), ``obstacle`` (Polygon, ``height_m``), ``waypoint`` (Point, ``seq``,
+``command``, ``alt_rel_home_m``) and ``home`` (Point, ArduPilot's seq-0 item or the plan's home).
+Every argument is optional; the result is a plain dict for ``json.dumps``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from gcs_planner.frames import LocalFrame
+from gcs_planner.mission.items import Firmware, MavCmd, MissionPlan
+
+#: Commands drawn as waypoints (they carry a position).
+POSITION_COMMANDS = frozenset({
+    int(MavCmd.NAV_WAYPOINT), int(MavCmd.NAV_TAKEOFF), int(MavCmd.NAV_LOITER_UNLIM),
+    int(MavCmd.NAV_LOITER_TURNS), int(MavCmd.NAV_LOITER_TIME), int(MavCmd.NAV_LAND),
+})
+DECIMALS = 8
+
+
+def _lonlat(frame: LocalFrame, xy: ArrayLike) -> list[list[float]]:
+    arr = np.asarray(xy, float).reshape(-1, 2)
+    lat, lon, _ = frame.enu_to_geodetic(arr[:, 0], arr[:, 1], 0.0)
+    return [[round(float(a), DECIMALS), round(float(b), DECIMALS)]
+            for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat), strict=True)]
+
+
+def _ring(frame: LocalFrame, coords: ArrayLike) -> list[list[float]]:
+    ring = _lonlat(frame, coords)
+    if ring[0] != ring[-1]:
+        ring.append(ring[0])
+    return ring
+
+
+def _feature(geometry: dict, **props: Any) -> dict:
+    return {"type": "Feature", "geometry": geometry, "properties": props}
+
+
+def waypoint_features(mission: MissionPlan) -> list[dict]:
+    """Point features of the positioned mission items (home separately)."""
+    out = []
+    for item in mission.items:
+        if not item.is_global or item.command not in POSITION_COMMANDS:
+            continue
+        point = {"type": "Point", "coordinates": [item.lon_deg, item.lat_deg]}
+        if mission.firmware is Firmware.ARDUPILOT and item.seq == 0:
+            out.append(_feature(point, kind="home", seq=0, alt_amsl_m=item.z))
+        else:
+            out.append(_feature(point, kind="waypoint", seq=item.seq, command=item.command,
+                                alt_rel_home_m=item.z))
+    if mission.firmware is Firmware.PX4 and mission.home is not None:
+        out.insert(0, _feature({"type": "Point", "coordinates": [mission.home.lon_deg,
+                                                                 mission.home.lat_deg]},
+                               kind="home", alt_amsl_m=mission.home.alt_m))
+    return out
+
+
+def path_geojson(
+    frame: LocalFrame,
+    *,
+    seed_xy_m: ArrayLike | None = None,
+    optimal_xy_m: ArrayLike | None = None,
+    corridor: Sequence[Any] | None = None,
+    obstacles: Sequence[Any] | None = None,
+    obstacle_heights_m: Sequence[float] | None = None,
+    mission: MissionPlan | None = None,
+    seed_properties: dict | None = None,
+    optimal_properties: dict | None = None,
+) -> dict:
+    """A FeatureCollection of the plan (module docstring).
+
+    Parameters
+    ----------
+    frame : LocalFrame
+        ENU frame of every ``*_xy_m`` and polygon.
+    seed_xy_m, optimal_xy_m : array (N, 2), optional
+        Seed path / optimal trajectory samples, ENU metres.
+    corridor : sequence, optional
+        Triangles in order (``phase`` = position): objects with ``vertices_m`` (3, 2), or (3, 2)
+        arrays.
+    obstacles : sequence of shapely Polygon, optional
+        ENU metres; ``obstacle_heights_m`` gives ``height_m`` per obstacle.
+    mission : MissionPlan, optional
+        Its positioned items become ``waypoint`` points (and ``home``).
+    seed_properties, optimal_properties : dict, optional
+        Extra properties of the two LineStrings (e.g. ``radius_m``, ``objective_s``).
+    """
+    features: list[dict] = []
+    for i, poly in enumerate(obstacles or ()):
+        parts = list(getattr(poly, "geoms", [poly]))
+        for part in parts:
+            rings = [_ring(frame, part.exterior.coords)]
+            rings += [_ring(frame, r.coords) for r in part.interiors]
+            props: dict[str, Any] = {"kind": "obstacle", "index": i}
+            if obstacle_heights_m is not None:
+                props["height_m"] = float(obstacle_heights_m[i])
+            features.append(_feature({"type": "Polygon", "coordinates": rings}, **props))
+    for k, tri in enumerate(corridor or ()):
+        verts = np.asarray(getattr(tri, "vertices_m", tri), float)
+        features.append(_feature({"type": "Polygon", "coordinates": [_ring(frame, verts)]},
+                                 kind="corridor", phase=k))
+    for kind, xy, extra in (("seed", seed_xy_m, seed_properties),
+                            ("optimal", optimal_xy_m, optimal_properties)):
+        if xy is None:
+            continue
+        features.append(_feature({"type": "LineString", "coordinates": _lonlat(frame, xy)},
+                                 kind=kind, **(extra or {})))
+    if mission is not None:
+        features += waypoint_features(mission)
+    return {"type": "FeatureCollection", "features": features}
