@@ -67,6 +67,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.map.is_file():
         raise ConfigError(f"--map: no such file {args.map}")
     host, port = parse_listen(args.listen)
+    from gcs_planner.link.connection import parse_connection
+
+    for conn in args.connect:
+        parse_connection(conn)  # ConfigError (exit 2) naming the bad string, before any socket
     settings = DaemonSettings(
         map_path=args.map.resolve(),
         connections=tuple(args.connect),

@@ -40,9 +40,6 @@ from gcs_planner.service.daemon.vehicles import (
 log = logging.getLogger(__name__)
 events_log = logging.getLogger("gcs_planner.service.daemon.events")
 
-#: How long an upload waits for the vehicle's heartbeat before failing.
-VEHICLE_WAIT_S = 10.0
-
 
 class Conflict(PlannerError):
     """A request that cannot be served in the resource's current state (HTTP 409)."""
@@ -114,6 +111,7 @@ class Daemon:
         self._plan_reader = plan_reader
         self._uploads = cf.ThreadPoolExecutor(max_workers=4, thread_name_prefix="upload")
         self._futures: dict[str, cf.Future] = {}
+        self._resubmits: dict[str, int] = {}
         self._futures_lock = threading.Lock()
         self._stopping = threading.Event()
         self._plan_listeners: list[Callable[[PlanRecord], None]] = []
@@ -220,7 +218,9 @@ class Daemon:
             if isinstance(exc, cf.process.BrokenProcessPool) and not self._stopping.is_set():
                 self.runner.renew_if_broken(exc)
                 rec = self.store.get_plan(plan_id)
-                if rec is not None and rec.state is PlanState.QUEUED:
+                tries = self._resubmits.get(plan_id, 0)
+                if rec is not None and rec.state is PlanState.QUEUED and tries < 2:
+                    self._resubmits[plan_id] = tries + 1
                     self._submit(plan_id, rec.request)  # never started: try again
                     return
                 error = "the planning process died"
@@ -365,7 +365,7 @@ class Daemon:
         if not plan_path.is_file():
             raise PlanFileError("plan folder has no mission.plan", path=str(plan_path))
         mission, fence = self._plan_reader(plan_path)
-        tel = self.vehicles.wait_for_vehicle(sysid, VEHICLE_WAIT_S)
+        tel = self.vehicles.wait_for_vehicle(sysid, self.settings.vehicle_wait_s)
         transport = self.vehicles.transport_for(sysid)
         progress: dict[str, Any] = {"stage": "mission", "sent": 0, "total": len(mission.items)}
         try:

@@ -49,7 +49,11 @@ def _init_worker(init_fn, map_path: str, preset: str | None, progress_q, parent_
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     logging.basicConfig(level=logging.WARNING)
     _WORKER["progress_q"] = progress_q
-    _WORKER["context"] = init_fn(map_path, preset)
+    try:
+        _WORKER["context"] = init_fn(map_path, preset)
+    except Exception as exc:  # reported by every job instead of breaking the pool in a loop
+        _WORKER["init_error"] = f"plan context could not be loaded: {type(exc).__name__}: {exc}"
+        logging.getLogger(__name__).error("%s", _WORKER["init_error"])
 
 
 def _jsonable(value: Any, depth: int = 0) -> Any:
@@ -93,6 +97,9 @@ def _run_job(run_fn, plan_id: str, request: dict[str, Any], out_dir: str) -> dic
             q.put((plan_id, "progress", progress_payload(value)))
 
     Path(out_dir).mkdir(parents=True, exist_ok=True)
+    if "init_error" in _WORKER:
+        return {"status": "failed", "verified": False, "plan_json": None, "files": [],
+                "error": _WORKER["init_error"], "error_type": "ContextError", "exit_code": 2}
     try:
         return run_fn(_WORKER["context"], request, Path(out_dir), progress)
     except Exception as exc:  # the worker turns every failure into a result the daemon stores

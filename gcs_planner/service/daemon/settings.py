@@ -75,6 +75,10 @@ class DaemonSettings:
         Default preset of requests that name none.
     heartbeat_period_s, link_timeout_s : float
         GCS heartbeat period and silence after which a link is reopened.
+    inbox_poll_s : float
+        Inbox scan period.
+    vehicle_wait_s : float
+        How long an upload waits for its vehicle's heartbeat before failing.
     """
 
     map_path: Path
@@ -90,6 +94,7 @@ class DaemonSettings:
     heartbeat_period_s: float = 1.0
     link_timeout_s: float = 5.0
     inbox_poll_s: float = 0.5
+    vehicle_wait_s: float = 10.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.connections, tuple):

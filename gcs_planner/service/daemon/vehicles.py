@@ -46,7 +46,7 @@ TransportFactory = Callable[[str], Transport]
 
 def default_transport_factory(conn: str) -> Transport:
     """The link layer's :func:`gcs_planner.link.open_transport` (GCS ids 255/190)."""
-    from gcs_planner.link import open_transport
+    from gcs_planner.link.pymavlink_transport import open_transport
 
     return open_transport(conn, source_system=GCS_SYSTEM_ID, source_component=GCS_COMPONENT_ID)
 

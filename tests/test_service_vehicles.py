@@ -1,0 +1,252 @@
+"""Vehicle sessions and uploads of the daemon over in-memory MAVLink links (scripted vehicles).
+
+Fast and deterministic in outcome: the link layer's MemoryTransport and ScriptedVehicle stand in
+for the radio and the autopilot (the real-process version is test_service_integration.py).
+Covers: vehicles told apart by system id, telemetry cache, uploads that never cross between two
+vehicles, mission start, reconnect after loss, tlogs, MAVLink 2 signing.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from gcs_planner.link.dialect import mavlink
+from gcs_planner.link.fake_vehicle import ScriptedVehicle
+from gcs_planner.link.memory import MemoryTransport
+from gcs_planner.link.transport import SystemClock
+from gcs_planner.mission.items import MissionItem, MissionPlan, MissionType
+from gcs_planner.service.daemon.app import create_app
+from gcs_planner.service.daemon.auth import load_or_create_token
+from gcs_planner.service.daemon.core import Daemon
+from gcs_planner.service.daemon.settings import DaemonSettings
+from gcs_planner.service.daemon.vehicles import VehicleManager
+
+KEY = bytes(range(32))
+
+
+def standin_init(map_path: str, preset: str | None) -> dict:
+    return {}
+
+
+def standin_run(context: dict, request: dict, out_dir: Path, progress) -> dict:
+    """A verified plan whose mission is a few waypoints offset by the request's start x."""
+    x0 = int(request["start"]["x_m"])
+    items = [{"seq": i, "frame": 6, "command": 16, "current": int(i == 0),
+              "x": 418_800_000 + 1000 * i + x0, "y": -876_300_000 - 1000 * i, "z": 100.0 + x0}
+             for i in range(4)]
+    (out_dir / "mission.plan").write_text(json.dumps({"mission": items, "fence": items[:2]}))
+    plan_json = {"status": "ok", "method": "seed", "x0": x0}
+    (out_dir / "plan.json").write_text(json.dumps(plan_json))
+    return {"status": "ok", "verified": True, "plan_json": plan_json,
+            "files": ["plan.json", "mission.plan"]}
+
+
+def standin_reader(path: Path):
+    data = json.loads(Path(path).read_text())
+    mission = MissionPlan(tuple(MissionItem(**d) for d in data["mission"]))
+    fence = MissionPlan(tuple(MissionItem(**{**d, "command": 5003, "mission_type": 1})
+                              for d in data["fence"]), mission_type=MissionType.FENCE)
+    return mission, fence
+
+
+class MemoryVehicle:
+    """A scripted vehicle with a heartbeat thread on the vehicle end of a memory pair."""
+
+    def __init__(self, system_id: int, *, signing_key: bytes | None = None) -> None:
+        self.system_id = system_id
+        self.signing_key = signing_key
+        self.beating = threading.Event()
+        self.beating.set()
+        self.vehicles: list[ScriptedVehicle] = []
+        self.received_raw: list[bytes] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True)
+        self.end: MemoryTransport | None = None
+        self.opens = 0
+
+    def open(self) -> MemoryTransport:
+        gcs, vehicle = MemoryTransport.pair(SystemClock(), vehicle_system=self.system_id)
+        if self.signing_key is not None:
+            vehicle.mav.signing.secret_key = self.signing_key
+            vehicle.mav.signing.sign_outgoing = True
+            vehicle.mav.signing.link_id = 1
+            vehicle.mav.signing.timestamp = int(time.time() * 1e5)
+        sv = ScriptedVehicle(vehicle)
+        inner = vehicle.handler
+
+        def handler(msg, inner=inner):
+            self.received_raw.append(bytes(msg.get_msgbuf()))
+            inner(msg)
+
+        vehicle.handler = handler
+        self.vehicles.append(sv)
+        self.end = vehicle
+        self.opens += 1
+        if not self._thread.is_alive():
+            self._thread.start()
+        return gcs
+
+    @property
+    def current(self) -> ScriptedVehicle:
+        return self.vehicles[-1]
+
+    def _beat(self) -> None:
+        while not self._stop.wait(0.1):
+            if self.beating.is_set() and self.end is not None:
+                sv = self.current
+                mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                    mavlink.MAV_MODE_FLAG_SAFETY_ARMED if sv.armed else 0)
+                self.end.send(self.end.mav.heartbeat_encode(
+                    mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mode,
+                    sv.custom_mode, mavlink.MAV_STATE_ACTIVE))
+                self.end.send(self.end.mav.global_position_int_encode(
+                    0, 418_800_000, -876_300_000, 200_000, 100_000, 0, 0, 0, 9000))
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+@pytest.fixture()
+def fleet():
+    vehicles = {"memory:1": MemoryVehicle(1), "memory:2": MemoryVehicle(2)}
+    yield vehicles
+    for v in vehicles.values():
+        v.stop()
+
+
+def wait_until(fn, timeout_s: float = 10.0, what: str = "condition"):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = fn()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
+    (tmp_path / "map.geojson").write_text("{}")
+    settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
+                              connections=tuple(fleet), workers=1, link_timeout_s=2.0,
+                              vehicle_wait_s=1.5)
+    daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run,
+                    transport_factory=lambda conn: fleet[conn].open(),
+                    plan_reader=standin_reader)
+    token, _ = load_or_create_token(settings.data_dir)
+    with TestClient(create_app(daemon, token)) as client:
+        client.headers["Authorization"] = f"Bearer {token}"
+        wait_until(lambda: [x for x in client.get("/v1/vehicles").json()["vehicles"]
+                            if x["position"]] and len(
+            client.get("/v1/vehicles").json()["vehicles"]) == 2, what="2 vehicles")
+        v = {x["system_id"]: x for x in client.get("/v1/vehicles").json()["vehicles"]}
+        assert v[1]["autopilot"] == "ardupilot" and v[1]["vehicle_type"] == "plane"
+        assert v[1]["link"] != v[2]["link"] and v[2]["connected"]
+        assert v[1]["position"]["lat_deg"] == pytest.approx(41.88)
+        assert v[1]["position"]["alt_rel_home_m"] == pytest.approx(100.0)
+        ids = {}
+        for sysid, x0 in ((1, 10), (2, 20)):
+            pid = client.post("/v1/plans", json={"start": f"{x0}m,0m", "goal": "1m,1m",
+                                                 "method": "seed"}).json()["id"]
+            ids[sysid] = pid
+        for pid in ids.values():
+            wait_until(lambda pid=pid: client.get(f"/v1/plans/{pid}").json()["state"] == "done",
+                       what="plan done")
+        uploads = {}
+        for sysid, pid in ids.items():  # both at once
+            r = client.post(f"/v1/plans/{pid}/upload",
+                            json={"system_id": sysid, "fence": True, "start": sysid == 1})
+            assert r.status_code == 202, r.text
+            uploads[sysid] = r.json()["id"]
+        for uid in uploads.values():
+            body = wait_until(lambda uid=uid: (lambda b: b if b["state"] in ("done", "failed")
+                                               else None)(client.get(f"/v1/uploads/{uid}").json()),
+                              what="upload end")
+            assert body["state"] == "done", body
+            assert body["verified"] is True and body["result"]["mission"]["count"] == 4
+            assert body["progress"]["stage"] == "fence" and body["progress"]["sent"] == 2
+        # no crossing: each vehicle stores its own plan's items (x offset = its start x)
+        for sysid, x0 in ((1, 10), (2, 20)):
+            sv = fleet[f"memory:{sysid}"].current
+            assert [it.x for it in sv.mission] == [418_800_000 + 1000 * i + x0 for i in range(4)]
+            assert len(sv.stores[MissionType.FENCE]) == 2
+        cmds1 = [c for c, _ in fleet["memory:1"].current.commands]
+        assert cmds1 == [mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                         mavlink.MAV_CMD_MISSION_START]
+        assert fleet["memory:2"].current.commands == []
+        assert client.get(f"/v1/uploads/{uploads[1]}").json()["result"]["start"] == [
+            "mode", "arm", "mission_start"]
+        # mission progress is reported against the uploaded count
+        end = fleet["memory:1"].end
+        for seq in range(4):
+            end.send(end.mav.mission_item_reached_encode(seq))
+        veh = wait_until(lambda: next(x for x in client.get("/v1/vehicles").json()["vehicles"]
+                                      if x["system_id"] == 1 and x["mission"]["complete"]),
+                         what="mission complete")
+        assert veh["mission"]["plan_id"] == ids[1] and veh["mission"]["total_items"] == 4
+        wait_until(lambda: next(x for x in client.get("/v1/vehicles").json()["vehicles"]
+                                if x["system_id"] == 1)["armed"], what="armed in heartbeat")
+        # a vehicle that is not there: the upload fails with a clear error, never "done"
+        r = client.post(f"/v1/plans/{ids[1]}/upload", json={"system_id": 9})
+        uid = r.json()["id"]
+        daemon_wait = wait_until(lambda: (lambda b: b if b["state"] in ("done", "failed")
+                                          else None)(client.get(f"/v1/uploads/{uid}").json()),
+                                 timeout_s=15, what="upload to absent vehicle")
+        assert daemon_wait["state"] == "failed" and "vehicle 9" in daemon_wait["error"]
+    tlogs = sorted((settings.data_dir / "tlogs").glob("*.tlog"))
+    assert len(tlogs) == 2 and all(p.stat().st_size > 100 for p in tlogs)
+    from pymavlink import mavutil
+
+    mlog = mavutil.mavlink_connection(str(tlogs[0]))
+    types = set()
+    while (m := mlog.recv_match()) is not None:
+        types.add(m.get_type())
+    assert {"HEARTBEAT", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"} <= types
+
+
+def test_reconnect_after_loss_and_heartbeat(tmp_path: Path) -> None:
+    veh = MemoryVehicle(3)
+    events = []
+    mgr = VehicleManager(["memory:3"], tlog_dir=tmp_path, heartbeat_period_s=0.2,
+                         link_timeout_s=0.6, transport_factory=lambda conn: veh.open(),
+                         on_event=lambda kind, **kw: events.append(kind))
+    mgr.start()
+    try:
+        wait_until(lambda: mgr.vehicles() and mgr.vehicles()[0]["connected"], what="vehicle")
+        gcs_hb = [r for r in veh.received_raw if len(r) > 7 and r[7] == 0]  # msgid 0 = HEARTBEAT
+        wait_until(lambda: len([r for r in veh.received_raw if r[7] == 0]) >= 2, what="GCS hb")
+        assert gcs_hb is not None
+        veh.beating.clear()  # the vehicle falls silent: the link is declared lost and reopened
+        wait_until(lambda: "link.lost" in events, what="link lost")
+        assert not mgr.vehicles()[0]["connected"]
+        veh.beating.set()
+        wait_until(lambda: veh.opens >= 2 and mgr.vehicles()[0]["connected"], what="reconnect")
+        assert events.count("link.open") >= 2 and mgr.links[0].sessions >= 2
+    finally:
+        mgr.stop()
+        veh.stop()
+
+
+def test_signing_signs_outgoing_and_drops_unsigned(tmp_path: Path) -> None:
+    unsigned = MemoryVehicle(4)
+    signed = MemoryVehicle(5, signing_key=KEY)
+    table = {"memory:4": unsigned, "memory:5": signed}
+    mgr = VehicleManager(list(table), tlog_dir=None, signing_key=KEY, heartbeat_period_s=0.2,
+                         transport_factory=lambda conn: table[conn].open())
+    mgr.start()
+    try:
+        wait_until(lambda: [v["system_id"] for v in mgr.vehicles()] == [5], what="signed vehicle")
+        time.sleep(0.5)
+        assert [v["system_id"] for v in mgr.vehicles()] == [5]  # unsigned vehicle 4 ignored
+        wait_until(lambda: unsigned.received_raw, what="GCS traffic")
+        # MAVLink 2 incompat flag 0x01 = signed, on everything the GCS sent
+        assert all(raw[0] == 0xFD and raw[2] & 0x01 for raw in unsigned.received_raw)
+    finally:
+        mgr.stop()
+        unsigned.stop()
+        signed.stop()
