@@ -1,0 +1,469 @@
+"""How (1): Legendre–Gauss–Radau (LGR) collocation of the multi-phase problem, CasADi SX + IPOPT.
+
+Each phase's normalised time s ∈ [0, 1] is split into mesh intervals; interval k with N_k
+collocation points carries N_k + 1 state points (the N_k LGR points, left end included, and the
+non-collocated right end, shared with the next interval) and N_k control points.  The defect
+``X Dᵀ = (T_p h_k / 2) f(X, U)`` is imposed at the collocation points (GPOPS-II's
+"RPM-differential" form).  Phase links (eq. 40 through the shared edge) are equality constraints;
+start/goal/junction weights and every path bound are variable bounds.
+
+The compiled solver depends only on the *structure* (scenario, degrees per interval per phase,
+link vertex maps); triangle coefficients, interval widths and the time scale are NLP parameters.
+Solvers are cached on that structure, so repeated solves with equal structure (a re-solve, the
+same corridor again, a refinement pass that changed nothing) reuse one compiled solver.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from gcs_planner.trajectory.problem import OptimalControlProblem
+
+log = logging.getLogger(__name__)
+
+
+# ---------------------------------------------------------------------- LGR numerics
+@lru_cache(maxsize=64)
+def lgr_points(n: int) -> np.ndarray:
+    """The ``n`` LGR points on [-1, 1): roots of P_{n-1} + P_n (τ₀ = -1 included)."""
+    if n < 1:
+        raise ValueError(f"LGR needs n >= 1 points, got {n}")
+    if n == 1:
+        return np.array([-1.0])
+    c = np.zeros(n + 1)
+    c[n - 1] = 1.0
+    c[n] = 1.0
+    r = np.sort(np.real(np.polynomial.legendre.legroots(c)))
+    r[0] = -1.0
+    return r
+
+
+def barycentric_weights(nodes: np.ndarray) -> np.ndarray:
+    """Barycentric interpolation weights of ``nodes``."""
+    diff = nodes[:, None] - nodes[None, :]
+    np.fill_diagonal(diff, 1.0)
+    return 1.0 / diff.prod(axis=1)
+
+
+def lagrange_matrix(nodes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Matrix L (len(points), len(nodes)) with L @ values = interpolant at ``points``."""
+    nodes = np.asarray(nodes, float)
+    points = np.atleast_1d(np.asarray(points, float))
+    w = barycentric_weights(nodes)
+    diff = points[:, None] - nodes[None, :]
+    exact = np.isclose(diff, 0.0, atol=1e-14, rtol=0)
+    diff[exact] = 1.0
+    terms = w[None, :] / diff
+    out = terms / terms.sum(axis=1, keepdims=True)
+    rows = exact.any(axis=1)
+    out[rows] = exact[rows].astype(float)
+    return out
+
+
+@lru_cache(maxsize=64)
+def lgr_diff_matrix(n: int) -> np.ndarray:
+    """D (n, n+1): derivatives at the n LGR points of the interpolant through LGR + {1}."""
+    nodes = np.append(lgr_points(n), 1.0)
+    w = barycentric_weights(nodes)
+    m = len(nodes)
+    full = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            if i != j:
+                full[i, j] = (w[j] / w[i]) / (nodes[i] - nodes[j])
+        full[i, i] = -full[i].sum()
+    return full[:n]
+
+
+@lru_cache(maxsize=64)
+def lgr_quadrature_weights(n: int) -> np.ndarray:
+    """Quadrature weights of the n LGR points on [-1, 1]."""
+    a = np.linalg.inv(lgr_diff_matrix(n)[:, 1:])
+    return a[-1].copy()
+
+
+# ---------------------------------------------------------------------- mesh description
+@dataclass(frozen=True)
+class PhaseMesh:
+    """Mesh of one phase: interval widths (fractions of the phase, sum 1) and LGR degrees."""
+
+    fractions: tuple[float, ...]
+    degrees: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.fractions) != len(self.degrees) or not self.fractions:
+            raise ValueError("PhaseMesh.fractions and .degrees must be non-empty and equally long")
+        if abs(sum(self.fractions) - 1.0) > 1e-9 or min(self.fractions) <= 0:
+            raise ValueError(f"PhaseMesh.fractions must be > 0 and sum to 1, got {self.fractions}")
+
+    @classmethod
+    def uniform(cls, n_intervals: int, degree: int) -> "PhaseMesh":
+        return cls(tuple([1.0 / n_intervals] * n_intervals), tuple([degree] * n_intervals))
+
+    @property
+    def n_collocation(self) -> int:
+        return int(sum(self.degrees))
+
+    def breaks(self) -> np.ndarray:
+        b = np.concatenate([[0.0], np.cumsum(self.fractions)])
+        b[-1] = 1.0
+        return b
+
+    def state_points(self) -> np.ndarray:
+        """Normalised times s ∈ [0, 1] of the M + 1 state points."""
+        b = self.breaks()
+        pts = [b[k] + (lgr_points(n) + 1.0) / 2.0 * self.fractions[k] for k, n in enumerate(self.degrees)]
+        return np.concatenate(pts + [[1.0]])
+
+    def column_widths(self) -> np.ndarray:
+        """Interval width h_k repeated per collocation column (length M)."""
+        return np.repeat(np.asarray(self.fractions), self.degrees)
+
+    def diff_matrix(self) -> np.ndarray:
+        """Block matrix (M, M+1) of the per-interval LGR differentiation matrices."""
+        m = self.n_collocation
+        d = np.zeros((m, m + 1))
+        r = 0
+        for n in self.degrees:
+            d[r:r + n, r:r + n + 1] = lgr_diff_matrix(n)
+            r += n
+        return d
+
+
+@dataclass
+class PhaseSolution:
+    """A phase's solution in scaled variables on its mesh."""
+
+    mesh: PhaseMesh
+    x: np.ndarray          #: (nx, M+1) scaled states at the state points
+    u: np.ndarray          #: (nu, M) scaled controls at the collocation points
+    duration_s: float
+
+    def state_points(self) -> np.ndarray:
+        return self.mesh.state_points()
+
+    def interval(self, k: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """States (nx, N+1), controls (nu, N) and degree N of interval ``k``."""
+        start = int(sum(self.mesh.degrees[:k]))
+        n = self.mesh.degrees[k]
+        return self.x[:, start:start + n + 1], self.u[:, start:start + n], n
+
+    def evaluate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Interpolated scaled state (nx, k) and control (nu, k) at normalised times ``s``."""
+        s = np.clip(np.atleast_1d(np.asarray(s, float)), 0.0, 1.0)
+        b = self.mesh.breaks()
+        k_of = np.clip(np.searchsorted(b, s, side="right") - 1, 0, len(self.mesh.degrees) - 1)
+        xo = np.empty((self.x.shape[0], len(s)))
+        uo = np.empty((self.u.shape[0], len(s)))
+        for k in np.unique(k_of):
+            sel = k_of == k
+            xk, uk, n = self.interval(int(k))
+            tau = 2.0 * (s[sel] - b[k]) / self.mesh.fractions[k] - 1.0
+            xo[:, sel] = xk @ lagrange_matrix(np.append(lgr_points(n), 1.0), tau).T
+            uo[:, sel] = uk @ lagrange_matrix(lgr_points(n), tau).T
+        return xo, uo
+
+    def control_pieces(self) -> list[tuple[float, float, np.ndarray]]:
+        """(s_start, s_end, coefficients (nu, N) in σ ∈ [0, 1], highest first) per interval:
+        the Lagrange polynomial through the collocated controls."""
+        b = self.mesh.breaks()
+        out = []
+        for k in range(len(self.mesh.degrees)):
+            _, uk, n = self.interval(k)
+            sig = (lgr_points(n) + 1.0) / 2.0
+            coeffs = np.vstack([np.polyfit(sig, row, n - 1) if n > 1 else row[:1] for row in uk])
+            out.append((float(b[k]), float(b[k + 1]), coeffs))
+        return out
+
+
+@dataclass
+class NlpOutcome:
+    phases: list[PhaseSolution]
+    objective_s: float
+    iterations: int
+    status: str
+    success: bool
+    w: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    solve_time_s: float
+    build_time_s: float
+
+
+ProgressFn = Callable[[int, float, float], None]
+
+
+class _IterationCallback(ca.Callback):
+    """Forwards IPOPT iterations to a Python callable (iteration, objective, infeasibility)."""
+
+    def __init__(self, name: str, nx: int, ng: int, npar: int) -> None:
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.npar = nx, ng, npar
+        self.target: ProgressFn | None = None
+        self.scale = 1.0
+        self.iteration = 0
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        if n == "lam_p":
+            return ca.Sparsity.dense(self.npar)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg: list) -> list:
+        self.iteration += 1
+        if self.target is not None:
+            g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
+            f = float(arg[ca.nlpsol_out().index("f")])
+            self.target(self.iteration, f * self.scale, float(np.abs(g).max()) if g.size else 0.0)
+        return [0]
+
+
+# ---------------------------------------------------------------------- transcription
+DEFAULT_IPOPT = {
+    "tol": 1e-6,
+    "acceptable_tol": 1e-4,
+    "acceptable_iter": 5,
+    "max_iter": 1000,
+    "linear_solver": "mumps",
+    "print_level": 0,
+    "sb": "yes",
+    "mu_strategy": "adaptive",
+}
+
+
+@dataclass
+class _Compiled:
+    solver: ca.Function
+    callback: _IterationCallback | None
+    n_w: int
+    n_g: int
+    build_time_s: float
+
+
+_SOLVER_CACHE: dict[tuple, _Compiled] = {}
+_CACHE_MAX = 16
+
+
+def _structure_key(problem: OptimalControlProblem, meshes: list[PhaseMesh], with_cb: bool,
+                   ipopt: dict, reg: float) -> tuple:
+    links = tuple((lk.opp_prev, lk.opp_next, lk.shared_prev, lk.shared_next) for lk in problem.links)
+    return (problem.scenario.value, problem.limits, tuple(m.degrees for m in meshes), links, with_cb,
+            tuple(sorted(ipopt.items())), reg)
+
+
+class LGRTranscription:
+    """The NLP of ``problem`` on ``meshes`` (one :class:`PhaseMesh` per phase)."""
+
+    def __init__(self, problem: OptimalControlProblem, meshes: list[PhaseMesh], *,
+                 ipopt_options: dict | None = None, with_progress: bool = False,
+                 regularization: float = 1e-4) -> None:
+        if len(meshes) != problem.n_phases:
+            raise ValueError(f"need one mesh per phase ({problem.n_phases}), got {len(meshes)}")
+        self.problem = problem
+        self.meshes = list(meshes)
+        self.ipopt = {**DEFAULT_IPOPT, **(ipopt_options or {})}
+        self.regularization = float(regularization)
+        nx, nu = problem.n_states, problem.n_controls
+        self.offsets = []
+        off = 0
+        for m in self.meshes:
+            ox = off
+            ou = ox + nx * (m.n_collocation + 1)
+            ot = ou + nu * m.n_collocation
+            self.offsets.append((ox, ou, ot))
+            off = ot + 1
+        self.n_w = off
+        key = _structure_key(problem, self.meshes, with_progress, self.ipopt, self.regularization)
+        compiled = _SOLVER_CACHE.get(key)
+        self.cache_hit = compiled is not None
+        if compiled is None:
+            compiled = self._build(with_progress)
+            if len(_SOLVER_CACHE) >= _CACHE_MAX:
+                _SOLVER_CACHE.pop(next(iter(_SOLVER_CACHE)))
+            _SOLVER_CACHE[key] = compiled
+        self.compiled = compiled
+
+    # ---------------------------------------------------------------- symbolic NLP
+    def _interval_function(self, n: int) -> ca.Function:
+        """SX defect and control-effort of one interval of degree ``n`` (mapped over intervals)."""
+        pr = self.problem
+        nx, nu = pr.n_states, pr.n_controls
+        xk = ca.SX.sym("x", nx, n + 1)
+        uk = ca.SX.sym("u", nu, n)
+        tau = ca.SX.sym("tau")
+        c = ca.SX.sym("c", 4)
+        h = ca.SX.sym("h")
+        t_ref = ca.SX.sym("t_ref")
+        f = ca.vertcat(*pr.rhs_scaled([c[0], c[1], c[2], c[3]], xk[:, :n], uk, lib=ca))
+        defect = ca.mtimes(xk, ca.sparsify(ca.DM(lgr_diff_matrix(n).T))) - (0.5 * t_ref * tau * h) * f
+        wq = ca.DM(lgr_quadrature_weights(n)).T
+        effort = 0.5 * tau * h * ca.sum1(ca.mtimes(wq, (uk * uk).T).T)
+        return ca.Function(f"lgr{n}", [xk, uk, tau, c, h, t_ref], [ca.vec(defect), effort])
+
+    def _build(self, with_progress: bool) -> _Compiled:
+        """MX NLP: one SX interval function per degree, mapped over all intervals of that degree."""
+        t0 = time.perf_counter()
+        pr = self.problem
+        nx, nu, n_ph = pr.n_states, pr.n_controls, pr.n_phases
+        n_int = sum(len(m.degrees) for m in self.meshes)
+        n_par = 1 + 4 * n_ph + n_int
+        w = ca.MX.sym("w", self.n_w)
+        par = ca.MX.sym("p", n_par)
+        groups: dict[int, dict[str, list]] = {}
+        hk = 1 + 4 * n_ph
+        for p, m in enumerate(self.meshes):
+            ox, ou, ot = self.offsets[p]
+            col = 0
+            for n in m.degrees:
+                gr = groups.setdefault(n, {"x": [], "u": [], "tau": [], "c": [], "h": []})
+                gr["x"].extend(range(ox + nx * col, ox + nx * (col + n + 1)))
+                gr["u"].extend(range(ou + nu * col, ou + nu * (col + n)))
+                gr["tau"].append(ot)
+                gr["c"].extend(range(1 + 4 * p, 5 + 4 * p))
+                gr["h"].append(hk)
+                hk += 1
+                col += n
+        g = []
+        effort = []
+        for n, gr in sorted(groups.items()):
+            cnt = len(gr["tau"])
+            fm = self._interval_function(n).map(cnt)
+            d, e = fm(ca.reshape(w[gr["x"]], nx, (n + 1) * cnt), ca.reshape(w[gr["u"]], nu, n * cnt),
+                      ca.reshape(w[gr["tau"]], 1, cnt), ca.reshape(par[gr["c"]], 4, cnt),
+                      ca.reshape(par[gr["h"]], 1, cnt), par[0])
+            g.append(ca.vec(d))
+            effort.append(ca.sum2(e))
+        for p, lk in enumerate(pr.links):
+            end_p = self.offsets[p][1] - nx
+            start_n = self.offsets[p + 1][0]
+            for i_prev, i_next in zip(lk.shared_prev, lk.shared_next):
+                g.append(w[end_p + i_prev] - w[start_n + i_next])
+            g.append(w[end_p + 3:end_p + nx] - w[start_n + 3:start_n + nx])
+        taus = w[[o[2] for o in self.offsets]]
+        obj = (ca.sum1(taus) + self.regularization * ca.sum1(ca.vertcat(*effort))) / n_ph
+        gg = ca.vertcat(*g)
+        nlp = {"x": w, "p": par, "f": obj, "g": gg}
+        opts: dict = {"ipopt": dict(self.ipopt), "print_time": False}
+        n_par = int(par.shape[0])
+        cb = None
+        if with_progress:
+            cb = _IterationCallback(f"lgr_cb_{id(self)}", self.n_w, gg.shape[0], n_par)
+            opts["iteration_callback"] = cb
+        solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
+        bt = time.perf_counter() - t0
+        log.debug("LGR NLP built: %d variables, %d constraints, %.3f s", self.n_w, gg.shape[0], bt)
+        return _Compiled(solver, cb, self.n_w, int(gg.shape[0]), bt)
+
+    # ---------------------------------------------------------------- numeric pieces
+    def parameters(self, t_ref_s: float) -> np.ndarray:
+        pr = self.problem
+        parts = [np.array([t_ref_s])]
+        parts += [pr.coeff_vector(p) for p in range(pr.n_phases)]
+        parts += [np.asarray(m.fractions) for m in self.meshes]
+        return np.concatenate(parts)
+
+    def bounds(self, t_ref_s: float) -> tuple[np.ndarray, np.ndarray]:
+        pr = self.problem
+        nx, nu = pr.n_states, pr.n_controls
+        lbx = np.empty(self.n_w)
+        ubx = np.empty(self.n_w)
+        ulo, uhi = pr.control_bounds()
+        for p, m in enumerate(self.meshes):
+            mm = m.n_collocation
+            ox, ou, ot = self.offsets[p]
+            xl, xh = pr.state_bound_columns(p, mm + 1)
+            lbx[ox:ou] = xl.ravel(order="F")
+            ubx[ox:ou] = xh.ravel(order="F")
+            lbx[ou:ot] = np.repeat(ulo[:, None], mm, axis=1).ravel(order="F")
+            ubx[ou:ot] = np.repeat(uhi[:, None], mm, axis=1).ravel(order="F")
+            lbx[ot] = 0.0
+            ubx[ot] = pr.duration_max_s[p] / t_ref_s
+        return lbx, ubx
+
+    def pack(self, phases: list[PhaseSolution], t_ref_s: float) -> np.ndarray:
+        w = np.empty(self.n_w)
+        for p, ph in enumerate(phases):
+            ox, ou, ot = self.offsets[p]
+            w[ox:ou] = ph.x.ravel(order="F")
+            w[ou:ot] = ph.u.ravel(order="F")
+            w[ot] = ph.duration_s / t_ref_s
+        return w
+
+    def unpack(self, w: np.ndarray, t_ref_s: float) -> list[PhaseSolution]:
+        pr = self.problem
+        nx, nu = pr.n_states, pr.n_controls
+        out = []
+        for p, m in enumerate(self.meshes):
+            ox, ou, ot = self.offsets[p]
+            mm = m.n_collocation
+            out.append(PhaseSolution(m, w[ox:ou].reshape((nx, mm + 1), order="F").copy(),
+                                     w[ou:ot].reshape((nu, mm), order="F").copy(),
+                                     float(w[ot] * t_ref_s)))
+        return out
+
+    # ---------------------------------------------------------------- solve
+    def solve(self, guess: list[PhaseSolution], *, t_ref_s: float, lam_x: np.ndarray | None = None,
+              lam_g: np.ndarray | None = None, progress: ProgressFn | None = None) -> NlpOutcome:
+        c = self.compiled
+        lbx, ubx = self.bounds(t_ref_s)
+        x0 = np.clip(self.pack(guess, t_ref_s), lbx, ubx)
+        args = {"x0": x0, "p": self.parameters(t_ref_s), "lbx": lbx, "ubx": ubx,
+                "lbg": np.zeros(c.n_g), "ubg": np.zeros(c.n_g)}
+        if lam_x is not None and lam_g is not None:
+            args["lam_x0"] = lam_x
+            args["lam_g0"] = lam_g
+        if c.callback is not None:
+            c.callback.target = progress
+            c.callback.iteration = 0
+            c.callback.scale = t_ref_s * self.problem.n_phases
+        t0 = time.perf_counter()
+        res = c.solver(**args)
+        st = time.perf_counter() - t0
+        stats = c.solver.stats()
+        w = np.asarray(res["x"]).ravel()
+        phases = self.unpack(w, t_ref_s)
+        return NlpOutcome(
+            phases=phases,
+            objective_s=float(sum(ph.duration_s for ph in phases)),
+            iterations=int(stats.get("iter_count", -1)),
+            status=str(stats.get("return_status", "unknown")),
+            success=bool(stats.get("success", False)),
+            w=w, lam_x=np.asarray(res["lam_x"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel(),
+            solve_time_s=st, build_time_s=0.0 if self.cache_hit else c.build_time_s,
+        )
+
+
+def is_acceptable(status: str) -> bool:
+    """IPOPT statuses that give a usable (locally optimal) point."""
+    return status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def finite_or(value: float, default: float) -> float:
+    return value if math.isfinite(value) else default

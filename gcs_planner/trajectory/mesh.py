@@ -1,0 +1,110 @@
+"""ph mesh refinement for the LGR transcription (after Patterson & Rao's hp/ph method in GPOPS-II).
+
+The error of interval k is the relative ODE error: take N_k + 1 new LGR points in the interval,
+interpolate states (degree N_k) and controls (degree N_k − 1) there, integrate the dynamics with
+the LGR integration matrix from the interval's start, and compare with the interpolated state::
+
+    e_k = max_states max_points |X̂ − X| / (1 + max_points |X|)
+
+Beyond GPOPS-II: the interpolated control is clipped to its limits before integrating (the
+flyable control), and an overshoot of the interpolated ω̂ / v̂ beyond their bounds counts as error.
+For states linear in the control (ω̇ = ψ, v̇ = a) the plain estimate is identically zero — the
+polynomials are self-consistent — so without this a bang-bang switch inside an interval (the
+polynomial control overshooting ±1) would never be refined, and re-integration would disagree.
+
+Where e_k > tol the degree rises by P = ⌈log(e_k/tol) / log N_k⌉; above ``max_degree`` the
+interval splits into max(⌈(N_k + P)/min_degree⌉, 2) equal parts of ``min_degree`` points.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from gcs_planner.trajectory.collocation import (
+    PhaseMesh,
+    PhaseSolution,
+    lagrange_matrix,
+    lgr_diff_matrix,
+    lgr_points,
+)
+from gcs_planner.trajectory.problem import OptimalControlProblem
+
+
+@dataclass(frozen=True)
+class RefinementSettings:
+    tolerance: float = 1e-3
+    min_degree: int = 4
+    max_degree: int = 10
+    max_passes: int = 6
+
+
+@lru_cache(maxsize=64)
+def lgr_integration_matrix(n: int) -> np.ndarray:
+    """A (n, n): X[1:] − X[0] = A @ F for the n LGR points plus the right end."""
+    return np.linalg.inv(lgr_diff_matrix(n)[:, 1:])
+
+
+def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolution) -> np.ndarray:
+    """Relative ODE error of every interval of ``ph`` (see the module docstring); negative where
+    the error comes with a saturated control or a state overshoot (a switch inside the interval)."""
+    coeffs = problem.coeff_vector(phase)
+    lo, hi = problem.state_bounds(phase)
+    errs = []
+    for k, h in enumerate(ph.mesh.fractions):
+        xk, uk, n = ph.interval(k)
+        nodes_x = np.append(lgr_points(n), 1.0)
+        nodes_u = lgr_points(n)
+        L = n + 1
+        sig = np.append(lgr_points(L), 1.0)
+        xi = xk @ lagrange_matrix(nodes_x, sig).T            # (nx, L+1)
+        ui = np.clip(uk @ lagrange_matrix(nodes_u, sig[:L]).T, -1.0, 1.0)  # (nu, L), flyable
+        f = np.vstack(problem.rhs_scaled(coeffs, xi[:, :L], ui, lib=np))
+        f *= 0.5 * ph.duration_s * h
+        xhat = xi[:, :1] + f @ lgr_integration_matrix(L).T
+        err = np.abs(xhat - xi[:, 1:]).max(axis=1) / (1.0 + np.abs(xi).max(axis=1))
+        over = max(0.0, float(np.max(xi[4:] - hi[4:, None])), float(np.max(lo[4:, None] - xi[4:])))
+        raw = uk @ lagrange_matrix(nodes_u, sig[:L]).T
+        clipped = bool(np.any(np.abs(raw) > 1.0 + 1e-6))
+        e = max(float(err.max()), over)
+        # a negative error flags "non-smooth here" (saturated control / state overshoot): split
+        errs.append(-e if (clipped or over > 0) and e > 0 else e)
+    return np.asarray(errs)
+
+
+def refine_phase(mesh: PhaseMesh, errors: np.ndarray, settings: RefinementSettings) -> PhaseMesh:
+    """The ph update of one phase's mesh (unchanged intervals stay as they are)."""
+    fr: list[float] = []
+    dg: list[int] = []
+    for h, n, e in zip(mesh.fractions, mesh.degrees, errors):
+        if abs(e) <= settings.tolerance:
+            fr.append(h)
+            dg.append(n)
+            continue
+        if e < 0:  # a switch inside: h-refine (a higher degree cannot fit a kink)
+            parts = 2 if abs(e) < 100 * settings.tolerance else 3
+            fr.extend([h / parts] * parts)
+            dg.extend([max(settings.min_degree, n - 1)] * parts)
+            continue
+        p_inc = max(1, math.ceil(math.log(e / settings.tolerance) / math.log(max(n, 2))))
+        n_new = n + p_inc
+        if n_new <= settings.max_degree:
+            fr.append(h)
+            dg.append(n_new)
+        else:
+            parts = max(math.ceil(n_new / settings.min_degree), 2)
+            fr.extend([h / parts] * parts)
+            dg.extend([settings.min_degree] * parts)
+    total = sum(fr)
+    return PhaseMesh(tuple(f / total for f in fr), tuple(dg))
+
+
+def transfer(ph: PhaseSolution, new_mesh: PhaseMesh) -> PhaseSolution:
+    """Interpolate ``ph`` onto ``new_mesh`` (warm start of the next pass)."""
+    s = new_mesh.state_points()
+    x, _ = ph.evaluate(s)
+    _, u = ph.evaluate(s[:-1])
+    return PhaseSolution(new_mesh, x, u, ph.duration_s)

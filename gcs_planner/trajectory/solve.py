@@ -1,0 +1,304 @@
+"""Solve the optimal trajectory: problem → LGR + ph refinement → independent verification → result.
+
+``solve_corridor`` is the core (minimal corridor + guess samples in); ``solve_optimal`` adapts a
+planning ``SeedPath``.  ``seed_trajectory`` re-times a seed (the ``--method seed`` trajectory and
+the initial guess).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from gcs_planner.errors import TrajectoryInfeasible, VerificationFailed
+from gcs_planner.trajectory.collocation import LGRTranscription, PhaseMesh, is_acceptable
+from gcs_planner.trajectory.guess import GuessPath, SeedTiming, guess_on_mesh, retime_seed
+from gcs_planner.trajectory.limits import Scenario, VehicleLimits
+from gcs_planner.trajectory.mesh import RefinementSettings, interval_errors, refine_phase, transfer
+from gcs_planner.trajectory.problem import Corridor, OptimalControlProblem
+from gcs_planner.trajectory.result import SolveProgress, TrajectoryResult
+from gcs_planner.trajectory.verify import ControlHistory, verify
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[SolveProgress], None]
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """Settings of the optimal solve (defaults: the brief's).
+
+    ``transcription``: "lgr" (default) or "trapezoid" (the uniform-mesh baseline).
+    ``start_*`` / ``goal_*``: fixed boundary values (None = free, as the paper).
+    """
+
+    transcription: str = "lgr"
+    mesh_tolerance: float = 1e-3
+    initial_intervals: int = 2
+    initial_degree: int = 4
+    min_degree: int = 4
+    max_degree: int = 10
+    max_refinements: int = 6
+    nlp_tolerance: float = 1e-6
+    max_iterations: int = 1000
+    verify_tolerance_m: float = 1.0
+    safety_margin_m: float = 0.0
+    inset_m: float = 0.25
+    guess_spacing_m: float = 1.0
+    trapezoid_segments: int = 8
+    require_verified: bool = False
+    start_heading_rad: float | None = None
+    start_turn_rate_rad_s: float | None = None
+    start_speed_m_s: float | None = None
+    goal_heading_rad: float | None = None
+    goal_turn_rate_rad_s: float | None = None
+    goal_speed_m_s: float | None = None
+    ipopt_options: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        from gcs_planner.errors import ConfigError
+        if self.transcription not in ("lgr", "trapezoid"):
+            raise ConfigError(f"SolveOptions.transcription must be 'lgr' or 'trapezoid', got {self.transcription!r}")
+        for name in ("mesh_tolerance", "nlp_tolerance", "verify_tolerance_m", "guess_spacing_m"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"SolveOptions.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 1 <= self.min_degree <= self.initial_degree <= self.max_degree:
+            raise ConfigError("SolveOptions: need 1 <= min_degree <= initial_degree <= max_degree, got "
+                              f"{self.min_degree}, {self.initial_degree}, {self.max_degree}")
+
+
+def build_problem(corridor: Corridor, timing: SeedTiming, limits: VehicleLimits, scenario: Scenario,
+                  options: SolveOptions) -> OptimalControlProblem:
+    """The stated problem for a corridor, with the heading bound widened around the guess."""
+    lo = float(timing.heading_rad.min()) - 2 * math.pi
+    hi = float(timing.heading_rad.max()) + 2 * math.pi
+    for h in (options.start_heading_rad, options.goal_heading_rad):
+        if h is not None:
+            lo, hi = min(lo, h - math.pi), max(hi, h + math.pi)
+    return OptimalControlProblem(
+        corridor, limits, scenario,
+        start_heading_rad=options.start_heading_rad, start_turn_rate_rad_s=options.start_turn_rate_rad_s,
+        start_speed_m_s=options.start_speed_m_s, goal_heading_rad=options.goal_heading_rad,
+        goal_turn_rate_rad_s=options.goal_turn_rate_rad_s, goal_speed_m_s=options.goal_speed_m_s,
+        heading_bounds_rad=(lo, hi), inset_m=options.inset_m)
+
+
+# ---------------------------------------------------------------------- post-processing
+def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[Polygon],
+             options: SolveOptions) -> tuple[dict[str, np.ndarray], Any]:
+    """Dense samples, control history and verification of a solution (any transcription)."""
+    lim = problem.limits
+    cscale = problem.control_scale()
+    nu = problem.n_controls
+    starts = np.concatenate([[0.0], np.cumsum([ph.duration_s for ph in phases])])
+    breaks, coeffs = [], []
+    st_t, st_xy = [], []
+    dense: dict[str, list] = {k: [] for k in ("t_s", "x_m", "y_m", "heading_rad", "heading_rate_rad_s",
+                                              "speed_m_s", "u_heading_accel_rad_s2", "u_accel_m_s2", "phase")}
+    ctrl_coll = []
+    for p, ph in enumerate(phases):
+        t0, T = starts[p], ph.duration_s
+        for s0, s1, c in ph.control_pieces():
+            breaks.append(t0 + T * s0)
+            coeffs.append(c * cscale[:, None])
+        s_pts = ph.state_points()
+        phys = problem.to_physical(p, ph.x)
+        st_t.append(t0 + T * s_pts)
+        st_xy.append(np.stack([phys["x_m"], phys["y_m"]], -1))
+        ctrl_coll.append(ph.u * cscale[:, None])
+    breaks.append(starts[-1])
+    lo = -problem.control_scale()
+    hist = ControlHistory(np.asarray(breaks), coeffs, lo, -lo)
+    # dense samples: each phase on a grid fine enough for plots and missions
+    for p, ph in enumerate(phases):
+        t0, T = starts[p], ph.duration_s
+        n = max(4 * len(ph.state_points()), 8)
+        s = np.linspace(0.0, 1.0, n + 1)
+        if p < len(phases) - 1:
+            s = s[:-1]
+        if T <= 1e-9:
+            s = s[:1]
+        x, _ = ph.evaluate(s)
+        phys = problem.to_physical(p, x)
+        tt = t0 + T * s
+        u = np.array([hist(t) for t in tt]).reshape(len(tt), nu)
+        dense["t_s"].append(tt)
+        for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
+            dense[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
+        dense["u_heading_accel_rad_s2"].append(u[:, 0])
+        dense["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
+        dense["phase"].append(np.full(len(tt), p))
+    arrays = {k: np.concatenate(v) for k, v in dense.items()}
+    first = problem.to_physical(0, phases[0].x[:, :1])
+    start_state = [float(first[k][0]) for k in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s")]
+    t_all = np.concatenate(st_t)
+    xy_all = np.concatenate(st_xy)
+    ver = verify(control=hist, start_state=start_state, duration_s=float(starts[-1]), state_t_s=t_all,
+                 state_xy_m=xy_all, limits=lim, scenario=problem.scenario, obstacles=obstacles,
+                 tolerance_m=options.verify_tolerance_m, safety_margin_m=options.safety_margin_m,
+                 collocated_controls=np.concatenate(ctrl_coll, axis=1))
+    return arrays, ver
+
+
+# ---------------------------------------------------------------------- the LGR solve
+def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimits, scenario: Scenario | str,
+                   obstacles: Sequence[Polygon] = (), options: SolveOptions = SolveOptions(),
+                   progress: Progress | None = None, seed_objective_s: float | None = None,
+                   lower_bound_s: float | None = None, label: str = "") -> TrajectoryResult:
+    """Minimum-time trajectory through ``corridor`` from the guess samples (see the module doc).
+
+    Raises
+    ------
+    TrajectoryInfeasible
+        IPOPT failed (``solver_status`` carries its return status).
+    VerificationFailed
+        Only with ``options.require_verified``: solved but not verified.
+    """
+    t_start = time.perf_counter()
+    scenario = Scenario.parse(scenario)
+    timing = retime_seed(guess, limits, scenario)
+    problem = build_problem(corridor, timing, limits, scenario, options)
+    if seed_objective_s is None:
+        seed_objective_s = float(guess.s_m[-1] - guess.s_m[0]) / limits.speed_max_m_s
+    if options.transcription == "trapezoid":
+        from gcs_planner.trajectory.trapezoid import solve_trapezoid
+        phases, outcome, passes = solve_trapezoid(problem, timing, options, progress, label)
+    else:
+        phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label)
+    arrays, ver = assemble(problem, phases, obstacles, options)
+    total = time.perf_counter() - t_start
+    result = TrajectoryResult(
+        scenario=scenario, **arrays, objective_s=outcome.objective_s, seed_objective_s=float(seed_objective_s),
+        solve_time_s=total, iterations=outcome.iterations, mesh_refinements=passes,
+        solver_status=outcome.status, verification=ver, guess_objective_s=timing.duration_s,
+        lower_bound_s=lower_bound_s, method=options.transcription,
+        collocation_points=int(sum(len(ph.state_points()) - 1 for ph in phases)),
+        nlp_variables=int(outcome.w.size), build_time_s=outcome.build_time_s, label=label)
+    log.info("%s %s: objective %.3f s (seed %.3f s), %d it, %d refinements, verified %s, %.3f s",
+             options.transcription, scenario.value, result.objective_s, result.seed_objective_s,
+             result.iterations, passes, ver.verified, total)
+    if options.require_verified and not ver.verified:
+        raise VerificationFailed(
+            f"trajectory not verified: re-integration error {ver.max_reintegration_error_m:.3g} m, "
+            f"clearance {ver.min_obstacle_distance_m:.3g} m, bounds_ok {ver.bounds_ok}",
+            solver_status=outcome.status)
+    return result
+
+
+def _ipopt(options: SolveOptions) -> dict:
+    return {"tol": options.nlp_tolerance, "max_iter": options.max_iterations, **dict(options.ipopt_options)}
+
+
+def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: SolveOptions,
+               progress: Progress | None, label: str) -> tuple[list, Any, int]:
+    settings = RefinementSettings(options.mesh_tolerance, options.min_degree, options.max_degree,
+                                  options.max_refinements)
+    meshes = [PhaseMesh.uniform(options.initial_intervals, options.initial_degree)
+              for _ in range(problem.n_phases)]
+    guess, t_ref = guess_on_mesh(problem, timing, meshes)
+    lam = None
+    iterations = 0
+    build = 0.0
+    passes = 0
+    for refinement in range(settings.max_passes + 1):
+        cb = None
+        if progress is not None:
+            def cb(it: int, obj: float, inf: float, r: int = refinement) -> None:
+                progress(SolveProgress(r, it, obj, inf, label))
+        tr = LGRTranscription(problem, meshes, ipopt_options=_ipopt(options), with_progress=progress is not None)
+        out = tr.solve(guess, t_ref_s=t_ref, lam_x=lam[0] if lam else None, lam_g=lam[1] if lam else None,
+                       progress=cb)
+        iterations += out.iterations
+        build += out.build_time_s
+        if not is_acceptable(out.status):
+            raise TrajectoryInfeasible(
+                f"IPOPT failed on mesh pass {refinement} ({tr.n_w} variables, {problem.n_phases} phases)",
+                solver_status=out.status)
+        errs = [interval_errors(problem, p, ph) for p, ph in enumerate(out.phases)]
+        worst = max(float(np.abs(e).max()) for e in errs)
+        log.debug("pass %d: objective %.4f s, %d it, max rel. ODE error %.2e", refinement,
+                  out.objective_s, out.iterations, worst)
+        if worst <= settings.tolerance or refinement == settings.max_passes:
+            break
+        new_meshes = [refine_phase(m, e, settings) for m, e in zip(meshes, errs)]
+        guess = [transfer(ph, m) for ph, m in zip(out.phases, new_meshes)]
+        meshes = new_meshes
+        lam = None
+        passes += 1
+    out.iterations = iterations
+    out.build_time_s = build
+    return out.phases, out, passes
+
+
+# ---------------------------------------------------------------------- adapters from planning
+def corridor_from_seed(seed: Any) -> Corridor:
+    """The :class:`Corridor` of a planning ``SeedPath`` (its ordered corridor triangles)."""
+    return Corridor(tuple(np.asarray(t.vertices_m, float) for t in seed.corridor),
+                    tuple(seed.start_xy_m), tuple(seed.goal_xy_m))
+
+
+def guess_path_from_seed(seed: Any, spacing_m: float = 1.0) -> GuessPath:
+    """Samples of a planning ``SeedPath`` as a :class:`GuessPath`."""
+    smp = seed.sample(spacing_m)
+    return GuessPath(np.asarray(smp.s_m), np.asarray(smp.x_m), np.asarray(smp.y_m),
+                     np.asarray(smp.heading_rad), np.asarray(smp.curvature_1_m))
+
+
+def seed_objective_of(seed: Any, limits: VehicleLimits) -> float:
+    """The seed flown at the fastest speed its radius allows (the paper's Triplanner objective)."""
+    return float(seed.length_m) / limits.speed_for_radius_m_s(float(seed.radius_m))
+
+
+def solve_optimal(seed: Any, *, limits: VehicleLimits, scenario: Scenario | str,
+                  obstacles: Sequence[Polygon], options: SolveOptions = SolveOptions(),
+                  progress: Progress | None = None, lower_bound_s: float | None = None,
+                  label: str = "") -> TrajectoryResult:
+    """Optimal trajectory through a planning ``SeedPath``'s corridor, seeded by its path."""
+    return solve_corridor(corridor_from_seed(seed), guess_path_from_seed(seed, options.guess_spacing_m),
+                          limits=limits, scenario=scenario, obstacles=obstacles, options=options,
+                          progress=progress, seed_objective_s=seed_objective_of(seed, limits),
+                          lower_bound_s=lower_bound_s, label=label)
+
+
+def seed_trajectory(seed: Any, limits: VehicleLimits, scenario: Scenario | str, *,
+                    spacing_m: float = 1.0, constant_speed: bool = False) -> TrajectoryResult:
+    """The seed re-timed as a :class:`TrajectoryResult` (no verification: nothing was solved).
+
+    ``constant_speed``: fly it at the one speed its radius allows (the paper's Triplanner timing);
+    otherwise the paper's guess recipe (max speed on straights, radius-limited on arcs).
+    """
+    scenario = Scenario.parse(scenario)
+    path = seed if isinstance(seed, GuessPath) else guess_path_from_seed(seed, spacing_m)
+    speed = limits.speed_for_radius_m_s(float(seed.radius_m)) if constant_speed else None
+    tm = retime_seed(path, limits, scenario, constant_speed_m_s=speed)
+    phase = np.zeros(len(tm.t_s), dtype=int)
+    if not isinstance(seed, GuessPath) and getattr(seed, "corridor", None):
+        from gcs_planner.trajectory.guess import junction_times
+        tj = junction_times(corridor_from_seed(seed), tm)
+        phase = np.searchsorted(tj, tm.t_s, side="right")
+    obj = seed_objective_of(seed, limits) if hasattr(seed, "length_m") else tm.duration_s
+    return TrajectoryResult(
+        scenario=scenario, t_s=tm.t_s, x_m=tm.x_m, y_m=tm.y_m, heading_rad=tm.heading_rad,
+        heading_rate_rad_s=tm.heading_rate_rad_s, speed_m_s=tm.speed_m_s,
+        u_heading_accel_rad_s2=tm.u_heading_accel_rad_s2, u_accel_m_s2=tm.u_accel_m_s2, phase=phase,
+        objective_s=tm.duration_s, seed_objective_s=obj, solve_time_s=0.0, iterations=0,
+        mesh_refinements=0, solver_status="seed", verification=None, guess_objective_s=tm.duration_s,
+        method="seed")
+
+
+def lower_bound_s(obstacles: Sequence[Polygon], area: Polygon, start_xy_m: Sequence[float],
+                  goal_xy_m: Sequence[float], limits: VehicleLimits, radius_m: float = 0.0) -> float:
+    """Exact shortest path length at clearance ``radius_m`` / max speed (planning's reference).
+
+    With ``radius_m`` = the safety margin (0) this is a true lower bound of every objective; at the
+    seed's radius it is the shortest *seed-like* path's time.
+    """
+    from gcs_planner.planning import exact_shortest_length_m
+    return float(exact_shortest_length_m(obstacles, area, tuple(start_xy_m), tuple(goal_xy_m), radius_m)) \
+        / limits.speed_max_m_s
