@@ -1,16 +1,183 @@
-"""``gcs-planner link``: placeholder until its issue lands."""
+"""``gcs-planner upload`` and ``gcs-planner fly``: send a plan to a vehicle over MAVLink.
+
+::
+
+    gcs-planner upload --connect CONN PLAN [--firmware px4|ardupilot] [--fence] [--no-verify]
+                       [--timeout-s 1.5] [--retries 5]
+    gcs-planner fly --connect CONN PLAN [--mode mission|offboard] [--fence] ...
+
+PLAN is a ``plan --out`` directory (its ``plan.json`` must not say the trajectory is unverified),
+a ``.plan`` file or a ``.waypoints`` file.  CONN is a pymavlink connection string
+(``udpin:0.0.0.0:14550``, ``udpout:127.0.0.1:14550``, ``tcp:127.0.0.1:5760``,
+``/dev/ttyUSB0,57600``).  Exit 6 on a link or upload failure, 5 for an unverified plan.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from gcs_planner.errors import ConfigError
+from gcs_planner.mission.items import Firmware, VehicleKind
+
+_EPILOG = ("exit codes: 0 ok, 2 usage, 3 bad plan file, 5 plan not verified, "
+           "6 link or upload failure")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected > 0, got {text!r}")
+    return value
+
+
+def _retries(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected >= 0, got {text!r}")
+    return value
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("plan", metavar="PLAN", help="plan directory, .plan or .waypoints file")
+    p.add_argument("--connect", required=True, metavar="CONN",
+                   help="pymavlink connection string, e.g. udpin:0.0.0.0:14550")
+    p.add_argument("--firmware", choices=[f.value for f in Firmware],
+                   help="firmware convention (default: what the vehicle's heartbeat says)")
+    p.add_argument("--vehicle", choices=[v.value for v in VehicleKind],
+                   help="airframe (default: from the heartbeat)")
+    p.add_argument("--fence", action="store_true", help="also upload the plan's geofence")
+    p.add_argument("--no-verify", action="store_true",
+                   help="skip the read-back check (the upload is then not reported verified)")
+    p.add_argument("--timeout-s", type=_positive_float, default=1.5,
+                   help="mission protocol timeout per message, s (default 1.5)")
+    p.add_argument("--retries", type=_retries, default=5,
+                   help="re-sends before giving up (default 5)")
+    p.add_argument("--system-id", type=int, default=None,
+                   help="talk to this vehicle system id (default: the first autopilot heard)")
+    p.add_argument("--wait-s", type=_positive_float, default=15.0,
+                   help="how long to wait for the vehicle's heartbeat, s (default 15)")
+    p.add_argument("--tlog", metavar="FILE", help="record the session to this .tlog")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("link", help="(not implemented yet)")
-    p.set_defaults(func=run)
+    up = sub.add_parser("upload", help="upload a plan's mission (and fence) to a vehicle",
+                        description=__doc__, epilog=_EPILOG,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    _common(up)
+    up.set_defaults(func=run_upload)
+
+    fly = sub.add_parser("fly", help="upload or stream a plan, arm, start, follow to the end",
+                         description=__doc__, epilog=_EPILOG,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    _common(fly)
+    fly.add_argument("--mode", choices=["mission", "offboard"], default="mission",
+                     help="fly the uploaded mission, or stream the trajectory offboard")
+    fly.add_argument("--rate-hz", type=_positive_float, default=10.0,
+                     help="offboard setpoint rate, Hz (default 10, at least 2)")
+    fly.add_argument("--time-scale", type=_positive_float, default=1.0,
+                     help="simulated seconds per wall second (match the SITL's --speedup)")
+    fly.add_argument("--stall-timeout-s", type=_positive_float, default=60.0,
+                     help="give up when no mission progress is seen for this long, s")
+    fly.set_defaults(func=run_fly)
 
 
-def run(args: argparse.Namespace) -> int:
-    print("gcs-planner link: not implemented yet", file=sys.stderr)
-    return 2
+class _Bar:
+    """A one-line progress bar on stderr (only redrawn on a terminal, else a line per 25%)."""
+
+    def __init__(self, width: int = 30) -> None:
+        self.width = width
+        self.tty = sys.stderr.isatty()
+        self._last_quarter: dict[str, int] = {}
+
+    def show(self, label: str, k: float, n: float, unit: str = "") -> None:
+        frac = 0.0 if n <= 0 else min(1.0, k / n)
+        if self.tty:
+            filled = int(round(frac * self.width))
+            bar = "#" * filled + "." * (self.width - filled)
+            end = "\n" if frac >= 1.0 else ""
+            sys.stderr.write(f"\r{label:>8} [{bar}] {k:g}/{n:g}{unit}{end}")
+            sys.stderr.flush()
+            return
+        quarter = int(frac * 4)
+        if self._last_quarter.get(label, -1) < quarter:
+            self._last_quarter[label] = quarter
+            print(f"{label}: {k:g}/{n:g}{unit}", file=sys.stderr)
+
+
+def _open(args: argparse.Namespace):
+    from gcs_planner.link.connection import parse_connection
+    from gcs_planner.link.plan_source import resolve_plan
+    from gcs_planner.link.session import VehicleSession
+
+    parse_connection(args.connect)  # a bad string is a usage error before anything opens
+    resolve_plan(args.plan)  # refuse an unverified plan before touching the link
+    firmware = Firmware(args.firmware) if args.firmware else None
+    vehicle = VehicleKind(args.vehicle) if args.vehicle else None
+    if args.system_id is not None and not 1 <= args.system_id <= 255:
+        raise ConfigError(f"--system-id: expected 1..255, got {args.system_id}")
+    return VehicleSession.connect(args.connect, firmware=firmware, vehicle=vehicle,
+                                  system_id=args.system_id, timeout_s=args.timeout_s,
+                                  retries=args.retries, wait_s=args.wait_s, tlog_path=args.tlog)
+
+
+def _upload(session, args, bar: _Bar):
+    from gcs_planner.link.plan_source import load_plan
+
+    plan = load_plan(args.plan, firmware=session.firmware, vehicle=session.vehicle)
+    results = session.upload(plan, fence=args.fence, verify=not args.no_verify,
+                             progress=lambda name, k, n: bar.show(name, k, n))
+    for note in session.notes:
+        print(f"note: {note}", file=sys.stderr)
+    for r in results:
+        state = "uploaded and verified" if r.verified else "uploaded (not verified)"
+        extra = f", {r.retries} retries" if r.retries else ""
+        print(f"{r.mission_type.name.lower()}: {r.count} items {state} to system "
+              f"{session.info.system_id} ({session.firmware.value}) in {r.duration_s:.2f} s"
+              f"{extra}")
+    return plan, results
+
+
+def run_upload(args: argparse.Namespace) -> int:
+    bar = _Bar()
+    session = _open(args)
+    with session:
+        _upload(session, args, bar)
+    return 0
+
+
+def run_fly(args: argparse.Namespace) -> int:
+    from gcs_planner.link.plan_source import load_plan
+
+    bar = _Bar()
+    session = _open(args)
+    with session:
+        if args.mode == "mission":
+            plan, _ = _upload(session, args, bar)
+            last = len(plan.mission.items) - 1
+
+            def on_progress(ev) -> None:
+                done = (ev.reached + 1) if ev.reached is not None else max(ev.current, 0)
+                bar.show("flight", done, last + 1, " items")
+
+            reached = session.fly_mission(plan.mission, progress=on_progress,
+                                          stall_timeout_s=args.stall_timeout_s)
+            print(f"mission complete: last item {last} reached ({len(reached)} items reported "
+                  "reached)")
+        else:
+            plan = load_plan(args.plan, firmware=session.firmware, vehicle=session.vehicle)
+            if args.fence:
+                session.upload(plan, fence=True, verify=not args.no_verify)
+            report = session.fly_offboard(
+                plan, rate_hz=args.rate_hz, time_scale=args.time_scale,
+                progress=lambda t, total: bar.show("offboard", round(t, 1), round(total, 1),
+                                                   " s"))
+            print(f"offboard trajectory complete: {report.setpoints_sent} setpoints over "
+                  f"{report.duration_s:.1f} s, largest gap {report.max_gap_s:.2f} s")
+    return 0

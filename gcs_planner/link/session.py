@@ -1,0 +1,189 @@
+"""One ground-station session with one vehicle: open the link, heartbeat, find the vehicle, then
+upload a plan (verified), fly it as a mission or stream it offboard.
+
+Used by ``gcs-planner upload`` / ``fly``; written against :class:`Transport` so the same flows run
+on the in-memory pair in tests.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gcs_planner.errors import LinkError
+from gcs_planner.frames import GeoPoint
+from gcs_planner.link.dialect import mavlink
+from gcs_planner.link.mission_client import MissionClient, UploadResult
+from gcs_planner.link.offboard import OffboardReport, OffboardStreamer, fly_offboard
+from gcs_planner.link.plan_source import LoadedPlan, offboard_schedule
+from gcs_planner.link.receive import TargetReceiver
+from gcs_planner.link.transport import Transport
+from gcs_planner.link.vehicle import (
+    CommandRejected,
+    FlightMode,
+    MissionFollower,
+    MissionProgressEvent,
+    VehicleCommander,
+    VehicleInfo,
+    send_command,
+    wait_vehicle,
+)
+from gcs_planner.mission.items import Firmware, MissionPlan, VehicleKind
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class VehicleSession:
+    """A link to one vehicle (``info`` from its heartbeat) with protocol settings."""
+
+    transport: Transport
+    info: VehicleInfo
+    firmware: Firmware | None  # None: the heartbeat did not say; the plan's convention is used
+    vehicle: VehicleKind
+    timeout_s: float = 1.5
+    retries: int = 5
+    heartbeat: Any = None
+    notes: list[str] = field(default_factory=list)
+
+    @classmethod
+    def connect(cls, conn: str, *, firmware: Firmware | None = None,
+                vehicle: VehicleKind | None = None, system_id: int | None = None,
+                timeout_s: float = 1.5, retries: int = 5, wait_s: float = 15.0,
+                tlog_path: str | Path | None = None) -> VehicleSession:
+        """Open ``conn`` (pymavlink), start the 1 Hz GCS heartbeat, wait for the vehicle."""
+        from gcs_planner.link.pymavlink_transport import HeartbeatSender, open_transport
+
+        transport = open_transport(conn, tlog_path=tlog_path)
+        hb = HeartbeatSender(transport).start()
+        try:
+            info = wait_vehicle(transport, timeout_s=wait_s, system_id=system_id)
+        except BaseException:
+            hb.stop()
+            transport.close()
+            raise
+        return cls.attach(transport, info, firmware=firmware, vehicle=vehicle,
+                          timeout_s=timeout_s, retries=retries, heartbeat=hb)
+
+    @classmethod
+    def attach(cls, transport: Transport, info: VehicleInfo, *, firmware: Firmware | None = None,
+               vehicle: VehicleKind | None = None, timeout_s: float = 1.5, retries: int = 5,
+               heartbeat: Any = None) -> VehicleSession:
+        notes = []
+        fw = info.firmware
+        if firmware is not None and fw is not None and firmware is not fw:
+            notes.append(f"--firmware {firmware.value} given, the vehicle reports {fw.value}")
+        fw = firmware or fw
+        return cls(transport, info, fw, vehicle or info.vehicle, timeout_s, retries,
+                   heartbeat, notes)
+
+    def close(self) -> None:
+        if self.heartbeat is not None:
+            self.heartbeat.stop()
+        self.transport.close()
+
+    def __enter__(self) -> VehicleSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def adopt_plan(self, plan: LoadedPlan) -> None:
+        """Take the plan's firmware convention when the vehicle did not tell its own."""
+        if self.firmware is None:
+            self.firmware = plan.mission.firmware
+            self.notes.append(f"vehicle firmware unknown (MAV_AUTOPILOT {self.info.autopilot});"
+                              f" using the plan's {self.firmware.value} convention")
+
+    # -- pieces -------------------------------------------------------------------------------
+    def mission_client(self) -> MissionClient:
+        return MissionClient(self.transport, self.info.system_id, self.info.component_id,
+                             timeout_s=self.timeout_s, retries=self.retries,
+                             firmware=self.firmware)
+
+    def commander(self) -> VehicleCommander:
+        return VehicleCommander(self.transport, self.info.system_id, self.info.component_id,
+                                firmware=self.firmware or Firmware.ARDUPILOT,
+                                vehicle=self.vehicle,
+                                timeout_s=self.timeout_s, retries=self.retries)
+
+    def upload(self, plan: LoadedPlan, *, fence: bool = False, verify: bool = True,
+               progress: Callable[[str, int, int], None] | None = None) -> list[UploadResult]:
+        """Upload the mission (and the fence when asked and present); verified unless told not."""
+        self.adopt_plan(plan)
+        client = self.mission_client()
+        jobs: list[tuple[str, MissionPlan]] = [("mission", plan.mission)]
+        if fence:
+            if plan.has_fence:
+                jobs.append(("fence", plan.fence))
+            else:
+                self.notes.append("--fence given but the plan has no fence items")
+        results = []
+        for name, mp in jobs:
+            def cb(k: int, n: int, name: str = name) -> None:
+                if progress is not None:
+                    progress(name, k, n)
+            if verify:
+                results.append(client.upload_verified(mp.items, mp.mission_type, cb))
+            else:
+                results.append(client.upload(mp.items, mp.mission_type, cb))
+        return results
+
+    def read_home(self, timeout_s: float = 5.0) -> GeoPoint:
+        """The vehicle's home (HOME_POSITION, requested if not streamed; else its position)."""
+        rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id)
+        clock = self.transport.clock
+        try:
+            send_command(self.transport, self.info.system_id, self.info.component_id,
+                         mavlink.MAV_CMD_REQUEST_MESSAGE,
+                         (float(mavlink.MAVLINK_MSG_ID_HOME_POSITION), 0, 0, 0, 0, 0, 0),
+                         timeout_s=self.timeout_s, retries=1)
+        except LinkError as exc:
+            log.info("HOME_POSITION request not acknowledged: %s", exc)
+        msg = rx.wait_for(("HOME_POSITION", "GLOBAL_POSITION_INT"),
+                          clock.monotonic() + timeout_s)
+        if msg is None:
+            raise LinkError(f"no HOME_POSITION or GLOBAL_POSITION_INT within {timeout_s:g} s",
+                            endpoint=self.transport.endpoint)
+        if msg.get_type() == "HOME_POSITION":
+            return GeoPoint(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
+        return GeoPoint(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
+
+    # -- flights ------------------------------------------------------------------------------
+    def fly_mission(self, mission: MissionPlan, *,
+                    progress: Callable[[MissionProgressEvent], None] | None = None,
+                    stall_timeout_s: float = 60.0, total_timeout_s: float = 3600.0) -> list[int]:
+        """Arm, switch to the mission mode, MISSION_START, follow until the last item."""
+        if self.firmware is None:
+            self.firmware = mission.firmware
+        cmd = self.commander()
+        last_seq = len(mission.items) - 1
+        if last_seq < 0:
+            raise LinkError("the mission is empty", endpoint=self.transport.endpoint)
+        first = 1 if self.firmware is Firmware.ARDUPILOT else 0
+        self.mission_client().set_current(first)
+        cmd.set_mode(FlightMode.MISSION)
+        cmd.arm()
+        try:
+            cmd.start_mission(first, last_seq)
+        except CommandRejected as exc:  # in AUTO already: some firmwares refuse the restart
+            log.info("MISSION_START refused (%s); the mission mode runs it", exc)
+        follower = MissionFollower(self.transport, self.info.system_id, self.info.component_id,
+                                   last_seq=last_seq, stall_timeout_s=stall_timeout_s)
+        return follower.follow(progress, total_timeout_s=total_timeout_s)
+
+    def fly_offboard(self, plan: LoadedPlan, *, rate_hz: float = 10.0, time_scale: float = 1.0,
+                     progress: Callable[[float, float], None] | None = None) -> OffboardReport:
+        """Stream the plan's trajectory (relative to the vehicle's home) in OFFBOARD/GUIDED."""
+        self.adopt_plan(plan)
+        home = self.read_home()
+        schedule = offboard_schedule(plan, home, rate_hz=rate_hz)
+        streamer = OffboardStreamer(self.transport, self.info.system_id,
+                                    self.info.component_id, schedule, rate_hz=rate_hz,
+                                    time_scale=time_scale)
+        alt = -float(schedule.position_ned_m[0, 2])
+        return fly_offboard(streamer, self.commander(), prestream_s=1.0, takeoff_alt_m=alt,
+                            progress=progress)
