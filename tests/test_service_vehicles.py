@@ -47,7 +47,7 @@ def standin_run(context: dict, request: dict, out_dir: Path, progress) -> dict:
             "files": ["plan.json", "mission.plan"]}
 
 
-def standin_reader(path: Path):
+def standin_reader(path: Path, firmware=None):
     data = json.loads(Path(path).read_text())
     mission = MissionPlan(tuple(MissionItem(**d) for d in data["mission"]))
     fence = MissionPlan(tuple(MissionItem(**{**d, "command": 5003, "mission_type": 1})
@@ -180,7 +180,8 @@ def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
                          mavlink.MAV_CMD_MISSION_START]
         assert fleet["memory:2"].current.commands == []
         assert client.get(f"/v1/uploads/{uploads[1]}").json()["result"]["start"] == [
-            "mode", "arm", "mission_start"]
+            "set_current", "mode", "arm", "mission_start"]
+        assert fleet["memory:1"].current.current_seq == 1  # ArduPilot: first item after home
         # mission progress is reported against the uploaded count
         end = fleet["memory:1"].end
         for seq in range(4):

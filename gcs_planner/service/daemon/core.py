@@ -35,6 +35,7 @@ from gcs_planner.service.daemon.vehicles import (
     default_transport_factory,
     firmware_of,
     start_mission,
+    vehicle_info,
 )
 
 log = logging.getLogger(__name__)
@@ -63,10 +64,11 @@ def default_mission_client(transport, target_system: int, *, target_component: i
     return MissionClient(transport, target_system, target_component, firmware=firmware)
 
 
-def default_plan_reader(path: Path):
+def default_plan_reader(path: Path, firmware=None):
+    """``mission.plan`` → (mission, fence), in the vehicle's firmware convention."""
     from gcs_planner.mission import read_qgc_plan
 
-    return read_qgc_plan(path)
+    return read_qgc_plan(path, firmware=firmware)
 
 
 class Daemon:
@@ -327,8 +329,6 @@ class Daemon:
         if not rec.verified:
             raise Conflict(f"plan {plan_id} is not verified (status {rec.status}); "
                            f"unverified plans are never uploaded")
-        if body.get("mode", "mission") != "mission":
-            raise Conflict("mode 'offboard': not available in this daemon yet; use 'mission'")
         upload_id = new_id("u")
         up = self.store.insert_upload(upload_id, plan_id, body, source=source)
         self._log("upload.queued", plan_id=plan_id, upload_id=upload_id,
@@ -364,46 +364,67 @@ class Daemon:
         plan_path = self.plan_dir(up.plan_id) / "mission.plan"
         if not plan_path.is_file():
             raise PlanFileError("plan folder has no mission.plan", path=str(plan_path))
-        mission, fence = self._plan_reader(plan_path)
         tel = self.vehicles.wait_for_vehicle(sysid, self.settings.vehicle_wait_s)
+        firmware, _ = firmware_of(tel)
+        mission, fence = self._plan_reader(plan_path, firmware)
+        offboard = up.request.get("mode") == "offboard"
         transport = self.vehicles.transport_for(sysid)
         progress: dict[str, Any] = {"stage": "mission", "sent": 0, "total": len(mission.items)}
+
+        def on_progress(sent: int, total: int, stage: str) -> None:
+            progress.update(stage=stage, sent=int(sent), total=int(total))
+            self.store.set_upload_progress(up.id, dict(progress))
+
         try:
-            firmware, _ = firmware_of(tel)
             client = self._mission_client_factory(transport, sysid,
                                                   target_component=tel.component_id,
                                                   firmware=firmware)
-
-            def on_progress(sent: int, total: int, stage: str = "mission") -> None:
-                progress.update(stage=stage, sent=int(sent), total=int(total))
-                self.store.set_upload_progress(up.id, dict(progress))
-
-            result: dict[str, Any] = {"system_id": sysid, "verified": False}
-            res = client.upload_verified(
-                mission.items, mission_type=MissionType.MISSION,
-                progress=lambda s, t: on_progress(s, t, "mission"),
-            )
-            result["mission"] = _upload_result_json(res, len(mission.items))
+            result: dict[str, Any] = {"system_id": sysid, "mode": up.request.get("mode"),
+                                      "verified": False}
+            if not offboard:
+                res = client.upload_verified(mission.items, mission_type=MissionType.MISSION,
+                                             progress=lambda s, t: on_progress(s, t, "mission"))
+                result["mission"] = _upload_result_json(res, len(mission.items))
             n_fence = len(fence.items) if fence is not None else 0
             if up.request.get("fence") and n_fence:
-                res_f = client.upload_verified(
-                    fence.items, mission_type=MissionType.FENCE,
-                    progress=lambda s, t: on_progress(s, t, "fence"),
-                )
+                res_f = client.upload_verified(fence.items, mission_type=MissionType.FENCE,
+                                               progress=lambda s, t: on_progress(s, t, "fence"))
                 result["fence"] = _upload_result_json(res_f, n_fence)
-            result["verified"] = all(result[k]["verified"] for k in ("mission", "fence")
-                                     if k in result)
+            parts = [result[k]["verified"] for k in ("mission", "fence") if k in result]
+            result["verified"] = all(parts) if parts else True
             if not result["verified"]:
                 raise LinkError("upload read back differs from the plan (not verified)",
                                 endpoint=transport.endpoint)
-            self.vehicles.note_mission(sysid, len(mission.items), up.plan_id)
+            if not offboard:
+                self.vehicles.note_mission(sysid, len(mission.items), up.plan_id)
             if up.request.get("start"):
                 self.store.set_upload_state(up.id, UploadState.STARTING)
                 self._log("upload.starting", plan_id=up.plan_id, upload_id=up.id, system_id=sysid)
-                result["start"] = start_mission(transport, tel)
+                if offboard:
+                    result["offboard"] = self._fly_offboard(up, transport, tel, firmware)
+                else:
+                    result["start"] = start_mission(transport, tel, client, len(mission.items))
             return result
         finally:
             transport.close()
+
+    def _fly_offboard(self, up: UploadRecord, transport, tel, firmware) -> dict[str, Any]:
+        """Stream the plan's trajectory (the link layer's offboard flight) until it ends."""
+        from gcs_planner.link.plan_source import load_plan
+        from gcs_planner.link.session import VehicleSession
+
+        _, kind = firmware_of(tel)
+        plan = load_plan(self.plan_dir(up.plan_id), firmware=firmware)
+        session = VehicleSession.attach(transport, vehicle_info(tel), firmware=firmware,
+                                        vehicle=kind)
+
+        def on_progress(t_s: float, total_s: float) -> None:
+            self.store.set_upload_progress(up.id, {"stage": "offboard", "t_s": round(t_s, 2),
+                                                   "duration_s": round(total_s, 2)})
+
+        report = session.fly_offboard(plan, time_scale=float(up.request.get("time_scale", 1.0)),
+                                      progress=on_progress)
+        return _jsonable(report)
 
     def upload_view(self, up: UploadRecord) -> dict[str, Any]:
         return {

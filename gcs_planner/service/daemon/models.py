@@ -173,3 +173,13 @@ class UploadRequestBody(BaseModel):
     mode: Literal["mission", "offboard"] = "mission"
     fence: bool = Field(default=False, description="also upload the obstacle fence")
     start: bool = Field(default=False, description="arm and start the mission after upload")
+    time_scale: float = Field(
+        default=1.0, gt=0, le=1000,
+        description="offboard only: schedule seconds per wall second (a SITL's --speedup)",
+    )
+
+    @model_validator(mode="after")
+    def _offboard_needs_start(self) -> UploadRequestBody:
+        if self.mode == "offboard" and not self.start:
+            raise ValueError("start: offboard mode streams the trajectory, so start must be true")
+        return self

@@ -60,6 +60,10 @@ class VehicleTelemetry:
         self.link_name = link_name
         self.autopilot: str | None = None
         self.vehicle_type: str | None = None
+        self.autopilot_id = 0  # MAV_AUTOPILOT
+        self.mav_type = 0  # MAV_TYPE
+        self.base_mode = 0
+        self.custom_mode = 0
         self.mode: str | None = None
         self.armed = False
         self.system_status: int | None = None
@@ -379,6 +383,9 @@ def _update_telemetry(tel: VehicleTelemetry, msg: Any, mtype: str, now: float, l
     if mtype == "HEARTBEAT":
         tel.link_name = link
         tel.last_heartbeat_mono = now
+        tel.component_id = msg.get_srcComponent()
+        tel.autopilot_id, tel.mav_type = int(msg.autopilot), int(msg.type)
+        tel.base_mode, tel.custom_mode = int(msg.base_mode), int(msg.custom_mode)
         tel.autopilot = _AUTOPILOT_NAMES.get(msg.autopilot, f"autopilot-{msg.autopilot}")
         tel.vehicle_type = _MAV_TYPE_NAMES.get(msg.type, f"type-{msg.type}")
         tel.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
@@ -520,22 +527,41 @@ def firmware_of(tel: VehicleTelemetry):
     return firmware, kind
 
 
-def start_mission(transport: VehicleTransport, tel: VehicleTelemetry) -> list[str]:
-    """Set the autopilot's mission mode (AUTO / AUTO.MISSION), arm, start the mission.
+def vehicle_info(tel: VehicleTelemetry):
+    """The link layer's :class:`~gcs_planner.link.vehicle.VehicleInfo` from the cache."""
+    from gcs_planner.link.vehicle import VehicleInfo
+
+    return VehicleInfo(tel.system_id, tel.component_id, tel.autopilot_id, tel.mav_type,
+                       tel.base_mode, tel.custom_mode)
+
+
+def start_mission(transport: VehicleTransport, tel: VehicleTelemetry, client: Any,
+                  n_items: int) -> list[str]:
+    """Start the uploaded mission the way ``gcs-planner fly`` does: set the current item to the
+    first (ArduPilot: 1, after home), mission mode (AUTO / AUTO.MISSION), arm, MISSION_START.
 
     Returns the steps done; raises ``LinkError`` (``CommandRejected``) when one is refused.
+    A refused MISSION_START is tolerated (in AUTO some firmwares run the mission anyway).
     """
-    from gcs_planner.link.vehicle import FlightMode, VehicleCommander
+    from gcs_planner.link.vehicle import CommandRejected, FlightMode, VehicleCommander
+    from gcs_planner.mission.items import Firmware
 
     firmware, kind = firmware_of(tel)
     cmd = VehicleCommander(transport, transport.system_id, tel.component_id,
                            firmware=firmware, vehicle=kind)
+    first = 1 if firmware is Firmware.ARDUPILOT and n_items > 1 else 0
     steps = []
+    client.set_current(first)
+    steps.append("set_current")
     cmd.set_mode(FlightMode.MISSION)
     steps.append("mode")
     if not tel.armed:
         cmd.arm()
         steps.append("arm")
-    cmd.start_mission()
-    steps.append("mission_start")
+    try:
+        cmd.start_mission(first, max(0, n_items - 1))
+        steps.append("mission_start")
+    except CommandRejected as exc:
+        log.info("MISSION_START refused (%s); the mission mode runs it", exc)
+        steps.append("mission_start_refused")
     return steps
