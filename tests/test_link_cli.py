@@ -144,3 +144,34 @@ def test_cli_upload_mission_and_fence_to_mavsdk_autopilot(tmp_path, capsys):
         assert (tmp_path / "s.tlog").stat().st_size > 0
     finally:
         peer.stop()
+
+
+@pytest.mark.parametrize("firmware", [Firmware.PX4, Firmware.ARDUPILOT])
+def test_session_upload_and_fly_mission_on_memory_link(firmware):
+    from gcs_planner.link.dialect import mavlink
+    from gcs_planner.link.fake_vehicle import ScriptedVehicle
+    from gcs_planner.link.memory import FakeClock, MemoryTransport
+    from gcs_planner.link.plan_source import LoadedPlan
+    from gcs_planner.link.session import VehicleSession
+    from gcs_planner.link.vehicle import VehicleInfo
+
+    clock = FakeClock()
+    gcs, veh = MemoryTransport.pair(clock)
+    vehicle = ScriptedVehicle(veh, fly_item_interval_s=2.0)
+    autopilot = (mavlink.MAV_AUTOPILOT_PX4 if firmware is Firmware.PX4
+                 else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    info = VehicleInfo(1, 1, autopilot, mavlink.MAV_TYPE_FIXED_WING, 0, 0)
+    session = VehicleSession.attach(gcs, info)
+    assert session.firmware is firmware
+    plan = LoadedPlan(_mission(firmware), _fence(firmware), Path("memory.plan"))
+    results = session.upload(plan, fence=True)
+    assert [r.verified for r in results] == [True, True]
+    assert len(vehicle.mission) == len(plan.mission.items)
+    events = []
+    reached = session.fly_mission(plan.mission, progress=events.append)
+    first = 1 if firmware is Firmware.ARDUPILOT else 0
+    assert reached == list(range(first, len(plan.mission.items)))
+    assert vehicle.armed
+    cmds = [c for c, _ in vehicle.commands]
+    assert cmds.index(mavlink.MAV_CMD_DO_SET_MODE) < cmds.index(mavlink.MAV_CMD_MISSION_START)
+    assert session.read_home().lat_deg == pytest.approx(41.879)

@@ -59,6 +59,11 @@ class ScriptedVehicle:
         The vehicle's own re-request timer for missing items.
     nack_out_of_sequence : bool
         Answer an unexpected item with MAV_MISSION_INVALID_SEQUENCE (ArduPilot does).
+    fly_item_interval_s : float, optional
+        On MAV_CMD_MISSION_START (fake clock only), "fly" the mission: MISSION_CURRENT and
+        MISSION_ITEM_REACHED for each item from the current one, this many seconds apart.
+    home : tuple
+        ``(lat_dege7, lon_dege7, alt_amsl_m)`` answered to a HOME_POSITION request.
     """
 
     def __init__(
@@ -74,6 +79,8 @@ class ScriptedVehicle:
         request_timeout_s: float = 1.5,
         request_retries: int = 5,
         nack_out_of_sequence: bool = False,
+        fly_item_interval_s: float | None = None,
+        home: tuple[int, int, float] = (418_790_000, -876_330_000, 180.0),
     ) -> None:
         self.transport = transport
         self.silent = silent
@@ -85,6 +92,8 @@ class ScriptedVehicle:
         self.request_timeout_s = float(request_timeout_s)
         self.request_retries = int(request_retries)
         self.nack_out_of_sequence = nack_out_of_sequence
+        self.fly_item_interval_s = fly_item_interval_s
+        self.home = home
         self.stores: dict[MissionType, tuple[MissionItem, ...]] = {t: () for t in MissionType}
         self.current_seq = 0
         self.received: list[Any] = []
@@ -257,5 +266,23 @@ class ScriptedVehicle:
             self.custom_mode = int(msg.param2)
         elif msg.command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             self.current_seq = int(msg.param1)
+        elif msg.command == mavlink.MAV_CMD_MISSION_START:
+            self._schedule_flight()
         self._send(self.transport.mav.command_ack_encode(
             msg.command, result, 0, 0, partner[0], partner[1]))
+        if (msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+                and int(msg.param1) == mavlink.MAVLINK_MSG_ID_HOME_POSITION):
+            lat, lon, alt = self.home
+            self._send(self.transport.mav.home_position_encode(
+                lat, lon, int(alt * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0))
+
+    def _schedule_flight(self) -> None:
+        clock = self.transport.clock
+        if self.fly_item_interval_s is None or not isinstance(clock, FakeClock):
+            return
+        mav = self.transport.mav
+        for k, seq in enumerate(range(self.current_seq, len(self.mission))):
+            t = (k + 1) * self.fly_item_interval_s
+            clock.call_later(t - 0.5 * self.fly_item_interval_s,
+                             lambda s=seq: self._send(mav.mission_current_encode(s)))
+            clock.call_later(t, lambda s=seq: self._send(mav.mission_item_reached_encode(s)))
