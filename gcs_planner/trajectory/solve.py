@@ -52,6 +52,7 @@ class SolveOptions:
     inset_m: float = 0.25
     guess_spacing_m: float = 1.0
     trapezoid_segments: int = 8
+    trapezoid_target_error_m: float = 1.0
     require_verified: bool = False
     start_heading_rad: float | None = None
     start_turn_rate_rad_s: float | None = None
