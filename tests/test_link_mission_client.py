@@ -346,3 +346,21 @@ def test_mismatched_items_are_refused_before_sending(link):
     with pytest.raises(Exception, match="seq is 5"):
         MissionClient(gcs, 1).upload(bad)
     assert gcs.sent == []
+
+
+def test_download_ended_by_vehicle_nack_is_a_link_error(link):
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh)
+    client = MissionClient(gcs, 1)
+    client.upload(mission_items())
+    vehicle.stores[MissionType.MISSION] = vehicle.mission[:3]  # shrinks under our feet
+
+    def handler(msg, orig=veh.handler):
+        if msg.get_type() == "MISSION_REQUEST_LIST":
+            veh.send(veh.mav.mission_count_encode(255, 190, 6, 0))
+            return
+        orig(msg)
+
+    veh.handler = handler
+    with pytest.raises(LinkError, match="item 3/6.*MAV_MISSION_INVALID_SEQUENCE"):
+        client.download()

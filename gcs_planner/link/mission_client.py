@@ -418,15 +418,25 @@ class MissionClient:
         self.last_download_legacy = False
         for seq in range(count):
             def accept(m, seq=seq) -> bool:
-                return m.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM") and (
-                    int(m.seq) == seq and _same_type(m, mtype))
+                if not _same_type(m, mtype):
+                    return False
+                if m.get_type() == "MISSION_ACK":  # the vehicle ended the transfer
+                    return int(m.type) != mavlink.MAV_MISSION_ACCEPTED
+                return int(m.seq) == seq
 
             msg = self._request_with_retries(
                 lambda seq=seq: self.transport.send(
                     mav.mission_request_int_encode(ts, tc, seq, int(mtype))),
-                ("MISSION_ITEM_INT", "MISSION_ITEM"), accept=accept,
+                ("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"), accept=accept,
                 what=f"MISSION_ITEM_INT {seq}/{count}",
             )
+            if msg.get_type() == "MISSION_ACK":
+                code = int(msg.type)
+                raise LinkError(
+                    f"vehicle ended the {mtype.name.lower()} download at item {seq}/{count}: "
+                    f"{mission_result_text(code)} ({mission_result_name(code)})",
+                    endpoint=self.endpoint,
+                )
             if msg.get_type() == "MISSION_ITEM":
                 self.last_download_legacy = True
             try:
