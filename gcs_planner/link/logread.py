@@ -275,8 +275,8 @@ def _frame_tlog(data: bytes, warnings: list[LogWarning]) -> Iterator[_Rec]:
                                        msg if name in _WANTED else None)
                             pos = end
                             continue
-        elif n - pos >= 9 and data[pos + 8] in (MAGIC_V1, MAGIC_V2):
-            truncated = _TS_MIN_US <= struct.unpack_from(">Q", data, pos)[0] <= _TS_MAX_US
+        elif bad_start is None and (n - pos < 9 or data[pos + 8] in (MAGIC_V1, MAGIC_V2)):
+            truncated = True  # in step with the records when the data ran out
         if truncated and bad_start is None:
             warnings.append(LogWarning(
                 f"log truncated: the record at byte {pos} needs more bytes than the "
@@ -293,6 +293,26 @@ def _frame_tlog(data: bytes, warnings: list[LogWarning]) -> Iterator[_Rec]:
         warnings.append(LogWarning(
             f"{n - bad_start} unreadable bytes at the end of the log (bytes {bad_start}..{n})"
             f"{what}", bad_start))
+
+
+@dataclass(frozen=True)
+class TlogRecord:
+    """One readable tlog record: byte offset, timestamp (µs since the epoch), MAVLink version,
+    and the decoded pymavlink message (``None`` for types this module does not interpret)."""
+
+    offset_byte: int
+    timestamp_us: int
+    mavlink_version: int
+    message: Any | None
+    name: str
+
+
+def iter_tlog_records(data: bytes, warnings: list[LogWarning] | None = None
+                      ) -> Iterator[TlogRecord]:
+    """Every readable record of a tlog image, in order; damage is appended to ``warnings``."""
+    sink: list[LogWarning] = [] if warnings is None else warnings
+    for r in _frame_tlog(data, sink):
+        yield TlogRecord(r.offset, r.ts_us, r.version, r.msg, r.name)
 
 
 # ----------------------------------------------------------------------------- conversions
@@ -517,10 +537,12 @@ def analyse_tlog_bytes(data: bytes, *, path: str = "<bytes>") -> LogReport:
     tracks = tuple(FlownTrack.from_rows(k[0], k[1], rows, "GLOBAL_POSITION_INT")
                    for k, rows in sorted(track_rows.items()) if k[0] not in gcs)
     bad = sum(_bad_bytes(w) for w in warnings)
-    last_end = recs[-1].offset if recs else 0
+    last_end = 0
+    if recs:
+        last_end = recs[-1].offset + 8 + (_packet_length(data, recs[-1].offset + 8) or 0)
     return LogReport(
         path=path, format=LogFormat.TLOG, size_bytes=len(data),
-        bytes_read=len(data) if not any("truncated" in w.message for w in warnings) else last_end,
+        bytes_read=last_end,
         start_unix_s=t0 / 1e6 if recs else None,
         duration_s=(max(r.ts_us for r in recs) - t0) / 1e6 if recs else 0.0,
         packets=len(recs), packets_v1=v1, packets_v2=v2,
@@ -582,7 +604,7 @@ def read_log(path: str | Path) -> LogReport:
 
 
 __all__ = [
-    "LogWarning", "SystemSeen", "ModeChange", "ArmingChange", "ItemEvent",
+    "TlogRecord", "iter_tlog_records", "LogWarning", "SystemSeen", "ModeChange", "ArmingChange", "ItemEvent",
     "LogReport", "read_log", "analyse_tlog_bytes", "custom_mode_name", "detect_format",
     "LogFormat",
 ]
