@@ -169,7 +169,9 @@ def build_mission(
     loiter_radius_m : float, optional
         NAV_LOITER_UNLIM param3; default the turn radius (planes), 0 (copters hover).
     speed_change_threshold_m_s : float
-        A DO_CHANGE_SPEED is added where the leg speed differs from the commanded one by more.
+        Where the planned speed has moved by more than this (m/s), a waypoint is forced and a
+        DO_CHANGE_SPEED follows it when the next leg's mean speed differs from the commanded
+        one by more than this.
     tracking_margin_m : float
         Extra cross-track allowance on every leg, metres.
     area : shapely Polygon, optional
@@ -210,6 +212,7 @@ def build_mission(
     sel = select_waypoints(
         xy, obstacles, clearance_m=clearance_m, turn_radius_m=turn_radius_m,
         tracking_margin_m=tracking_margin_m, area=area,
+        keep_indices=speed_breakpoints(v, speed_change_threshold_m_s),
     )
     leg_speeds = _leg_speeds(v, sel)
     notes = [
@@ -277,12 +280,24 @@ def build_mission(
     return MissionPlan(built, MissionType.MISSION, firmware, vehicle, home, tuple(notes))
 
 
+def speed_breakpoints(speed_m_s: np.ndarray, threshold_m_s: float) -> list[int]:
+    """Sample indices where the speed has moved more than ``threshold_m_s`` from the last
+    breakpoint's speed (waypoints are forced there so a DO_CHANGE_SPEED can follow them)."""
+    out = []
+    ref = float(speed_m_s[0])
+    for i in range(1, len(speed_m_s) - 1):
+        if abs(float(speed_m_s[i]) - ref) > threshold_m_s:
+            out.append(i)
+            ref = float(speed_m_s[i])
+    return out
+
+
 def _leg_speeds(v: np.ndarray, sel: WaypointSelection) -> list[float]:
-    """Mean planned speed over the samples of each leg (one value per leg)."""
+    """Mean planned speed over the samples of each leg, end sample excluded (one per leg)."""
     out = []
     idx = sel.sample_index
     for a, b in zip(idx[:-1], idx[1:], strict=True):
-        out.append(float(np.mean(v[a : b + 1])))
+        out.append(float(np.mean(v[a : max(b, a + 1)])))
     return out
 
 

@@ -227,6 +227,7 @@ def select_waypoints(
     turn_radius_m: float,
     tracking_margin_m: float = 0.0,
     area: Polygon | None = None,
+    keep_indices: Sequence[int] = (),
     max_iterations: int = 10_000,
 ) -> WaypointSelection:
     """Few waypoints along ``xy_m`` whose widened legs keep ``clearance_m`` (module docstring).
@@ -241,6 +242,8 @@ def select_waypoints(
         As :func:`check_legs`.
     area : shapely Polygon, optional
         When given, every leg must also lie inside it (the fence inclusion area).
+    keep_indices : sequence of int
+        Sample indices that must be waypoints (e.g. where the speed changes).
 
     Raises
     ------
@@ -269,7 +272,12 @@ def select_waypoints(
         leg = LineString(q[[sel[k], sel[k + 1]]])
         return not obs.too_close(leg, clearance_m + allow[k])
 
-    sel = [0, len(q) - 1]
+    forced = {0, len(q) - 1}
+    for i in keep_indices:
+        if not 0 <= int(i) < len(p):
+            raise ConfigError(f"keep_indices: {i} outside 0..{len(p) - 1}")
+        forced.add(int(np.searchsorted(idx_map, int(i), side="right")) - 1)
+    sel = sorted(forced)
     for _ in range(max_iterations):
         allow = leg_allowances_m(q[sel], turn_radius_m, tracking_margin_m)
         bad = [k for k in range(len(sel) - 1) if not leg_ok(sel, k, allow)]
@@ -283,7 +291,7 @@ def select_waypoints(
     else:  # pragma: no cover - max_iterations is far above any real path's need
         raise InputError(f"waypoint selection did not converge in {max_iterations} passes")
 
-    sel = _prune(q, sel, obs, clearance_m, turn_radius_m, tracking_margin_m)
+    sel = _prune(q, sel, obs, clearance_m, turn_radius_m, tracking_margin_m, forced)
     pts = q[sel]
     report = check_legs(
         pts, obs, clearance_m=clearance_m, turn_radius_m=turn_radius_m,
@@ -294,11 +302,14 @@ def select_waypoints(
     return WaypointSelection(pts.copy(), idx_map[sel].astype(np.int64), report)
 
 
-def _prune(q, sel, obs, clearance_m, turn_radius_m, tracking_margin_m) -> list[int]:
-    """Greedy removal of interior waypoints while every affected leg still passes."""
+def _prune(q, sel, obs, clearance_m, turn_radius_m, tracking_margin_m, forced) -> list[int]:
+    """Greedy removal of interior waypoints (not ``forced``) while every affected leg passes."""
     sel = list(sel)
     k = 1
     while k < len(sel) - 1:
+        if sel[k] in forced:
+            k += 1
+            continue
         trial = sel[:k] + sel[k + 1 :]
         # removing waypoint k changes the turn at its two neighbours: legs k-2 .. k of `trial`
         lo, hi = max(0, k - 2), min(len(trial) - 1, k + 1)
