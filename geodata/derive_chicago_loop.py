@@ -7,9 +7,10 @@ Usage::
 What it does (see geodata/README.md):
 
 * every City of Chicago footprint (2018 extract) with >= 30 storeys (~120 m at 4 m/storey) or
-  matched to a Wikipedia top-50 tower becomes one *approximate* polygon: its minimum rotated
-  rectangle when the footprint fills >= 80 % of it, otherwise the footprint simplified with a
-  2.5 m tolerance (corners rounded to 1e-6 deg, ~0.1 m) -- a derived shape, not the city's ring;
+  matched to a Wikipedia top-50 tower becomes one *approximate* polygon: per part, its minimum
+  rotated rectangle when that lies within 4 m of the footprint, otherwise the footprint
+  simplified with a 1.5 m tolerance; holes and parts under 20 m2 dropped; corners rounded to
+  1e-6 deg (~0.1 m) -- a derived shape, not the city's ring;
 * ``height_m`` is the Wikipedia architectural height when the tower is in the top-50 list,
   otherwise storeys x 4.0 m capped at 190 m (a building absent from the top-50 list is below
   the list's last entry, NBC Tower, 191 m);
@@ -82,20 +83,23 @@ def to_lonlat(geom):
     return shapely.transform(geom, f)
 
 
-def approximate(poly_enu) -> Polygon:
-    """Minimum rotated rectangle, or a 2.5 m simplification for non-rectangular shapes."""
-    hull = poly_enu if isinstance(poly_enu, Polygon) else poly_enu.convex_hull
-    geom = shapely.unary_union(poly_enu)
-    if geom.geom_type == "MultiPolygon":
-        geom = max(geom.geoms, key=lambda g: g.area) if max(
-            g.area for g in geom.geoms) > 0.9 * geom.area else geom.convex_hull
-    geom = Polygon(geom.exterior)
-    mrr = geom.minimum_rotated_rectangle
-    if geom.area >= 0.8 * mrr.area:
-        return mrr
-    simple = geom.simplify(2.5, preserve_topology=True)
-    del hull
-    return simple if simple.is_valid else mrr
+def approximate(footprint_enu):
+    """Each part: its minimum rotated rectangle when that is within 4 m of the footprint
+    (Hausdorff), else the footprint simplified with a 1.5 m tolerance; holes dropped, parts
+    under 20 m2 dropped.  Returns a Polygon or a MultiPolygon (records holding several towers)."""
+    geom = shapely.unary_union(footprint_enu)
+    parts = []
+    for part in getattr(geom, "geoms", [geom]):
+        part = Polygon(part.exterior)
+        if part.area < 20.0:
+            continue
+        mrr = part.minimum_rotated_rectangle
+        if part.hausdorff_distance(mrr) <= 4.0:
+            parts.append(mrr)
+            continue
+        simple = part.simplify(1.5, preserve_topology=True)
+        parts.append(simple if simple.is_valid else mrr)
+    return parts[0] if len(parts) == 1 else shapely.MultiPolygon(parts)
 
 
 def rectangle(cx, cy, w, h, rot_deg) -> Polygon:
@@ -104,9 +108,13 @@ def rectangle(cx, cy, w, h, rot_deg) -> Polygon:
     return Polygon([(cx + c * x - s * y, cy + s * x + c * y) for x, y in pts])
 
 
-def feature(poly_enu, props):
-    poly = shapely.geometry.polygon.orient(to_lonlat(poly_enu), 1.0)
-    return {"type": "Feature", "properties": props, "geometry": mapping(poly)}
+def feature(geom_enu, props):
+    geom = to_lonlat(geom_enu)
+    if isinstance(geom, Polygon):
+        geom = shapely.geometry.polygon.orient(geom, 1.0)
+    else:
+        geom = shapely.MultiPolygon([shapely.geometry.polygon.orient(g, 1.0) for g in geom.geoms])
+    return {"type": "Feature", "properties": props, "geometry": mapping(geom)}
 
 
 def main(shared: Path, out: Path) -> None:
