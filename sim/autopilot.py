@@ -1,0 +1,502 @@
+"""The SITL autopilot process: fixed-step sim clock, MAVLink dispatch, faults, control channel.
+
+Clock: the vehicle advances in fixed steps of ``dt_s`` (default 0.02 s) of simulated time; step
+*k* is due at wall time ``start + k·dt_s / speedup``.  Incoming packets are handled between
+steps, so flight is deterministic for a given seed and speedup up to when commands arrive.
+If the machine falls behind by more than a second the schedule slips instead of bursting.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import select
+import socket
+import time
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs_planner.frames import LocalFrame
+from gcs_planner.units import deg_to_dege7
+from sim.commands import CommandArgs, handle_command
+from sim.dynamics import VehicleProfile
+from sim.fence import FenceGeometry
+from sim.flight import FlightController
+from sim.link import Endpoint, LinkFaults, TlogWriter, UdpLink
+from sim.mission_server import FENCE, MISSION, MissionServer, StoredItem
+from sim.modes import Mode, ModeCodec
+from sim.params import ParamStore
+from sim.telemetry import MSG_IDS, Telemetry
+
+log = logging.getLogger(__name__)
+FIRMWARE_VERSION = {"ardupilot": (4, 5, 7), "px4": (1, 15, 4)}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything ``python -m sim`` is told (see ``sim.cli`` for the flags)."""
+
+    connect: str = "udpin:127.0.0.1:0"
+    autopilot: str = "ardupilot"
+    vehicle: str = "plane"
+    home_lat_deg: float = 41.8781
+    home_lon_deg: float = -87.6298
+    home_alt_m: float = 180.0
+    speedup: float = 1.0
+    seed: int = 0
+    faults_in: LinkFaults = field(default_factory=LinkFaults)
+    faults_out: LinkFaults = field(default_factory=LinkFaults)
+    tlog: str | None = None
+    sysid: int = 1
+    dt_s: float = 0.02
+    fence_action: str = "report"
+    reboot_keeps_mission: bool | None = None   # None: flavour default (ArduPilot keeps)
+    reboot_at_s: float | None = None
+    reboot_duration_s: float = 2.0
+    control_port: int = 0                      # 0: pick a free one; -1: none
+    max_wall_s: float = 0.0                    # 0: run until stopped
+    exit_with_parent: bool = False
+    max_items: int = 1000
+    profile: VehicleProfile | None = None
+
+    def __post_init__(self) -> None:
+        if not self.speedup > 0:
+            raise ValueError(f"speedup must be > 0, got {self.speedup!r}")
+        if not 1 <= self.sysid <= 255:
+            raise ValueError(f"sysid must be 1..255, got {self.sysid!r}")
+        if self.fence_action not in ("report", "hold", "rtl", "land"):
+            raise ValueError(f"fence_action must be report, hold, rtl or land, got "
+                             f"{self.fence_action!r}")
+
+
+class Autopilot:
+    """One simulated vehicle behind one UDP link."""
+
+    def __init__(self, cfg: SimConfig) -> None:
+        self.cfg = cfg
+        self.codec = ModeCodec(cfg.autopilot, cfg.vehicle)
+        self.profile = cfg.profile or (VehicleProfile.plane() if cfg.vehicle == "plane"
+                                       else VehicleProfile.copter())
+        self.frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
+        self.params = ParamStore(cfg.autopilot, cfg.vehicle, cfg.sysid, self.profile.cruise_m_s)
+        self._set_fence_action_param(cfg.fence_action)
+        self.sysid = cfg.sysid
+        self.mav = mav.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
+        self.parser = mav.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.link = UdpLink(Endpoint.parse(cfg.connect), faults_in=cfg.faults_in,
+                            faults_out=cfg.faults_out, seed=cfg.seed)
+        self.control: socket.socket | None = None
+        if cfg.control_port >= 0:
+            self.control = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.control.bind(("127.0.0.1", cfg.control_port))
+            self.control.setblocking(False)
+        self.t_s = 0.0
+        self.tlog = TlogWriter(cfg.tlog, time.time()) if cfg.tlog else None
+        self.fc = self._new_vehicle()
+        self.mission_server = MissionServer(
+            cfg.autopilot, self.emit, self._home_item, self._on_stored,
+            max_items={MISSION: cfg.max_items, FENCE: 256, 2: 32})
+        self.mission_server.current_seq = lambda: self.fc.mission.current
+        self.telemetry = Telemetry(self.fc, cfg.speedup)
+        self.rebooting_until: float | None = None
+        self._reboot_pending: float | None = None
+        self._reboot_keep: bool | None = None
+        self._reboot_kept = True
+        self.reboots = 0
+        self.stopping = False
+        self.packets_in = 0
+        self._parent = os.getppid()
+
+    # --- construction helpers -----------------------------------------------------------------
+    def _new_vehicle(self) -> FlightController:
+        fc = FlightController(self.profile, self.codec, self.params, self.frame,
+                              self.cfg.home_alt_m, t0_s=self.t_s)
+        fc.fence_action = self._fence_action_from_params()
+        return fc
+
+    def _set_fence_action_param(self, action: str) -> None:
+        if self.cfg.autopilot == "px4":
+            self.params.set("GF_ACTION", {"report": 1, "hold": 2, "rtl": 3, "land": 5}[action])
+        else:
+            self.params.set("FENCE_ACTION", {"report": 0, "rtl": 1, "land": 2, "hold": 5}[action])
+
+    def _fence_action_from_params(self) -> str:
+        if self.cfg.autopilot == "px4":
+            return {2: "hold", 3: "rtl", 4: "land", 5: "land"}.get(
+                int(self.params.get("GF_ACTION")), "report")
+        return {1: "rtl", 2: "land", 3: "rtl", 4: "hold", 5: "hold"}.get(
+            int(self.params.get("FENCE_ACTION")), "report")
+
+    def home_alt_amsl_m(self) -> float:
+        return self.cfg.home_alt_m + self.fc.home_alt_rel_m
+
+    def _home_item(self) -> StoredItem:
+        lat, lon, alt = self.fc.home_geodetic()
+        return StoredItem(0, mav.MAV_FRAME_GLOBAL, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0,
+                          0.0, 0.0, deg_to_dege7(lat), deg_to_dege7(lon), float(alt), MISSION)
+
+    def _on_stored(self, mission_type: int) -> None:
+        items = self.mission_server.lists[mission_type]
+        if mission_type == MISSION:
+            self.fc.mission.load(self.mission_server.items(MISSION))
+            n = len(items) - (1 if self.cfg.autopilot == "ardupilot" else 0)
+            self.statustext(mav.MAV_SEVERITY_INFO, f"Mission stored: {n} items")
+        elif mission_type == FENCE:
+            self.fc.set_fence(FenceGeometry.from_items(items, self.frame))
+            self.statustext(mav.MAV_SEVERITY_INFO, f"Fence stored: {len(items)} items")
+
+    # --- output --------------------------------------------------------------------------------
+    def emit(self, msg) -> None:
+        """Encode and queue one message (dropped while rebooting)."""
+        if self.rebooting_until is not None:
+            return
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.link.send(buf)
+
+    def statustext(self, severity: int, text: str) -> None:
+        log.info("STATUSTEXT %s", text)
+        self.emit(mav.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
+
+    def send_autopilot_version(self) -> None:
+        major, minor, patch = FIRMWARE_VERSION[self.cfg.autopilot]
+        version = (major << 24) | (minor << 16) | (patch << 8) | mav.FIRMWARE_VERSION_TYPE_OFFICIAL
+        caps = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+        caps |= (mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if self.cfg.autopilot == "px4"
+                 else mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+        self.emit(mav.MAVLink_autopilot_version_message(
+            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5349_4D00 + self.sysid,
+            [0] * 18))
+
+    def send_requested_message(self, msg_id: int, a: CommandArgs) -> bool:
+        if msg_id == 148:
+            self.send_autopilot_version()
+            return True
+        names = [n for n, i in MSG_IDS.items() if i == msg_id]
+        if names:
+            self.emit(self.telemetry.build(names[0]))
+            return True
+        if msg_id == 22:  # PARAM_VALUE: param2 = index
+            p = self.params.by_index(int(a.p2))
+            if p is not None:
+                self._send_param(p)
+                return True
+        return False
+
+    def _send_param(self, p) -> None:
+        self.emit(mav.MAVLink_param_value_message(
+            p.name.encode(), self.params.encode_value(p), p.ptype, len(self.params),
+            self.params.index_of(p.name)))
+
+    # --- input ---------------------------------------------------------------------------------
+    def _for_us(self, msg) -> bool:
+        target = getattr(msg, "target_system", 0)
+        return target in (0, self.sysid)
+
+    def handle(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
+            return  # our own echo
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if not self._for_us(msg):
+            return
+        if kind.startswith("MISSION_") and self.mission_server.handle(msg, peer):
+            return
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            a = CommandArgs.from_msg(msg)
+            result = handle_command(self, a)
+            self.emit(mav.MAVLink_command_ack_message(a.command, result, 0, 0, peer[0], peer[1]))
+        elif kind == "MISSION_SET_CURRENT":
+            self.fc.mission.set_current(int(msg.seq))
+        elif kind == "SET_MODE":
+            mode = self.codec.decode(msg.base_mode, msg.custom_mode >> 16 & 0xFF
+                                     if self.cfg.autopilot == "px4" else msg.custom_mode,
+                                     msg.custom_mode >> 24 & 0xFF)
+            ok = mode is not None and self.fc.set_mode(mode)[0]
+            self.emit(mav.MAVLink_command_ack_message(
+                11, mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED, 0, 0, *peer))
+        elif kind == "PARAM_REQUEST_LIST":
+            for p in self.params.all():
+                self._send_param(p)
+        elif kind == "PARAM_REQUEST_READ":
+            name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
+            p = self.params.by_index(msg.param_index) if msg.param_index >= 0 else (
+                self.params.by_index(self.params.index_of(name)))
+            if p is not None:
+                self._send_param(p)
+        elif kind == "PARAM_SET":
+            self._on_param_set(msg)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._on_local_setpoint(msg)
+        elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
+            self._on_global_setpoint(msg)
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            self.emit(mav.MAVLink_timesync_message(int(self.t_s * 1e9), msg.ts1))
+
+    def _on_param_set(self, msg) -> None:
+        name = msg.param_id.rstrip("\x00")
+        if not self.params.has(name):
+            self.statustext(mav.MAV_SEVERITY_WARNING, f"Unknown parameter {name}")
+            return
+        value = self.params.decode_value(name, msg.param_value, msg.param_type)
+        p = self.params.set(name, value)
+        assert p is not None
+        if name in ("GF_ACTION", "FENCE_ACTION"):
+            self.fc.fence_action = self._fence_action_from_params()
+        if name in ("FW_AIRSPD_TRIM", "MPC_XY_CRUISE", "AIRSPEED_CRUISE", "WPNAV_SPEED"):
+            self.fc.cruise_m_s = self.params.cruise_m_s()
+        self._send_param(p)
+
+    def _on_local_setpoint(self, msg) -> None:
+        mask = msg.type_mask
+        frame = msg.coordinate_frame
+        s = self.fc.state
+        pos = vel = None
+        if not mask & 0b111:
+            if frame == mav.MAV_FRAME_LOCAL_OFFSET_NED or frame == mav.MAV_FRAME_BODY_OFFSET_NED:
+                pos = (s.x_m + msg.y, s.y_m + msg.x, s.alt_rel_m - msg.z)
+            else:
+                pos = (msg.y, msg.x, -msg.z)
+        if not mask & 0b111000:
+            if frame in (mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
+                c, sn = math.cos(s.heading_rad), math.sin(s.heading_rad)
+                vel = (msg.vx * c + msg.vy * sn, msg.vx * sn - msg.vy * c, -msg.vz)
+            else:
+                vel = (msg.vy, msg.vx, -msg.vz)
+        if pos is None and vel is None:
+            return
+        self.fc.set_setpoint(pos, vel)
+
+    def _on_global_setpoint(self, msg) -> None:
+        mask = msg.type_mask
+        pos = vel = None
+        if not mask & 0b111:
+            x, y = self.fc.latlon_to_xy(msg.lat_int / 1e7, msg.lon_int / 1e7)
+            if msg.coordinate_frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
+                alt = msg.alt - self.cfg.home_alt_m
+            else:
+                alt = msg.alt + self.fc.home_alt_rel_m
+            pos = (x, y, alt)
+        if not mask & 0b111000:
+            vel = (msg.vy, msg.vx, -msg.vz)
+        if pos is not None or vel is not None:
+            self.fc.set_setpoint(pos, vel)
+
+    # --- faults --------------------------------------------------------------------------------
+    def schedule_reboot(self, duration_s: float, keep_mission: bool | None = None) -> None:
+        """Stop answering for ``duration_s`` wall seconds, then come back freshly booted."""
+        self._reboot_keep = keep_mission
+        self._reboot_pending = max(duration_s, 0.0)
+
+    def _begin_reboot(self) -> None:
+        duration = self._reboot_pending
+        if duration is None:
+            return
+        self._reboot_pending = None
+        keep = self._reboot_keep
+        if keep is None:
+            keep = (self.cfg.reboot_keeps_mission if self.cfg.reboot_keeps_mission is not None
+                    else self.cfg.autopilot == "ardupilot")
+        log.info("reboot: silent for %.1f s, mission %s", duration, "kept" if keep else "cleared")
+        self.link.flush()
+        self.rebooting_until = time.monotonic() + duration
+        self.link.drop_pending()
+        self.reboots += 1
+        self.fc = self._new_vehicle()
+        self.telemetry = Telemetry(self.fc, self.cfg.speedup)
+        self.mission_server.reset_transfers()
+        if not keep:
+            for t in (MISSION, FENCE, 2):
+                self.mission_server.lists[t] = ([self._home_item()] if t == MISSION and
+                                                self.cfg.autopilot == "ardupilot" else [])
+        self.fc.mission.load(self.mission_server.items(MISSION))
+        self.fc.set_fence(FenceGeometry.from_items(self.mission_server.lists[FENCE], self.frame))
+        self._reboot_kept = keep
+
+    def control_request(self, req: dict) -> dict:
+        """The fixture's control channel (JSON over UDP; see ``sim/__init__``)."""
+        op = req.get("op")
+        if op == "ping":
+            return {"ok": True, "sim_time_s": self.t_s}
+        if op == "state":
+            return {"ok": True, **self.snapshot()}
+        if op == "stop":
+            self.stopping = True
+            return {"ok": True}
+        if op == "fault":
+            kind = req.get("kind")
+            if kind == "reboot":
+                self.schedule_reboot(float(req.get("duration_s", self.cfg.reboot_duration_s)),
+                                     req.get("keep_mission"))
+                return {"ok": True}
+            if kind == "link":
+                changes = {k: float(req[k]) for k in ("loss", "dup", "reorder", "latency_ms")
+                           if k in req}
+                self.link.set_faults(req.get("direction", "both"), **changes)
+                return {"ok": True}
+            return {"ok": False, "error": f"unknown fault kind {kind!r} (reboot, link)"}
+        return {"ok": False, "error": f"unknown op {op!r} (ping, state, fault, stop)"}
+
+    def snapshot(self) -> dict:
+        fc, s = self.fc, self.fc.state
+        lat, lon, alt = self.telemetry.geodetic()
+        return {
+            "sim_time_s": self.t_s, "mode": fc.mode.value, "mode_name": fc.codec.name(fc.mode),
+            "armed": fc.armed, "x_m": s.x_m, "y_m": s.y_m, "alt_rel_m": s.alt_rel_m,
+            "lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "speed_m_s": s.speed_m_s,
+            "heading_rad": s.heading_rad, "heading_rate_rad_s": s.heading_rate_rad_s,
+            "on_ground": s.on_ground, "mission_current": fc.mission.current,
+            "mission_status": fc.mission.status,
+            "mission_count": len(self.mission_server.lists[MISSION]),
+            "fence_count": len(self.mission_server.lists[FENCE]),
+            "rally_count": len(self.mission_server.lists[2]),
+            "fence_breached": bool(fc.fence_breached), "fence_breaches": fc.fence_breach_count,
+            "offboard_failsafes": fc.offboard_failsafes, "reboots": self.reboots,
+            "rebooting": self.rebooting_until is not None,
+            "uploads_completed": self.mission_server.uploads_completed,
+            "nacks_sent": self.mission_server.nacks_sent, "packets_in": self.packets_in,
+            "dropped_in": self.link.inbound.dropped, "dropped_out": self.link.outbound.dropped,
+            "gcs_connection": self.link.gcs_connection, "cruise_m_s": fc.cruise_m_s,
+        }
+
+    # --- the loop ------------------------------------------------------------------------------
+    def _poll(self, timeout_s: float) -> None:
+        socks = [self.link.sock] + ([self.control] if self.control else [])
+        try:
+            readable, _, _ = select.select(socks, [], [], max(timeout_s, 0.0))
+        except InterruptedError:
+            return
+        if self.control is not None and self.control in readable:
+            self._serve_control()
+        datagrams = self.link.receive()
+        if self.rebooting_until is not None:
+            return
+        for data in datagrams:
+            try:
+                msgs = self.parser.parse_buffer(data) or []
+            except mav.MAVError as exc:
+                log.debug("bad packet: %s", exc)
+                continue
+            for msg in msgs:
+                self.packets_in += 1
+                if self.tlog is not None:
+                    self.tlog.write(self.t_s, msg.get_msgbuf())
+                self.handle(msg)
+
+    def _serve_control(self) -> None:
+        assert self.control is not None
+        while True:
+            try:
+                data, addr = self.control.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            try:
+                reply = self.control_request(json.loads(data.decode()))
+            except (ValueError, TypeError, KeyError) as exc:
+                reply = {"ok": False, "error": str(exc)}
+            self.control.sendto(json.dumps(reply).encode(), addr)
+
+    def _flush(self) -> None:
+        for packet in self.link.flush():
+            if self.tlog is not None:
+                self.tlog.write(self.t_s, packet)
+
+    def _drain_events(self) -> None:
+        fc = self.fc
+        events, fc.events = fc.events, []
+        for ev in events:
+            kind = ev[0]
+            if kind == "text":
+                self.statustext(ev[1], ev[2])
+            elif kind == "reached":
+                self.emit(mav.MAVLink_mission_item_reached_message(ev[1]))
+                if self.cfg.autopilot == "ardupilot":
+                    self.statustext(mav.MAV_SEVERITY_INFO, f"Reached command #{ev[1]}")
+            elif kind in ("current", "mode"):
+                self.emit(self.telemetry.mission_current())
+                if kind == "mode":
+                    self.emit(self.telemetry.heartbeat())
+            elif kind == "home":
+                self.emit(self.telemetry.home_position())
+
+    def step(self) -> None:
+        if self.cfg.reboot_at_s is not None and self.reboots == 0 and \
+                self.t_s >= self.cfg.reboot_at_s and self._reboot_pending is None:
+            self.schedule_reboot(self.cfg.reboot_duration_s)
+        self._begin_reboot()
+        self.t_s += self.cfg.dt_s
+        if self.rebooting_until is not None:
+            if time.monotonic() < self.rebooting_until:
+                self.fc.t_s = self.fc.boot_t_s = self.t_s
+                return
+            self.rebooting_until = None
+            kept = "kept" if self._reboot_kept else "cleared"
+            self.statustext(mav.MAV_SEVERITY_NOTICE, f"Rebooted; mission {kept}")
+            self.emit(self.telemetry.heartbeat())
+        self.fc.step(self.cfg.dt_s)
+        self._drain_events()
+        self.mission_server.tick()
+        for msg in self.telemetry.due(time.monotonic()):
+            self.emit(msg)
+
+    def run(self) -> int:
+        """Run until stopped (control ``stop``, SIGTERM/SIGINT, max_wall_s, parent gone)."""
+        cfg = self.cfg
+        wall0 = time.monotonic()
+        start = wall0
+        k = 0
+        last_parent_check = wall0
+        try:
+            while not self.stopping:
+                k += 1
+                due = start + k * cfg.dt_s / cfg.speedup
+                while True:
+                    now = time.monotonic()
+                    wait = due - now
+                    self._poll(min(wait, 0.01) if wait > 0 else 0.0)
+                    self._flush()
+                    if time.monotonic() >= due or self.stopping:
+                        break
+                now = time.monotonic()
+                if now - due > 1.0:  # fell behind: slip the schedule instead of bursting
+                    start += now - due
+                self.step()
+                self._flush()
+                if now - last_parent_check > 1.0:
+                    last_parent_check = now
+                    if cfg.exit_with_parent and os.getppid() != self._parent:
+                        log.info("parent process gone; exiting")
+                        break
+                    if cfg.max_wall_s and now - wall0 > cfg.max_wall_s:
+                        log.info("max wall time reached; exiting")
+                        break
+                    if self.tlog is not None:
+                        self.tlog.flush()
+        finally:
+            self.close()
+        return 0
+
+    def close(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
+        self.link.close()
+        if self.control is not None:
+            self.control.close()
+
+    @property
+    def control_address(self) -> tuple[str, int] | None:
+        return self.control.getsockname() if self.control is not None else None
+
+
+__all__ = ["Autopilot", "SimConfig", "Mode"]

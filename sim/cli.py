@@ -1,0 +1,166 @@
+"""Command line of ``python -m sim`` (INTERFACES.md), plus test-bench extras.
+
+On start the process prints one line to stdout and flushes it::
+
+    SIM READY {"mavlink": "udpin:127.0.0.1:40123", "gcs_connection": "udpout:127.0.0.1:40123",
+               "control": "127.0.0.1:40124", "pid": 1234, ...}
+
+Logs go to stderr.  Exit code 0 on a clean stop, 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+
+from gcs_planner.errors import ConfigError
+from gcs_planner.units import (
+    ANGULAR_ACCEL_UNITS,
+    parse_angular_rate_rad_s,
+    parse_length_m,
+    parse_quantity,
+    parse_speed_m_s,
+)
+from sim.autopilot import Autopilot, SimConfig
+from sim.dynamics import VehicleProfile
+from sim.link import LinkFaults
+
+log = logging.getLogger("sim")
+
+
+def _probability(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be within [0, 1], got {text!r}")
+    return value
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"expected LAT,LON[,ALT_M], got {text!r}")
+    try:
+        lat, lon = float(parts[0]), float(parts[1])
+        alt = parse_length_m(parts[2], "--home altitude") if len(parts) == 3 else 0.0
+    except (ValueError, ConfigError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise argparse.ArgumentTypeError(f"latitude/longitude out of range in {text!r}")
+    return lat, lon, alt
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m sim",
+        description="Point-mass SITL autopilot speaking MAVLink 2 over UDP (PX4 or ArduPilot "
+                    "flavour). The sim listens with udpin:HOST:PORT (PORT 0 = free port); the "
+                    "GCS connects with udpout:HOST:PORT.")
+    p.add_argument("--connect", default="udpin:127.0.0.1:14550",
+                   help="udpin:HOST:PORT (listen) or udpout:HOST:PORT (send to a listening GCS)")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="ardupilot")
+    p.add_argument("--vehicle", choices=("plane", "copter"), default="plane")
+    p.add_argument("--home", type=_home, default=(41.8781, -87.6298, 180.0),
+                   help="LAT,LON,ALT_M (AMSL; units allowed, e.g. 600ft)")
+    p.add_argument("--speedup", type=float, default=1.0, help="sim seconds per wall second")
+    p.add_argument("--seed", type=int, default=0, help="seed of the link-fault generators")
+    for name, helptext in (("loss", "packet loss probability"), ("dup", "duplication probability"),
+                           ("reorder", "reordering probability")):
+        p.add_argument(f"--{name}", type=_probability, default=0.0,
+                       help=f"{helptext}, both directions")
+        p.add_argument(f"--{name}-in", type=_probability, default=None,
+                       help=f"{helptext}, GCS→sim only (overrides --{name})")
+        p.add_argument(f"--{name}-out", type=_probability, default=None,
+                       help=f"{helptext}, sim→GCS only (overrides --{name})")
+    p.add_argument("--latency-ms", type=float, default=0.0, help="one-way latency, both ways")
+    p.add_argument("--latency-in-ms", type=float, default=None)
+    p.add_argument("--latency-out-ms", type=float, default=None)
+    p.add_argument("--tlog", default=None, help="record both directions to this .tlog")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id of the vehicle")
+    p.add_argument("--fence-action", choices=("report", "hold", "rtl", "land"), default="report")
+    p.add_argument("--reboot-at", type=float, default=None, metavar="SIM_S",
+                   help="reboot fault at this simulated time")
+    p.add_argument("--reboot-duration", type=float, default=2.0, metavar="WALL_S",
+                   help="how long a reboot stays silent (wall seconds)")
+    p.add_argument("--reboot-keeps-mission", choices=("yes", "no", "flavour"), default="flavour",
+                   help="mission after a reboot (flavour: ArduPilot keeps, PX4 clears)")
+    p.add_argument("--control-port", type=int, default=0,
+                   help="UDP JSON control port on 127.0.0.1 (0 = free port, -1 = none)")
+    p.add_argument("--max-wall-s", type=float, default=0.0, help="exit after this long (0 = never)")
+    p.add_argument("--exit-with-parent", action="store_true",
+                   help="exit when the parent process goes away (test fixtures)")
+    p.add_argument("--max-items", type=int, default=1000, help="mission capacity")
+    p.add_argument("--cruise", default=None, help="cruise speed (e.g. 9, 30ft/s)")
+    p.add_argument("--turn-rate", default=None, help="turn-rate limit (e.g. 25deg/s)")
+    p.add_argument("--heading-accel", default=None, help="heading-acceleration limit (1deg/s2)")
+    p.add_argument("--dt", type=float, default=0.02, help="simulation step, s")
+    p.add_argument("--log-level", default="WARNING")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> SimConfig:
+    def pick(specific, common):
+        return common if specific is None else specific
+
+    faults_in = LinkFaults(pick(args.loss_in, args.loss), pick(args.dup_in, args.dup),
+                           pick(args.reorder_in, args.reorder),
+                           pick(args.latency_in_ms, args.latency_ms))
+    faults_out = LinkFaults(pick(args.loss_out, args.loss), pick(args.dup_out, args.dup),
+                            pick(args.reorder_out, args.reorder),
+                            pick(args.latency_out_ms, args.latency_ms))
+    profile = VehicleProfile.plane() if args.vehicle == "plane" else VehicleProfile.copter()
+    changes = {}
+    if args.cruise is not None:
+        changes["cruise_m_s"] = parse_speed_m_s(args.cruise, "--cruise")
+    if args.turn_rate is not None:
+        changes["turn_rate_max_rad_s"] = parse_angular_rate_rad_s(args.turn_rate, "--turn-rate")
+    if args.heading_accel is not None:
+        changes["heading_accel_max_rad_s2"] = parse_quantity(args.heading_accel,
+                                                             ANGULAR_ACCEL_UNITS,
+                                                             "--heading-accel")
+    if changes:
+        from dataclasses import replace
+        profile = replace(profile, **changes)
+    keeps = {"yes": True, "no": False, "flavour": None}[args.reboot_keeps_mission]
+    lat, lon, alt = args.home
+    return SimConfig(
+        connect=args.connect, autopilot=args.autopilot, vehicle=args.vehicle, home_lat_deg=lat,
+        home_lon_deg=lon, home_alt_m=alt, speedup=args.speedup, seed=args.seed,
+        faults_in=faults_in, faults_out=faults_out, tlog=args.tlog, sysid=args.sysid,
+        dt_s=args.dt, fence_action=args.fence_action, reboot_keeps_mission=keeps,
+        reboot_at_s=args.reboot_at, reboot_duration_s=args.reboot_duration,
+        control_port=args.control_port, max_wall_s=args.max_wall_s,
+        exit_with_parent=args.exit_with_parent, max_items=args.max_items, profile=profile)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.WARNING),
+                        stream=sys.stderr, format="sim %(levelname)s %(name)s: %(message)s")
+    try:
+        cfg = config_from_args(args)
+        ap = Autopilot(cfg)
+    except (ValueError, ConfigError, OSError) as exc:
+        print(f"python -m sim: error: {exc}", file=sys.stderr)
+        return 2
+
+    def _stop(_signum, _frame):
+        ap.stopping = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    control = ap.control_address
+    ready = {
+        "mavlink": f"{ap.link.endpoint.mode}:{ap.link.endpoint.host}:{ap.link.local_port}"
+        if ap.link.endpoint.mode == "udpin" else cfg.connect,
+        "gcs_connection": ap.link.gcs_connection,
+        "control": f"{control[0]}:{control[1]}" if control else None,
+        "pid": os.getpid(), "autopilot": cfg.autopilot, "vehicle": cfg.vehicle,
+        "sysid": cfg.sysid, "speedup": cfg.speedup, "tlog": cfg.tlog,
+    }
+    print("SIM READY " + json.dumps(ready), flush=True)
+    return ap.run()
