@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from shapely.affinity import scale
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
@@ -183,10 +184,14 @@ def cover_polygon(poly: Polygon, max_vertices: int, *, max_growth_m: float | Non
                 return cand
         tol *= 2.0
     hull = solid.convex_hull
-    if isinstance(hull, Polygon) and _vertex_count(hull) <= max_vertices:
+    if isinstance(hull, Polygon) and _vertex_count(hull) <= max_vertices and hull.covers(solid):
         return orient(hull, 1.0)
-    rect = solid.minimum_rotated_rectangle
-    return orient(Polygon(rect.exterior), 1.0)
+    rect = Polygon(solid.minimum_rotated_rectangle.exterior)
+    grow = 1e-9
+    while not rect.covers(solid):  # vertices lie on the rectangle's edges: grow it a hair
+        grow *= 10.0
+        rect = scale(rect, 1.0 + grow, 1.0 + grow, origin="centroid")
+    return orient(rect, 1.0)
 
 
 def _to_fence_polygon(poly: Polygon, frame: LocalFrame, inclusion: bool) -> FencePolygon:
