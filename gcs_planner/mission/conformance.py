@@ -358,9 +358,11 @@ def _route_window(s_m: NDArray, d_start: NDArray, d_goal: NDArray, length_m: flo
                   gate_m: float) -> tuple[int, int, bool]:
     """Indices [i0, i1] of the flight along the route, and whether the goal was reached.
 
-    The window ends at the first sample within ``gate_m`` of the goal after which the
-    vehicle had progressed along the route (or at the last sample); it starts at the last
-    sample within ``gate_m`` of the start before that (or the sample nearest the start).
+    The window ends at the first sample within ``gate_m`` of the goal and at least
+    ``length_m - gate_m`` along the route (then on while the distance to the goal still
+    shrinks), or at the last sample; it starts at the last sample within ``gate_m`` of the start
+    before that (then back while the distance to the start still shrinks), or at the sample
+    nearest the start.
     """
     n = s_m.size
     near_goal = np.flatnonzero((d_goal <= gate_m) & (s_m >= length_m - gate_m))
@@ -368,6 +370,11 @@ def _route_window(s_m: NDArray, d_start: NDArray, d_goal: NDArray, length_m: flo
     i1 = int(near_goal[0]) if reached else n - 1
     near_start = np.flatnonzero(d_start[: i1 + 1] <= gate_m)
     i0 = int(near_start[-1]) if near_start.size else int(np.argmin(d_start[: i1 + 1]))
+    while i0 > 0 and d_start[i0 - 1] < d_start[i0]:  # back to the closest approach to start
+        i0 -= 1
+    if reached:
+        while i1 + 1 < n and d_goal[i1 + 1] < d_goal[i1]:  # on to the closest approach to goal
+            i1 += 1
     if i0 >= i1:  # never left the start: use everything up to i1
         i0 = 0
     return i0, i1, reached
