@@ -40,12 +40,14 @@ KEEP_BOX = shapely.box(-1300.0, -1000.0, 1600.0, 1100.0)
 CITY = "City of Chicago Building Footprints (2018 extract, Alek-S/chicago-traffic-visualizer)"
 WIKI = "Wikipedia, List of tallest buildings in Chicago (via AllStreets/Chicago-Open-World)"
 
-#: name -> (east-west size m, north-south size m, rotation deg CCW, note)
+#: name -> (east-west size m, north-south size m, rotation deg CCW, note); the rectangle is
+#: centred on the Wikipedia point shifted by SHIFT_M where the block is known better
 TOWERS_BY_HAND = {
     "St. Regis Chicago": (40.0, 90.0, 0.0, "three linked towers in a north-south row"),
     "Salesforce Tower Chicago": (55.0, 45.0, 0.0, "Wolf Point South"),
     "The Legacy at Millennium Park": (30.0, 40.0, 0.0, "slender tower behind a retained facade"),
-    "110 North Wacker": (55.0, 120.0, 0.0, "long slab along the river"),
+    "110 North Wacker": (55.0, 120.0, 0.0, "long slab along the river filling the block "
+                         "between Washington and Randolph Streets"),
     "300 North LaSalle": (60.0, 55.0, 0.0, ""),
     "Aqua": (40.0, 55.0, 0.0, ""),
     "BMO Tower": (35.0, 65.0, 0.0, "over the Union Station tracks"),
@@ -58,6 +60,8 @@ TOWERS_BY_HAND = {
     "One Chicago East Tower": (35.0, 50.0, 0.0, ""),
     "Lake Point Tower": (55.0, 55.0, 0.0, "three-wing Y plan, bounding square"),
 }
+#: name -> (east, north) metres from the Wikipedia point to the rectangle's centre
+SHIFT_M = {"110 North Wacker": (0.0, 33.0)}  # Wikipedia point lies in the block's south half
 #: top-50 towers whose Wikipedia point falls inside a city footprint with a stale storey count
 USE_CONTAINING_FOOTPRINT = {
     "Franklin Center", "Blue Cross Blue Shield Tower", "155 North Wacker", "55 East Erie Street",
@@ -160,7 +164,11 @@ def main(shared: Path, out: Path) -> None:
             props = {"name": name, "height_m": float(rb["height_m"]),
                      "source": f"{src_pos}; footprint: hand-estimated {w:.0f} x {h:.0f} m rectangle "
                                f"centred on the Wikipedia point{', ' + note if note else ''}"}
-            feats.append(feature(rectangle(rb["_pt"].x, rb["_pt"].y, w, h, rot), props))
+            dx, dy = SHIFT_M.get(name, (0.0, 0.0))
+            if dx or dy:
+                props["source"] += f"; shifted {dx:.0f} m east, {dy:.0f} m north"
+            feats.append(feature(rectangle(rb["_pt"].x + dx, rb["_pt"].y + dy, w, h, rot),
+                                 props))
         else:
             raise SystemExit(f"no footprint rule for {name}")
         used_ref.add(name)

@@ -20,8 +20,8 @@ from gcs_planner.frames import (
     wrap_angle_rad,
 )
 from gcs_planner.units import (
-    dege7_to_deg,
     deg_to_dege7,
+    dege7_to_deg,
     ft_to_m,
     m_to_ft,
     parse_angular_rate_rad_s,

@@ -202,11 +202,20 @@ def _parse_feature(feature: Any, *, index: int, path: str | None) -> Building:
             holes.append(hole)
             fixed |= hole_fixed
         repaired |= fixed
-        parts.append(Polygon(shell, holes))
-    geom: Polygon | MultiPolygon = parts[0] if len(parts) == 1 else MultiPolygon(parts)
-    if not geom.is_valid:
-        geom = _polygonal(shapely.make_valid(geom))
-        repaired = True
+        try:
+            parts.append(Polygon(shell, holes))
+        except (shapely.errors.GEOSException, ValueError) as exc:
+            raise GeodataError(f"polygon {p_index}: {exc}", field="geometry.coordinates",
+                               **where) from None
+    try:
+        geom: Polygon | MultiPolygon | None = (
+            parts[0] if len(parts) == 1 else MultiPolygon(parts))
+        if not geom.is_valid:
+            geom = _polygonal(shapely.make_valid(geom))
+            repaired = True
+    except shapely.errors.GEOSException as exc:
+        raise GeodataError(f"geometry cannot be repaired: {exc}", field="geometry.coordinates",
+                           **where) from None
     if geom is None or geom.is_empty or geom.area <= 0.0:
         raise GeodataError("invalid footprint that cannot be repaired to a polygon with area",
                            field="geometry.coordinates", **where)
