@@ -341,3 +341,15 @@ def test_property_selected_legs_always_pass(city):
     assert sel.report.ok
     assert np.allclose(sel.xy_m[0], xy[0]) and np.allclose(sel.xy_m[-1], xy[-1])
     assert independent_leg_check(sel.xy_m, boxes, clearance, r) >= -1e-6
+
+
+def test_plane_takeoff_climb_out_follows_the_first_leg():
+    px4 = build(Firmware.PX4, VehicleKind.PLANE)
+    takeoff, first_wp = px4.items[0], next(it for it in px4.items if it.command == 16)
+    assert (takeoff.x, takeoff.y) == (first_wp.x, first_wp.y)
+    assert any("first leg" in n for n in px4.notes)
+    ap = build(Firmware.ARDUPILOT, VehicleKind.PLANE)
+    assert any("launch facing" in n for n in ap.notes)
+    copter = build(Firmware.PX4, VehicleKind.COPTER)
+    e, n, _ = FRAME.point_to_enu(GeoPoint(copter.items[0].lat_deg, copter.items[0].lon_deg))
+    assert math.hypot(e, n) < 0.02  # copters climb at the start

@@ -16,7 +16,9 @@ Parameter meanings per firmware and vehicle (MAVLink common, ArduPilot and PX4 m
 ================  =====================================  =====================================
 command           ArduPilot                              PX4
 ================  =====================================  =====================================
-NAV_TAKEOFF       p1 pitch (deg, Plane; 0 for Copter)    p1 pitch (deg, fixed wing), p4 yaw NaN
+NAV_TAKEOFF       p1 pitch (deg, Plane; 0 for Copter);   p1 pitch (deg, fixed wing), p4 yaw NaN;
+                  at the start (Plane climbs out on its  fixed wing: at the first waypoint
+                  launch heading: see the plan's notes)  (climb-out on course along leg 1)
 NAV_WAYPOINT      p1 hold s, p2 acceptance radius m      p1 hold s, p2 acceptance radius m,
                   (Plane; 0 = firmware's turn distance;  p4 yaw NaN (keep heading mode)
                   Copter uses WPNAV_RADIUS), ≤ 255 m
@@ -44,7 +46,7 @@ from numpy.typing import ArrayLike
 from shapely.geometry import Point, Polygon
 
 from gcs_planner.errors import ConfigError
-from gcs_planner.frames import GeoPoint, LocalFrame
+from gcs_planner.frames import GeoPoint, LocalFrame, enu_yaw_to_compass_deg
 from gcs_planner.mission.items import (
     Firmware,
     MavCmd,
@@ -232,8 +234,19 @@ def build_mission(
     start_lat, start_lon = _geo(frame, *sel.xy_m[0])
     if takeoff:
         pitch = float(takeoff_pitch_deg) if vehicle is VehicleKind.PLANE else 0.0
+        tx, ty = start_lat, start_lon
+        if vehicle is VehicleKind.PLANE:
+            d = sel.xy_m[1] - sel.xy_m[0]
+            bearing = float(enu_yaw_to_compass_deg(math.atan2(d[1], d[0])))
+            if firmware is Firmware.PX4:
+                # PX4 fixed wing climbs out on a course to the takeoff position: the first leg
+                tx, ty = _geo(frame, *sel.xy_m[1])
+                notes.append(f"takeoff climbs out along the first leg (bearing {bearing:.0f} deg)")
+            else:
+                notes.append(f"ArduPlane takes off on its launch heading: launch facing "
+                             f"{bearing:.0f} deg so the climb-out follows the first leg")
         add(frame=rel, command=int(MavCmd.NAV_TAKEOFF), param1=pitch, param4=profile.yaw_param,
-            x=start_lat, y=start_lon, z=alt)
+            x=tx, y=ty, z=alt)
 
     def speed_item(speed: float) -> None:
         add(frame=int(MavFrame.MISSION), command=int(MavCmd.DO_CHANGE_SPEED),
