@@ -63,7 +63,10 @@ def _axis(rng: np.random.Generator, length_m: float) -> list[tuple[float, float]
 
 
 def _lot_shapes(rng: np.random.Generator, lots: np.ndarray) -> list[np.ndarray]:
-    """One building ring per lot (x0, y0, x1, y1), inset 2–8 m, some rotated or L-shaped."""
+    """One closed building ring per lot (x0, y0, x1, y1), inset 2–8 m; some rotated or L-shaped.
+
+    Vectorised: rectangles and rotated rectangles have 5 coordinates, L-shapes 7.
+    """
     n = len(lots)
     inset = rng.uniform(2.0, 8.0, size=(n, 4))
     x0 = lots[:, 0] + inset[:, 0]
@@ -75,41 +78,44 @@ def _lot_shapes(rng: np.random.Generator, lots: np.ndarray) -> list[np.ndarray]:
     fx = rng.uniform(0.35, 0.65, size=n)
     fy = rng.uniform(0.35, 0.65, size=n)
     corner = rng.integers(0, 4, size=n)
-    rings: list[np.ndarray] = []
-    for i in range(n):
-        w, h = x1[i] - x0[i], y1[i] - y0[i]
-        cx, cy = (x0[i] + x1[i]) / 2, (y0[i] + y1[i]) / 2
-        if kind[i] < _ROTATED_P:
-            # the largest rectangle of the lot's aspect rotated by `a` that fits in the lot
-            a = angle[i]
-            c, s = abs(math.cos(a)), abs(math.sin(a))
-            scale = min(w / (w * c + h * s), h / (w * s + h * c))
-            hw, hh = w * scale / 2, h * scale / 2
-            ca, sa = math.cos(a), math.sin(a)
-            pts = [(-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)]
-            ring = np.array([(cx + ca * px - sa * py, cy + sa * px + ca * py) for px, py in pts])
-        elif kind[i] < _ROTATED_P + _L_SHAPE_P:
-            # an L: the lot rectangle minus one corner rectangle
-            mx, my = x0[i] + fx[i] * w, y0[i] + fy[i] * h
-            ring = np.array([(x0[i], y0[i]), (x1[i], y0[i]), (x1[i], my), (mx, my), (mx, y1[i]),
-                             (x0[i], y1[i])])
-            ring = _rotate_corner(ring, corner[i], cx, cy)
-        else:
-            ring = np.array([(x0[i], y0[i]), (x1[i], y0[i]), (x1[i], y1[i]), (x0[i], y1[i])])
-        rings.append(np.vstack([ring, ring[:1]]))
+    w, h = x1 - x0, y1 - y0
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    rect = np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1), np.stack([x1, y1], 1),
+                     np.stack([x0, y1], 1), np.stack([x0, y0], 1)], axis=1)
+    rings = list(rect)
+    rot = np.flatnonzero(kind < _ROTATED_P)
+    if rot.size:
+        # the largest rectangle of the lot's aspect, rotated by `a`, that fits in the lot
+        a = angle[rot]
+        c, s = np.abs(np.cos(a)), np.abs(np.sin(a))
+        wr, hr = w[rot], h[rot]
+        scale = np.minimum(wr / (wr * c + hr * s), hr / (wr * s + hr * c))
+        hw, hh = wr * scale / 2, hr * scale / 2
+        local = np.stack([np.stack([-hw, -hh], 1), np.stack([hw, -hh], 1),
+                          np.stack([hw, hh], 1), np.stack([-hw, hh], 1),
+                          np.stack([-hw, -hh], 1)], axis=1)
+        ca, sa = np.cos(a)[:, None], np.sin(a)[:, None]
+        xs = cx[rot][:, None] + ca * local[..., 0] - sa * local[..., 1]
+        ys = cy[rot][:, None] + sa * local[..., 0] + ca * local[..., 1]
+        rotated = np.stack([xs, ys], axis=2)
+        for j, i in enumerate(rot):
+            rings[i] = rotated[j]
+    ell = np.flatnonzero((kind >= _ROTATED_P) & (kind < _ROTATED_P + _L_SHAPE_P))
+    if ell.size:
+        # an L: the lot rectangle minus one corner rectangle, mirrored to any corner
+        X0, Y0, X1, Y1 = x0[ell], y0[ell], x1[ell], y1[ell]
+        mx, my = X0 + fx[ell] * w[ell], Y0 + fy[ell] * h[ell]
+        L = np.stack([np.stack(p, 1) for p in ((X0, Y0), (X1, Y0), (X1, my), (mx, my),
+                                                (mx, Y1), (X0, Y1), (X0, Y0))], axis=1)
+        k = corner[ell]
+        flip_x, flip_y = (k & 1).astype(bool), (k & 2).astype(bool)
+        L[flip_x, :, 0] = 2 * cx[ell][flip_x, None] - L[flip_x, :, 0]
+        L[flip_y, :, 1] = 2 * cy[ell][flip_y, None] - L[flip_y, :, 1]
+        reverse = flip_x ^ flip_y  # one mirror flips the orientation: restore CCW
+        L[reverse] = L[reverse, ::-1]
+        for j, i in enumerate(ell):
+            rings[i] = L[j]
     return rings
-
-
-def _rotate_corner(ring: np.ndarray, k: int, cx: float, cy: float) -> np.ndarray:
-    """Mirror the L so the missing corner is any of the four (keeps CCW orientation)."""
-    out = ring.copy()
-    if k & 1:
-        out[:, 0] = 2 * cx - out[:, 0]
-    if k & 2:
-        out[:, 1] = 2 * cy - out[:, 1]
-    if (k & 1) ^ ((k >> 1) & 1):
-        out = out[::-1]
-    return out
 
 
 def generate_city(
@@ -157,13 +163,13 @@ def generate_city(
     columns = _axis(rng, width_m)
     rows = _axis(rng, height_m)
     for bx0, bx1 in columns:
-        for by0, by1 in rows:
-            nx_, ny_ = rng.integers(1, 3), rng.integers(1, 3)
-            xs = np.linspace(bx0, bx1, nx_ + 1)
-            ys = np.linspace(by0, by1, ny_ + 1)
+        splits = rng.integers(1, 3, size=(len(rows), 2))
+        for (by0, by1), (nx_, ny_) in zip(rows, splits.tolist(), strict=True):
+            dx, dy = (bx1 - bx0) / nx_, (by1 - by0) / ny_
             for i in range(nx_):
                 for j in range(ny_):
-                    lots.append((xs[i], ys[j], xs[i + 1], ys[j + 1]))
+                    lots.append((bx0 + i * dx, by0 + j * dy, bx0 + (i + 1) * dx,
+                                 by0 + (j + 1) * dy))
     if not lots:
         raise ConfigError("synthetic_city: the area is too small for a single block")
     rings = _lot_shapes(rng, np.asarray(lots))
@@ -195,7 +201,13 @@ def synthetic_city(
     city = generate_city(seed, n_segments=n_segments, width_m=width_m, height_m=height_m,
                          **kwargs)
     idx = np.flatnonzero(city.is_obstacle)
-    polys = [Polygon(city.rings_m[i]) for i in idx]
+    polys: list[Polygon] = [None] * len(idx)  # type: ignore[list-item]
+    sizes = np.array([len(city.rings_m[i]) for i in idx])
+    for size in np.unique(sizes):
+        sel = np.flatnonzero(sizes == size)
+        made = shapely.polygons(np.stack([city.rings_m[idx[j]] for j in sel]))
+        for j, poly in zip(sel, made, strict=True):
+            polys[j] = poly
     heights = tuple(float(h) for h in city.heights_m[idx])
     n_all = len(city.rings_m)
     segments = int(sum(len(city.rings_m[i]) - 1 for i in idx))
