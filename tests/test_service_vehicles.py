@@ -251,3 +251,45 @@ def test_signing_signs_outgoing_and_drops_unsigned(tmp_path: Path) -> None:
         mgr.stop()
         unsigned.stop()
         signed.stop()
+
+
+def standin_run_flagged(context: dict, request: dict, out_dir: Path, progress) -> dict:
+    """As standin_run, but start x == 99 gives an unverified plan."""
+    out = standin_run(context, request, out_dir, progress)
+    if request["start"]["x_m"] == 99.0:
+        out["verified"] = False
+        out["status"] = "seed-only"
+    return out
+
+
+def test_auto_upload_only_verified_plans(tmp_path: Path) -> None:
+    veh = MemoryVehicle(1)
+    (tmp_path / "map.geojson").write_text("{}")
+    settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
+                              connections=("memory:1",), workers=1, auto_upload_system_id=1)
+    daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run_flagged,
+                    transport_factory=lambda conn: veh.open(), plan_reader=standin_reader)
+    token, _ = load_or_create_token(settings.data_dir)
+    try:
+        with TestClient(create_app(daemon, token)) as client:
+            client.headers["Authorization"] = f"Bearer {token}"
+            wait_until(lambda: client.get("/v1/vehicles").json()["vehicles"], what="vehicle")
+            good = client.post("/v1/plans", json={"start": "30m,0m", "goal": "1m,1m",
+                                                  "method": "seed"}).json()["id"]
+            bad = client.post("/v1/plans", json={"start": "99m,0m", "goal": "1m,1m",
+                                                 "method": "seed"}).json()["id"]
+            ups = wait_until(lambda: [u for u in client.get("/v1/uploads").json()["uploads"]
+                                      if u["state"] == "done"], what="auto upload")
+            wait_until(lambda: client.get(f"/v1/plans/{bad}").json()["state"] == "done",
+                       what="unverified plan done")
+            time.sleep(0.3)
+            all_ups = client.get("/v1/uploads").json()["uploads"]
+            assert [u["plan_id"] for u in all_ups] == [good]
+            assert ups[0]["source"] == "auto" and ups[0]["verified"]
+            assert ups[0]["request"]["fence"] is True
+            assert [it.x for it in veh.current.mission][1] == 418_801_030
+            kinds = {e["kind"] for e in client.get(
+                "/v1/events", params={"plan_id": bad}).json()["events"]}
+            assert "upload.auto_skipped" in kinds and "upload.queued" not in kinds
+    finally:
+        veh.stop()

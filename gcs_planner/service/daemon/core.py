@@ -127,6 +127,7 @@ class Daemon:
                                          "resume_uploads": len(queued_uploads),
                                          "data_dir": str(self.settings.data_dir)})
         self.runner.start()
+        self.runner.warm_up()
         self.vehicles.start()
         for rec in queued_plans:
             self._submit(rec.id, rec.request)
@@ -237,6 +238,10 @@ class Daemon:
             self._notify(plan_id)
             return
         result = future.result()
+        # the worker's "started" report may still be in flight: keep the history complete
+        if self.store.set_plan_state(plan_id, PlanState.PLANNING,
+                                     only_if=frozenset({PlanState.QUEUED})):
+            self._log("plan.planning", plan_id=plan_id)
         status = str(result.get("status", "failed"))
         plan_json = self._read_plan_json(plan_id, result.get("plan_json"))
         files = [str(f) for f in result.get("files") or []]
@@ -450,4 +455,4 @@ def _upload_result_json(res: Any, n_items: int) -> dict[str, Any]:
     out.setdefault("items", n_items)
     verified = getattr(res, "verified", None)
     out["verified"] = bool(verified) if verified is not None else True
-    return {k: v for k, v in out.items() if not isinstance(v, list) or len(v) <= 20}
+    return {k: v for k, v in out.items() if k not in ("items", "readback")}

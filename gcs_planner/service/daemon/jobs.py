@@ -116,6 +116,10 @@ def _run_job(run_fn, plan_id: str, request: dict[str, Any], out_dir: str) -> dic
         }
 
 
+def _noop() -> int:
+    return os.getpid()
+
+
 def _is_planner_error(exc: BaseException) -> bool:
     from gcs_planner.errors import PlannerError
 
@@ -176,6 +180,13 @@ class PlanRunner:
             initializer=_init_worker,
             initargs=(self._init_fn, self._map_path, self._preset, self._queue, os.getpid()),
         )
+
+    def warm_up(self) -> list[cf.Future]:
+        """Start every worker now (each loads the map and builds the mesh in its initializer),
+        so the first requests do not pay for it."""
+        with self._lock:
+            assert self._pool is not None
+            return [self._pool.submit(_noop) for _ in range(self._workers)]
 
     def submit(self, plan_id: str, request: dict[str, Any], out_dir: Path) -> cf.Future:
         """Queue a plan job; the future's result is the worker's result dict."""

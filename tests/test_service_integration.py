@@ -1,0 +1,237 @@
+"""Acceptance of the daemon with real processes: ``python -m sim`` (ArduPilot flavour) and
+``gcs-planner serve`` with the real plan pipeline on the embedded Chicago map.
+
+* a Chicago plan is POSTed, planned, uploaded with its fence, started, and flown to the last
+  item, watched through ``GET /v1/vehicles``;
+* ``kill -9`` while a plan runs and while an upload runs; after each restart every request is
+  there with a truthful state (interrupted, never done; queued ones resume);
+* two sims with different system ids get different plans, and each holds exactly its own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gcs_planner.service.daemon.testing import DaemonProcess, wait_state
+
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
+
+FINAL = ("done", "failed", "interrupted")
+UP_FINAL = ("done", "failed", "interrupted")
+
+
+class Sim:
+    """``python -m sim`` on a free UDP port of 127.0.0.1 (its READY line gives the address)."""
+
+    def __init__(self, tmp: Path, *, sysid: int, speedup: float, home: tuple[float, float],
+                 extra: tuple[str, ...] = ()) -> None:
+        self.tlog = tmp / f"sim-{sysid}.tlog"
+        cmd = [sys.executable, "-m", "sim", "--connect", "udpin:127.0.0.1:0", "--autopilot",
+               "ardupilot", "--vehicle", "plane", "--sysid", str(sysid), "--speedup",
+               str(speedup), "--home", f"{home[0]:.7f},{home[1]:.7f},180", "--tlog",
+               str(self.tlog), "--exit-with-parent", *extra]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     text=True, start_new_session=True)
+        line = self.proc.stdout.readline()
+        if "SIM READY" not in line:
+            self.close()
+            raise RuntimeError(f"sim did not start: {line!r}")
+        self.info = json.loads(line.split("SIM READY", 1)[1])
+        self.gcs_connection = self.info["gcs_connection"]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(timeout=5)
+        if self.proc.stdout:
+            self.proc.stdout.close()
+
+
+@pytest.fixture()
+def sims(tmp_path: Path):
+    started: list[Sim] = []
+
+    def start(sysid: int, speedup: float = 40.0, extra: tuple[str, ...] = ()) -> Sim:
+        sim = Sim(tmp_path, sysid=sysid, speedup=speedup, home=plan_home(), extra=extra)
+        started.append(sim)
+        return sim
+
+    yield start
+    for sim in started:
+        sim.close()
+
+
+def plan_home() -> tuple[float, float]:
+    """The preset's start, where the plan's home is (lat, lon)."""
+    from gcs_planner.frames import LocalFrame
+    from gcs_planner.presets import CHICAGO_PAPER as P
+
+    lat, lon, _ = LocalFrame(P.origin_lat_deg, P.origin_lon_deg).enu_to_geodetic(*P.start_xy_m, 0.0)
+    return float(lat), float(lon)
+
+
+@pytest.fixture()
+def chicago(repo_dir: Path) -> Path:
+    return repo_dir / "geodata" / "chicago_loop.geojson"
+
+
+def vehicle(c, sysid: int) -> dict | None:
+    return next((v for v in c.get("/v1/vehicles").json()["vehicles"]
+                 if v["system_id"] == sysid), None)
+
+
+def wait_vehicle(c, sysid: int, timeout_s: float = 20.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        v = vehicle(c, sysid)
+        if v and v["connected"] and v["position"]:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"vehicle {sysid} not seen: {c.get('/v1/vehicles').json()}")
+
+
+PLAN = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
+
+
+def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims) -> None:
+    sim = sims(1, speedup=50.0)
+    d = DaemonProcess(chicago, tmp_path / "data", connections=[sim.gcs_connection],
+                      extra_args=["--preset", "chicago-paper"])
+    with d:
+        c = d.client()
+        wait_vehicle(c, 1)
+        r = c.post("/v1/plans", json=PLAN)
+        assert r.status_code == 202
+        plan_id = r.json()["id"]
+        body = wait_state(c, f"/v1/plans/{plan_id}", FINAL, 120)
+        assert body["state"] == "done" and body["verified"], body
+        n_items = body["plan"]["mission"]["items"]
+        r = c.post(f"/v1/plans/{plan_id}/upload",
+                   json={"system_id": 1, "mode": "mission", "fence": True, "start": True})
+        assert r.status_code == 202, r.text
+        up = wait_state(c, f"/v1/uploads/{r.json()['id']}", UP_FINAL, 60)
+        assert up["state"] == "done" and up["verified"], up
+        assert up["result"]["mission"]["verified"] and up["result"]["fence"]["verified"]
+        assert up["result"]["mission"]["count"] == n_items
+        assert up["result"]["start"][-1].startswith("mission_start")
+        deadline = time.monotonic() + 120
+        v = vehicle(c, 1)
+        while time.monotonic() < deadline and not v["mission"]["complete"]:
+            time.sleep(0.25)
+            v = vehicle(c, 1)
+        assert v["mission"]["complete"], v
+        assert v["mission"]["last_reached_seq"] == n_items - 1
+        assert v["mission"]["plan_id"] == plan_id and v["armed"] and v["mode"] == "AUTO"
+        assert v["last_heartbeat_age_s"] < 3
+        # a tlog of the vehicle session and structured log lines with the ids
+        tlogs = list((d.data_dir / "tlogs").glob("*.tlog"))
+        assert tlogs and tlogs[0].stat().st_size > 10_000
+        events = d.log_events()
+        assert any(e.get("event") == "upload.done" and e.get("plan_id") == plan_id
+                   and e.get("system_id") == 1 for e in events)
+        assert d.stop() in (0, -15)
+
+
+def test_crash_during_plan_and_during_upload(tmp_path: Path, chicago: Path, sims) -> None:
+    # a slow radio (latency both ways) so that the upload with its fence takes seconds
+    sim = sims(2, speedup=20.0, extra=("--latency-ms", "60"))
+    d = DaemonProcess(chicago, tmp_path / "data", connections=[sim.gcs_connection],
+                      extra_args=["--preset", "chicago-paper", "--workers", "1"])
+    try:
+        d.start()
+        c = d.client()
+        done_id = c.post("/v1/plans", json={**PLAN, "method": "seed"}).json()["id"]
+        assert wait_state(c, f"/v1/plans/{done_id}", FINAL, 120)["state"] == "done"
+        # one worker: the first optimal plan runs, the next two wait in the queue
+        running = c.post("/v1/plans", json=PLAN).json()["id"]
+        queued = [c.post("/v1/plans", json={**PLAN, "scenario": s}).json()["id"]
+                  for s in ("heading", "speed")]
+        wait_state(c, f"/v1/plans/{running}", ("planning",), 60)
+        d.kill9()
+        assert d.wait_group_gone(10), f"workers outlived the daemon: {d.children()}"
+
+        d.start()
+        c = d.client()
+        assert c.get(f"/v1/plans/{done_id}").json()["state"] == "done"
+        assert c.get(f"/v1/plans/{done_id}/files/mission.plan").status_code == 200
+        body = c.get(f"/v1/plans/{running}").json()
+        assert body["state"] == "interrupted" and body["plan"] is None, body
+        for pid in queued:  # resumed after the restart
+            assert wait_state(c, f"/v1/plans/{pid}", FINAL, 180)["state"] == "done"
+
+        wait_vehicle(c, 2)
+        up_id = c.post(f"/v1/plans/{done_id}/upload",
+                       json={"system_id": 2, "fence": True}).json()["id"]
+        wait_state(c, f"/v1/uploads/{up_id}", ("uploading",), 30)
+        time.sleep(0.3)
+        mid = c.get(f"/v1/uploads/{up_id}").json()
+        assert mid["state"] == "uploading", mid  # still running when the daemon dies
+        d.kill9()
+        assert d.wait_group_gone(10)
+
+        d.start()
+        c = d.client()
+        up = c.get(f"/v1/uploads/{up_id}").json()
+        assert up["state"] == "interrupted" and not up["verified"], up
+        states = {p["id"]: p["state"] for p in c.get("/v1/plans").json()["plans"]}
+        assert states == {done_id: "done", running: "interrupted", queued[0]: "done",
+                          queued[1]: "done"}
+        kinds = [e["kind"] for e in c.get("/v1/events", params={"limit": 5000}).json()["events"]]
+        assert kinds.count("daemon.start") == 3 and "upload.interrupted" in kinds
+        # the vehicle is still usable: the same upload again completes, verified
+        wait_vehicle(c, 2)
+        again = c.post(f"/v1/plans/{done_id}/upload", json={"system_id": 2}).json()["id"]
+        assert wait_state(c, f"/v1/uploads/{again}", UP_FINAL, 60)["state"] == "done"
+    finally:
+        d.close()
+
+
+def test_two_vehicles_get_different_plans(tmp_path: Path, chicago: Path, sims) -> None:
+    from gcs_planner.link.mission_client import MissionClient
+    from gcs_planner.link.pymavlink_transport import HeartbeatSender, open_transport
+    from gcs_planner.mission import read_qgc_plan
+
+    s1, s2 = sims(11, speedup=20.0), sims(12, speedup=20.0)
+    d = DaemonProcess(chicago, tmp_path / "data", connections=[s1.gcs_connection,
+                                                               s2.gcs_connection],
+                      extra_args=["--preset", "chicago-paper"])
+    with d:
+        c = d.client()
+        wait_vehicle(c, 11)
+        wait_vehicle(c, 12)
+        a = c.post("/v1/plans", json={**PLAN, "method": "seed"}).json()["id"]
+        b = c.post("/v1/plans", json={**PLAN, "method": "seed", "goal": "2000ft,2200ft"}
+                   ).json()["id"]
+        for pid in (a, b):
+            assert wait_state(c, f"/v1/plans/{pid}", FINAL, 120)["state"] == "done"
+        ups = {11: c.post(f"/v1/plans/{a}/upload", json={"system_id": 11}).json()["id"],
+               12: c.post(f"/v1/plans/{b}/upload", json={"system_id": 12}).json()["id"]}
+        for uid in ups.values():
+            assert wait_state(c, f"/v1/uploads/{uid}", UP_FINAL, 60)["state"] == "done"
+        vs = {v["system_id"]: v for v in c.get("/v1/vehicles").json()["vehicles"]}
+        assert vs[11]["mission"]["plan_id"] == a and vs[12]["mission"]["plan_id"] == b
+        assert vs[11]["link"] != vs[12]["link"]
+        # what each autopilot holds, read back independently over a second GCS link
+        for sim, pid in ((s1, a), (s2, b)):
+            expected, _ = read_qgc_plan(d.data_dir / "plans" / pid / "mission.plan")
+            with open_transport(sim.gcs_connection, source_system=254) as t:
+                with HeartbeatSender(t):
+                    got = MissionClient(t, sim.info["sysid"]).download()
+            assert len(got) == len(expected.items)
+            assert [(i.command, i.x, i.y) for i in got[1:]] == [
+                (i.command, i.x, i.y) for i in expected.items[1:]]
+        ma = read_qgc_plan(d.data_dir / "plans" / a / "mission.plan")[0].items
+        mb = read_qgc_plan(d.data_dir / "plans" / b / "mission.plan")[0].items
+        assert [(i.x, i.y) for i in ma] != [(i.x, i.y) for i in mb]
