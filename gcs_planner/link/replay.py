@@ -21,6 +21,7 @@ MAVLink encoding and decoding, so what is compared is what a wire would carry.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -98,6 +99,18 @@ class RecordedSession:
         return tuple(m for m in self.messages if m.from_vehicle)
 
 
+@functools.lru_cache(maxsize=4)
+def _read_tlog_cached(path: str, mtime_ns: int, size: int):
+    data = Path(path).read_bytes()
+    records = tuple(r for r in iter_tlog_records(data) if r.name in MISSION_PROTOCOL)
+    return analyse_tlog_bytes(data, path=path), records
+
+
+def _read_tlog(path: str):
+    st = Path(path).stat()
+    return _read_tlog_cached(path, st.st_mtime_ns, st.st_size)
+
+
 def load_session(
     path: str | Path,
     *,
@@ -126,8 +139,7 @@ def load_session(
     InputError
         When no such transfer is in the log.
     """
-    data = Path(path).read_bytes()
-    report = analyse_tlog_bytes(data, path=str(path))
+    report, records = _read_tlog(str(path))
     candidates = [t for t in report.transfers if t.direction is direction
                   and len(t.items) >= min_items
                   and (vehicle_system is None or t.vehicle_system == vehicle_system)]
@@ -135,8 +147,7 @@ def load_session(
         raise InputError(f"{path}: {len(candidates)} {direction.value} transfers with >= "
                          f"{min_items} items; wanted number {occurrence + 1}")
     tr = candidates[occurrence]
-    records = list(iter_tlog_records(data))
-    t0 = min(r.timestamp_us for r in records)
+    t0 = (report.start_unix_s or 0.0) * 1e6
     vehicle, gcs = tr.vehicle_system, tr.gcs_system
     msgs: list[RecordedMessage] = []
     for r in records:
@@ -144,7 +155,10 @@ def load_session(
         if m is None or r.name not in MISSION_PROTOCOL:
             continue
         t_s = (r.timestamp_us - t0) / 1e6
-        if not tr.start_s - margin_s <= t_s <= tr.end_s + margin_s:
+        if tr.first_offset_byte is not None and tr.last_offset_byte is not None:
+            if not tr.first_offset_byte <= r.offset_byte <= tr.last_offset_byte:
+                continue
+        elif not tr.start_s - margin_s <= t_s <= tr.end_s + margin_s:
             continue
         if int(getattr(m, "mission_type", 0) or 0) != tr.mission_type:
             continue

@@ -169,6 +169,9 @@ class MissionTransfer:
     home_at_seq0: bool = False
     invalid_items: int = 0
     notes: tuple[str, ...] = field(default=())
+    #: Byte offsets in the log of the transfer's first and last message (None if unknown).
+    first_offset_byte: int | None = None
+    last_offset_byte: int | None = None
 
     def __post_init__(self) -> None:
         if self.end_s < self.start_s:
@@ -270,9 +273,13 @@ class _Builder:
         self.result: int | None = None
         self.inferred = inferred
         self.notes: list[str] = []
+        self.first_offset = msg.offset_byte
+        self.last_offset = msg.offset_byte
 
     def touch(self, msg: MissionMessage) -> None:
         self.last_s = max(self.last_s, msg.t_s)
+        if msg.offset_byte is not None:
+            self.last_offset = msg.offset_byte
 
     def build(self, ended_by: TransferEnd, ardupilot_systems: frozenset[int]) -> MissionTransfer:
         items = tuple(self.items[s] for s in sorted(self.items))
@@ -308,6 +315,8 @@ class _Builder:
             home_at_seq0=home0,
             invalid_items=self.invalid_items,
             notes=tuple(self.notes),
+            first_offset_byte=self.first_offset,
+            last_offset_byte=self.last_offset,
         )
 
 
