@@ -10,9 +10,11 @@ Ctrl-C stops gracefully (running plans and uploads finish, queued plans resume n
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
+import signal
 import socket
 from pathlib import Path
 
@@ -56,9 +58,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def _graceful_server_class():
     import uvicorn
 
+    class GracefulServer(uvicorn.Server):
+        """uvicorn's server, but a SIGTERM that ended in a clean shutdown exits 0 (uvicorn
+        re-raises the signal after shutting down, which would kill the process with -15)."""
+
+        @contextlib.contextmanager
+        def capture_signals(self):
+            with super().capture_signals():
+                yield
+                self._captured_signals[:] = [
+                    s for s in self._captured_signals if s != signal.SIGTERM]
+
+    return GracefulServer
+
+
+def run(args: argparse.Namespace) -> int:
     from gcs_planner.service.daemon.app import create_app
     from gcs_planner.service.daemon.auth import TOKEN_FILE_NAME, load_or_create_token
     from gcs_planner.service.daemon.core import Daemon
@@ -118,9 +135,12 @@ def run(args: argparse.Namespace) -> int:
 
     app = create_app(daemon, token, on_started=_announce)
 
+    import uvicorn
+
+    _Server = _graceful_server_class()
     config = uvicorn.Config(app, log_config=None, access_log=False, lifespan="on",
                             timeout_graceful_shutdown=20)
-    server = uvicorn.Server(config)
+    server = _Server(config)
     try:
         server.run(sockets=[sock])
     finally:

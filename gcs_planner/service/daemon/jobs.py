@@ -231,3 +231,4 @@ class PlanRunner:
         if self._reader.is_alive():
             self._reader.join(timeout=2.0)
         self._queue.close()
+        self._queue.join_thread()
