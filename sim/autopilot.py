@@ -8,7 +8,6 @@ If the machine falls behind by more than a second the schedule slips instead of 
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -22,6 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from gcs_planner.frames import LocalFrame
 from gcs_planner.units import deg_to_dege7
 from sim.commands import CommandArgs, handle_command
+from sim.control import serve_control
 from sim.dynamics import VehicleProfile
 from sim.fence import FenceGeometry
 from sim.flight import FlightController
@@ -209,6 +209,8 @@ class Autopilot:
         if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
             return  # our own echo
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if log.isEnabledFor(logging.DEBUG) and kind != "HEARTBEAT":
+            log.debug("in %s from %s: %s", kind, peer, msg)
         if not self._for_us(msg):
             return
         if kind.startswith("MISSION_") and self.mission_server.handle(msg, peer):
@@ -324,52 +326,6 @@ class Autopilot:
         self.fc.set_fence(FenceGeometry.from_items(self.mission_server.lists[FENCE], self.frame))
         self._reboot_kept = keep
 
-    def control_request(self, req: dict) -> dict:
-        """The fixture's control channel (JSON over UDP; see ``sim/__init__``)."""
-        op = req.get("op")
-        if op == "ping":
-            return {"ok": True, "sim_time_s": self.t_s}
-        if op == "state":
-            return {"ok": True, **self.snapshot()}
-        if op == "stop":
-            self.stopping = True
-            return {"ok": True}
-        if op == "fault":
-            kind = req.get("kind")
-            if kind == "reboot":
-                self.schedule_reboot(float(req.get("duration_s", self.cfg.reboot_duration_s)),
-                                     req.get("keep_mission"))
-                return {"ok": True}
-            if kind == "link":
-                changes = {k: float(req[k]) for k in ("loss", "dup", "reorder", "latency_ms")
-                           if k in req}
-                self.link.set_faults(req.get("direction", "both"), **changes)
-                return {"ok": True}
-            return {"ok": False, "error": f"unknown fault kind {kind!r} (reboot, link)"}
-        return {"ok": False, "error": f"unknown op {op!r} (ping, state, fault, stop)"}
-
-    def snapshot(self) -> dict:
-        fc, s = self.fc, self.fc.state
-        lat, lon, alt = self.telemetry.geodetic()
-        return {
-            "sim_time_s": self.t_s, "mode": fc.mode.value, "mode_name": fc.codec.name(fc.mode),
-            "armed": fc.armed, "x_m": s.x_m, "y_m": s.y_m, "alt_rel_m": s.alt_rel_m,
-            "lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "speed_m_s": s.speed_m_s,
-            "heading_rad": s.heading_rad, "heading_rate_rad_s": s.heading_rate_rad_s,
-            "on_ground": s.on_ground, "mission_current": fc.mission.current,
-            "mission_status": fc.mission.status,
-            "mission_count": len(self.mission_server.lists[MISSION]),
-            "fence_count": len(self.mission_server.lists[FENCE]),
-            "rally_count": len(self.mission_server.lists[2]),
-            "fence_breached": bool(fc.fence_breached), "fence_breaches": fc.fence_breach_count,
-            "offboard_failsafes": fc.offboard_failsafes, "reboots": self.reboots,
-            "rebooting": self.rebooting_until is not None,
-            "uploads_completed": self.mission_server.uploads_completed,
-            "nacks_sent": self.mission_server.nacks_sent, "packets_in": self.packets_in,
-            "dropped_in": self.link.inbound.dropped, "dropped_out": self.link.outbound.dropped,
-            "gcs_connection": self.link.gcs_connection, "cruise_m_s": fc.cruise_m_s,
-        }
-
     # --- the loop ------------------------------------------------------------------------------
     def _poll(self, timeout_s: float) -> None:
         socks = [self.link.sock] + ([self.control] if self.control else [])
@@ -378,7 +334,7 @@ class Autopilot:
         except InterruptedError:
             return
         if self.control is not None and self.control in readable:
-            self._serve_control()
+            serve_control(self)
         datagrams = self.link.receive()
         if self.rebooting_until is not None:
             return
@@ -392,20 +348,14 @@ class Autopilot:
                 self.packets_in += 1
                 if self.tlog is not None:
                     self.tlog.write(self.t_s, msg.get_msgbuf())
-                self.handle(msg)
-
-    def _serve_control(self) -> None:
-        assert self.control is not None
-        while True:
-            try:
-                data, addr = self.control.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            try:
-                reply = self.control_request(json.loads(data.decode()))
-            except (ValueError, TypeError, KeyError) as exc:
-                reply = {"ok": False, "error": str(exc)}
-            self.control.sendto(json.dumps(reply).encode(), addr)
+                try:
+                    self.handle(msg)
+                except Exception:  # a malformed request must not take the vehicle down
+                    log.exception("error handling %s", msg.get_type())
+                    if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                        self.emit(mav.MAVLink_command_ack_message(
+                            int(msg.command), mav.MAV_RESULT_FAILED, 0, 0,
+                            msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _flush(self) -> None:
         for packet in self.link.flush():
@@ -499,4 +449,4 @@ class Autopilot:
         return self.control.getsockname() if self.control is not None else None
 
 
-__all__ = ["Autopilot", "SimConfig", "Mode"]
+__all__ = ["Autopilot", "Mode", "SimConfig"]

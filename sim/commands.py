@@ -29,6 +29,11 @@ TEMP_REJECTED = mav.MAV_RESULT_TEMPORARILY_REJECTED
 FORCE_MAGIC = 21196
 
 
+def _i(value: float, default: int = 0) -> int:
+    """Integer parameter; NaN/inf ("unset" in MAVLink) gives ``default``."""
+    return int(value) if math.isfinite(value) else default
+
+
 @dataclass(frozen=True)
 class CommandArgs:
     """A command's parameters, COMMAND_LONG and COMMAND_INT alike (lat/lon in degrees)."""
@@ -58,7 +63,7 @@ def handle_command(ap: Autopilot, a: CommandArgs) -> int:
     fc = ap.fc
     c = a.command
     if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-        ok, why = fc.arm(a.p1 >= 0.5, force=int(a.p2) == FORCE_MAGIC)
+        ok, why = fc.arm(_i(a.p1) >= 1 or a.p1 >= 0.5, force=_i(a.p2) == FORCE_MAGIC)
         return _result(ap, ok, why, DENIED)
     if c == mav.MAV_CMD_NAV_TAKEOFF:
         alt = a.p7
@@ -67,13 +72,13 @@ def handle_command(ap: Autopilot, a: CommandArgs) -> int:
         ok, why = fc.takeoff(alt if math.isfinite(alt) else 0.0)
         return _result(ap, ok, why, FAILED)
     if c == mav.MAV_CMD_MISSION_START:
-        first = int(a.p1)
+        first = _i(a.p1)
         if fc.mission.has_items and first > 0:
             fc.mission.set_current(first)
         ok, why = fc.set_mode(Mode.MISSION)
         return _result(ap, ok, why, DENIED)
     if c == mav.MAV_CMD_DO_SET_MODE:
-        mode = fc.codec.decode(a.p1, a.p2, a.p3)
+        mode = fc.codec.decode(_i(a.p1), _i(a.p2), _i(a.p3))
         if mode is None:
             ap.statustext(mav.MAV_SEVERITY_WARNING, f"Unsupported mode {a.p1:g}/{a.p2:g}/{a.p3:g}")
             return DENIED
@@ -85,8 +90,8 @@ def handle_command(ap: Autopilot, a: CommandArgs) -> int:
             return ACCEPTED
         return ACCEPTED if a.p2 == -1 else DENIED
     if c == mav.MAV_CMD_DO_SET_MISSION_CURRENT:
-        ok = fc.mission.set_current(int(a.p1))
-        if ok and a.p2 >= 1:
+        ok = fc.mission.set_current(_i(a.p1))
+        if ok and _i(a.p2) >= 1:
             fc.mission.status = "not_started"
         return ACCEPTED if ok else DENIED
     if c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -100,20 +105,20 @@ def handle_command(ap: Autopilot, a: CommandArgs) -> int:
     if c == mav.MAV_CMD_DO_REPOSITION:
         return _reposition(ap, a)
     if c == mav.MAV_CMD_DO_SET_HOME:
-        if a.p1 >= 1:
+        if _i(a.p1) >= 1:
             fc.set_home_here()
         else:
             fc.set_home(a.p5, a.p6, a.p7)
         return ACCEPTED
     if c == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-        return ACCEPTED if ap.telemetry.set_interval(int(a.p1), a.p2) else UNSUPPORTED
+        return ACCEPTED if ap.telemetry.set_interval(_i(a.p1), a.p2) else UNSUPPORTED
     if c == mav.MAV_CMD_REQUEST_MESSAGE:
-        return ACCEPTED if ap.send_requested_message(int(a.p1), a) else UNSUPPORTED
+        return ACCEPTED if ap.send_requested_message(_i(a.p1), a) else UNSUPPORTED
     if c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
         ap.send_autopilot_version()
         return ACCEPTED
     if c == mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
-        if int(a.p1) == 1:
+        if _i(a.p1) == 1:
             if fc.armed:
                 return DENIED
             ap.schedule_reboot(ap.cfg.reboot_duration_s)
@@ -142,7 +147,7 @@ def _reposition(ap: Autopilot, a: CommandArgs) -> int:
         alt = a.p7 + fc.home_alt_rel_m
     else:
         alt = a.p7 - fc.origin_alt_amsl_m
-    if a.p1 > 0:
+    if math.isfinite(a.p1) and a.p1 > 0:
         fc.set_cruise(a.p1)
     if ap.cfg.autopilot == "px4":
         ok, why = fc.set_mode(Mode.HOLD)

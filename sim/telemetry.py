@@ -56,7 +56,7 @@ class Telemetry:
         if not names:
             return False
         name = names[0]
-        if interval_us == 0:
+        if interval_us == 0 or not math.isfinite(interval_us):
             self.intervals_s[name] = DEFAULT_INTERVALS_S[name]
         elif interval_us < 0:
             self.intervals_s[name] = math.inf
@@ -134,10 +134,8 @@ class Telemetry:
         if name == "HOME_POSITION":
             return self.home_position()
         if name == "SYS_STATUS":
-            health = SENSORS
             present = SENSORS | (mav.MAV_SYS_STATUS_GEOFENCE if fc.fence else 0)
-            if fc.fence and not fc.fence_breached:
-                health |= mav.MAV_SYS_STATUS_GEOFENCE
+            health = SENSORS | (0 if fc.fence_breached else mav.MAV_SYS_STATUS_GEOFENCE)
             remaining = max(0, 100 - int((fc.t_s - fc.boot_t_s) / 36.0))
             return mav.MAVLink_sys_status_message(present, present, health, 100, 12600,
                                                   500 if fc.armed else 50, remaining,

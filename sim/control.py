@@ -1,0 +1,83 @@
+"""The fixture's control channel: JSON datagrams on 127.0.0.1 (``--control-port``).
+
+Each request is one JSON object; the reply (to the sender) is one JSON object with ``ok``:
+
+- ``{"op": "ping"}`` → ``{"ok": true, "sim_time_s": ...}``
+- ``{"op": "state"}`` → vehicle snapshot (mode, armed, x_m/y_m/alt_rel_m, lat/lon, mission and
+  fence counts, mission_current/status, fence_breaches, offboard_failsafes, reboots, ...)
+- ``{"op": "fault", "kind": "reboot", "duration_s": 2.0, "keep_mission": null|true|false}``
+- ``{"op": "fault", "kind": "link", "direction": "in"|"out"|"both", "loss": p, "dup": p,
+  "reorder": p, "latency_ms": n}`` (fields optional; they replace the current settings)
+- ``{"op": "stop"}`` → the process exits cleanly.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import TYPE_CHECKING
+
+from sim.mission_server import FENCE, MISSION
+
+if TYPE_CHECKING:
+    from sim.autopilot import Autopilot
+
+
+def control_request(self: Autopilot, req: dict) -> dict:
+    """The fixture's control channel (JSON over UDP; see ``sim/__init__``)."""
+    op = req.get("op")
+    if op == "ping":
+        return {"ok": True, "sim_time_s": self.t_s}
+    if op == "state":
+        return {"ok": True, **snapshot(self)}
+    if op == "stop":
+        self.stopping = True
+        return {"ok": True}
+    if op == "fault":
+        kind = req.get("kind")
+        if kind == "reboot":
+            self.schedule_reboot(float(req.get("duration_s", self.cfg.reboot_duration_s)),
+                                 req.get("keep_mission"))
+            return {"ok": True}
+        if kind == "link":
+            changes = {k: float(req[k]) for k in ("loss", "dup", "reorder", "latency_ms")
+                       if k in req}
+            self.link.set_faults(req.get("direction", "both"), **changes)
+            return {"ok": True}
+        return {"ok": False, "error": f"unknown fault kind {kind!r} (reboot, link)"}
+    return {"ok": False, "error": f"unknown op {op!r} (ping, state, fault, stop)"}
+
+def snapshot(self: Autopilot) -> dict:
+    fc, s = self.fc, self.fc.state
+    lat, lon, alt = self.telemetry.geodetic()
+    return {
+        "sim_time_s": self.t_s, "mode": fc.mode.value, "mode_name": fc.codec.name(fc.mode),
+        "armed": fc.armed, "x_m": s.x_m, "y_m": s.y_m, "alt_rel_m": s.alt_rel_m,
+        "lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "speed_m_s": s.speed_m_s,
+        "heading_rad": s.heading_rad, "heading_rate_rad_s": s.heading_rate_rad_s,
+        "on_ground": s.on_ground, "mission_current": fc.mission.current,
+        "mission_status": fc.mission.status,
+        "mission_count": len(self.mission_server.lists[MISSION]),
+        "fence_count": len(self.mission_server.lists[FENCE]),
+        "rally_count": len(self.mission_server.lists[2]),
+        "fence_breached": bool(fc.fence_breached), "fence_breaches": fc.fence_breach_count,
+        "offboard_failsafes": fc.offboard_failsafes, "reboots": self.reboots,
+        "rebooting": self.rebooting_until is not None,
+        "uploads_completed": self.mission_server.uploads_completed,
+        "nacks_sent": self.mission_server.nacks_sent, "packets_in": self.packets_in,
+        "dropped_in": self.link.inbound.dropped, "dropped_out": self.link.outbound.dropped,
+        "gcs_connection": self.link.gcs_connection, "cruise_m_s": fc.cruise_m_s,
+    }
+
+
+def serve_control(self: Autopilot) -> None:
+    assert self.control is not None
+    while True:
+        try:
+            data, addr = self.control.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return
+        try:
+            reply = control_request(self, json.loads(data.decode()))
+        except (ValueError, TypeError, KeyError) as exc:
+            reply = {"ok": False, "error": str(exc)}
+        self.control.sendto(json.dumps(reply).encode(), addr)
