@@ -170,7 +170,8 @@ def path_geojson(om, seed, trajectory, mission) -> dict:
     for i, (poly, h) in enumerate(zip(om.obstacles, om.heights_m, strict=True)):
         ring = to_lonlat(poly.exterior.coords)
         features.append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [ring]},
-                         "properties": {"kind": "obstacle", "index": i, "height_m": float(h)}})
+                         "properties": {"kind": "obstacle", "index": i,
+                                        "height_m": float(h) if math.isfinite(h) else None}})
     for k, tri in enumerate(seed.corridor):
         v = np.asarray(tri.vertices_m, float)
         ring = to_lonlat(np.vstack([v, v[:1]]))
