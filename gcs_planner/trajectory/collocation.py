@@ -90,6 +90,12 @@ def lgr_quadrature_weights(n: int) -> np.ndarray:
     return a[-1].copy()
 
 
+@lru_cache(maxsize=64)
+def _dense_matrix(n: int, per_point: int) -> tuple[np.ndarray, np.ndarray]:
+    sig = np.arange(per_point * n) / (per_point * n)
+    return sig, lagrange_matrix(np.append(lgr_points(n), 1.0), 2.0 * sig - 1.0).T
+
+
 # ---------------------------------------------------------------------- mesh description
 @dataclass(frozen=True)
 class PhaseMesh:
@@ -170,6 +176,20 @@ class PhaseSolution:
             xo[:, sel] = xk @ lagrange_matrix(np.append(lgr_points(n), 1.0), tau).T
             uo[:, sel] = uk @ lagrange_matrix(lgr_points(n), tau).T
         return xo, uo
+
+    def dense_states(self, per_point: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised times and scaled states on a fixed grid of ``per_point``·N points per
+        interval (right end of the phase included)."""
+        b = self.mesh.breaks()
+        ss, xs = [], []
+        for k, h in enumerate(self.mesh.fractions):
+            xk, _, n = self.interval(k)
+            sig, mat = _dense_matrix(n, per_point)
+            ss.append(b[k] + h * sig)
+            xs.append(xk @ mat)
+        ss.append([1.0])
+        xs.append(self.x[:, -1:])
+        return np.concatenate(ss), np.hstack(xs)
 
     def control_pieces(self) -> list[tuple[float, float, np.ndarray]]:
         """(s_start, s_end, coefficients (nu, N) in σ ∈ [0, 1], highest first) per interval:
@@ -267,6 +287,7 @@ class _Compiled:
     build_time_s: float
 
 
+EXPAND = False  # MX + map: cheap to build (ph rebuilds every pass); expand=True evaluates faster
 _SOLVER_CACHE: dict[tuple, _Compiled] = {}
 _CACHE_MAX = 16
 
@@ -370,7 +391,7 @@ class LGRTranscription:
         obj = (ca.sum1(taus) + self.regularization * ca.sum1(ca.vertcat(*effort))) / n_ph
         gg = ca.vertcat(*g)
         nlp = {"x": w, "p": par, "f": obj, "g": gg}
-        opts: dict = {"ipopt": dict(self.ipopt), "print_time": False}
+        opts: dict = {"ipopt": dict(self.ipopt), "print_time": False, "expand": EXPAND}
         n_par = int(par.shape[0])
         cb = None
         if with_progress:

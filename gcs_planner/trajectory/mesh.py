@@ -48,6 +48,14 @@ def lgr_integration_matrix(n: int) -> np.ndarray:
     return np.linalg.inv(lgr_diff_matrix(n)[:, 1:])
 
 
+@lru_cache(maxsize=64)
+def _error_matrices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    sig = np.append(lgr_points(n + 1), 1.0)
+    return (lagrange_matrix(np.append(lgr_points(n), 1.0), sig).T,
+            lagrange_matrix(lgr_points(n), sig[:n + 1]).T,
+            lgr_integration_matrix(n + 1).T)
+
+
 def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolution) -> np.ndarray:
     """Relative ODE error of every interval of ``ph`` (see the module docstring); negative where
     the error comes with a saturated control or a state overshoot (a switch inside the interval)."""
@@ -56,18 +64,16 @@ def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolutio
     errs = []
     for k, h in enumerate(ph.mesh.fractions):
         xk, uk, n = ph.interval(k)
-        nodes_x = np.append(lgr_points(n), 1.0)
-        nodes_u = lgr_points(n)
+        lx, lu, at = _error_matrices(n)
         L = n + 1
-        sig = np.append(lgr_points(L), 1.0)
-        xi = xk @ lagrange_matrix(nodes_x, sig).T            # (nx, L+1)
-        ui = np.clip(uk @ lagrange_matrix(nodes_u, sig[:L]).T, -1.0, 1.0)  # (nu, L), flyable
+        xi = xk @ lx                                          # (nx, L+1)
+        raw = uk @ lu
+        ui = np.clip(raw, -1.0, 1.0)                          # (nu, L), flyable
         f = np.vstack(problem.rhs_scaled(coeffs, xi[:, :L], ui, lib=np))
         f *= 0.5 * ph.duration_s * h
-        xhat = xi[:, :1] + f @ lgr_integration_matrix(L).T
+        xhat = xi[:, :1] + f @ at
         err = np.abs(xhat - xi[:, 1:]).max(axis=1) / (1.0 + np.abs(xi).max(axis=1))
         over = max(0.0, float(np.max(xi[4:] - hi[4:, None])), float(np.max(lo[4:, None] - xi[4:])))
-        raw = uk @ lagrange_matrix(nodes_u, sig[:L]).T
         clipped = bool(np.any(np.abs(raw) > 1.0 + 1e-6))
         e = max(float(err.max()), over)
         # a negative error flags "non-smooth here" (saturated control / state overshoot): split

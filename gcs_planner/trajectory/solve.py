@@ -44,7 +44,7 @@ class SolveOptions:
     initial_degree: int = 4
     min_degree: int = 4
     max_degree: int = 10
-    max_refinements: int = 6
+    max_refinements: int = 8
     nlp_tolerance: float = 1e-6
     max_iterations: int = 1000
     verify_tolerance_m: float = 1.0
@@ -119,13 +119,11 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     # dense samples: each phase on a grid fine enough for plots and missions
     for p, ph in enumerate(phases):
         t0, T = starts[p], ph.duration_s
-        n = max(4 * len(ph.state_points()), 8)
-        s = np.linspace(0.0, 1.0, n + 1)
+        s, x = ph.dense_states(2)
         if p < len(phases) - 1:
-            s = s[:-1]
+            s, x = s[:-1], x[:, :-1]
         if T <= 1e-9:
-            s = s[:1]
-        x, _ = ph.evaluate(s)
+            s, x = s[:1], x[:, :1]
         phys = problem.to_physical(p, x)
         tt = t0 + T * s
         u = np.array([hist(t) for t in tt]).reshape(len(tt), nu)
@@ -167,12 +165,22 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     problem = build_problem(corridor, timing, limits, scenario, options)
     if seed_objective_s is None:
         seed_objective_s = float(guess.s_m[-1] - guess.s_m[0]) / limits.speed_max_m_s
+    checked: dict = {}
+
+    def check(phases: list) -> bool:
+        checked["out"] = assemble(problem, phases, obstacles, options)
+        checked["phases"] = phases
+        return checked["out"][1].max_reintegration_error_m < options.verify_tolerance_m
+
     if options.transcription == "trapezoid":
         from gcs_planner.trajectory.trapezoid import solve_trapezoid
         phases, outcome, passes = solve_trapezoid(problem, timing, options, progress, label)
     else:
-        phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label)
-    arrays, ver = assemble(problem, phases, obstacles, options)
+        phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label, check)
+    if checked.get("phases") is phases:
+        arrays, ver = checked["out"]
+    else:
+        arrays, ver = assemble(problem, phases, obstacles, options)
     total = time.perf_counter() - t_start
     result = TrajectoryResult(
         scenario=scenario, **arrays, objective_s=outcome.objective_s, seed_objective_s=float(seed_objective_s),
@@ -197,9 +205,14 @@ def _ipopt(options: SolveOptions) -> dict:
 
 
 def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: SolveOptions,
-               progress: Progress | None, label: str) -> tuple[list, Any, int]:
+               progress: Progress | None, label: str,
+               check: Callable[[list], bool] | None = None) -> tuple[list, Any, int]:
+    """LGR solve with ph refinement to ``options.mesh_tolerance``; then, while ``check`` (the
+    re-integration test) fails, the tolerance is tightened ×0.1 and refinement goes on (within
+    ``max_refinements`` passes in all)."""
     settings = RefinementSettings(options.mesh_tolerance, options.min_degree, options.max_degree,
                                   options.max_refinements)
+    tol = settings.tolerance
     meshes = [PhaseMesh.uniform(options.initial_intervals, options.initial_degree)
               for _ in range(problem.n_phases)]
     guess, t_ref = guess_on_mesh(problem, timing, meshes)
@@ -225,9 +238,15 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
         worst = max(float(np.abs(e).max()) for e in errs)
         log.debug("pass %d: objective %.4f s, %d it, max rel. ODE error %.2e", refinement,
                   out.objective_s, out.iterations, worst)
-        if worst <= settings.tolerance or refinement == settings.max_passes:
+        if refinement == settings.max_passes:
             break
-        new_meshes = [refine_phase(m, e, settings) for m, e in zip(meshes, errs)]
+        if worst <= tol:
+            if check is None or check(out.phases):
+                break
+            tol *= 0.1
+            log.debug("re-integration check failed: mesh tolerance tightened to %.1e", tol)
+        step = RefinementSettings(tol, settings.min_degree, settings.max_degree, settings.max_passes)
+        new_meshes = [refine_phase(m, e, step) for m, e in zip(meshes, errs)]
         guess = [transfer(ph, m) for ph, m in zip(out.phases, new_meshes)]
         meshes = new_meshes
         lam = None

@@ -42,6 +42,10 @@ class TrapPhase:
         return (np.vstack([np.interp(s, nodes, row) for row in self.x]),
                 np.vstack([np.interp(s, nodes, row) for row in self.u]))
 
+    def dense_states(self, per_point: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        s = np.linspace(0.0, 1.0, per_point * (self.x.shape[1] - 1) + 1)
+        return s, self.evaluate(s)[0]
+
     def control_pieces(self) -> list[tuple[float, float, np.ndarray]]:
         nodes = self.state_points()
         return [(float(nodes[i]), float(nodes[i + 1]),
