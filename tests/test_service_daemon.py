@@ -47,6 +47,15 @@ def raw_get(d: DaemonProcess, path: str, token: str | None) -> tuple[int, bytes]
         conn.close()
 
 
+def tower_point(d: DaemonProcess) -> str:
+    """A point inside one of the preset's obstacles, as 'X,Y' with units."""
+    from gcs_planner.service.daemon.checks import EndpointChecker
+
+    om = EndpointChecker(str(d.map_path), "chicago-paper").obstacle_map
+    p = om.obstacles[0].representative_point()
+    return f"{p.x:.2f}m,{p.y:.2f}m"
+
+
 def test_token_file_and_bind(daemon: DaemonProcess) -> None:
     token_file = daemon.data_dir / "api-token"
     assert token_file.stat().st_mode & 0o777 == 0o600
@@ -69,13 +78,16 @@ def test_auth_validation_and_traversal(daemon: DaemonProcess) -> None:
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "goal"]
     r = c.post("/v1/plans", json={"preset": "chicago-paper", "start": "200ft,two hundred"})
     assert r.status_code == 422 and "start" in json.dumps(r.json()["detail"])
-    # a position the planner rejects (inside a tower / outside the area) fails the plan and
-    # says which endpoint
-    r = c.post("/v1/plans", json={"preset": "chicago-paper", "method": "seed",
-                                  "goal": "-500m,-500m", "options": {"figures": False}})
-    assert r.status_code == 202
-    body = wait_state(c, f"/v1/plans/{r.json()['id']}", FINAL, 60)
-    assert body["state"] == "failed" and "goal" in body["error"].lower(), body["error"]
+    # positions the planner would reject (outside the area, inside a tower) are refused at
+    # once, naming the field and the distance
+    r = c.post("/v1/plans", json={"preset": "chicago-paper", "goal": "-500m,-500m"})
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"] == ["body", "goal"]
+    assert "outside the planning area by 707.1 m" in r.json()["detail"][0]["msg"]
+    tower = tower_point(daemon)
+    r = c.post("/v1/plans", json={"preset": "chicago-paper", "start": tower})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "start"]
+    assert "inside obstacle" in r.json()["detail"][0]["msg"]
     # a finished plan's files, and traversal attempts sent raw
     r = c.post("/v1/plans", json={"preset": "chicago-paper", "method": "seed"})
     plan_id = r.json()["id"]

@@ -17,7 +17,7 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from gcs_planner import __version__ as _version
 from gcs_planner.service.daemon.auth import token_matches
-from gcs_planner.service.daemon.core import Conflict, Daemon, NotFound
+from gcs_planner.service.daemon.core import Conflict, Daemon, NotFound, RequestRejected
 from gcs_planner.service.daemon.models import PlanRequestBody, UploadRequestBody
 
 _MEDIA = {".json": "application/json", ".geojson": "application/geo+json", ".csv": "text/csv",
@@ -70,6 +70,12 @@ def create_app(
     @app.exception_handler(NotFound)
     async def _not_found(request: Request, exc: NotFound) -> JSONResponse:
         return JSONResponse(status_code=404, content={"detail": str(exc)})
+
+    @app.exception_handler(RequestRejected)
+    async def _rejected(request: Request, exc: RequestRejected) -> JSONResponse:
+        detail = [{"loc": ["body", field], "msg": msg, "type": "value_error"}
+                  for field, msg in exc.problems]
+        return JSONResponse(status_code=422, content={"detail": detail})
 
     @app.exception_handler(Conflict)
     async def _conflict(request: Request, exc: Conflict) -> JSONResponse:

@@ -50,6 +50,14 @@ class NotFound(PlannerError, LookupError):
     """No such plan, upload or file (HTTP 404)."""
 
 
+class RequestRejected(PlannerError, ValueError):
+    """A well-formed request whose values cannot be planned (HTTP 422); names the fields."""
+
+    def __init__(self, problems: list[tuple[str, str]]) -> None:
+        self.problems = problems
+        super().__init__("; ".join(f"{f}: {m}" for f, m in problems))
+
+
 def new_id(prefix: str) -> str:
     return f"{prefix}-{secrets.token_hex(6)}"
 
@@ -84,6 +92,10 @@ class Daemon:
     mission_client_factory : callable, optional
         ``(transport, target_system)`` → an object with ``upload_verified(items, mission_type=,
         progress=)`` (default: the link layer's ``MissionClient``).
+    plan_reader : callable, optional
+        ``(mission.plan path, firmware)`` → (mission, fence).
+    check_endpoints : bool
+        Reject start/goal outside the area or too close to an obstacle at once (422).
     """
 
     def __init__(
@@ -95,6 +107,7 @@ class Daemon:
         transport_factory: TransportFactory = default_transport_factory,
         mission_client_factory: MissionClientFactory = default_mission_client,
         plan_reader: Callable[[Path], Any] = default_plan_reader,
+        check_endpoints: bool = True,
     ) -> None:
         self.settings = settings
         settings.data_dir.mkdir(parents=True, exist_ok=True)
@@ -119,6 +132,8 @@ class Daemon:
         self._plan_listeners: list[Callable[[PlanRecord], None]] = []
         self.inbox = None
         self.started_s: float | None = None
+        self.checker = None
+        self.check_endpoints = check_endpoints
 
     # --------------------------------------------------------------- life cycle
     def start(self) -> None:
@@ -128,6 +143,10 @@ class Daemon:
                                          "data_dir": str(self.settings.data_dir)})
         self.runner.start()
         self.runner.warm_up()
+        if self.check_endpoints:
+            from gcs_planner.service.daemon.checks import load_checker
+
+            self.checker = load_checker(str(self.settings.map_path), self.settings.preset)
         self.vehicles.start()
         for rec in queued_plans:
             self._submit(rec.id, rec.request)
@@ -187,6 +206,10 @@ class Daemon:
         """Store a validated, normalised request as queued and hand it to the pool."""
         if self._stopping.is_set():
             raise Conflict("daemon is shutting down")
+        if self.checker is not None:
+            problems = self.checker.problems(request)
+            if problems:
+                raise RequestRejected([(p.field, p.message) for p in problems])
         plan_id = new_id("p")
         rec = self.store.insert_plan(plan_id, request, source=source)
         self._log("plan.queued", plan_id=plan_id, data={"source": source,

@@ -88,9 +88,16 @@ class InboxWatcher:
         except ValidationError as exc:
             self._fail_file(path, {"error": "invalid request", "detail": validation_errors(exc)})
             return
+        from gcs_planner.service.daemon.core import RequestRejected
+
         target = self.processing / name
         path.replace(target)
-        rec = self._daemon.submit_plan(body.normalized(), source=f"inbox:{name}")
+        try:
+            rec = self._daemon.submit_plan(body.normalized(), source=f"inbox:{name}")
+        except RequestRejected as exc:
+            self._fail_file(target, {"error": "invalid request", "detail": [
+                {"loc": [f], "msg": m, "type": "value_error"} for f, m in exc.problems]})
+            return
         (self.processing / (name + ".plan-id")).write_text(rec.id)
         self._daemon.event("inbox.taken", plan_id=rec.id, data={"file": name})
         current = self._daemon.store.get_plan(rec.id)
