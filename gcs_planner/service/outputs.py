@@ -16,6 +16,9 @@ from gcs_planner.frames import GeoPoint, wrap_angle_rad
 
 log = logging.getLogger(__name__)
 
+#: How much closer than the planned path the mission's straight legs may come to an obstacle.
+CLEARANCE_SLACK_M = 1.0
+
 TRAJECTORY_COLUMNS = (
     "t_s", "x_m", "y_m", "lat_deg", "lon_deg", "heading_rad", "heading_rate_rad_s",
     "speed_m_s", "u_heading_accel_rad_s2", "u_accel_m_s2", "phase",
@@ -41,7 +44,9 @@ def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
     xy = np.column_stack([flown.x_m, flown.y_m])
     home = _home(request, om)
     clearance = min_distance_m(xy, om.obstacles)
-    clearance = 0.0 if not math.isfinite(clearance) else max(0.0, clearance)
+    # A straight leg that cuts one of the path's arcs comes closer than the arc does: allow the
+    # legs 1 m less than the path's own clearance (CLEARANCE_SLACK_M), never below zero.
+    clearance = 0.0 if not math.isfinite(clearance) else max(0.0, clearance - CLEARANCE_SLACK_M)
     mission = build_mission(
         xy,
         np.asarray(flown.speed_m_s, float),
