@@ -221,20 +221,32 @@ def _packet_length(data: bytes, at: int) -> int | None:
     return None
 
 
-def _frame_tlog(data: bytes, warnings: list[LogWarning]) -> Iterator[_Rec]:
+@dataclass
+class _FrameStats:
+    unreadable_bytes: int = 0
+
+
+def _frame_tlog(data: bytes, warnings: list[LogWarning],
+                stats: _FrameStats | None = None) -> Iterator[_Rec]:
     """Yield every readable record of a tlog image; damage goes to ``warnings``."""
+    stats = stats if stats is not None else _FrameStats()
     mav = mavlink.MAVLink(None)
     mav.robust_parsing = True
     n = len(data)
     pos = 0
     bad_start: int | None = None
 
+    stretches = 0
+
     def close_bad(end: int) -> None:
-        nonlocal bad_start
+        nonlocal bad_start, stretches
         if bad_start is not None:
-            warnings.append(LogWarning(
-                f"skipped {end - bad_start} unreadable bytes (bytes {bad_start}..{end}); "
-                f"resynchronised at byte {end}", bad_start))
+            stats.unreadable_bytes += end - bad_start
+            stretches += 1
+            if stretches <= _MAX_WARNINGS:
+                warnings.append(LogWarning(
+                    f"skipped {end - bad_start} unreadable bytes (bytes {bad_start}..{end}); "
+                    f"resynchronised at byte {end}", bad_start))
             bad_start = None
 
     while pos < n:
@@ -288,7 +300,11 @@ def _frame_tlog(data: bytes, warnings: list[LogWarning]) -> Iterator[_Rec]:
         if m is None:
             break
         pos = m.start() - 8
+    if stretches > _MAX_WARNINGS:
+        warnings.append(LogWarning(f"{stretches - _MAX_WARNINGS} more unreadable stretches "
+                                   "not listed"))
     if bad_start is not None:
+        stats.unreadable_bytes += n - bad_start
         what = " (zero padding)" if not data[bad_start:].strip(b"\x00") else ""
         warnings.append(LogWarning(
             f"{n - bad_start} unreadable bytes at the end of the log (bytes {bad_start}..{n})"
@@ -431,7 +447,8 @@ def _fix_timestamps(recs: list[_Rec], warnings: list[LogWarning]) -> None:
 def analyse_tlog_bytes(data: bytes, *, path: str = "<bytes>") -> LogReport:
     """A :class:`LogReport` from the bytes of a ``.tlog`` (never raises on damaged data)."""
     warnings: list[LogWarning] = []
-    recs = list(_frame_tlog(data, warnings))
+    stats = _FrameStats()
+    recs = list(_frame_tlog(data, warnings, stats))
     _fix_timestamps(recs, warnings)
     t0 = min((r.ts_us for r in recs), default=0)
     counts: dict[str, int] = {}
@@ -536,7 +553,6 @@ def analyse_tlog_bytes(data: bytes, *, path: str = "<bytes>") -> LogReport:
                                       ardupilot_systems=ardupilot)
     tracks = tuple(FlownTrack.from_rows(k[0], k[1], rows, "GLOBAL_POSITION_INT")
                    for k, rows in sorted(track_rows.items()) if k[0] not in gcs)
-    bad = sum(_bad_bytes(w) for w in warnings)
     last_end = 0
     if recs:
         last_end = recs[-1].offset + 8 + (_packet_length(data, recs[-1].offset + 8) or 0)
@@ -550,16 +566,8 @@ def analyse_tlog_bytes(data: bytes, *, path: str = "<bytes>") -> LogReport:
         systems=systems, transfers=transfers, mode_changes=tuple(modes), arming=tuple(arming),
         items_reached=tuple(reached), items_started=tuple(started), tracks=tracks,
         homes=tuple(sorted(homes.items())), banners=tuple(banners), warnings=tuple(warnings),
-        unreadable_bytes=bad,
+        unreadable_bytes=stats.unreadable_bytes,
     )
-
-
-_BAD_RE = re.compile(r"skipped (\d+) unreadable|^(\d+) unreadable")
-
-
-def _bad_bytes(w: LogWarning) -> int:
-    m = _BAD_RE.search(w.message)
-    return int(m.group(1) or m.group(2)) if m else 0
 
 
 # ------------------------------------------------------------------------------ entry point

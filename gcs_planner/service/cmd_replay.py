@@ -22,6 +22,8 @@ from gcs_planner.link.logread import LogReport, read_log
 from gcs_planner.mission.conformance import ConformanceReport, compare_flight, load_planned_route
 from gcs_planner.mission.transfers import MissionTransfer
 
+_WARNINGS_SHOWN = 5
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="read a recorded MAVLink/onboard log; planned vs flown",
@@ -186,8 +188,11 @@ def run(args: argparse.Namespace) -> int:
     if args.plan:
         route = load_planned_route(args.plan)
         conformance = compare_flight(route, report)
-    for w in report.warnings:
+    for w in report.warnings[:_WARNINGS_SHOWN]:
         print(f"gcs-planner replay: warning: {w}", file=sys.stderr)
+    if len(report.warnings) > _WARNINGS_SHOWN:
+        print(f"gcs-planner replay: ... {len(report.warnings) - _WARNINGS_SHOWN} more warnings "
+              "(all in --json)", file=sys.stderr)
     if args.out:
         from gcs_planner.figures.replay import plot_conformance, plot_track
 
