@@ -46,8 +46,14 @@ def _watch_parent(parent_pid: int) -> None:
 
 
 def _init_worker(init_fn, map_path: str, preset: str | None, progress_q, parent_pid: int) -> None:
+    import signal
+
+    from gcs_planner.service.daemon.jsonlog import configure_json_logging
+
+    # Ctrl-C in a terminal reaches the whole process group: the daemon decides what stops
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
-    logging.basicConfig(level=logging.WARNING)
+    configure_json_logging(logging.WARNING)
     _WORKER["progress_q"] = progress_q
     try:
         _WORKER["context"] = init_fn(map_path, preset)
