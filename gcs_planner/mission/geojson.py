@@ -100,7 +100,9 @@ def path_geojson(
             rings += [_ring(frame, r.coords) for r in part.interiors]
             props: dict[str, Any] = {"kind": "obstacle", "index": i}
             if obstacle_heights_m is not None:
-                props["height_m"] = float(obstacle_heights_m[i])
+                h = obstacle_heights_m[i]
+                # unknown heights (kept as obstacles on the safe side) are JSON null
+                props["height_m"] = None if h is None or not np.isfinite(h) else float(h)
             features.append(_feature({"type": "Polygon", "coordinates": rings}, **props))
     for k, tri in enumerate(corridor or ()):
         verts = np.asarray(getattr(tri, "vertices_m", tri), float)

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from shapely.geometry import LineString, mapping
+from shapely.geometry import LineString
 
 from gcs_planner.frames import GeoPoint, wrap_angle_rad
 
@@ -162,45 +162,26 @@ def write_trajectory_csv(path: Path, om, traj) -> None:
 
 def path_geojson(om, seed, trajectory, mission) -> dict:
     """``path.geojson``: kinds seed, optimal, corridor, obstacle, waypoint (lon/lat)."""
-    from shapely.geometry import Polygon
+    from gcs_planner.mission import path_geojson as build
 
-    frame = om.frame
-
-    def to_lonlat(coords):
-        arr = np.asarray(coords, float)
-        lat, lon, _ = frame.enu_to_geodetic(arr[:, 0], arr[:, 1], 0.0)
-        return [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lon, lat, strict=True)]
-
-    features = []
-    for i, (poly, h) in enumerate(zip(om.obstacles, om.heights_m, strict=True)):
-        ring = to_lonlat(poly.exterior.coords)
-        features.append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [ring]},
-                         "properties": {"kind": "obstacle", "index": i,
-                                        "height_m": float(h) if math.isfinite(h) else None}})
-    for k, tri in enumerate(seed.corridor):
-        v = np.asarray(tri.vertices_m, float)
-        ring = to_lonlat(np.vstack([v, v[:1]]))
-        features.append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [ring]},
-                         "properties": {"kind": "corridor", "phase": k}})
     s = seed.sample(2.0)
-    features.append({"type": "Feature", "geometry": {
-        "type": "LineString", "coordinates": to_lonlat(np.column_stack([s.x_m, s.y_m]))},
-        "properties": {"kind": "seed", "radius_m": float(seed.radius_m),
-                       "length_m": float(seed.length_m)}})
+    opt_xy = opt_props = None
     if trajectory is not None:
-        xy = np.column_stack([trajectory.x_m, trajectory.y_m])
-        features.append({"type": "Feature", "geometry": {
-            "type": "LineString", "coordinates": to_lonlat(xy)},
-            "properties": {"kind": "optimal", "objective_s": float(trajectory.objective_s),
-                           "verified": bool(trajectory.verification.verified)}})
-    for item in mission.items:
-        if item.is_global and item.command in (16, 22, 17, 19, 21):
-            features.append({"type": "Feature", "geometry": {
-                "type": "Point", "coordinates": [item.y / 1e7, item.x / 1e7]},
-                "properties": {"kind": "waypoint", "seq": item.seq, "command": item.command,
-                               "alt_m": item.z}})
-    _ = (Polygon, mapping)
-    return {"type": "FeatureCollection", "features": features}
+        opt_xy = np.column_stack([trajectory.x_m, trajectory.y_m])
+        opt_props = {"objective_s": float(trajectory.objective_s),
+                     "verified": bool(trajectory.verification.verified)}
+    heights = list(om.heights_m)
+    return build(
+        om.frame,
+        seed_xy_m=np.column_stack([s.x_m, s.y_m]),
+        optimal_xy_m=opt_xy,
+        corridor=seed.corridor,
+        obstacles=om.obstacles,
+        obstacle_heights_m=heights,
+        mission=mission,
+        seed_properties={"radius_m": float(seed.radius_m), "length_m": float(seed.length_m)},
+        optimal_properties=opt_props,
+    )
 
 
 def write_all(out_dir: Path, *, plan_json, om, seed, seed_traj, trajectory, trajectory_rejected,
@@ -223,8 +204,12 @@ def write_all(out_dir: Path, *, plan_json, om, seed, seed_traj, trajectory, traj
     done("mission.plan")
     write_waypoints(out_dir / "mission.waypoints", mission)
     done("mission.waypoints")
-    write_kml(out_dir / "mission.kml", mission, path_xy_m=np.column_stack([flown.x_m, flown.y_m]),
-              frame=om.frame, name=f"gcs-planner {plan_json['method']} {plan_json['scenario']}")
+    s = seed.sample(2.0)
+    write_kml(out_dir / "mission.kml", mission, frame=om.frame,
+              path_xy_m=np.column_stack([flown.x_m, flown.y_m]),
+              seed_xy_m=np.column_stack([s.x_m, s.y_m]),
+              alt_rel_home_m=plan_json["cruise_alt_rel_home_m"],
+              name=f"gcs-planner {plan_json['method']} {plan_json['scenario']}")
     done("mission.kml")
     if write_figures:
         from gcs_planner.figures.plan import plot_plan
