@@ -95,3 +95,20 @@ def test_replay_timing_follows_the_recording() -> None:
     vehicle_delay = sum(session.messages[j].t_s - session.messages[j - 1].t_s
                         for j in range(1, len(session.messages)) if j not in gcs_idx)
     assert transport.clock.monotonic() - t0 == pytest.approx(10.0 * vehicle_delay, rel=1e-6)
+
+
+def test_recordings_read_back_as_reports() -> None:
+    from gcs_planner.link.logread import read_log
+
+    px4 = read_log(FIXTURES / "sitl_px4_copter.tlog")
+    ap = read_log(FIXTURES / "sitl_ardupilot_copter.tlog")
+    lossy = read_log(FIXTURES / "sitl_ardupilot_lossy.tlog")
+    veh = {s.system: s for s in px4.systems}[1]
+    assert veh.autopilot_name == "PX4" and px4.mode_changes[0].mode == "LOITER"  # PX4 custom mode
+    for r, home0 in ((px4, False), (ap, True), (lossy, True)):
+        up, down = r.uploads()[0], r.downloads()[0]
+        assert up.accepted and down.accepted and up.home_at_seq0 is home0
+        assert [i.command for i in down.items] == [i.command for i in up.items]
+    assert ap.mode_changes[0].mode == "STABILIZE"  # ArduCopter table
+    assert lossy.uploads()[0].retries + lossy.downloads()[0].retries > 0
+    assert lossy.uploads()[0].duplicate_items > 0  # the client re-sent items after losses
