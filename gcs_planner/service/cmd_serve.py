@@ -55,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="planning processes (default: up to 2)")
     p.add_argument("--link-timeout", type=float, default=5.0, metavar="S",
                    help="silence after which a link is reopened (s, default 5)")
+    p.add_argument("--plan-runner", default=None, metavar="MODULE", help=argparse.SUPPRESS)
+    # (developer hook: a module with load_context(map_path, preset) and
+    #  run_request(context, request, out_dir, progress), replacing the plan pipeline)
     p.set_defaults(func=run)
 
 
@@ -121,7 +124,16 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--listen: cannot bind {host}:{port}: {exc}") from exc
     bound_port = sock.getsockname()[1]
 
-    daemon = Daemon(settings)
+    runner_kw = {}
+    if args.plan_runner:
+        import importlib
+
+        try:
+            module = importlib.import_module(args.plan_runner)
+            runner_kw = {"init_fn": module.load_context, "run_fn": module.run_request}
+        except (ImportError, AttributeError) as exc:
+            raise ConfigError(f"--plan-runner: {exc}") from exc
+    daemon = Daemon(settings, **runner_kw)
     info_path = settings.data_dir / "daemon.json"
 
     def _announce() -> None:  # after the lifespan started the daemon

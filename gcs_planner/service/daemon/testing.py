@@ -39,12 +39,13 @@ class DaemonProcess:
 
     def __init__(self, map_path: Path, data_dir: Path, *, connections: Sequence[str] = (),
                  extra_args: Sequence[str] = (), log_path: Path | None = None,
-                 python: str = sys.executable) -> None:
+                 python: str = sys.executable, env: dict[str, str] | None = None) -> None:
         self.map_path = Path(map_path)
         self.data_dir = Path(data_dir)
         self.connections = list(connections)
         self.extra_args = list(extra_args)
         self.python = python
+        self.env = None if env is None else {**os.environ, **env}
         self._log_path = log_path
         self.proc: subprocess.Popen | None = None
         self.starts = 0
@@ -67,7 +68,8 @@ class DaemonProcess:
             cmd += ["--connect", conn]
         with open(log_path, "ab") as fh:
             self.proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT,
-                                         stdin=subprocess.DEVNULL, start_new_session=True)
+                                         stdin=subprocess.DEVNULL, start_new_session=True,
+                                         env=self.env)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
