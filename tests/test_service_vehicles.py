@@ -293,3 +293,65 @@ def test_auto_upload_only_verified_plans(tmp_path: Path) -> None:
             assert "upload.auto_skipped" in kinds and "upload.queued" not in kinds
     finally:
         veh.stop()
+
+
+def standin_run_real_files(context: dict, request: dict, out_dir: Path, progress) -> dict:
+    """Real plan files (mission.plan, plan.json, trajectory.csv) for a 3 s straight flight."""
+    import numpy as np
+
+    from gcs_planner.frames import GeoPoint, LocalFrame
+    from gcs_planner.mission import build_mission, write_qgc_plan
+    from gcs_planner.mission.items import Firmware, VehicleKind
+
+    frame = LocalFrame(41.88, -87.63)
+    home = GeoPoint(41.88, -87.63, 0.0)
+    xy = np.array([[0.0, 0.0], [15.0, 0.0], [30.0, 0.0]])
+    mission = build_mission(xy, np.full(3, 9.0), frame=frame, obstacles=[], clearance_m=0.0,
+                            turn_radius_m=20.0, cruise_alt_rel_home_m=50.0,
+                            firmware=Firmware.ARDUPILOT, vehicle=VehicleKind.PLANE, home=home)
+    write_qgc_plan(out_dir / "mission.plan", mission, None, home)
+    t = np.linspace(0.0, 3.0, 31)
+    rows = ["t_s,x_m,y_m,heading_rad,speed_m_s"] + [f"{ti},{9 * ti},0,0,9" for ti in t]
+    (out_dir / "trajectory.csv").write_text("\n".join(rows) + "\n")
+    plan_json = {"status": "ok", "method": "seed", "origin": {"lat_deg": 41.88, "lon_deg": -87.63},
+                 "cruise_alt_rel_home_m": 50.0}
+    (out_dir / "plan.json").write_text(json.dumps(plan_json))
+    return {"status": "ok", "verified": True, "plan_json": plan_json,
+            "files": ["plan.json", "mission.plan", "trajectory.csv"]}
+
+
+def test_offboard_streams_the_trajectory(tmp_path: Path) -> None:
+    veh = MemoryVehicle(6)
+    (tmp_path / "map.geojson").write_text("{}")
+    settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
+                              connections=("memory:6",), workers=1)
+    daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run_real_files,
+                    transport_factory=lambda conn: veh.open())
+    token, _ = load_or_create_token(settings.data_dir)
+    try:
+        with TestClient(create_app(daemon, token)) as client:
+            client.headers["Authorization"] = f"Bearer {token}"
+            wait_until(lambda: client.get("/v1/vehicles").json()["vehicles"], what="vehicle")
+            pid = client.post("/v1/plans", json={"start": "0m,0m", "goal": "30m,0m",
+                                                 "method": "seed"}).json()["id"]
+            wait_until(lambda: client.get(f"/v1/plans/{pid}").json()["state"] == "done",
+                       what="plan")
+            r = client.post(f"/v1/plans/{pid}/upload", json={"system_id": 6, "mode": "offboard"})
+            assert r.status_code == 422 and "start" in r.text  # offboard streams: needs start
+            r = client.post(f"/v1/plans/{pid}/upload",
+                            json={"system_id": 6, "mode": "offboard", "start": True,
+                                  "time_scale": 3.0})
+            uid = r.json()["id"]
+            body = wait_until(lambda: (lambda b: b if b["state"] in ("done", "failed") else None)(
+                client.get(f"/v1/uploads/{uid}").json()), timeout_s=20, what="offboard end")
+            assert body["state"] == "done", body
+            assert body["result"]["offboard"]["setpoints_sent"] > 10
+            assert body["progress"]["stage"] == "offboard"
+            assert body["progress"]["t_s"] == pytest.approx(3.0)
+        sent = [m for m in veh.current.received if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+        assert len(sent) > 10 and all(m.target_system == 6 for m in sent)
+        modes = [p[1] for c, p in veh.current.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
+        assert modes[0] == 15.0  # ArduPlane GUIDED for offboard
+        assert veh.current.mission == ()  # offboard uploads no mission
+    finally:
+        veh.stop()
