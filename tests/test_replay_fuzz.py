@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.link.logread import LogReport, analyse_tlog_bytes, iter_tlog_records
+from gcs_planner.link.logread import LogFormat, LogReport, analyse_tlog_bytes, iter_tlog_records
 
 TLOGS = (
     "brunoolivieri_mavlink-logs/2021-12-08-14-59-44.tlog",
@@ -23,7 +23,8 @@ CASES_PER_LOG = 210
 
 def _check(report: LogReport, data: bytes) -> None:
     assert isinstance(report, LogReport)
-    assert report.packets == report.packets_v1 + report.packets_v2
+    if report.format is LogFormat.TLOG:
+        assert report.packets == report.packets_v1 + report.packets_v2
     assert report.size_bytes == len(data)
     for w in report.warnings:
         assert w.offset_byte is None or 0 <= w.offset_byte <= len(data)
@@ -111,3 +112,27 @@ def test_garbage_and_empty_input(shared_dir: Path) -> None:
         assert report.tracks == () and report.transfers == ()
         if blob:
             assert report.warnings
+
+
+ONBOARD = ("ArduPilot_pymavlink/test.BIN", "brunoolivieri_mavlink-logs/2021-12-08_15-42-00.bin",
+           "PX4_pyulog/sample_px4_events.ulg", "PX4_pyulog/sample_log_small.ulg")
+
+
+@pytest.mark.parametrize("name", ONBOARD)
+def test_damaged_onboard_logs_never_raise_and_print_nothing(shared_dir: Path, name: str,
+                                                            tmp_path: Path, capfd) -> None:
+    from gcs_planner.link.logread import read_log
+
+    data = (shared_dir / "mavlink_logs" / name).read_bytes()
+    rng = random.Random(f"onboard:{name}")
+    path = tmp_path / Path(name).name
+    for case in range(8):
+        b = bytearray(data if case % 2 else data[:rng.randint(200, len(data))])
+        for _ in range(rng.randint(1, 30)):
+            i = rng.randrange(len(b))
+            b[i] ^= 1 << rng.randrange(8)
+        path.write_bytes(bytes(b))
+        report = read_log(path)
+        _check(report, bytes(b))
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""  # third-party readers' prints become warnings (JSON-safe)

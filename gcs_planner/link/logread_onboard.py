@@ -13,7 +13,12 @@ damaged file: reading stops with a warning that gives the byte offset reached.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import io
 import math
+import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -78,8 +83,49 @@ def _cmd_item(m: Any) -> MissionItem | None:
         return None
 
 
+_SKIPPED_RE = re.compile(r"Skipped (\d+) bad bytes in log at offset (\d+)")
+_AT_OFFSET_RE = re.compile(r"(?:offset|at)[ :]+(\d+)", re.IGNORECASE)
+
+
+def _quietly(reader: Callable[[Path, bytes], LogReport], path: Path, data: bytes,
+             what: str) -> LogReport:
+    """Run a third-party reader with its prints captured; they become offset warnings."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        report = reader(path, data)
+    extra: list[LogWarning] = []
+    header_errors = 0
+    for line in (out.getvalue() + err.getvalue()).splitlines():
+        line = line.strip()
+        if not line:
+            continue
+        m = _SKIPPED_RE.search(line)
+        if m:
+            extra.append(LogWarning(f"{what}: skipped {m.group(1)} unreadable bytes at byte "
+                                    f"{m.group(2)}", int(m.group(2))))
+        elif line.startswith("bad header"):
+            header_errors += 1
+        elif len(extra) < 20:
+            at = _AT_OFFSET_RE.search(line)
+            extra.append(LogWarning(f"{what}: {line}", int(at.group(1)) if at else None))
+    if header_errors:
+        extra.append(LogWarning(f"{what}: {header_errors} bad record headers while resyncing"))
+    if not extra:
+        return report
+    return dataclasses.replace(report, warnings=tuple(report.warnings) + tuple(extra[:50]))
+
+
 def read_dataflash(path: Path, data: bytes) -> LogReport:
     """ArduPilot DataFlash ``.bin`` -> LogReport (see module docstring)."""
+    return _quietly(_read_dataflash, path, data, "DataFlash")
+
+
+def read_ulog(path: Path, data: bytes) -> LogReport:
+    """PX4 ``.ulg`` -> LogReport (see module docstring)."""
+    return _quietly(_read_ulog, path, data, "ULog")
+
+
+def _read_dataflash(path: Path, data: bytes) -> LogReport:
     from pymavlink import DFReader, mavutil
 
     warnings: list[LogWarning] = []
@@ -97,8 +143,14 @@ def read_dataflash(path: Path, data: bytes) -> LogReport:
     t0: float | None = None
     t_last = 0.0
     offset = 0
+    class _Reader(DFReader.DFReader_binary):
+        """The Python indexer: its complaints go to ``sys.stderr`` (captured), not C stdio."""
+
+        def init_arrays_fast(self, progress_callback=None):  # noqa: ANN001 - pymavlink's API
+            self.init_arrays(progress_callback=progress_callback)
+
     try:
-        reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
+        reader = _Reader(str(path), zero_time_base=False)
     except Exception as exc:  # noqa: BLE001 - third-party parser on untrusted input
         return _report(path, data, LogFormat.DATAFLASH, bytes_read=0,
                        warnings=(LogWarning(f"cannot read as DataFlash: {exc}", 0),))
@@ -188,10 +240,7 @@ def _topic(ulog: Any, name: str) -> dict[str, np.ndarray] | None:
     return None
 
 
-def read_ulog(path: Path, data: bytes) -> LogReport:
-    """PX4 ``.ulg`` -> LogReport (see module docstring)."""
-    import io
-
+def _read_ulog(path: Path, data: bytes) -> LogReport:
     from pyulog import ULog
 
     topics = ["vehicle_status", "mission_result", "vehicle_global_position", "mission",
