@@ -61,6 +61,8 @@ def snapshot(self: Autopilot) -> dict:
         "rally_count": len(self.mission_server.lists[2]),
         "fence_breached": bool(fc.fence_breached), "fence_breaches": fc.fence_breach_count,
         "offboard_failsafes": fc.offboard_failsafes, "reboots": self.reboots,
+        "offboard_failsafe_t_s": fc.offboard_failsafe_t_s,
+        "last_setpoint_t_s": fc.setpoint["t"] if fc.setpoint else None,
         "rebooting": self.rebooting_until is not None,
         "uploads_completed": self.mission_server.uploads_completed,
         "nacks_sent": self.mission_server.nacks_sent, "packets_in": self.packets_in,

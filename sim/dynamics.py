@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from gcs_planner.units import deg_to_rad, ft_to_m
 
 VERTICAL_GAIN_1_S = 0.8  # climb-rate command per metre of altitude error, 1/s
+TOUCHDOWN_SINK_M_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -137,6 +138,8 @@ def step(state: VehicleState, cmd: Command, profile: VehicleProfile, dt_s: float
     else:
         climb_cmd = min(p.climb_max_m_s,
                         max(-p.sink_max_m_s, VERTICAL_GAIN_1_S * (alt_target - state.alt_rel_m)))
+        if alt_target <= 0.05:  # landing: keep a touchdown sink rate instead of an asymptote
+            climb_cmd = min(climb_cmd, -TOUCHDOWN_SINK_M_S)
     state.climb_m_s = _step_toward(state.climb_m_s, climb_cmd, p.vertical_accel_max_m_s2 * dt_s)
     state.alt_rel_m += state.climb_m_s * dt_s
     if state.alt_rel_m <= 0.0 and not state.on_ground:

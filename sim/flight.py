@@ -55,6 +55,7 @@ class FlightController:
         self.takeoff_alt_rel_m: float | None = None
         self.setpoint: dict | None = None
         self.offboard_failsafes = 0
+        self.offboard_failsafe_t_s: float | None = None
         self._rtl_follower: LegFollower | None = None
         self._rtl_phase = ""
         self._ground_t_s: float | None = None
@@ -219,7 +220,8 @@ class FlightController:
                 self.text(mav.MAV_SEVERITY_INFO, "Landed")
             if self.armed and self.t_s - self._ground_t_s > 1.0 and self.state.speed_m_s < 0.5:
                 self.arm(False, force=True)
-            return Steer(0.0, 0.0), 0.0, True
+                return Steer(0.0, 0.0), 0.0, True
+            return Steer(0.0, 0.0), 0.0, False
         self._ground_t_s = None
         if self.profile.can_hover:
             steer = loiter_steer(self.state, self.profile, x_m, y_m, 0.0, self.cruise_m_s)
@@ -280,6 +282,7 @@ class FlightController:
         if self._setpoint_fresh():
             return
         self.offboard_failsafes += 1
+        self.offboard_failsafe_t_s = self.t_s
         action = int(self.params.get("COM_OBL_RC_ACT"))
         target = {3: Mode.RTL, 4: Mode.LAND}.get(action, Mode.HOLD)
         self.text(mav.MAV_SEVERITY_WARNING,
