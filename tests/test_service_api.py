@@ -277,3 +277,42 @@ def test_workers_load_the_context_once(api) -> None:
     ids = [client.post("/v1/plans", json=GOOD).json()["id"] for _ in range(6)]
     pids = {wait_plan(client, i)["plan"]["worker_pid"] for i in ids}
     assert len(pids) == 1  # one worker (workers=1) served all: its context was reused
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--map", "/nonexistent.geojson"], "--map"),
+        (["--connect", "carrier-pigeon:1"], "connection"),
+        (["--listen", "127.0.0.1"], "--listen"),
+        (["--listen", "127.0.0.1:99999"], "--listen"),
+        (["--signing-key", "abc"], "--signing-key"),
+        (["--auto-upload", "0"], "--auto-upload"),
+    ],
+)
+def test_serve_rejects_bad_flags_with_exit_2(tmp_path: Path, map_file: Path, capsys,
+                                             argv, needle) -> None:
+    from gcs_planner.service.cli import main
+
+    base = ["serve", "--data-dir", str(tmp_path / "d")]
+    if "--map" not in argv:
+        base += ["--map", str(map_file)]
+    assert main(base + argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+def test_json_log_lines_carry_ids() -> None:
+    import logging
+
+    from gcs_planner.service.daemon.jsonlog import JsonLineFormatter
+
+    record = logging.LogRecord("gcs_planner.service.daemon.events", logging.INFO, __file__, 1,
+                               "upload.done", None, None)
+    record.fields = {"event": "upload.done", "plan_id": "p-1", "upload_id": "u-2",
+                     "system_id": 7, "data": {"verified": True}}
+    line = JsonLineFormatter().format(record)
+    assert "\n" not in line
+    obj = json.loads(line)
+    assert obj["event"] == "upload.done" and obj["plan_id"] == "p-1" and obj["system_id"] == 7
+    assert obj["level"] == "info" and obj["t"].endswith("Z") and "message" not in obj

@@ -19,6 +19,7 @@ from gcs_planner import __version__ as _version
 from gcs_planner.service.daemon.auth import token_matches
 from gcs_planner.service.daemon.core import Conflict, Daemon, NotFound, RequestRejected
 from gcs_planner.service.daemon.models import PlanRequestBody, UploadRequestBody
+from gcs_planner.service.daemon.store import PlanState
 
 _MEDIA = {".json": "application/json", ".geojson": "application/geo+json", ".csv": "text/csv",
           ".png": "image/png", ".kml": "application/vnd.google-earth.kml+xml",
@@ -86,13 +87,15 @@ def create_app(
         rec = daemon.submit_plan(body.normalized(), source="api")
         return {"id": rec.id, "state": rec.state.value, "url": f"/v1/plans/{rec.id}"}
 
-    @app.get("/v1/plans", summary="All plan requests (newest last)")
-    def list_plans() -> dict[str, Any]:
+    @app.get("/v1/plans", summary="Plan requests, oldest first (optionally one state)")
+    def list_plans(state: PlanState | None = None, limit: int = 1000) -> dict[str, Any]:
+        limit = max(1, min(limit, 100_000))
+        recs = daemon.store.list_plans(state=state, limit=limit + 1)
         return {"plans": [
             {"id": r.id, "state": r.state.value, "status": r.status, "verified": r.verified,
-             "source": r.source, "created_s": r.created_s}
-            for r in daemon.store.list_plans()
-        ]}
+             "source": r.source, "created_s": r.created_s, "updated_s": r.updated_s}
+            for r in recs[:limit]
+        ], "truncated": len(recs) > limit}
 
     @app.get("/v1/plans/{plan_id}", summary="State, progress and plan.json of a plan")
     def get_plan(plan_id: str) -> dict[str, Any]:
