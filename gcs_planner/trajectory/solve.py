@@ -41,6 +41,7 @@ class SolveOptions:
     transcription: str = "lgr"
     mesh_tolerance: float = 1e-3
     initial_intervals: int = 2
+    initial_interval_s: float | None = 3.0
     initial_degree: int = 4
     min_degree: int = 4
     max_degree: int = 10
@@ -51,6 +52,8 @@ class SolveOptions:
     safety_margin_m: float = 0.0
     inset_m: float = 0.25
     guess_spacing_m: float = 1.0
+    warm_barrier: bool = False
+    control_regularization: float = 1e-4
     trapezoid_segments: int = 8
     trapezoid_target_error_m: float = 1.0
     require_verified: bool = False
@@ -200,6 +203,18 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     return result
 
 
+def initial_meshes(problem: OptimalControlProblem, timing: SeedTiming, options: SolveOptions) -> list[PhaseMesh]:
+    """``initial_intervals`` per phase, or — with ``initial_interval_s`` — one interval per that
+    many seconds of the guess's time in the phase (at least 1, at most 8)."""
+    if options.initial_interval_s is None:
+        return [PhaseMesh.uniform(options.initial_intervals, options.initial_degree)
+                for _ in range(problem.n_phases)]
+    from gcs_planner.trajectory.guess import junction_times
+    tj = np.concatenate([[0.0], junction_times(problem.corridor, timing), [timing.t_s[-1]]])
+    counts = np.clip(np.ceil(np.diff(tj) / options.initial_interval_s), 1, 8).astype(int)
+    return [PhaseMesh.uniform(int(c), options.initial_degree) for c in counts]
+
+
 def _ipopt(options: SolveOptions) -> dict:
     return {"tol": options.nlp_tolerance, "max_iter": options.max_iterations, **dict(options.ipopt_options)}
 
@@ -213,8 +228,7 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
     settings = RefinementSettings(options.mesh_tolerance, options.min_degree, options.max_degree,
                                   options.max_refinements)
     tol = settings.tolerance
-    meshes = [PhaseMesh.uniform(options.initial_intervals, options.initial_degree)
-              for _ in range(problem.n_phases)]
+    meshes = initial_meshes(problem, timing, options)
     guess, t_ref = guess_on_mesh(problem, timing, meshes)
     lam = None
     iterations = 0
@@ -225,7 +239,12 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
         if progress is not None:
             def cb(it: int, obj: float, inf: float, r: int = refinement) -> None:
                 progress(SolveProgress(r, it, obj, inf, label))
-        tr = LGRTranscription(problem, meshes, ipopt_options=_ipopt(options), with_progress=progress is not None)
+        ipopt = _ipopt(options)
+        if refinement > 0 and options.warm_barrier:
+            # primal warm start: start the barrier small and do not push the point off the bounds
+            ipopt = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6, **ipopt}
+        tr = LGRTranscription(problem, meshes, ipopt_options=ipopt, with_progress=progress is not None,
+                              regularization=options.control_regularization)
         out = tr.solve(guess, t_ref_s=t_ref, lam_x=lam[0] if lam else None, lam_g=lam[1] if lam else None,
                        progress=cb)
         iterations += out.iterations
@@ -236,6 +255,12 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
                 solver_status=out.status)
         errs = [interval_errors(problem, p, ph) for p, ph in enumerate(out.phases)]
         worst = max(float(np.abs(e).max()) for e in errs)
+        if log.isEnabledFor(logging.DEBUG):
+            wp = int(np.argmax([np.abs(e).max() for e in errs]))
+            wk = int(np.argmax(np.abs(errs[wp])))
+            log.debug("worst interval: phase %d interval %d (h %.3g, N %d, T %.3g s, flagged %s)", wp, wk,
+                      meshes[wp].fractions[wk], meshes[wp].degrees[wk], out.phases[wp].duration_s,
+                      errs[wp][wk] < 0)
         log.debug("pass %d: objective %.4f s, %d it, max rel. ODE error %.2e", refinement,
                   out.objective_s, out.iterations, worst)
         if refinement == settings.max_passes:

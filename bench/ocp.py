@@ -1,0 +1,130 @@
+"""Benchmark of the optimal-control step on the embedded Chicago map (prints JSON).
+
+For each scenario (heading from the max-speed-radius seed, speed from the min-speed-radius seed,
+and the speed scenario blended over both corridors): one cold solve (solver functions built), then
+``--runs`` warm solves (compiled solvers reused), each including ph refinement and verification;
+median/min/max.  Baseline: the same problem by the uniform trapezoidal transcription, refined
+(segments doubled) until its re-integration error is no worse than the LGR result's — the ratio
+of its time to the LGR median is reported.
+
+    .venv/bin/python bench/ocp.py [--runs 5] [--no-trapezoid]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _seeds(om, start, goal, radii):
+    """Seeds from gcs_planner.planning when it exists, else the tests' stand-in."""
+    try:
+        from gcs_planner.planning import NavMesh, plan_seed
+        t0 = time.perf_counter()
+        mesh = NavMesh.build(om.area, om.obstacles)
+        build = time.perf_counter() - t0
+        return {r: plan_seed(mesh, start, goal, r) for r in radii}, "gcs_planner.planning", build
+    except ImportError:
+        sys.path.insert(0, str(REPO / "tests"))
+        from trajectory_standin_seed import build_standin_seed
+        return ({r: build_standin_seed(om.obstacles, om.area, start, goal, r) for r in radii},
+                "tests/trajectory_standin_seed.py (planning not available)", None)
+
+
+def _lower_bounds(om, start, goal, limits, radius):
+    try:
+        from gcs_planner.trajectory import lower_bound_s
+        return (lower_bound_s(om.obstacles, om.area, start, goal, limits, 0.0),
+                lower_bound_s(om.obstacles, om.area, start, goal, limits, radius))
+    except ImportError:
+        return None, None
+
+
+def _stats(xs):
+    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--no-trapezoid", action="store_true")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+
+    from gcs_planner.maps import chicago_paper_obstacles
+    from gcs_planner.presets import CHICAGO_PAPER, PAPER_RADIUS_MAX_SPEED_M, PAPER_RADIUS_MIN_SPEED_M
+    from gcs_planner.trajectory import SolveOptions, VehicleLimits, solve_blended, solve_optimal
+    from gcs_planner.trajectory.collocation import _SOLVER_CACHE
+
+    om = chicago_paper_obstacles()
+    lim = VehicleLimits.paper()
+    start, goal = CHICAGO_PAPER.start_xy_m, CHICAGO_PAPER.goal_xy_m
+    seeds, source, mesh_build_s = _seeds(om, start, goal, (PAPER_RADIUS_MAX_SPEED_M, PAPER_RADIUS_MIN_SPEED_M))
+    opts = SolveOptions()
+    out = {"seed_source": source, "mesh_build_s": mesh_build_s, "runs": args.runs,
+           "options": {"mesh_tolerance": opts.mesh_tolerance, "nlp_tolerance": opts.nlp_tolerance,
+                       "verify_tolerance_m": opts.verify_tolerance_m}, "scenarios": {}}
+    cases = [("heading", "heading", PAPER_RADIUS_MAX_SPEED_M), ("speed", "speed", PAPER_RADIUS_MIN_SPEED_M),
+             ("speed-blend", "blend", None)]
+    for name, kind, radius in cases:
+        _SOLVER_CACHE.clear()
+        times, res = [], None
+        for i in range(args.runs + 1):
+            t0 = time.perf_counter()
+            if kind == "blend":
+                blend = solve_blended(seeds[PAPER_RADIUS_MAX_SPEED_M], seeds[PAPER_RADIUS_MIN_SPEED_M],
+                                      limits=lim, obstacles=om.obstacles, options=opts)
+                res = blend.best
+            else:
+                res = solve_optimal(seeds[radius], limits=lim, scenario=kind, obstacles=om.obstacles,
+                                    options=opts)
+            times.append(time.perf_counter() - t0)
+        cold, warm = times[0], times[1:]
+        lb0, lbr = _lower_bounds(om, start, goal, lim, radius or PAPER_RADIUS_MIN_SPEED_M)
+        v = res.verification
+        entry = {
+            "control": "psi" if kind == "heading" else "a, psi",
+            "seed_radius_m": radius, "seed_length_m": None if radius is None else seeds[radius].length_m,
+            "solve_time_s": _stats(warm), "solve_time_cold_s": cold, "build_time_cold_s": None,
+            "iterations": res.iterations, "mesh_refinements": res.mesh_refinements,
+            "collocation_points": res.collocation_points, "nlp_variables": res.nlp_variables,
+            "objective_s": res.objective_s, "seed_objective_s": res.seed_objective_s,
+            "guess_objective_s": res.guess_objective_s,
+            "lower_bound_s": lb0, "lower_bound_at_seed_radius_s": lbr,
+            "objective_over_lower_bound": None if lb0 is None else res.objective_s / lb0,
+            "verified": v.verified, "max_reintegration_error_m": v.max_reintegration_error_m,
+            "min_obstacle_distance_m": v.min_obstacle_distance_m,
+        }
+        if kind == "blend":
+            entry["blend"] = {c.label: (None if c.result is None else
+                                        {"objective_s": c.result.objective_s, "verified": c.verified})
+                              for c in blend.candidates}
+            entry["kept"] = blend.best_label
+        if kind != "blend" and not args.no_trapezoid:
+            topts = replace(opts, transcription="trapezoid",
+                            trapezoid_target_error_m=max(v.max_reintegration_error_m, 1e-3))
+            t0 = time.perf_counter()
+            tr = solve_optimal(seeds[radius], limits=lim, scenario=kind, obstacles=om.obstacles, options=topts)
+            tt = time.perf_counter() - t0
+            entry["trapezoid"] = {
+                "solve_time_s": tt, "ratio_to_lgr_median": tt / statistics.median(warm),
+                "ratio_to_lgr_cold": tt / cold, "objective_s": tr.objective_s,
+                "segments_doublings": tr.mesh_refinements, "nodes": tr.collocation_points,
+                "nlp_variables": tr.nlp_variables, "iterations": tr.iterations,
+                "max_reintegration_error_m": tr.verification.max_reintegration_error_m,
+                "target_error_m": topts.trapezoid_target_error_m, "verified": tr.verified}
+        out["scenarios"][name] = entry
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
