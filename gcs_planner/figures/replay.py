@@ -90,7 +90,7 @@ def plot_conformance(path: Path, route: PlannedRoute, report: ConformanceReport,
     ax2.grid(True, linewidth=0.3, alpha=0.5)
     ax2.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -106,5 +106,5 @@ def plot_track(path: Path, track: FlownTrack, *, title: str = "") -> None:
     ax.set_title(title or f"flown track, system {track.system}", fontsize=10)
     _decorate(ax)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

@@ -27,7 +27,8 @@ _WARNINGS_SHOWN = 5
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="read a recorded MAVLink/onboard log; planned vs flown",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=(__doc__ or "").replace("``", ""),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", metavar="LOG", help=".tlog, DataFlash .bin or PX4 .ulg")
     p.add_argument("--plan", metavar="DIR", help="a `plan --out` directory to compare against")
     p.add_argument("--json", action="store_true", help="print JSON instead of a summary")
