@@ -41,6 +41,9 @@ log = logging.getLogger(__name__)
 
 ProgressCallback = Callable[[int, int], None]
 
+#: MISSION_ACK results that can be leftovers of an earlier transfer (duplicated or late).
+_STALE_ACKS = frozenset({0, 13})  # ACCEPTED, INVALID_SEQUENCE
+
 #: Frames that mean the same datum (the _INT variant only changes the x/y encoding).
 _FRAME_CLASS = {0: 0, 5: 0, 3: 3, 6: 3, 10: 10, 11: 10}
 
@@ -287,7 +290,11 @@ class MissionClient:
         start_s = self._now()
         sent: set[int] = set()
         last_seq: int | None = None
-        resent_item = False
+        # MAV_MISSION_INVALID_SEQUENCE mid-transfer is not the end: ArduPilot NACKs every item it
+        # did not ask for (a link duplicate, an answer to a stale request) and keeps requesting.
+        # It is remembered, and reported if the transfer then dies.
+        seq_nack: int | None = None
+        early_ack = False
         retries_total = 0
         misses = 0
         duplicates = 0
@@ -307,7 +314,21 @@ class MissionClient:
             if msg is None:
                 misses += 1
                 retries_total += 1
+                if misses > self.retries and seq_nack is not None:
+                    code = mavlink.MAV_MISSION_INVALID_SEQUENCE
+                    raise UploadRejected(
+                        f"vehicle rejected the {mtype.name.lower()} upload: "
+                        f"{mission_result_text(code)}, then stopped requesting "
+                        f"({len(sent)}/{count} items sent); nothing was uploaded",
+                        result_code=code, result_name=mission_result_name(code),
+                        item_index=seq_nack, endpoint=self.endpoint,
+                    )
                 if misses > self.retries:
+                    if early_ack:
+                        raise LinkError(
+                            f"vehicle acknowledged the {mtype.name.lower()} upload after only "
+                            f"{len(sent)}/{count} items and stopped requesting; treating it as "
+                            "failed", endpoint=self.endpoint)
                     waited = "MISSION_REQUEST" if not sent else (
                         "MISSION_ACK" if len(sent) == count else "next MISSION_REQUEST")
                     raise self._give_up(
@@ -319,27 +340,23 @@ class MissionClient:
                 else:
                     log.info("timeout: re-sending item %d (retry %d)", last_seq, misses)
                     self.transport.send(_item_to_msg(mav, items[last_seq], ts, tc))
-                    resent_item = True
                 deadline_s = self._now() + self.timeout_s
                 continue
             mtype_name = msg.get_type()
             if mtype_name == "MISSION_ACK":
                 code = int(msg.type)
                 if code == mavlink.MAV_MISSION_ACCEPTED:
-                    if count > 0 and not sent:
-                        log.debug("ignoring a stale MISSION_ACK before any request")
-                        continue
                     if len(sent) < count:
-                        missing = sorted(set(range(count)) - sent)
-                        raise LinkError(
-                            f"vehicle accepted the {mtype.name} upload after only "
-                            f"{len(sent)}/{count} items (never requested {missing[:10]}); "
-                            "treating it as failed",
-                            endpoint=self.endpoint,
-                        )
+                        # a stale or duplicated ACK of an earlier transfer: not this one's end
+                        log.warning("ignoring MISSION_ACK(ACCEPTED) after %d/%d items",
+                                    len(sent), count)
+                        early_ack = True
+                        continue
                     break
-                if code == mavlink.MAV_MISSION_INVALID_SEQUENCE and resent_item:
-                    log.info("vehicle NACKed a re-sent item (invalid sequence): ignored")
+                if code == mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                    log.info("vehicle NACKed an item as out of sequence (after item %s): "
+                             "waiting for its next request", last_seq)
+                    seq_nack = last_seq
                     continue
                 name = mission_result_name(code)
                 raise UploadRejected(
@@ -357,7 +374,6 @@ class MissionClient:
                 continue
             self.transport.send(_item_to_msg(mav, items[seq], ts, tc))
             last_seq = seq
-            resent_item = False
             if seq in sent:
                 duplicates += 1
                 continue
@@ -400,11 +416,15 @@ class MissionClient:
         mtype = MissionType(int(mission_type))
         mav = self.transport.mav
         ts, tc = self.target_system, self.target_component
+        def accept_count(m) -> bool:
+            if not _same_type(m, mtype):
+                return False
+            # ACCEPTED / INVALID_SEQUENCE ACKs here are leftovers of an earlier transfer
+            return m.get_type() == "MISSION_COUNT" or int(m.type) not in _STALE_ACKS
+
         count_msg = self._request_with_retries(
             lambda: self.transport.send(mav.mission_request_list_encode(ts, tc, int(mtype))),
-            ("MISSION_COUNT", "MISSION_ACK"),
-            accept=lambda m: _same_type(m, mtype),
-            what="MISSION_COUNT",
+            ("MISSION_COUNT", "MISSION_ACK"), accept=accept_count, what="MISSION_COUNT",
         )
         if count_msg.get_type() == "MISSION_ACK":
             code = int(count_msg.type)
@@ -417,36 +437,55 @@ class MissionClient:
         items: list[MissionItem] = []
         self.last_download_legacy = False
         for seq in range(count):
-            def accept(m, seq=seq) -> bool:
-                if not _same_type(m, mtype):
-                    return False
-                if m.get_type() == "MISSION_ACK":  # the vehicle ended the transfer
-                    return int(m.type) != mavlink.MAV_MISSION_ACCEPTED
-                return int(m.seq) == seq
-
-            msg = self._request_with_retries(
-                lambda seq=seq: self.transport.send(
-                    mav.mission_request_int_encode(ts, tc, seq, int(mtype))),
-                ("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"), accept=accept,
-                what=f"MISSION_ITEM_INT {seq}/{count}",
-            )
-            if msg.get_type() == "MISSION_ACK":
-                code = int(msg.type)
-                raise LinkError(
-                    f"vehicle ended the {mtype.name.lower()} download at item {seq}/{count}: "
-                    f"{mission_result_text(code)} ({mission_result_name(code)})",
-                    endpoint=self.endpoint,
-                )
-            if msg.get_type() == "MISSION_ITEM":
-                self.last_download_legacy = True
-            try:
-                items.append(item_from_msg(msg, mtype))
-            except ConfigError as exc:
-                raise LinkError(f"vehicle sent an invalid item {seq}: {exc}",
-                                endpoint=self.endpoint) from exc
+            items.append(self._download_item(seq, count, mtype))
         self.transport.send(
             mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_ACCEPTED, int(mtype)))
         return tuple(items)
+
+    def _download_item(self, seq: int, count: int, mtype: MissionType) -> MissionItem:
+        """Request item ``seq`` until it comes (an error NACK is reported if the retries run
+        out after one; a single INVALID_SEQUENCE may be a leftover of the upload)."""
+        mav = self.transport.mav
+        ts, tc = self.target_system, self.target_component
+        nack: int | None = None
+
+        def accept(m) -> bool:
+            if not _same_type(m, mtype):
+                return False
+            if m.get_type() == "MISSION_ACK":
+                return int(m.type) != mavlink.MAV_MISSION_ACCEPTED
+            return int(m.seq) == seq
+
+        for attempt in range(self.retries + 1):
+            self.transport.send(mav.mission_request_int_encode(ts, tc, seq, int(mtype)))
+            deadline_s = self._now() + self.timeout_s
+            while True:
+                msg = self._rx.wait_for(("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"),
+                                        deadline_s, accept=accept)
+                if msg is None:
+                    break
+                if msg.get_type() == "MISSION_ACK":
+                    nack = int(msg.type)
+                    if nack != mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                        break
+                    continue
+                if msg.get_type() == "MISSION_ITEM":
+                    self.last_download_legacy = True
+                try:
+                    return item_from_msg(msg, mtype)
+                except ConfigError as exc:
+                    raise LinkError(f"vehicle sent an invalid item {seq}: {exc}",
+                                    endpoint=self.endpoint) from exc
+            if nack is not None and nack != mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                break
+            if attempt < self.retries:
+                log.info("timeout waiting for item %d/%d: re-requesting", seq, count)
+        if nack is not None:
+            raise LinkError(
+                f"vehicle ended the {mtype.name.lower()} download at item {seq}/{count}: "
+                f"{mission_result_text(nack)} ({mission_result_name(nack)})",
+                endpoint=self.endpoint)
+        raise self._give_up(f"MISSION_ITEM_INT {seq}/{count}")
 
     def _request_with_retries(self, send, types, *, accept, what: str):
         send()
