@@ -90,9 +90,13 @@ def test_cli_upload_mission_and_fence_verified(sim_factory, tmp_path, capsys, au
     assert state["fence_count"] == len(plan.fence.items)
 
 
-def test_cli_upload_over_lossy_link_recovers(sim_factory, tmp_path, capsys):
-    d = _write_plan_dir(tmp_path / "plan", Firmware.ARDUPILOT, VehicleKind.PLANE)
-    sim = sim_factory("ardupilot", "plane", home=HOME, speedup=SPEEDUP, loss=0.2, seed=3)
+@pytest.mark.parametrize(("autopilot", "faults"), [
+    ("ardupilot", {"loss": 0.2}),
+    ("px4", {"loss": 0.1, "dup": 0.3, "reorder": 0.3}),
+])
+def test_cli_upload_over_lossy_link_recovers(sim_factory, tmp_path, capsys, autopilot, faults):
+    d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind.PLANE)
+    sim = sim_factory(autopilot, "plane", home=HOME, speedup=SPEEDUP, seed=3, **faults)
     code = main(["upload", "--connect", sim.gcs_connection, "--fence", "--timeout-s", "0.5",
                  "--retries", "10", str(d)])
     out = capsys.readouterr()
