@@ -1,0 +1,129 @@
+"""Funnel algorithm with clearance: the shortest path of a disk of radius r through a channel.
+
+The channel is a sequence of portals (the crossed edges, each with a left and a right vertex as
+seen in the direction of travel).  Every portal vertex carries a circle of radius ``r``; the path
+passes left vertices on their right (turning counter-clockwise around them) and right vertices on
+their left (clockwise).  The string-pulling funnel (Lee & Preparata; the "simple stupid funnel"
+formulation) runs on the *tangent directions* from the apex circle to the portal circles
+instead of the directions to the portal points.  The result is a sequence of wrapped circles;
+consecutive ones are joined by their common tangent, and each circle contributes an arc of
+radius ``r`` between its incoming and outgoing tangent points, so the path is G1 (tangent
+continuous) by construction.
+
+A *node* is ``(x, y, k, key)``: centre (ENU m), signed radius ``k`` (+r for a left vertex,
+-r for a right vertex, 0 for the start or goal point) and a hashable identity.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+__all__ = ["FunnelError", "funnel_nodes", "tangent_direction"]
+
+Node = tuple[float, float, float, object]
+
+
+class FunnelError(ValueError):
+    """The channel admits no tangent path (internal; the search rejects the channel)."""
+
+
+def tangent_direction(a: Node, b: Node) -> tuple[float, float]:
+    """Unit direction of the common tangent leaving node ``a`` towards node ``b``.
+
+    With ``left(d) = (-d_y, d_x)``, the tangent point on node ``i`` is ``c_i - k_i left(d)``;
+    ``d`` solves ``D = t d + k left(d)`` with ``D = c_b - c_a``, ``k = k_b - k_a``,
+    ``t = sqrt(|D|^2 - k^2)``.  Returns (0, 0) when ``a`` and ``b`` are the same node.
+
+    Raises
+    ------
+    FunnelError
+        If the circles are too close for this tangent (``|D| < |k|``).
+    """
+    if a[3] == b[3] and a[2] == b[2]:
+        return (0.0, 0.0)
+    dx = b[0] - a[0]
+    dy = b[1] - a[1]
+    k = b[2] - a[2]
+    D2 = dx * dx + dy * dy
+    t2 = D2 - k * k
+    if t2 <= 0.0 or D2 == 0.0:
+        if D2 > 0.0 and t2 > -1e-12 * D2:
+            t2 = 0.0
+        else:
+            raise FunnelError(f"no tangent between nodes {a[3]!r} and {b[3]!r}")
+    t = math.sqrt(t2)
+    # d = (t D - k left(D)) / |D|^2, left(D) = (-dy, dx)
+    ux = (t * dx + k * dy) / D2
+    uy = (t * dy - k * dx) / D2
+    return (ux, uy)
+
+
+def _same(a: Node, b: Node) -> bool:
+    return a[3] == b[3] and a[2] == b[2]
+
+
+def _cross(u: tuple[float, float], v: tuple[float, float]) -> float:
+    return u[0] * v[1] - u[1] * v[0]
+
+
+def funnel_nodes(portals: Sequence[tuple[Node, Node]]) -> list[Node]:
+    """Nodes wrapped by the shortest disk path through ``portals``.
+
+    Parameters
+    ----------
+    portals : sequence of (left, right) nodes
+        The first is ``(start, start)``, the last ``(goal, goal)``; in between the crossed
+        edges in order, as seen by a traveller going from start to goal.
+
+    Returns
+    -------
+    list of nodes
+        ``[start, wrapped nodes..., goal]``.
+    """
+    n = len(portals)
+    apex = portals[0][0]
+    left = right = apex
+    apex_i = left_i = right_i = 0
+    out = [apex]
+    i = 1
+    guard = 0
+    while i < n:
+        guard += 1
+        if guard > 8 * n * n + 64:
+            raise FunnelError("funnel did not terminate")
+        L, R = portals[i]
+        # right side: tighten if the new right is counter-clockwise of the current right
+        dR = tangent_direction(apex, R)
+        if _cross(tangent_direction(apex, right), dR) >= 0.0:
+            same_apex_right = apex[3] == right[3] and apex[2] == right[2]
+            if same_apex_right or _cross(tangent_direction(apex, left), dR) < 0.0:
+                right, right_i = R, i
+            else:
+                # the right crosses over the left: the left node becomes the apex
+                if not _same(out[-1], left):
+                    out.append(left)
+                apex, apex_i = left, left_i
+                left = right = apex
+                left_i = right_i = apex_i
+                i = apex_i + 1
+                continue
+        # left side: tighten if the new left is clockwise of the current left
+        dL = tangent_direction(apex, L)
+        if _cross(tangent_direction(apex, left), dL) <= 0.0:
+            same_apex_left = apex[3] == left[3] and apex[2] == left[2]
+            if same_apex_left or _cross(tangent_direction(apex, right), dL) > 0.0:
+                left, left_i = L, i
+            else:
+                if not _same(out[-1], right):
+                    out.append(right)
+                apex, apex_i = right, right_i
+                left = right = apex
+                left_i = right_i = apex_i
+                i = apex_i + 1
+                continue
+        i += 1
+    goal = portals[-1][0]
+    if out[-1][3] != goal[3]:
+        out.append(goal)
+    return out

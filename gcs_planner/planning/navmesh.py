@@ -1,0 +1,320 @@
+"""Navigation mesh: constrained Delaunay triangulation of free space with local clearance refinement.
+
+Free space is the area of interest minus the obstacles.  Its boundary rings become the
+constraints of a CDT (``pythoncdt``, MPL-2.0); triangles outside the area and inside obstacles are
+erased.  The Local Clearance Triangulation refinement (Kallmann, SCA 2010 / TOG 2014; re-derived
+here, see :mod:`gcs_planner.planning.clearance`) splits constrained segments at the points that
+disturb a traversal, and re-triangulates, until no traversal is disturbed (or a round limit is
+reached, in which case the remaining disturbances are folded into the corner widths).
+
+The area boundary is treated as a wall: paths keep the clearance radius from it as well as from
+the obstacles.  Everything is ENU metres.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pythoncdt
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry import Polygon
+
+from gcs_planner.errors import InputError
+from gcs_planner.planning.clearance import corner_widths_local, find_disturbances
+
+__all__ = ["NavMesh"]
+
+log = logging.getLogger(__name__)
+
+_NONE = pythoncdt.NO_NEIGHBOR
+
+
+def _ring_coords(ring) -> NDArray[np.float64]:
+    xy = np.asarray(ring.coords, dtype=np.float64)[:, :2]
+    return xy[:-1] if len(xy) > 1 and np.array_equal(xy[0], xy[-1]) else xy
+
+
+def _free_space_rings(area: Polygon, obstacles: Sequence[Polygon]) -> list[NDArray[np.float64]]:
+    """Boundary rings of ``area`` minus ``obstacles`` (each an (n, 2) array, not closed)."""
+    obs = [o for o in obstacles if not o.is_empty]
+    if not obs:
+        return [_ring_coords(area.exterior)] + [_ring_coords(r) for r in area.interiors]
+    arr = np.array(obs, dtype=object)
+    inside = shapely.contains_properly(area, arr)
+    simple = bool(np.all(inside)) and not area.interiors
+    if simple:
+        tree = shapely.STRtree(arr)
+        a, b = tree.query(arr, predicate="intersects")
+        simple = bool(np.all(a == b))
+    if simple:
+        coords, idx = shapely.get_coordinates(shapely.get_exterior_ring(arr), return_index=True)
+        cuts = np.flatnonzero(np.diff(idx)) + 1
+        rings = [_ring_coords(area.exterior)]
+        for r in np.split(coords, cuts):
+            rings.append(r[:-1] if len(r) > 1 and np.array_equal(r[0], r[-1]) else r)
+        return rings
+    free = area.difference(shapely.union_all(arr))
+    rings = []
+    for poly in getattr(free, "geoms", [free]):
+        if poly.geom_type != "Polygon" or poly.is_empty:
+            continue
+        rings.append(_ring_coords(poly.exterior))
+        rings.extend(_ring_coords(r) for r in poly.interiors)
+    return rings
+
+
+def _triangulate(V: NDArray[np.float64], E: NDArray[np.int64]):
+    cdt = pythoncdt.Triangulation(
+        pythoncdt.VertexInsertionOrder.AUTO, pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0
+    )
+    cdt.insert_vertices(np.ascontiguousarray(V, dtype=np.float64))
+    cdt.insert_edges(np.ascontiguousarray(E, dtype=np.uint32))
+    cdt.erase_outer_triangles_and_holes()
+    Vout = cdt.vertices_array()
+    Vout = np.column_stack([Vout["x"], Vout["y"]]).astype(np.float64)
+    ta = cdt.triangles_array()
+    tri = ta["vertices"].astype(np.int64)
+    nb = ta["neighbors"].astype(np.int64)
+    nb[nb == _NONE] = -1
+    # constraints do not intersect (rings of a valid polygon), so the fixed edges are E itself
+    return Vout, tri, nb, np.asarray(E, dtype=np.int64)
+
+
+def _constrained_flags(tri: NDArray[np.int64], fixed: NDArray[np.int64], n_vert: int) -> NDArray[np.bool_]:
+    lo = np.minimum(fixed[:, 0], fixed[:, 1])
+    hi = np.maximum(fixed[:, 0], fixed[:, 1])
+    keys = np.sort(lo * n_vert + hi)
+    a = tri
+    b = np.roll(tri, -1, axis=1)
+    k = np.minimum(a, b) * n_vert + np.maximum(a, b)
+    pos = np.searchsorted(keys, k)
+    pos = np.minimum(pos, keys.size - 1)
+    return keys[pos] == k if keys.size else np.zeros(tri.shape, bool)
+
+
+def _tri_keys(tri: NDArray[np.int64]) -> NDArray[np.int64]:
+    s = np.sort(tri, axis=1).astype(np.int64)
+    n = np.int64(1 << 21)
+    return (s[:, 0] * n + s[:, 1]) * n + s[:, 2]
+
+
+@dataclass(frozen=True, eq=False)
+class NavMesh:
+    """A refined CDT of free space (ENU metres) answering clearance queries for any radius.
+
+    Attributes
+    ----------
+    vertices_m : ndarray (V, 2)
+        Vertex positions, ENU m.
+    triangles : ndarray (T, 3) int
+        Vertex indices, counter-clockwise.  Edge ``i`` joins vertices ``i`` and ``(i + 1) % 3``.
+    neighbors : ndarray (T, 3) int
+        Triangle across edge ``i`` or -1 (outside free space).
+    constrained : ndarray (T, 3) bool
+        Edge ``i`` lies on an obstacle or the area boundary.
+    width_m : ndarray (T, 3)
+        Corner width: a disk of radius ``r`` traverses triangle ``t`` around its vertex ``k`` iff
+        ``width_m[t, k] >= 2 r``.
+    segments_m : ndarray (S, 2, 2)
+        The constrained segments (obstacle and area boundaries, split by the refinement).
+    area, obstacles
+        The original geometry; clearance is always measured against it.
+    build_time_s, refinement_rounds, steiner_points
+        Build statistics.
+    """
+
+    vertices_m: NDArray[np.float64]
+    triangles: NDArray[np.int64]
+    neighbors: NDArray[np.int64]
+    constrained: NDArray[np.bool_]
+    width_m: NDArray[np.float64]
+    segments_m: NDArray[np.float64]
+    area: Polygon
+    obstacles: tuple[Polygon, ...]
+    build_time_s: float
+    refinement_rounds: int
+    steiner_points: int
+    residual_disturbances: int
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def build(
+        cls, area: Polygon, obstacles: Sequence[Polygon], *, max_rounds: int = 3
+    ) -> NavMesh:
+        """Triangulate ``area`` minus ``obstacles`` and refine it to a local clearance triangulation.
+
+        Parameters
+        ----------
+        area : shapely.Polygon
+            Area of interest, ENU m.  Its boundary is a wall for the planner.
+        obstacles : sequence of shapely.Polygon
+            Obstacle footprints, ENU m (valid; overlapping ones and ones crossing the area
+            boundary are handled by a boolean difference).
+        max_rounds : int
+            Refinement rounds before remaining disturbances are folded into the widths.
+        """
+        t0 = time.perf_counter()
+        if not isinstance(area, Polygon) or area.is_empty or not area.is_valid:
+            raise InputError(f"area must be a valid non-empty shapely Polygon, got {area!r:.80}")
+        obstacles = tuple(obstacles)
+        for i, o in enumerate(obstacles):
+            if not isinstance(o, Polygon):
+                raise InputError(f"obstacles[{i}] must be a shapely Polygon, got {type(o).__name__}")
+        rings = _free_space_rings(area, obstacles)
+        V_list, E_list, off = [], [], 0
+        for r in rings:
+            n = len(r)
+            if n < 3:
+                continue
+            V_list.append(r)
+            idx = np.arange(off, off + n)
+            E_list.append(np.column_stack([idx, np.roll(idx, -1)]))
+            off += n
+        V = np.concatenate(V_list)
+        E = np.concatenate(E_list)
+        # merge duplicate coordinates (rings touching at a vertex)
+        V, inv = np.unique(V, axis=0, return_inverse=True)
+        E = inv.reshape(-1)[E]
+        E = E[E[:, 0] != E[:, 1]]
+        E = np.unique(np.sort(E, axis=1), axis=0)
+        n_orig = V.shape[0]
+
+        rounds = 0
+        # triangles (by sorted vertex triple) already checked and final, and the disturbances
+        # that could not be split, keyed by (triangle key, corner vertex)
+        final_keys = np.zeros(0, np.int64)
+        res_key = np.zeros(0, np.int64)
+        res_vert = np.zeros(0, np.int64)
+        res_dist = np.zeros(0)
+        while True:
+            Vm, tri, nb, fixed = _triangulate(V, E)
+            cons = _constrained_flags(tri, fixed, Vm.shape[0])
+            width = corner_widths_local(Vm, tri, cons)
+            seg_a, seg_b = Vm[fixed[:, 0]], Vm[fixed[:, 1]]
+            tree = shapely.STRtree(shapely.linestrings(np.stack([seg_a, seg_b], axis=1)))
+            keys = _tri_keys(tri)
+            todo = ~np.isin(keys, final_keys)
+            dt, dk, ds, du, dd = find_disturbances(
+                Vm, tri, cons, width, seg_a, seg_b, tree, triangle_mask=todo
+            )
+            seg_len = np.hypot(*(seg_b[ds] - seg_a[ds]).T)
+            eps = np.maximum(1e-3, 1e-6 * seg_len) / np.maximum(seg_len, 1e-300)
+            split = (du > eps) & (du < 1.0 - eps)
+            if rounds >= max_rounds:
+                split[:] = False
+            # unsplittable disturbances stay in the widths
+            res_key = np.concatenate([res_key, keys[dt[~split]]])
+            res_vert = np.concatenate([res_vert, tri[dt[~split], dk[~split]]])
+            res_dist = np.concatenate([res_dist, dd[~split]])
+            again = np.zeros(tri.shape[0], bool)
+            again[dt[split]] = True
+            final_keys = np.union1d(final_keys, keys[todo & ~again])
+            if not np.any(split):
+                break
+            rounds += 1
+            ds, du, eps = ds[split], du[split], eps[split]
+            order = np.lexsort((du, ds))
+            ds, du, eps = ds[order], du[order], eps[order]
+            uniq = np.ones(ds.size, bool)
+            uniq[1:] = (ds[1:] != ds[:-1]) | (du[1:] - du[:-1] > eps[1:])
+            ds, du = ds[uniq], du[uniq]
+            new_pts = seg_a[ds] + du[:, None] * (seg_b[ds] - seg_a[ds])
+            new_idx = Vm.shape[0] + np.arange(ds.size)
+            split_set = np.unique(ds)
+            kept_edges = np.delete(fixed, split_set, axis=0)
+            pieces = []
+            starts = np.searchsorted(ds, split_set, side="left")
+            ends = np.searchsorted(ds, split_set, side="right")
+            for s, lo, hi in zip(split_set.tolist(), starts.tolist(), ends.tolist(), strict=True):
+                chain = [int(fixed[s, 0])] + new_idx[lo:hi].tolist() + [int(fixed[s, 1])]
+                pieces.extend(zip(chain[:-1], chain[1:], strict=True))
+            V = np.concatenate([Vm, new_pts])
+            E = np.concatenate([kept_edges, np.array(pieces, dtype=np.int64).reshape(-1, 2)])
+            log.debug("LCT round %d: %d disturbances, %d split points", rounds, dt.size, ds.size)
+        # fold the unsplittable disturbances of surviving triangles into the widths
+        n_res = 0
+        if res_key.size:
+            order = np.argsort(keys)
+            pos = np.searchsorted(keys[order], res_key)
+            pos = np.minimum(pos, keys.size - 1)
+            alive = keys[order][pos] == res_key
+            t_idx = order[pos[alive]]
+            corner = np.argmax(tri[t_idx] == res_vert[alive][:, None], axis=1)
+            np.minimum.at(width, (t_idx, corner), res_dist[alive])
+            n_res = int(alive.sum())
+        mesh = cls(
+            vertices_m=Vm,
+            triangles=tri,
+            neighbors=nb,
+            constrained=cons,
+            width_m=width,
+            segments_m=np.stack([seg_a, seg_b], axis=1),
+            area=area,
+            obstacles=obstacles,
+            build_time_s=0.0,
+            refinement_rounds=rounds,
+            steiner_points=int(Vm.shape[0] - n_orig),
+            residual_disturbances=n_res,
+        )
+        mesh._cache["segment_tree"] = tree
+        mesh._prepare_locator()
+        object.__setattr__(mesh, "build_time_s", time.perf_counter() - t0)
+        log.info(
+            "navmesh: %d triangles, %d constrained segments, %d Steiner points, %d rounds, %.3f s",
+            tri.shape[0], fixed.shape[0], mesh.steiner_points, rounds, mesh.build_time_s,
+        )
+        return mesh
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def n_triangles(self) -> int:
+        """Number of free-space triangles."""
+        return int(self.triangles.shape[0])
+
+    @property
+    def segment_tree(self) -> shapely.STRtree:
+        """STRtree over the constrained segments (LineStrings in ``segments_m`` order)."""
+        return self._cache["segment_tree"]
+
+    def _prepare_locator(self) -> None:
+        P = self.vertices_m[self.triangles]
+        lo = P.min(axis=1)
+        hi = P.max(axis=1)
+        boxes = shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1])
+        self._cache["tri_tree"] = shapely.STRtree(boxes)
+        self._cache["tri_pts"] = P
+
+    def locate(self, xy_m: Sequence[float]) -> int:
+        """Index of a triangle containing point ``xy_m`` (ENU m), or -1 if none does."""
+        x, y = float(xy_m[0]), float(xy_m[1])
+        cand = self._cache["tri_tree"].query(shapely.Point(x, y))
+        if cand.size == 0:
+            return -1
+        P = self._cache["tri_pts"][cand]
+        a, b, c = P[:, 0], P[:, 1], P[:, 2]
+
+        def side(p, q):
+            return (q[:, 0] - p[:, 0]) * (y - p[:, 1]) - (q[:, 1] - p[:, 1]) * (x - p[:, 0])
+
+        s1, s2, s3 = side(a, b), side(b, c), side(c, a)
+        scale = np.abs(s1) + np.abs(s2) + np.abs(s3) + 1e-300
+        tol = -1e-12 * scale
+        inside = (s1 >= tol) & (s2 >= tol) & (s3 >= tol)
+        hit = np.nonzero(inside)[0]
+        if hit.size == 0:
+            return -1
+        # prefer the triangle where the point is most interior
+        margin = np.minimum(np.minimum(s1, s2), s3)[hit] / scale[hit]
+        return int(cand[hit[np.argmax(margin)]])
+
+    def obstacle_distance_m(self, xy_m: Sequence[float]) -> float:
+        """Distance (m) from a point to the nearest constrained segment (obstacle or boundary)."""
+        pt = shapely.Point(float(xy_m[0]), float(xy_m[1]))
+        _, d = self.segment_tree.query_nearest(pt, return_distance=True)
+        return float(d[0]) if d.size else float("inf")

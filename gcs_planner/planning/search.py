@@ -1,0 +1,274 @@
+"""Channel search: A* over triangle traversals of a :class:`NavMesh` with the clearance test.
+
+A search state is a triangle together with the edge through which it was entered.  Moving from
+triangle ``t`` across its edge ``j`` is allowed when the edge is unconstrained and the disk of
+radius ``r`` can traverse ``t`` from the entry edge to edge ``j`` (``width >= 2 r`` at the
+corner the two edges share; from the start triangle, ``|edge j| >= 2 r``).
+
+Costs.  Every mesh vertex is an obstacle point, so the disk centre crosses an edge in the
+sub-segment that stays ``r`` from both endpoints (the *shrunk* edge).
+
+* ``first`` (the paper's Triplanner behaviour): ``g`` follows a point that is pulled along the
+  shrunk edges towards the goal (the crossing of the segment to the goal, else the better end),
+  which approximates the length of the final path; ``h`` is the Euclidean distance to the goal.
+  The first channel reaching the goal triangle whose funnel path passes verification is taken.
+* ``lower bounds`` (used by the best mode): ``g`` is a lower bound on the length of any path
+  through the channel prefix (the larger of the parent's bound plus the distance between
+  consecutive shrunk edges, and the distance from the start to the shrunk edge), ``h`` the
+  distance from the shrunk edge to the goal; ``f = g + h`` is admissible, so a branch and
+  bound over channels can stop once ``f`` reaches the best length found.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Callable, Iterator
+
+__all__ = ["Channel", "MeshTables", "iter_channels_first", "iter_channels_bounded"]
+
+#: (triangles in order, crossed edges as (triangle, local edge) in order)
+Channel = tuple[list[int], list[tuple[int, int]]]
+
+
+class MeshTables:
+    """Plain-Python copies of the mesh arrays for the search's inner loop."""
+
+    def __init__(self, mesh) -> None:
+        import numpy as np
+
+        tri = mesh.triangles
+        nb = mesh.neighbors
+        T = tri.shape[0]
+        self.tri = tri.tolist()
+        self.nb = nb.tolist()
+        self.width = mesh.width_m.tolist()
+        self.xy = mesh.vertices_m.tolist()
+        P = mesh.vertices_m[tri]
+        self.edge_len = np.hypot(*(np.roll(P, -1, axis=1) - P).transpose(2, 0, 1)).tolist()
+        # local index of the shared edge in the neighbour
+        back = np.full((T, 3), -1, dtype=np.int64)
+        for j in range(3):
+            n = nb[:, j]
+            ok = n >= 0
+            rows = np.nonzero(ok)[0]
+            match = nb[n[ok]] == rows[:, None]
+            back[rows, j] = np.argmax(match, axis=1)
+        self.back = back.tolist()
+
+
+def _shrunk_edge(tb: MeshTables, t: int, j: int, r: float) -> tuple[float, float, float, float]:
+    v = tb.tri[t]
+    ax, ay = tb.xy[v[j]]
+    bx, by = tb.xy[v[(j + 1) % 3]]
+    L = tb.edge_len[t][j]
+    f = r / L
+    return (ax + f * (bx - ax), ay + f * (by - ay), bx - f * (bx - ax), by - f * (by - ay))
+
+
+def _pull_point(px, py, gx, gy, e) -> tuple[float, float]:
+    ax, ay, bx, by = e
+    # crossing of segment p->g with segment a->b
+    rx, ry = gx - px, gy - py
+    sx, sy = bx - ax, by - ay
+    den = rx * sy - ry * sx
+    if den != 0.0:
+        qx, qy = ax - px, ay - py
+        t = (qx * sy - qy * sx) / den
+        u = (qx * ry - qy * rx) / den
+        if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
+            return (ax + u * sx, ay + u * sy)
+    da = math.hypot(ax - px, ay - py) + math.hypot(gx - ax, gy - ay)
+    db = math.hypot(bx - px, by - py) + math.hypot(gx - bx, gy - by)
+    return (ax, ay) if da <= db else (bx, by)
+
+
+def _pt_seg(px, py, ax, ay, bx, by) -> float:
+    dx, dy = bx - ax, by - ay
+    L2 = dx * dx + dy * dy
+    t = 0.0 if L2 == 0.0 else max(0.0, min(1.0, ((px - ax) * dx + (py - ay) * dy) / L2))
+    return math.hypot(px - ax - t * dx, py - ay - t * dy)
+
+
+def _seg_seg(e, f) -> float:
+    ax, ay, bx, by = e
+    cx, cy, dx, dy = f
+    # proper intersection -> 0
+    d1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    d2 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+    d3 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
+    d4 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
+    if d1 * d2 < 0.0 and d3 * d4 < 0.0:
+        return 0.0
+    return min(
+        _pt_seg(ax, ay, cx, cy, dx, dy),
+        _pt_seg(bx, by, cx, cy, dx, dy),
+        _pt_seg(cx, cy, ax, ay, bx, by),
+        _pt_seg(dx, dy, ax, ay, bx, by),
+    )
+
+
+def _corner_ok(tb: MeshTables, t: int, e_in: int, j: int, two_r: float) -> bool:
+    if e_in < 0:
+        return tb.edge_len[t][j] >= two_r
+    corner = (e_in + 1) % 3 if j == (e_in + 1) % 3 else e_in
+    return tb.width[t][corner] >= two_r
+
+
+def _reconstruct(nodes_t, nodes_e, nodes_parent, nodes_exit, k) -> Channel:
+    tris = []
+    crossed = []
+    while k >= 0:
+        tris.append(nodes_t[k])
+        p = nodes_parent[k]
+        if p >= 0:
+            crossed.append((nodes_t[p], nodes_exit[k]))
+        k = p
+    tris.reverse()
+    crossed.reverse()
+    return tris, crossed
+
+
+def iter_channels_first(
+    tb: MeshTables, ts: int, tg: int, start, goal, r: float, *, max_expansions: int = 2_000_000
+) -> Iterator[Channel]:
+    """Channels in the order A* with the pulled-point cost reaches the goal triangle."""
+    sx, sy = start
+    gx, gy = goal
+    two_r = 2.0 * r
+    if ts == tg:
+        yield [ts], []
+    nodes_t = [ts]
+    nodes_e = [-1]
+    nodes_parent = [-1]
+    nodes_exit = [-1]
+    nodes_p = [(sx, sy)]
+    nodes_g = [0.0]
+    best_g: dict[tuple[int, int], float] = {(ts, -1): 0.0}
+    heap = [(math.hypot(gx - sx, gy - sy), 0)]
+    expansions = 0
+    while heap:
+        f, k = heapq.heappop(heap)
+        t = nodes_t[k]
+        e_in = nodes_e[k]
+        if nodes_g[k] > best_g.get((t, e_in), math.inf):
+            continue
+        if t == tg and k > 0:
+            yield _reconstruct(nodes_t, nodes_e, nodes_parent, nodes_exit, k)
+            continue
+        expansions += 1
+        if expansions > max_expansions:
+            return
+        px, py = nodes_p[k]
+        g = nodes_g[k]
+        nbt = tb.nb[t]
+        for j in range(3):
+            if j == e_in:
+                continue
+            n = nbt[j]
+            if n < 0 or not _corner_ok(tb, t, e_in, j, two_r):
+                continue
+            e = _shrunk_edge(tb, t, j, r)
+            qx, qy = _pull_point(px, py, gx, gy, e)
+            g2 = g + math.hypot(qx - px, qy - py)
+            key = (n, tb.back[t][j])
+            if g2 >= best_g.get(key, math.inf):
+                continue
+            best_g[key] = g2
+            nodes_t.append(n)
+            nodes_e.append(key[1])
+            nodes_parent.append(k)
+            nodes_exit.append(j)
+            nodes_p.append((qx, qy))
+            nodes_g.append(g2)
+            h = math.hypot(gx - qx, gy - qy)
+            heapq.heappush(heap, (g2 + h, len(nodes_t) - 1))
+
+
+def iter_channels_bounded(
+    tb: MeshTables,
+    ts: int,
+    tg: int,
+    start,
+    goal,
+    r: float,
+    *,
+    upper_bound: Callable[[], float],
+    per_state: int = 4,
+    max_expansions: int = 400_000,
+) -> Iterator[tuple[float, Channel]]:
+    """Branch and bound over channels in order of an admissible lower bound ``f``.
+
+    Yields ``(f, channel)`` for channels reaching the goal triangle while ``f`` is below
+    ``upper_bound()`` (re-read after each yield, so the caller can tighten it).  Each state
+    (triangle, entry edge) is expanded at most ``per_state`` times, which keeps the search
+    finite; loops (a triangle twice in one channel) are not expanded.
+    """
+    sx, sy = start
+    gx, gy = goal
+    two_r = 2.0 * r
+    d0 = math.hypot(gx - sx, gy - sy)
+    if ts == tg:
+        yield d0, ([ts], [])
+    nodes_t = [ts]
+    nodes_e = [-1]
+    nodes_parent = [-1]
+    nodes_exit = [-1]
+    nodes_edge = [(sx, sy, sx, sy)]
+    nodes_g = [0.0]
+    count: dict[tuple[int, int], int] = {}
+    heap = [(d0, 0)]
+    expansions = 0
+    ub = upper_bound()
+    while heap:
+        f, k = heapq.heappop(heap)
+        if f >= ub:
+            return
+        t = nodes_t[k]
+        e_in = nodes_e[k]
+        if t == tg and k > 0:
+            yield f, _reconstruct(nodes_t, nodes_e, nodes_parent, nodes_exit, k)
+            ub = upper_bound()
+            continue
+        key = (t, e_in)
+        c = count.get(key, 0)
+        if c >= per_state:
+            continue
+        count[key] = c + 1
+        expansions += 1
+        if expansions > max_expansions:
+            return
+        g = nodes_g[k]
+        e_prev = nodes_edge[k]
+        # triangles already on this channel (short walk up the parents)
+        nbt = tb.nb[t]
+        for j in range(3):
+            if j == e_in:
+                continue
+            n = nbt[j]
+            if n < 0 or not _corner_ok(tb, t, e_in, j, two_r):
+                continue
+            p = k
+            loop = False
+            while p >= 0:
+                if nodes_t[p] == n:
+                    loop = True
+                    break
+                p = nodes_parent[p]
+            if loop:
+                continue
+            e = _shrunk_edge(tb, t, j, r)
+            g2 = max(g + _seg_seg(e_prev, e), _pt_seg(sx, sy, *e))
+            if n == tg:
+                f2 = max(g2 + _pt_seg(gx, gy, *e), d0)
+            else:
+                f2 = g2 + _pt_seg(gx, gy, *e)
+            if f2 >= ub:
+                continue
+            nodes_t.append(n)
+            nodes_e.append(tb.back[t][j])
+            nodes_parent.append(k)
+            nodes_exit.append(j)
+            nodes_edge.append(e)
+            nodes_g.append(g2)
+            heapq.heappush(heap, (f2, len(nodes_t) - 1))

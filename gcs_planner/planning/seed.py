@@ -1,0 +1,254 @@
+"""The seed planner (the paper's Triplanner step): channel A* + funnel with arcs on a NavMesh.
+
+``plan_seed`` checks the end points, searches channels (:mod:`.search`), turns each into a
+Dubins-like path with the clearance funnel (:mod:`.funnel`), verifies the path's exact clearance
+against the obstacle and area boundaries (:mod:`.verify`), and returns a :class:`SeedPath`.
+A channel whose path fails verification is rejected and the search continues, so a returned
+path never violates the clearance.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+
+import shapely
+
+from gcs_planner.errors import ConfigError, InputError, NoPathError
+from gcs_planner.planning.funnel import FunnelError, funnel_nodes, tangent_direction
+from gcs_planner.planning.navmesh import NavMesh
+from gcs_planner.planning.path import (
+    ArcElement,
+    CorridorTriangle,
+    LineElement,
+    SearchMode,
+    SeedPath,
+)
+from gcs_planner.planning.search import (
+    Channel,
+    MeshTables,
+    iter_channels_bounded,
+    iter_channels_first,
+)
+from gcs_planner.planning.verify import elements_clearance_m
+
+__all__ = ["plan_seed", "channel_path"]
+
+log = logging.getLogger(__name__)
+
+#: slack (m) allowed below the radius when verifying tangent contacts (rounding only)
+VERIFY_SLACK_M = 1e-7
+#: best mode stops once no channel can be shorter than best / (1 + BEST_TOLERANCE)
+BEST_TOLERANCE = 0.002
+
+
+def _tables(mesh: NavMesh) -> MeshTables:
+    tb = mesh._cache.get("tables")
+    if tb is None:
+        tb = MeshTables(mesh)
+        mesh._cache["tables"] = tb
+    return tb
+
+
+def _check_endpoint(mesh: NavMesh, name: str, xy: tuple[float, float], r: float) -> int:
+    t = mesh.locate(xy)
+    pt = shapely.Point(xy)
+    if t < 0:
+        if not mesh.area.covers(pt):
+            d = mesh.area.exterior.distance(pt)
+            raise InputError(f"{name} {xy} m is outside the area of interest by {d:.2f} m")
+        tree = mesh._cache.get("obstacle_tree")
+        if tree is None:
+            tree = mesh._cache["obstacle_tree"] = shapely.STRtree(list(mesh.obstacles))
+        for i in tree.query(pt, predicate="covered_by").tolist():
+            depth = mesh.obstacles[i].exterior.distance(pt)
+            raise InputError(f"{name} {xy} m is inside obstacle {i} ({depth:.2f} m from its edge)")
+        raise InputError(f"{name} {xy} m is not in the free space of the map")
+    d = mesh.obstacle_distance_m(xy)
+    if d < r:
+        raise InputError(
+            f"{name} {xy} m is {d:.2f} m from the nearest obstacle or area boundary, "
+            f"less than the clearance radius {r:.2f} m"
+        )
+    return t
+
+
+def channel_path(
+    mesh: NavMesh, channel: Channel, start, goal, r: float
+) -> tuple[tuple[LineElement | ArcElement, ...], float]:
+    """Funnel a channel into tangent-continuous elements; returns (elements, length_m).
+
+    Raises
+    ------
+    FunnelError
+        If the channel admits no tangent path.
+    """
+    tb = _tables(mesh)
+    tris, crossed = channel
+    S = (start[0], start[1], 0.0, "start")
+    G = (goal[0], goal[1], 0.0, "goal")
+    portals = [(S, S)]
+    for t, j in crossed:
+        v = tb.tri[t]
+        a, b = v[j], v[(j + 1) % 3]
+        xa, ya = tb.xy[a]
+        xb, yb = tb.xy[b]
+        portals.append(((xb, yb, r, b), (xa, ya, -r, a)))
+    portals.append((G, G))
+    nodes = funnel_nodes(portals)
+    elements: list[LineElement | ArcElement] = []
+    dirs = [tangent_direction(nodes[i], nodes[i + 1]) for i in range(len(nodes) - 1)]
+    length = 0.0
+    prev_pt = (start[0], start[1])
+    for i in range(len(nodes) - 1):
+        d = dirs[i]
+        if d == (0.0, 0.0):
+            raise FunnelError("repeated node in funnel output")
+        na, nb_ = nodes[i], nodes[i + 1]
+        if i > 0:
+            # arc around node i from the incoming to the outgoing tangent
+            din = dirs[i - 1]
+            cr = din[0] * d[1] - din[1] * d[0]
+            dt = din[0] * d[0] + din[1] * d[1]
+            turn = math.atan2(cr, dt)
+            k = na[2]
+            if (k > 0 and turn < -1e-9) or (k < 0 and turn > 1e-9):
+                raise FunnelError(f"path turns the wrong way around vertex {na[3]!r}")
+            if abs(turn) > 1e-12:
+                sx, sy = prev_pt
+                phi0 = math.atan2(sy - na[1], sx - na[0])
+                sweep = max(turn, 0.0) if k > 0 else min(turn, 0.0)
+                arc = ArcElement((na[0], na[1]), r, phi0, sweep, vertex_index=int(na[3]))
+                elements.append(arc)
+                length += arc.length_m
+        # tangent points: p = c - k left(d), left(d) = (-dy, dx)
+        p_out = (na[0] + na[2] * d[1], na[1] - na[2] * d[0]) if i > 0 else (start[0], start[1])
+        if i + 1 < len(nodes) - 1:
+            p_in = (nb_[0] + nb_[2] * d[1], nb_[1] - nb_[2] * d[0])
+        else:
+            p_in = (goal[0], goal[1])
+        line = LineElement(p_out, p_in)
+        if line.length_m > 1e-12:
+            elements.append(line)
+            length += line.length_m
+        prev_pt = p_in
+    return tuple(elements), length
+
+
+def _corridor(mesh: NavMesh, channel: Channel) -> tuple[CorridorTriangle, ...]:
+    tb = _tables(mesh)
+    tris, crossed = channel
+    out = []
+    for i, t in enumerate(tris):
+        entry = None
+        exit_ = None
+        if i > 0:
+            pt, pj = crossed[i - 1]
+            e = tb.back[pt][pj]
+            entry = (e, (e + 1) % 3)
+        if i < len(tris) - 1:
+            j = crossed[i][1]
+            exit_ = (j, (j + 1) % 3)
+        out.append(CorridorTriangle(t, mesh.vertices_m[mesh.triangles[t]], entry, exit_))
+    return tuple(out)
+
+
+def _evaluate(mesh, channel, start, goal, r):
+    """(elements, length, clearance) of a channel's funnel path, or None if it is rejected."""
+    try:
+        elements, length = channel_path(mesh, channel, start, goal, r)
+    except FunnelError as exc:
+        log.debug("channel rejected: %s", exc)
+        return None
+    seg = mesh.segments_m
+    clr = elements_clearance_m(elements, seg[:, 0], seg[:, 1], mesh.segment_tree, r)
+    if clr < r - VERIFY_SLACK_M:
+        log.debug("channel rejected: path clearance %.6f m < %.6f m", clr, r)
+        return None
+    return elements, length, clr
+
+
+def plan_seed(
+    mesh: NavMesh,
+    start_xy_m: Sequence[float],
+    goal_xy_m: Sequence[float],
+    radius_m: float,
+    *,
+    mode: SearchMode = SearchMode.FIRST,
+) -> SeedPath:
+    """Shortest disk path of radius ``radius_m`` from start to goal in a channel of ``mesh``.
+
+    Parameters
+    ----------
+    mesh : NavMesh
+        The refined triangulation (build once, query with any radius).
+    start_xy_m, goal_xy_m : (x, y)
+        End points, ENU m.
+    radius_m : float
+        Clearance and turn radius (m), > 0.
+    mode : SearchMode
+        FIRST (the first channel found, the paper's behaviour) or BEST (branch and bound over
+        channels until no channel can beat the best by more than 0.2 %).
+
+    Raises
+    ------
+    ConfigError
+        Bad radius or mode.
+    InputError
+        Start or goal outside the area, inside an obstacle or closer than ``radius_m`` to one
+        (the message gives the distance).
+    NoPathError
+        No channel lets a disk of this radius through (``radius_m`` is attached).
+    """
+    t0 = time.perf_counter()
+    if not isinstance(mode, SearchMode):
+        raise ConfigError(f"mode must be a SearchMode ({[m.name for m in SearchMode]}), got {mode!r}")
+    r = float(radius_m)
+    if not (r > 0 and math.isfinite(r)):
+        raise ConfigError(f"radius_m must be a positive finite number, got {radius_m!r}")
+    start = (float(start_xy_m[0]), float(start_xy_m[1]))
+    goal = (float(goal_xy_m[0]), float(goal_xy_m[1]))
+    for name, p in (("start", start), ("goal", goal)):
+        if not all(math.isfinite(c) for c in p):
+            raise InputError(f"{name} must be finite, got {p}")
+    ts = _check_endpoint(mesh, "start", start, r)
+    tg = _check_endpoint(mesh, "goal", goal, r)
+    tb = _tables(mesh)
+
+    best = None
+    for channel in iter_channels_first(tb, ts, tg, start, goal, r):
+        res = _evaluate(mesh, channel, start, goal, r)
+        if res is not None:
+            best = (res, channel)
+            break
+    if best is None:
+        raise NoPathError(
+            f"no channel lets a disk of radius {r:.2f} m pass from {start} to {goal}", radius_m=r
+        )
+    if mode is SearchMode.BEST:
+        holder = [best]
+
+        def ub() -> float:
+            return holder[0][0][1] / (1.0 + BEST_TOLERANCE)
+
+        for _f, channel in iter_channels_bounded(tb, ts, tg, start, goal, r, upper_bound=ub):
+            if len(set(channel[0])) != len(channel[0]):
+                continue
+            res = _evaluate(mesh, channel, start, goal, r)
+            if res is not None and res[1] < holder[0][0][1]:
+                holder[0] = (res, channel)
+        best = holder[0]
+    (elements, length, clr), channel = best
+    return SeedPath(
+        start_xy_m=start,
+        goal_xy_m=goal,
+        radius_m=r,
+        elements=elements,
+        length_m=length,
+        corridor=_corridor(mesh, channel),
+        query_time_s=time.perf_counter() - t0,
+        mode=mode,
+        min_clearance_m=clr,
+    )
