@@ -129,3 +129,28 @@ def test_mission_nacks_over_the_wire(sim_factory):
         st = sim.state()
         assert (st["fence_count"], st["rally_count"], st["mission_count"]) == (1, 1, 0)
         assert len(gcs.download(mission_type=1)) == 1
+
+
+def test_reverse_topology_sim_sends_to_a_listening_gcs(sim_factory):
+    with MiniGcs("udpin:127.0.0.1:0") as gcs:
+        port = gcs.m.port.getsockname()[1]
+        sim = sim_factory("px4", "plane", speedup=5.0,
+                          extra_args=["--connect", f"udpout:127.0.0.1:{port}"])
+        assert sim.gcs_connection == f"udpin:127.0.0.1:{port}"
+        hb = gcs.wait("HEARTBEAT", 10.0)
+        assert hb is not None and hb.autopilot == mav.MAV_AUTOPILOT_PX4
+        assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+
+
+def test_cli_help_and_bad_arguments():
+    import subprocess
+    import sys
+    ok = subprocess.run([sys.executable, "-m", "sim", "--help"], capture_output=True, text=True,
+                        timeout=60)
+    assert ok.returncode == 0 and "--autopilot" in ok.stdout and "udpin" in ok.stdout
+    bad = subprocess.run([sys.executable, "-m", "sim", "--connect", "tcp:1.2.3.4:5"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "udpin" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "sim", "--loss", "1.5"], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2
