@@ -13,7 +13,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, Polygon as MplPolygon  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+from matplotlib.patches import Polygon as MplPolygon
 
 from gcs_planner.figures.common import add_north_arrow, add_scale_bar, draw_obstacles  # noqa: E402
 

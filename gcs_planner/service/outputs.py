@@ -76,7 +76,7 @@ def _latlon(om, x, y) -> dict:
 
 
 def plan_summary(*, request, status, om, seed, seed_traj, trajectory, optimal_json, limits,
-                 start_xy, goal_xy, lower_bound_s, exact_length_m, mission, fence, error,
+                 start_xy, goal_xy, lower_bound_s, lower_bound_free_s, exact_length_m, mission, fence, error,
                  seed_other, context) -> dict:
     """The ``plan.json`` content (INTERFACES.md keys, SI, unit in every key)."""
     seed_json = {
@@ -113,6 +113,7 @@ def plan_summary(*, request, status, om, seed, seed_traj, trajectory, optimal_js
         "seed": seed_json,
         "optimal": optimal_json,
         "lower_bound_s": lower_bound_s,
+        "lower_bound_free_s": lower_bound_free_s,
         "exact_shortest_length_m": exact_length_m,
         "mission": {
             "items": len(mission.items),
@@ -185,7 +186,8 @@ def path_geojson(om, seed, trajectory, mission) -> dict:
 
 
 def write_all(out_dir: Path, *, plan_json, om, seed, seed_traj, trajectory, trajectory_rejected,
-              flown, mission, fence, write_figures: bool = True) -> list[str]:
+              flown, mission, fence, limits=None,
+              write_figures: bool = True) -> list[str]:
     """Write every output file; returns their names."""
     from gcs_planner.mission import write_kml, write_qgc_plan, write_waypoints
 
@@ -219,8 +221,10 @@ def write_all(out_dir: Path, *, plan_json, om, seed, seed_traj, trajectory, traj
                   trajectory=trajectory if trajectory is not None else trajectory_rejected,
                   mission=mission, title=_title(plan_json))
         done("plan.png")
-        plot_states(out_dir / "states.png", optimal=trajectory or trajectory_rejected,
-                    seed=seed_traj, title=_title(plan_json))
+        shown = trajectory if trajectory is not None else trajectory_rejected
+        plot_states(out_dir / "states.png", optimal=shown if shown is not None else seed_traj,
+                    seed=seed_traj if shown is not None else None, limits=limits,
+                    title=_title(plan_json))
         done("states.png")
     plan_json["files"] = files + ["plan.json"]
     (out_dir / "plan.json").write_text(json.dumps(plan_json, indent=2, default=_json_default))

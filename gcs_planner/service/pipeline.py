@@ -147,7 +147,7 @@ def run_plan(
         Bad input (map, positions), no path.  An optimal solve that fails or does not verify
         does not raise: the outcome is ``seed-only`` with exit code 5 and the files are written.
     """
-    from gcs_planner.planning import SearchMode, exact_shortest_length_m, plan_seed
+    from gcs_planner.planning import SearchMode, plan_seed
     from gcs_planner.trajectory import Scenario, seed_trajectory
 
     report = progress or _noop_progress
@@ -176,13 +176,8 @@ def run_plan(
             except PlannerError as exc:
                 log.info("no max-speed-radius seed for blending: %s", exc)
     seed_traj = seed_trajectory(seed, limits, scenario)
-    try:
-        exact_len = exact_shortest_length_m(om.obstacles, om.area, start_xy, goal_xy, radius)
-        lower_bound_s = exact_len / limits.speed_max_m_s
-    except PlannerError as exc:  # reference failure is reported, never fatal
-        log.warning("lower bound not computed: %s", exc)
-        exact_len, lower_bound_s = None, None
-
+    exact_len, lower_bound_s, lower_bound_free_s = _lower_bounds(
+        om, start_xy, goal_xy, radius, limits.speed_max_m_s)
     trajectory = None
     status, exit_code, error = "ok", 0, None
     optimal_json: dict | None = None
@@ -198,9 +193,8 @@ def run_plan(
         else:
             if not optimal_json["verified"]:
                 status, exit_code = "seed-only", 5
-                error = "optimal trajectory failed independent verification: " + str(
-                    trajectory.verification.details
-                )
+                error = ("optimal trajectory failed independent verification: "
+                         + describe_verification(trajectory.verification))
                 optimal_json["error"] = error
                 log.warning("%s; keeping the seed", error)
     flown = trajectory if (trajectory is not None and status == "ok") else seed_traj
@@ -213,13 +207,14 @@ def run_plan(
         request=request, status=status, om=om, seed=seed, seed_traj=seed_traj,
         trajectory=trajectory, optimal_json=optimal_json, limits=limits,
         start_xy=start_xy, goal_xy=goal_xy, lower_bound_s=lower_bound_s,
+        lower_bound_free_s=lower_bound_free_s,
         exact_length_m=exact_len, mission=mission, fence=fence, error=error,
         seed_other=seed_other, context=context,
     )
     files = outputs.write_all(
         out_dir, plan_json=plan_json, om=om, seed=seed, seed_traj=seed_traj,
         trajectory=trajectory if status == "ok" else None, trajectory_rejected=trajectory
-        if status != "ok" else None, flown=flown, mission=mission, fence=fence,
+        if status != "ok" else None, flown=flown, mission=mission, fence=fence, limits=limits,
         write_figures=write_figures,
     )
     report("done", 1.0, f"{status}: files in {out_dir}")
@@ -230,6 +225,32 @@ def run_plan(
     )
 
 
+#: Clearance used for the true lower bound: the shortest path that merely avoids the obstacles.
+FREE_CLEARANCE_M = 1e-3
+
+
+def _lower_bounds(om, start_xy, goal_xy, radius_m: float, speed_max_m_s: float):
+    """Exact shortest path at the seed's clearance, and two bounds on the flight time.
+
+    ``lower_bound_s`` (INTERFACES.md) is the shortest clearance-r path over max speed: no path
+    keeping the seed's clearance can be faster.  The optimal trajectory keeps only the corridor
+    (clearance >= the safety margin), so its true bound is ``lower_bound_free_s``, the shortest
+    obstacle-free path over max speed.
+    """
+    from gcs_planner.planning import exact_shortest_length_m
+
+    out: list[float | None] = []
+    for r in (radius_m, FREE_CLEARANCE_M):
+        try:
+            out.append(exact_shortest_length_m(om.obstacles, om.area, start_xy, goal_xy, r))
+        except PlannerError as exc:  # the reference is reported, never fatal
+            log.warning("exact reference at r = %.3f m not computed: %s", r, exc)
+            out.append(None)
+    exact_r, exact_free = out
+    return (exact_r, None if exact_r is None else exact_r / speed_max_m_s,
+            None if exact_free is None else exact_free / speed_max_m_s)
+
+
 def _solve(seed, seed_other, limits, scenario, om, report):
     """Solve the optimal-control problem (blended over two seeds in the speed scenario)."""
     from gcs_planner import trajectory as traj
@@ -237,13 +258,23 @@ def _solve(seed, seed_other, limits, scenario, om, report):
     def on_progress(p) -> None:
         report("optimal", 0.3 + 0.5 * min(1.0, getattr(p, "fraction", 0.0) or 0.0), str(p))
 
-    if seed_other is not None and hasattr(traj, "solve_blended"):
+    if seed_other is not None:
         blended = traj.solve_blended(
-            [seed, seed_other], limits=limits, scenario=scenario, obstacles=om.obstacles,
-            progress=on_progress,
+            seed_other, seed, limits=limits, obstacles=om.obstacles, progress=on_progress,
         )
         result = blended.best
-        extra = {"blend": blended.summary()}
+        extra = {"blend": {
+            "chosen": blended.best_label,
+            "candidates": [
+                {"label": c.label, "seed_radius_m": c.seed_radius_m, "error": c.error}
+                if c.result is None else
+                {"label": c.label, "seed_radius_m": c.seed_radius_m,
+                 "objective_s": float(c.result.objective_s),
+                 "verified": bool(c.result.verification.verified),
+                 "solve_time_s": float(c.result.solve_time_s)}
+                for c in blended.candidates
+            ],
+        }}
     else:
         result = traj.solve_optimal(
             seed, limits=limits, scenario=scenario, obstacles=om.obstacles, progress=on_progress
@@ -263,6 +294,17 @@ def _solve(seed, seed_other, limits, scenario, om, report):
     }
     optimal_json.update(extra)
     return result, optimal_json
+
+
+def describe_verification(v) -> str:
+    """One line naming what failed: re-integration error, clearance or bounds."""
+    parts = [f"max re-integration error {v.max_reintegration_error_m:.3f} m",
+             f"min obstacle distance {v.min_obstacle_distance_m:.3f} m",
+             f"bounds {'hold' if v.bounds_ok else 'violated'}"]
+    details = dict(v.details) if v.details else {}
+    extra = [f"{k} {float(val):.4g}" for k, val in details.items()
+             if isinstance(val, (int, float)) and val]
+    return "; ".join(parts + extra)
 
 
 def check_request(request: PlanRequest) -> None:
