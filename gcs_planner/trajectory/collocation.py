@@ -287,6 +287,7 @@ class _Compiled:
     build_time_s: float
 
 
+A_WEIGHT = 1.0  # relative regularization weight of the speed rate
 EXPAND = False  # MX + map: cheap to build (ph rebuilds every pass); expand=True evaluates faster
 _SOLVER_CACHE: dict[tuple, _Compiled] = {}
 _CACHE_MAX = 16
@@ -345,7 +346,10 @@ class LGRTranscription:
         f = ca.vertcat(*pr.rhs_scaled([c[0], c[1], c[2], c[3]], xk[:, :n], uk, lib=ca))
         defect = ca.mtimes(xk, ca.sparsify(ca.DM(lgr_diff_matrix(n).T))) - (0.5 * t_ref * tau * h) * f
         wq = ca.DM(lgr_quadrature_weights(n)).T
-        effort = 0.5 * tau * h * ca.sum1(ca.mtimes(wq, (uk * uk).T).T)
+        # per-control weights: the speed rate is free wherever v sits at a bound, so it gets a
+        # larger (still small) weight to pick the quiet solution there
+        cw = ca.DM([1.0, A_WEIGHT][:nu])
+        effort = 0.5 * tau * h * ca.sum1(cw * ca.mtimes(wq, (uk * uk).T).T)
         return ca.Function(f"lgr{n}", [xk, uk, tau, c, h, t_ref], [ca.vec(defect), effort])
 
     def _build(self, with_progress: bool) -> _Compiled:

@@ -42,6 +42,11 @@ class RefinementSettings:
     max_passes: int = 6
 
 
+#: Overshoot of the scaled ω̂ / v̂ interpolant beyond its bound that is tolerated (= the
+#: verification's relative bound tolerance); more counts as interval error.
+OVERSHOOT_TOL = 1e-3
+
+
 @lru_cache(maxsize=64)
 def lgr_integration_matrix(n: int) -> np.ndarray:
     """A (n, n): X[1:] − X[0] = A @ F for the n LGR points plus the right end."""
@@ -74,6 +79,7 @@ def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolutio
         xhat = xi[:, :1] + f @ at
         err = np.abs(xhat - xi[:, 1:]).max(axis=1) / (1.0 + np.abs(xi).max(axis=1))
         over = max(0.0, float(np.max(xi[4:] - hi[4:, None])), float(np.max(lo[4:, None] - xi[4:])))
+        over = over if over > OVERSHOOT_TOL else 0.0
         clipped = bool(np.any(np.abs(raw) > 1.0 + 1e-6))
         e = max(float(err.max()), over)
         # a negative error flags "non-smooth here" (saturated control / state overshoot): split

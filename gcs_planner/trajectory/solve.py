@@ -137,6 +137,12 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
         dense["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
         dense["phase"].append(np.full(len(tt), p))
     arrays = {k: np.concatenate(v) for k, v in dense.items()}
+    # the state interpolants may overshoot a bound slightly between collocation points; the
+    # flown (limited) trajectory does not, so the samples are clipped to the limits
+    w_max = lim.turn_rate_max_rad_s
+    arrays["heading_rate_rad_s"] = np.clip(arrays["heading_rate_rad_s"], -w_max, w_max)
+    if problem.scenario is Scenario.SPEED:
+        arrays["speed_m_s"] = np.clip(arrays["speed_m_s"], lim.speed_min_m_s, lim.speed_max_m_s)
     first = problem.to_physical(0, phases[0].x[:, :1])
     start_state = [float(first[k][0]) for k in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s")]
     t_all = np.concatenate(st_t)
@@ -320,7 +326,10 @@ def seed_trajectory(seed: Any, limits: VehicleLimits, scenario: Scenario | str, 
     """
     scenario = Scenario.parse(scenario)
     path = seed if isinstance(seed, GuessPath) else guess_path_from_seed(seed, spacing_m)
-    speed = limits.speed_for_radius_m_s(float(seed.radius_m)) if constant_speed else None
+    speed = None
+    if constant_speed:
+        radius = getattr(seed, "radius_m", None)
+        speed = limits.speed_max_m_s if radius is None else limits.speed_for_radius_m_s(float(radius))
     tm = retime_seed(path, limits, scenario, constant_speed_m_s=speed)
     phase = np.zeros(len(tm.t_s), dtype=int)
     if not isinstance(seed, GuessPath) and getattr(seed, "corridor", None):
