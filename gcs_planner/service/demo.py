@@ -139,11 +139,7 @@ def table_rows(outcomes: dict[str, PlanOutcome]) -> list[DemoRow]:
                                       ("scenario2", PAPER_TABLE[2:4])):
         pj = outcomes[key].plan_json
         seed = pj["seed"]
-        limits = pj["limits"]
-        if key == "scenario1":
-            seed_obj = seed["length_m"] / limits["speed_max_m_s"]
-        else:  # the paper flies the min-radius seed at min speed (10 ft/s)
-            seed_obj = seed["length_m"] / limits["speed_min_m_s"]
+        seed_obj = seed["objective_s"]  # flown at the speed its radius allows (paper)
         rows.append(DemoRow(seed_row[0], f"seed, Triplanner-style (R = "
                             f"{m_to_ft(seed['radius_m']):.1f} ft)", "—", seed_obj,
                             f"{seed['query_ms']:.2f} ms", seed["query_ms"] / 1e3, seed_row[3],

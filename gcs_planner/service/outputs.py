@@ -79,10 +79,15 @@ def plan_summary(*, request, status, om, seed, seed_traj, trajectory, optimal_js
                  start_xy, goal_xy, lower_bound_s, lower_bound_free_s, exact_length_m, mission, fence, error,
                  seed_other, context) -> dict:
     """The ``plan.json`` content (INTERFACES.md keys, SI, unit in every key)."""
+    from gcs_planner.trajectory import seed_objective_of
+
     seed_json = {
         "radius_m": float(seed.radius_m),
         "length_m": float(seed.length_m),
-        "objective_s": float(seed_traj.t_s[-1]),
+        # the paper's Triplanner objective: the seed flown at the one speed its radius allows
+        "objective_s": seed_objective_of(seed, limits),
+        # the seed re-timed by the guess recipe (max speed on straights): trajectory.csv's time
+        "retimed_objective_s": float(seed_traj.t_s[-1]),
         "query_ms": float(seed.query_time_s * 1e3),
         "corridor_triangles": len(seed.corridor),
         "search": request.search.value,

@@ -1,0 +1,128 @@
+"""The plan pipeline end to end on the embedded Chicago map: files, plan.json, errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import LineString
+
+from gcs_planner.errors import InputError, NoPathError
+from gcs_planner.mission import read_qgc_plan, read_waypoints
+from gcs_planner.service.cli import main
+from gcs_planner.service.outputs import TRAJECTORY_COLUMNS
+from gcs_planner.service.pipeline import PlanContext, run_plan
+from gcs_planner.service.request import Method, Position, chicago_paper_request
+
+EXPECTED_FILES = {"plan.json", "trajectory.csv", "path.geojson", "mission.plan",
+                  "mission.waypoints", "mission.kml", "plan.png", "states.png"}
+
+
+@pytest.fixture(scope="module")
+def context():
+    return PlanContext.load(chicago_paper_request())
+
+
+@pytest.fixture(scope="module")
+def seed_plan(tmp_path_factory, context):
+    out = tmp_path_factory.mktemp("seed")
+    return run_plan(chicago_paper_request(method=Method.SEED), out, context=context), out
+
+
+def test_seed_plan_writes_every_file(seed_plan):
+    outcome, out = seed_plan
+    assert outcome.status == "ok" and outcome.exit_code == 0
+    assert EXPECTED_FILES <= {p.name for p in out.iterdir()}
+    for name in ("plan.png", "states.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plan_json_has_the_documented_keys(seed_plan):
+    outcome, out = seed_plan
+    pj = json.loads((out / "plan.json").read_text())
+    for key in ("status", "method", "scenario", "firmware", "vehicle", "origin", "start",
+                "goal", "alt_cap_m", "obstacle_cutoff_m", "obstacles_count", "seed", "optimal",
+                "lower_bound_s", "mission"):
+        assert key in pj, key
+    assert pj["method"] == "seed" and pj["optimal"] is None
+    assert pj["obstacle_cutoff_m"] == pytest.approx(167.64, abs=0.01)
+    seed = pj["seed"]
+    assert seed["radius_m"] == pytest.approx(20.96, abs=0.01)
+    assert seed["corridor_triangles"] == len(outcome.seed.corridor) > 0
+    # the seed keeps clearance r, so it can be no shorter than the exact clearance-r path
+    assert seed["length_m"] >= pj["exact_shortest_length_m"] - 1e-6
+    assert pj["lower_bound_free_s"] <= pj["lower_bound_s"] <= seed["objective_s"] + 1e-9
+    assert pj["start"]["x_m"] == pytest.approx(60.96, abs=1e-3)
+
+
+def test_trajectory_csv_is_the_seed_retimed_and_clear_of_obstacles(seed_plan, context):
+    outcome, out = seed_plan
+    with open(out / "trajectory.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == TRAJECTORY_COLUMNS
+    data = np.array([[float(v) for v in r] for r in rows[1:]])
+    t, x, y = data[:, 0], data[:, 1], data[:, 2]
+    assert np.all(np.diff(t) > 0)
+    assert (x[0], y[0]) == pytest.approx((60.96, 60.96), abs=1e-6)
+    assert (x[-1], y[-1]) == pytest.approx((801.624, 807.72), abs=1e-3)
+    line = LineString(np.column_stack([x, y]))
+    dmin = min(shapely.distance(line, np.asarray(context.obstacle_map.obstacles, dtype=object)))
+    # samples are chords of the arcs: allow the sagitta of the sampling (< 2 cm)
+    assert dmin >= outcome.seed.radius_m - 0.02
+    # lat/lon columns agree with the frame
+    lat, lon, _ = context.obstacle_map.frame.enu_to_geodetic(x, y, 0.0)
+    assert np.max(np.abs(lat - data[:, 3])) < 1e-7 and np.max(np.abs(lon - data[:, 4])) < 1e-7
+
+
+def test_mission_files_read_back_to_the_same_items(seed_plan):
+    outcome, out = seed_plan
+    mission, fence = read_qgc_plan(out / "mission.plan")
+    assert [i.command for i in mission.items] == [i.command for i in outcome.mission.items]
+    assert [(i.x, i.y) for i in mission.items] == [(i.x, i.y) for i in outcome.mission.items]
+    assert fence is not None and len(fence.items) == len(outcome.fence.items)
+    wp = read_waypoints(out / "mission.waypoints")
+    assert [(i.command, i.x, i.y) for i in wp.items] == \
+        [(i.command, i.x, i.y) for i in outcome.mission.items]
+    assert sum(1 for i in mission.items if i.current == 1) == 1
+
+
+def test_path_geojson_has_all_kinds(seed_plan):
+    _, out = seed_plan
+    gj = json.loads((out / "path.geojson").read_text())
+    kinds = {f["properties"]["kind"] for f in gj["features"]}
+    assert {"seed", "corridor", "obstacle", "waypoint"} <= kinds
+    lon, lat = gj["features"][0]["geometry"]["coordinates"][0][0]
+    assert -87.7 < lon < -87.6 and 41.8 < lat < 41.95
+
+
+def test_start_inside_an_obstacle_is_rejected_with_the_distance(tmp_path, context):
+    ob = context.obstacle_map.obstacles[0]
+    c = ob.representative_point()
+    req = chicago_paper_request(method=Method.SEED, start=Position(xy_m=(c.x, c.y)))
+    with pytest.raises(InputError) as exc:
+        run_plan(req, tmp_path, context=context)
+    assert "start" in str(exc.value).lower()
+
+
+def test_radius_too_large_gives_no_path(tmp_path, context):
+    req = chicago_paper_request(method=Method.SEED, radius_m=45.0)
+    with pytest.raises((NoPathError, InputError)) as exc:
+        run_plan(req, tmp_path, context=context)
+    assert "45" in str(exc.value)
+
+
+def test_cli_exit_codes_for_bad_map_and_no_path(tmp_path, capsys):
+    bad = tmp_path / "bad.geojson"
+    bad.write_text('{"type": "FeatureCollection", "features": [{"type": "Feature"}]}')
+    code = main(["plan", "--map", str(bad), "--start", "1m,1m", "--goal", "5m,5m",
+                 "--out", str(tmp_path / "o"), "--method", "seed"])
+    assert code == 3
+    assert "feature 0" in capsys.readouterr().err
+    code = main(["plan", "--preset", "chicago-paper", "--method", "seed", "--radius", "150ft",
+                 "--out", str(tmp_path / "o2"), "--quiet"])
+    assert code in (3, 4)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "error" in err
