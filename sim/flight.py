@@ -167,7 +167,9 @@ class FlightController:
             if self.mode != Mode.OFFBOARD:
                 return False, "Takeoff denied: copter must be in GUIDED"
             self.hold_here()
+            self.hold_alt_rel_m = target
             self.takeoff_alt_rel_m = target
+            self.setpoint = None
             return True, ""
         self.set_mode(Mode.TAKEOFF)
         self.takeoff_alt_rel_m = target
@@ -261,9 +263,6 @@ class FlightController:
                 self.setpoint = None
                 return self.hold_steer()
             vel = None
-        if self.takeoff_alt_rel_m is not None and self.state.alt_rel_m < self.takeoff_alt_rel_m \
-                - 0.5 and pos is None and vel is None:
-            return Steer(0.0, 0.0), self.takeoff_alt_rel_m
         if pos is not None and vel is not None:
             vx = vel[0] + OFFBOARD_POS_GAIN_1_S * (pos[0] - self.state.x_m)
             vy = vel[1] + OFFBOARD_POS_GAIN_1_S * (pos[1] - self.state.y_m)
