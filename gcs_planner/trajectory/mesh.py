@@ -6,6 +6,8 @@ the LGR integration matrix from the interval's start, and compare with the inter
 
     e_k = max_states max_points |X̂ − X| / (1 + max_points |X|)
 
+(for the heading the error is absolute, in rad: the unwrapped heading grows along the route,
+which would dilute the relative measure, and the position error grows with it).
 Beyond GPOPS-II: the interpolated control is clipped to its limits before integrating (the
 flyable control), and an overshoot of the interpolated ω̂ / v̂ beyond their bounds counts as error.
 For states linear in the control (ω̇ = ψ, v̇ = a) the plain estimate is identically zero — the
@@ -77,7 +79,9 @@ def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolutio
         f = np.vstack(problem.rhs_scaled(coeffs, xi[:, :L], ui, lib=np))
         f *= 0.5 * ph.duration_s * h
         xhat = xi[:, :1] + f @ at
-        err = np.abs(xhat - xi[:, 1:]).max(axis=1) / (1.0 + np.abs(xi).max(axis=1))
+        denom = 1.0 + np.abs(xi).max(axis=1)
+        denom[3] = 1.0  # heading: absolute (rad) — unwrapped headings grow, positions do not care
+        err = np.abs(xhat - xi[:, 1:]).max(axis=1) / denom
         over = max(0.0, float(np.max(xi[4:] - hi[4:, None])), float(np.max(lo[4:, None] - xi[4:])))
         over = over if over > OVERSHOOT_TOL else 0.0
         clipped = bool(np.any(np.abs(raw) > 1.0 + 1e-6))
@@ -97,7 +101,7 @@ def refine_phase(mesh: PhaseMesh, errors: np.ndarray, settings: RefinementSettin
             dg.append(n)
             continue
         if e < 0:  # a switch inside: h-refine (a higher degree cannot fit a kink)
-            parts = 2 if abs(e) < 100 * settings.tolerance else 3
+            parts = int(min(6, max(2, math.ceil(math.sqrt(abs(e) / settings.tolerance)) + 1)))
             fr.extend([h / parts] * parts)
             dg.extend([max(settings.min_degree, n - 1)] * parts)
             continue
