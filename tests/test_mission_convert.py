@@ -353,3 +353,17 @@ def test_plane_takeoff_climb_out_follows_the_first_leg():
     copter = build(Firmware.PX4, VehicleKind.COPTER)
     e, n, _ = FRAME.point_to_enu(GeoPoint(copter.items[0].lat_deg, copter.items[0].lon_deg))
     assert math.hypot(e, n) < 0.02  # copters climb at the start
+
+
+def test_zero_clearance_leg_through_an_obstacle_fails_the_check():
+    """A leg crossing a building fails even when the clearance asked for is zero."""
+    from shapely.geometry import box
+
+    from gcs_planner.mission.waypoint_select import check_legs
+
+    wall = [box(40.0, -5.0, 60.0, 5.0)]
+    crossing = check_legs([(0.0, 0.0), (100.0, 0.0)], wall, clearance_m=0.0, turn_radius_m=10.0)
+    assert not crossing.ok and crossing.failing_legs == (0,)
+    around = check_legs([(0.0, 0.0), (50.0, 6.0), (100.0, 0.0)], wall, clearance_m=0.0,
+                        turn_radius_m=0.0)
+    assert around.ok

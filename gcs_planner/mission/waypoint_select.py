@@ -141,9 +141,10 @@ class _Obstacles:
         hits = self.tree.query(leg, predicate="dwithin", distance=max(distance_m, 0.0))
         if len(hits) == 0:
             return False
-        # dwithin is "<="; a leg exactly at the distance passes (within tolerance).
+        # dwithin is "<="; a leg exactly at the distance passes (within tolerance), but a leg
+        # that touches or crosses an obstacle never does, even at zero clearance.
         d = min(float(leg.distance(self.polygons[int(i)])) for i in hits)
-        return d < distance_m - CHECK_TOLERANCE_M
+        return d <= 0.0 or d < distance_m - CHECK_TOLERANCE_M
 
     def distance(self, leg: LineString) -> float:
         if self.tree is None:
@@ -181,7 +182,9 @@ def check_legs(
     obs = obstacles if isinstance(obstacles, _Obstacles) else _Obstacles(obstacles)
     allow = leg_allowances_m(p, turn_radius_m, tracking_margin_m)
     dist = np.array([obs.distance(LineString(p[i : i + 2])) for i in range(len(p) - 1)])
-    return LegReport(allow, dist, dist - allow - clearance_m, float(clearance_m))
+    # a leg touching or crossing an obstacle fails whatever the clearance asked for
+    margin = np.where(dist <= 0.0, -np.inf, dist - allow - clearance_m)
+    return LegReport(allow, dist, margin, float(clearance_m))
 
 
 @dataclass(frozen=True)
