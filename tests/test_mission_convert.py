@@ -364,6 +364,6 @@ def test_zero_clearance_leg_through_an_obstacle_fails_the_check():
     wall = [box(40.0, -5.0, 60.0, 5.0)]
     crossing = check_legs([(0.0, 0.0), (100.0, 0.0)], wall, clearance_m=0.0, turn_radius_m=10.0)
     assert not crossing.ok and crossing.failing_legs == (0,)
-    around = check_legs([(0.0, 0.0), (50.0, 6.0), (100.0, 0.0)], wall, clearance_m=0.0,
+    around = check_legs([(0.0, 0.0), (50.0, 20.0), (100.0, 0.0)], wall, clearance_m=0.0,
                         turn_radius_m=0.0)
     assert around.ok
