@@ -31,7 +31,7 @@ from gcs_planner.errors import ConfigError, InputError, NoPathError
 __all__ = ["ExactReference", "exact_shortest_length_m"]
 
 _TOL_M = 1e-7
-_ARC_SAMPLES = 24
+_CIRCLE_SAMPLES = 1440
 
 
 def _signed_area(ring: NDArray) -> float:
@@ -122,49 +122,76 @@ class ExactReference:
     def _build_circle_tangents(self) -> None:
         n = self.centers_m.shape[0]
         r = self.radius_m
-        rows = []  # (circle a, sigma a, circle b, sigma b, pa, pb, length)
+        ca_l, sa_l, cb_l, sb_l, pa_l, pb_l, t_l = [], [], [], [], [], [], []
         if n >= 2:
             ia, ib = np.triu_indices(n, 1)
             for sa in (1.0, -1.0):
                 for sb in (1.0, -1.0):
                     for a, b in ((ia, ib), (ib, ia)):
-                        ca, cb = self.centers_m[a], self.centers_m[b]
                         ok, pa, pb, t = self._tangents(
-                            ca, np.full(a.size, sa * r), cb, np.full(b.size, sb * r))
+                            self.centers_m[a], np.full(a.size, sa * r),
+                            self.centers_m[b], np.full(b.size, sb * r))
                         ok &= self._in_cone(a, pa) & self._in_cone(b, pb)
                         idx = np.nonzero(ok)[0]
-                        clear = self._clear(pa[idx], pb[idx])
-                        idx = idx[clear]
-                        for q in idx.tolist():
-                            rows.append((int(a[q]), sa, int(b[q]), sb, pa[q], pb[q], float(t[q])))
-        self._circle_tangents = rows
-        # obstacles close to each corner (other than its own two edges): arcs there need a check
+                        idx = idx[self._clear(pa[idx], pb[idx])]
+                        ca_l.append(a[idx])
+                        cb_l.append(b[idx])
+                        sa_l.append(np.full(idx.size, sa))
+                        sb_l.append(np.full(idx.size, sb))
+                        pa_l.append(pa[idx])
+                        pb_l.append(pb[idx])
+                        t_l.append(t[idx])
+        cat = (lambda x, shape: np.concatenate(x) if x else np.zeros(shape))
+        self._tan = (cat(ca_l, 0).astype(int), cat(sa_l, 0), cat(cb_l, 0).astype(int),
+                     cat(sb_l, 0), cat(pa_l, (0, 2)), cat(pb_l, (0, 2)), cat(t_l, 0))
+        # blocked samples of each corner circle (closer than r to another boundary segment)
+        m = _CIRCLE_SAMPLES
+        self._blocked_cum = np.zeros((n, m + 1), dtype=np.int32)
         near = self._seg_tree.query(shapely.points(self.centers_m), predicate="dwithin",
-                                    distance=2.0 * r)
-        self._near: dict[int, NDArray] = {}
+                                    distance=2.0 * r) if n else np.zeros((2, 0), int)
         if near.size:
             ci, si = near
             S = self.segments_m[si]
             c = self.centers_m[ci]
             own = np.all(np.isclose(S[:, 0], c), axis=1) | np.all(np.isclose(S[:, 1], c), axis=1)
-            for c_i, s_i in zip(ci[~own].tolist(), si[~own].tolist(), strict=True):
-                self._near.setdefault(c_i, []).append(s_i)
+            ci, si = ci[~own], si[~own]
+            phi = (np.arange(m) + 0.5) * (2 * math.pi / m)
+            U = np.column_stack([np.cos(phi), np.sin(phi)])
+            blocked = np.zeros((n, m), bool)
+            for c_i in np.unique(ci).tolist():
+                segs = self.segments_m[si[ci == c_i]]
+                P = self.centers_m[c_i] + r * U  # (m, 2)
+                a, b = segs[:, 0][None], segs[:, 1][None]
+                d = b - a
+                L2 = np.einsum("...i,...i->...", d, d)
+                t = np.clip(np.einsum("...i,...i->...", P[:, None] - a, d) / L2, 0, 1)
+                q = a + t[..., None] * d
+                dist = np.hypot(*(P[:, None] - q).transpose(2, 0, 1)).min(axis=1)
+                blocked[c_i] = dist < r - _TOL_M
+            self._blocked_cum[:, 1:] = np.cumsum(blocked, axis=1)
+        # cone mid angle per corner (normal cone: CCW from the outgoing edge's outward normal)
+        th1 = np.arctan2(self._e_out[:, 0], -self._e_out[:, 1])
+        th2 = np.arctan2(self._e_in[:, 0], -self._e_in[:, 1])
+        self._cone_mid = th1 + 0.5 * np.mod(th2 - th1, 2 * math.pi)
 
-    def _arc_ok(self, ci: int, phi0: float, sweep: float) -> bool:
-        segs = self._near.get(ci)
-        if not segs:
-            return True
-        c = self.centers_m[ci]
-        phi = phi0 + np.linspace(0.0, sweep, _ARC_SAMPLES)
-        P = c + self.radius_m * np.column_stack([np.cos(phi), np.sin(phi)])
-        S = self.segments_m[segs]
-        a, b = S[:, 0][None], S[:, 1][None]
-        d = b - a
-        L2 = np.einsum("...i,...i->...", d, d)
-        t = np.clip(np.einsum("...i,...i->...", P[:, None] - a, d) / L2, 0, 1)
-        q = a + t[..., None] * d
-        dist = np.hypot(*(P[:, None] - q).transpose(2, 0, 1))
-        return bool(dist.min() >= self.radius_m - _TOL_M)
+    def _arcs_clear(self, c: NDArray, phi_a: NDArray, phi_b: NDArray, sigma: NDArray) -> NDArray:
+        """True where the arc on circle c from angle phi_a to phi_b (direction sigma) is clear."""
+        m = _CIRCLE_SAMPLES
+        w = 2 * math.pi / m
+        lo = np.where(sigma > 0, phi_a, phi_b)
+        hi = np.where(sigma > 0, phi_b, phi_a)
+        # samples with centre strictly inside (lo, hi), CCW, lo <= hi within one turn
+        span = np.mod(hi - lo, 2 * math.pi)
+        i0 = np.floor(np.mod(lo, 2 * math.pi) / w - 0.5).astype(int) + 1
+        i1 = np.floor((np.mod(lo, 2 * math.pi) + span) / w - 0.5).astype(int)  # inclusive
+        cum = self._blocked_cum[c]
+        j0 = np.clip(i0, 0, m)
+        j1 = np.clip(i1 + 1, 0, m)
+        first = np.take_along_axis(cum, j1[:, None], 1)[:, 0] - np.take_along_axis(
+            cum, np.minimum(j0, j1)[:, None], 1)[:, 0]
+        wrap_hi = np.clip(i1 + 1 - m, 0, m)
+        second = np.take_along_axis(cum, wrap_hi[:, None], 1)[:, 0]
+        return (first + second) == 0
 
     # ---------------------------------------------------------------- query
     def shortest_length_m(self, start_xy_m: Sequence[float], goal_xy_m: Sequence[float]) -> float:
@@ -190,80 +217,73 @@ class ExactReference:
         if self._clear(S[None], G[None])[0]:
             return float(np.hypot(*(G - S)))
         n = self.centers_m.shape[0]
-        # tangent points: each row (circle, sigma, point, kind) kind: 0 arrive, 1 leave
-        pts_c, pts_s, pts_xy, pts_kind = [], [], [], []
-        edges = []  # (u, v, w)
-
-        def add_point(c, s, xy, kind):
-            pts_c.append(c)
-            pts_s.append(s)
-            pts_xy.append(xy)
-            pts_kind.append(kind)
-            return len(pts_c) + 1  # node ids 0, 1 are start and goal
-
-        for a, sa, b, sb, pa, pb, t in self._circle_tangents:
-            u = add_point(a, sa, pa, 1)
-            v = add_point(b, sb, pb, 0)
-            edges.append((u, v, t))
+        ca, sa, cb, sb, pa, pb, tl = self._tan
+        # points: circle, sigma, xy; tangent edges between point ids (start = 0, goal = 1)
+        P_c = [ca, cb]
+        P_s = [sa, sb]
+        P_xy = [pa, pb]
+        k = ca.size
+        E_u = [2 + np.arange(k)]
+        E_v = [2 + k + np.arange(k)]
+        E_w = [tl]
+        base = 2 + 2 * k
         if n:
             ci = np.arange(n)
+            z = np.zeros(n)
             for s in (1.0, -1.0):
                 ks = np.full(n, s * r)
-                z = np.zeros(n)
-                ok, _, pb, t = self._tangents(np.broadcast_to(S, (n, 2)), z, self.centers_m, ks)
-                ok &= self._in_cone(ci, pb)
+                ok, _, q, t = self._tangents(np.broadcast_to(S, (n, 2)), z, self.centers_m, ks)
+                ok &= self._in_cone(ci, q)
                 idx = np.nonzero(ok)[0]
-                idx = idx[self._clear(np.broadcast_to(S, (idx.size, 2)), pb[idx])]
-                for q in idx.tolist():
-                    edges.append((0, add_point(q, s, pb[q], 0), float(t[q])))
-                ok, pa, _, t = self._tangents(self.centers_m, ks, np.broadcast_to(G, (n, 2)), z)
-                ok &= self._in_cone(ci, pa)
+                idx = idx[self._clear(np.broadcast_to(S, (idx.size, 2)), q[idx])]
+                P_c.append(idx)
+                P_s.append(np.full(idx.size, s))
+                P_xy.append(q[idx])
+                E_u.append(np.zeros(idx.size, int))
+                E_v.append(base + np.arange(idx.size))
+                E_w.append(t[idx])
+                base += idx.size
+                ok, q, _, t = self._tangents(self.centers_m, ks, np.broadcast_to(G, (n, 2)), z)
+                ok &= self._in_cone(ci, q)
                 idx = np.nonzero(ok)[0]
-                idx = idx[self._clear(pa[idx], np.broadcast_to(G, (idx.size, 2)))]
-                for q in idx.tolist():
-                    edges.append((add_point(q, s, pa[q], 1), 1, float(t[q])))
-        if not pts_c:
+                idx = idx[self._clear(q[idx], np.broadcast_to(G, (idx.size, 2)))]
+                P_c.append(idx)
+                P_s.append(np.full(idx.size, s))
+                P_xy.append(q[idx])
+                E_u.append(base + np.arange(idx.size))
+                E_v.append(np.ones(idx.size, int))
+                E_w.append(t[idx])
+                base += idx.size
+        pc = np.concatenate(P_c).astype(int)
+        ps = np.concatenate(P_s)
+        pxy = np.concatenate(P_xy).reshape(-1, 2)
+        N = base
+        if pc.size:
+            # chains: along each (circle, sigma), consecutive points in the travel direction
+            ang = np.arctan2(pxy[:, 1] - self.centers_m[pc, 1], pxy[:, 0] - self.centers_m[pc, 0])
+            rho = np.remainder(ang - self._cone_mid[pc] + math.pi, 2 * math.pi) - math.pi
+            key = pc * 2 + (ps > 0)
+            order = np.lexsort((rho * ps, key))
+            same = key[order][1:] == key[order][:-1]
+            u = order[:-1][same]
+            v = order[1:][same]
+            sweep = np.abs(rho[v] - rho[u])
+            ok = self._arcs_clear(pc[u], ang[u], ang[v], ps[u])
+            E_u.append(u[ok] + 2)
+            E_v.append(v[ok] + 2)
+            E_w.append(r * sweep[ok] + 1e-12)
+        eu = np.concatenate(E_u).astype(int)
+        ev = np.concatenate(E_v).astype(int)
+        ew = np.concatenate(E_w)
+        if eu.size == 0:
             raise NoPathError(f"no path with clearance {r:.2f} m", radius_m=r)
-        pc = np.array(pts_c)
-        ps = np.array(pts_s)
-        pxy = np.array(pts_xy)
-        pk = np.array(pts_kind)
-        ang = np.arctan2(pxy[:, 1] - self.centers_m[pc, 1], pxy[:, 0] - self.centers_m[pc, 0])
-        # arcs: arrive point -> leave point on the same circle and orientation, inside the cone
-        order = np.lexsort((ps, pc))
-        keys = pc[order] * 2 + (ps[order] > 0)
-        cuts = np.flatnonzero(np.diff(keys)) + 1
-        for grp in np.split(order, cuts):
-            arr = grp[pk[grp] == 0]
-            lev = grp[pk[grp] == 1]
-            if arr.size == 0 or lev.size == 0:
-                continue
-            c = int(pc[grp[0]])
-            s = float(ps[grp[0]])
-            # normal cone: CCW from the outward normal of the outgoing edge to the incoming one's
-            th1 = math.atan2(self._e_out[c, 0], -self._e_out[c, 1])
-            th2 = math.atan2(self._e_in[c, 0], -self._e_in[c, 1])
-            mid = th1 + 0.5 * (math.remainder(th2 - th1, 2 * math.pi) % (2 * math.pi))
-            rho_a = np.remainder(ang[arr] - mid + math.pi, 2 * math.pi) - math.pi
-            rho_l = np.remainder(ang[lev] - mid + math.pi, 2 * math.pi) - math.pi
-            sweep = (rho_l[None, :] - rho_a[:, None]) * s
-            good = sweep >= -1e-9
-            ia, il = np.nonzero(good)
-            for x, y in zip(ia.tolist(), il.tolist(), strict=True):
-                sw = max(float(sweep[x, y]), 0.0)
-                if sw > 0 and not self._arc_ok(c, float(ang[arr[x]]), s * sw):
-                    continue
-                edges.append((int(arr[x]) + 2, int(lev[y]) + 2, r * sw + 1e-15))
-        if not edges:
-            raise NoPathError(f"no path with clearance {r:.2f} m", radius_m=r)
-        E = np.array(edges)
-        N = len(pts_c) + 2
-        M = coo_matrix((E[:, 2], (E[:, 0].astype(int), E[:, 1].astype(int))), shape=(N, N)).tocsr()
+        M = coo_matrix((ew, (eu, ev)), shape=(N, N)).tocsr()
         dist = dijkstra(M, directed=True, indices=0)
         L = float(dist[1])
         if not math.isfinite(L):
             raise NoPathError(f"no path with clearance {r:.2f} m", radius_m=r)
         return L
+
 
 def exact_shortest_length_m(
     obstacles: Sequence[Polygon],

@@ -22,23 +22,20 @@ def _cross(u, v):
 
 def _pt_segs(p: NDArray, a: NDArray, b: NDArray) -> NDArray:
     d = b - a
-    L2 = np.einsum("...i,...i->...", d, d)
-    t = np.einsum("...i,...i->...", p - a, d) / np.where(L2 > 0, L2, 1.0)
+    L2 = np.einsum("ij,ij->i", d, d)
+    t = np.einsum("ij,ij->i", p - a, d) / np.where(L2 > 0, L2, 1.0)
     t = np.clip(t, 0.0, 1.0)
-    q = a + t[..., None] * d
-    return np.hypot(*(p - q).T).T if p.ndim > 1 else np.hypot(*(p - q).T)
+    q = a + t[:, None] * d
+    return np.hypot(p[:, 0] - q[:, 0], p[:, 1] - q[:, 1])
 
 
 def segment_segments_distance(p0, p1, a: NDArray, b: NDArray) -> NDArray:
-    """Distances (m) from segment ``p0``–``p1`` to each segment ``a[i]``–``b[i]``."""
-    p0 = np.asarray(p0, float)
-    p1 = np.asarray(p1, float)
+    """Distances (m) between segments ``p0[i]``–``p1[i]`` and ``a[i]``–``b[i]`` (broadcast)."""
     n = a.shape[0]
-    P0 = np.broadcast_to(p0, (n, 2))
-    P1 = np.broadcast_to(p1, (n, 2))
-    d = np.minimum.reduce([
-        _pt_segs(P0, a, b), _pt_segs(P1, a, b), _pt_segs(a, P0, P1), _pt_segs(b, P0, P1),
-    ])
+    P0 = np.broadcast_to(np.asarray(p0, float), (n, 2))
+    P1 = np.broadcast_to(np.asarray(p1, float), (n, 2))
+    d = np.minimum(np.minimum(_pt_segs(P0, a, b), _pt_segs(P1, a, b)),
+                   np.minimum(_pt_segs(a, P0, P1), _pt_segs(b, P0, P1)))
     r = P1 - P0
     s = b - a
     d1 = _cross(r, a - P0)
@@ -50,33 +47,28 @@ def segment_segments_distance(p0, p1, a: NDArray, b: NDArray) -> NDArray:
     return d
 
 
-def _angle_in(phi: NDArray, start: float, sweep: float) -> NDArray:
+def _angle_in(phi: NDArray, start: NDArray, sweep: NDArray) -> NDArray:
     """True where polar angle ``phi`` lies on the arc [start, start + sweep] (sweep signed)."""
-    if sweep >= 0:
-        rel = np.mod(phi - start, 2 * math.pi)
-        return rel <= sweep + 1e-12
-    rel = np.mod(start - phi, 2 * math.pi)
-    return rel <= -sweep + 1e-12
+    rel = np.where(sweep >= 0, np.mod(phi - start, 2 * math.pi), np.mod(start - phi, 2 * math.pi))
+    return rel <= np.abs(sweep) + 1e-12
 
 
-def arc_segments_distance(
-    center, radius: float, start_angle: float, sweep: float, a: NDArray, b: NDArray
-) -> NDArray:
-    """Distances (m) from an arc to each segment ``a[i]``–``b[i]`` (exact)."""
-    c = np.asarray(center, float)
+def arc_segments_distance(center, radius, start_angle, sweep, a: NDArray, b: NDArray) -> NDArray:
+    """Distances (m) from arcs to segments ``a[i]``–``b[i]`` (exact; arc parameters broadcast)."""
     n = a.shape[0]
-    e0 = c + radius * np.array([math.cos(start_angle), math.sin(start_angle)])
-    e1 = c + radius * np.array([math.cos(start_angle + sweep), math.sin(start_angle + sweep)])
-    # arc end points to the segments
-    d = np.minimum(_pt_segs(np.broadcast_to(e0, (n, 2)), a, b),
-                   _pt_segs(np.broadcast_to(e1, (n, 2)), a, b))
-    # segment end points radially to the arc
+    c = np.broadcast_to(np.asarray(center, float), (n, 2))
+    radius = np.broadcast_to(np.asarray(radius, float), (n,))
+    start_angle = np.broadcast_to(np.asarray(start_angle, float), (n,))
+    sweep = np.broadcast_to(np.asarray(sweep, float), (n,))
+    e0 = c + radius[:, None] * np.column_stack([np.cos(start_angle), np.sin(start_angle)])
+    end = start_angle + sweep
+    e1 = c + radius[:, None] * np.column_stack([np.cos(end), np.sin(end)])
+    d = np.minimum(_pt_segs(e0, a, b), _pt_segs(e1, a, b))
     for p in (a, b):
         v = p - c
         rho = np.hypot(v[:, 0], v[:, 1])
         inside = _angle_in(np.arctan2(v[:, 1], v[:, 0]), start_angle, sweep)
         d = np.where(inside, np.minimum(d, np.abs(rho - radius)), d)
-    # foot of the centre on the segment, radially to the arc (line outside the circle)
     s = b - a
     L2 = np.einsum("ij,ij->i", s, s)
     t = np.einsum("ij,ij->i", c - a, s) / np.where(L2 > 0, L2, 1.0)
@@ -85,7 +77,6 @@ def arc_segments_distance(
     rho = np.hypot(v[:, 0], v[:, 1])
     ok = (t > 0) & (t < 1) & _angle_in(np.arctan2(v[:, 1], v[:, 0]), start_angle, sweep)
     d = np.where(ok & (rho >= radius), np.minimum(d, rho - radius), d)
-    # intersections of the segment with the circle on the arc -> 0
     ac = a - c
     A = np.where(L2 > 0, L2, 1.0)
     B = 2 * np.einsum("ij,ij->i", ac, s)
@@ -109,23 +100,23 @@ def elements_clearance_m(
 
     Returns ``inf`` when no segment lies within the reach of any element's bounding box.
     """
+    lines = [el for el in elements if not hasattr(el, "sweep_rad")]
+    arcs = [el for el in elements if hasattr(el, "sweep_rad")]
     best = math.inf
-    for el in elements:
-        if hasattr(el, "sweep_rad"):
-            cx, cy = el.center_m
-            rr = el.radius_m + reach_m
-            box = shapely.box(cx - rr, cy - rr, cx + rr, cy + rr)
-        else:
-            (x0, y0), (x1, y1) = el.start_m, el.end_m
-            box = shapely.box(min(x0, x1) - reach_m, min(y0, y1) - reach_m,
-                              max(x0, x1) + reach_m, max(y0, y1) + reach_m)
-        idx = tree.query(box)
-        if idx.size == 0:
-            continue
-        a, b = seg_a[idx], seg_b[idx]
-        if hasattr(el, "sweep_rad"):
-            d = arc_segments_distance(el.center_m, el.radius_m, el.start_angle_rad, el.sweep_rad, a, b)
-        else:
-            d = segment_segments_distance(el.start_m, el.end_m, a, b)
-        best = min(best, float(d.min()))
+    if lines:
+        P = np.array([(*el.start_m, *el.end_m) for el in lines], float)
+        lo = np.minimum(P[:, :2], P[:, 2:]) - reach_m
+        hi = np.maximum(P[:, :2], P[:, 2:]) + reach_m
+        ei, si = tree.query(shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]))
+        if si.size:
+            d = segment_segments_distance(P[ei, :2], P[ei, 2:], seg_a[si], seg_b[si])
+            best = min(best, float(d.min()))
+    if arcs:
+        A = np.array([(*el.center_m, el.radius_m, el.start_angle_rad, el.sweep_rad) for el in arcs])
+        rr = A[:, 2] + reach_m
+        ei, si = tree.query(shapely.box(A[:, 0] - rr, A[:, 1] - rr, A[:, 0] + rr, A[:, 1] + rr))
+        if si.size:
+            Ae = A[ei]
+            d = arc_segments_distance(Ae[:, :2], Ae[:, 2], Ae[:, 3], Ae[:, 4], seg_a[si], seg_b[si])
+            best = min(best, float(d.min()))
     return best
