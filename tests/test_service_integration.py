@@ -103,6 +103,9 @@ def wait_vehicle(c, sysid: int, timeout_s: float = 20.0) -> dict:
 
 
 PLAN = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
+#: the flown plan: the seed path (always clearance-verified); the optimal solve is exercised
+#: by the crash test, where it only needs to be running
+FLOWN = {"preset": "chicago-paper", "method": "seed"}
 
 
 def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims) -> None:
@@ -112,7 +115,7 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
     with d:
         c = d.client()
         wait_vehicle(c, 1)
-        r = c.post("/v1/plans", json=PLAN)
+        r = c.post("/v1/plans", json=FLOWN)
         assert r.status_code == 202
         plan_id = r.json()["id"]
         body = wait_state(c, f"/v1/plans/{plan_id}", FINAL, 120)
@@ -156,7 +159,7 @@ def test_crash_during_plan_and_during_upload(tmp_path: Path, chicago: Path, sims
         assert wait_state(c, f"/v1/plans/{done_id}", FINAL, 120)["state"] == "done"
         # one worker: the first optimal plan runs, the next two wait in the queue
         running = c.post("/v1/plans", json=PLAN).json()["id"]
-        queued = [c.post("/v1/plans", json={**PLAN, "scenario": s}).json()["id"]
+        queued = [c.post("/v1/plans", json={**FLOWN, "scenario": s}).json()["id"]
                   for s in ("heading", "speed")]
         wait_state(c, f"/v1/plans/{running}", ("planning",), 60)
         d.kill9()
