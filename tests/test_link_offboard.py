@@ -122,3 +122,48 @@ def test_fly_offboard_prestreams_then_requests_mode_and_stops(firmware):
     n_after = len(gcs.sent)
     SystemClock().sleep(0.3)
     assert len(gcs.sent) == n_after  # stopped cleanly
+
+
+def test_mode_matches_per_firmware():
+    from gcs_planner.link.vehicle import FlightMode, mode_matches
+
+    px4_offboard = 6 << 16
+    px4_hold = (4 << 16) | (3 << 24)
+    assert mode_matches(Firmware.PX4, VehicleKind.COPTER, FlightMode.OFFBOARD, px4_offboard)
+    assert not mode_matches(Firmware.PX4, VehicleKind.COPTER, FlightMode.OFFBOARD, px4_hold)
+    assert mode_matches(Firmware.PX4, VehicleKind.PLANE, FlightMode.HOLD, px4_hold)
+    assert mode_matches(Firmware.ARDUPILOT, VehicleKind.PLANE, FlightMode.OFFBOARD, 15)
+    assert mode_matches(Firmware.ARDUPILOT, VehicleKind.COPTER, FlightMode.OFFBOARD, 4)
+    assert not mode_matches(Firmware.ARDUPILOT, VehicleKind.COPTER, FlightMode.OFFBOARD, 5)
+
+
+def test_failsafe_during_offboard_is_reported_and_stream_stops():
+    from gcs_planner.errors import LinkError
+    from gcs_planner.link.session import VehicleSession
+    from gcs_planner.link.vehicle import FlightMode, VehicleInfo
+
+    gcs, veh = MemoryTransport.pair(SystemClock())
+    vehicle = ScriptedVehicle(veh)
+    base = vehicle._on_message
+    count = {"sp": 0}
+
+    def handler(msg):
+        base(msg)
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            count["sp"] += 1
+            mode = 6 << 16 if count["sp"] < 14 else (4 << 16) | (3 << 24)
+            if count["sp"] == 14:
+                veh.send(veh.mav.statustext_encode(4, b"Failsafe: offboard setpoints lost"))
+            if count["sp"] % 3 == 0:
+                veh.send(veh.mav.heartbeat_encode(2, mavlink.MAV_AUTOPILOT_PX4, 0, mode, 4))
+
+    veh.handler = handler
+    info = VehicleInfo(1, 1, mavlink.MAV_AUTOPILOT_PX4, 2, 0, 0)
+    session = VehicleSession.attach(gcs, info)
+    streamer = OffboardStreamer(gcs, 1, 1, line_schedule(duration_s=5.0), rate_hz=10.0)
+    with pytest.raises(LinkError, match="left offboard mode.*offboard setpoints lost"):
+        fly_offboard(streamer, session.commander(), prestream_s=1.0,
+                     wait_step=session._watch_mode(FlightMode.OFFBOARD))
+    n_after = len(gcs.sent)
+    SystemClock().sleep(0.3)
+    assert len(gcs.sent) == n_after  # the stream was stopped on the error path

@@ -25,24 +25,28 @@ HOME = (41.8781, -87.6298, 180.0)
 SPEED_M_S = 9.0
 ALT_M = 60.0
 SPEEDUP = 20.0
+#: Offboard streams in wall time scaled by the speedup; PX4's 0.5 s setpoint-loss timeout is then
+#: 0.5 / speedup s of wall time, so offboard runs at a modest speedup to stay far from it.
+OFFBOARD_SPEEDUP = 8.0
 
 
-def _route_xy(n: int = 200) -> np.ndarray:
-    """An L-shaped route from home: 300 m north, a 60 m-radius turn, 300 m east (ENU m)."""
+def _route_xy(leg_m: float = 300.0) -> np.ndarray:
+    """An L-shaped route from home: ``leg_m`` north, a 60 m-radius turn, ``leg_m`` east (ENU m)."""
     r = 60.0
-    leg1 = np.column_stack([np.zeros(40), np.linspace(0.0, 300.0, 40)])
+    leg1 = np.column_stack([np.zeros(40), np.linspace(0.0, leg_m, 40)])
     a = np.linspace(math.pi, math.pi / 2, 20)[1:]
-    arc = np.column_stack([r + r * np.cos(a), 300.0 + r * np.sin(a)])
-    leg2 = np.column_stack([np.linspace(r, r + 300.0, 40)[1:], np.full(39, 300.0 + r)])
+    arc = np.column_stack([r + r * np.cos(a), leg_m + r * np.sin(a)])
+    leg2 = np.column_stack([np.linspace(r, r + leg_m, 40)[1:], np.full(39, leg_m + r)])
     return np.vstack([leg1, arc, leg2])
 
 
-def _write_plan_dir(d: Path, firmware: Firmware, vehicle: VehicleKind) -> Path:
+def _write_plan_dir(d: Path, firmware: Firmware, vehicle: VehicleKind,
+                    leg_m: float = 300.0) -> Path:
     """A plan directory like ``plan --out`` writes (plan.json, trajectory.csv, mission.plan)."""
     d.mkdir(parents=True, exist_ok=True)
     frame = LocalFrame(HOME[0], HOME[1])
     home = GeoPoint(*HOME)
-    xy = _route_xy()
+    xy = _route_xy(leg_m)
     seg = np.hypot(*np.diff(xy, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     t = s / SPEED_M_S
@@ -138,10 +142,10 @@ def test_cli_fly_mission_to_completion(sim_factory, tmp_path, capsys, autopilot,
 @pytest.mark.parametrize(("autopilot", "vehicle"), [("px4", "plane"), ("ardupilot", "copter"),
                                                     ("px4", "copter"), ("ardupilot", "plane")])
 def test_cli_fly_offboard_follows_trajectory(sim_factory, tmp_path, capsys, autopilot, vehicle):
-    d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind(vehicle))
-    sim = sim_factory(autopilot, vehicle, home=HOME, speedup=SPEEDUP)
+    d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind(vehicle), leg_m=150.0)
+    sim = sim_factory(autopilot, vehicle, home=HOME, speedup=OFFBOARD_SPEEDUP)
     code = main(["fly", "--connect", sim.gcs_connection, "--mode", "offboard",
-                 "--time-scale", str(SPEEDUP), str(d)])
+                 "--time-scale", str(OFFBOARD_SPEEDUP), str(d)])
     out = capsys.readouterr()
     assert code == 0, out.err
     assert "offboard trajectory complete" in out.out
@@ -149,7 +153,20 @@ def test_cli_fly_offboard_follows_trajectory(sim_factory, tmp_path, capsys, auto
     # the vehicle ended near the route's end (ENU from home), well away from home
     frame = LocalFrame(HOME[0], HOME[1])
     x, y, _ = frame.geodetic_to_enu(state["lat_deg"], state["lon_deg"], 0.0)
-    end = _route_xy()[-1]
+    end = _route_xy(150.0)[-1]
     assert math.hypot(float(x) - end[0], float(y) - end[1]) < 80.0, state
     assert state["offboard_failsafes"] == 0
     assert state["alt_rel_m"] > ALT_M / 2
+
+
+def test_cli_fly_offboard_refused_when_setpoints_too_slow(sim_factory, tmp_path, capsys):
+    """2 Hz of wall time against a sim at 8x is 0.25 Hz of sim time: PX4 refuses OFFBOARD
+    (no fresh setpoints) and ``fly`` exits 6 naming the refused DO_SET_MODE."""
+    d = _write_plan_dir(tmp_path / "plan", Firmware.PX4, VehicleKind.COPTER, leg_m=150.0)
+    sim = sim_factory("px4", "copter", home=HOME, speedup=OFFBOARD_SPEEDUP)
+    code = main(["fly", "--connect", sim.gcs_connection, "--mode", "offboard", "--rate-hz", "2",
+                 str(d)])
+    err = capsys.readouterr().err
+    assert code == 6, err
+    assert "command 176" in err and "MAV_RESULT_TEMPORARILY_REJECTED" in err
+    assert not sim.state()["armed"]

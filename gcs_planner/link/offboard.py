@@ -233,13 +233,19 @@ def fly_offboard(
     takeoff_alt_m: float | None = None,
     progress: Callable[[float, float], None] | None = None,
     hold_at_end: bool = True,
+    before_begin: Callable[[], None] | None = None,
+    wait_step: Callable[[float], None] | None = None,
 ) -> OffboardReport:
     """Fly ``streamer``'s schedule: stream ≥ ``prestream_s``, request OFFBOARD/GUIDED, arm,
     (ArduPilot copter: take off to ``takeoff_alt_m``), run the schedule, then HOLD and stop.
 
     ``commander`` is a :class:`gcs_planner.link.vehicle.VehicleCommander`; ``progress(t, T)``
-    is called about twice a second with schedule time and duration.  The stream runs in a
-    background thread and is stopped on every exit path.
+    is called about twice a second with schedule time and duration.  ``before_begin`` runs
+    after arming, while the first setpoint is held (e.g. wait for the climb to cruise altitude
+    so the route is not cut while low).  ``wait_step(dt_s)`` waits between progress reports
+    (default ``clock.sleep``); it may watch the vehicle and raise :class:`LinkError` when it
+    leaves offboard (a failsafe).  The stream runs in a background thread and is stopped
+    on every exit path.
     """
     from gcs_planner.link.vehicle import FlightMode
     from gcs_planner.mission.items import Firmware, VehicleKind
@@ -257,11 +263,14 @@ def fly_offboard(
         if (takeoff_alt_m is not None and commander.firmware is Firmware.ARDUPILOT
                 and commander.vehicle is VehicleKind.COPTER):
             commander.takeoff(takeoff_alt_m)
+        if before_begin is not None:
+            before_begin()
         streamer.begin()
+        step = wait_step or clock.sleep
         while not streamer.finished:
             if progress is not None:
                 progress(streamer.elapsed_s(), streamer.duration_s)
-            clock.sleep(0.5)
+            step(0.5)
         if progress is not None:
             progress(streamer.duration_s, streamer.duration_s)
         if hold_at_end:

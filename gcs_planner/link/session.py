@@ -28,6 +28,7 @@ from gcs_planner.link.vehicle import (
     MissionProgressEvent,
     VehicleCommander,
     VehicleInfo,
+    mode_matches,
     send_command,
     wait_vehicle,
 )
@@ -176,9 +177,17 @@ class VehicleSession:
         return follower.follow(progress, total_timeout_s=total_timeout_s)
 
     def fly_offboard(self, plan: LoadedPlan, *, rate_hz: float = 10.0, time_scale: float = 1.0,
-                     progress: Callable[[float, float], None] | None = None) -> OffboardReport:
-        """Stream the plan's trajectory (relative to the vehicle's home) in OFFBOARD/GUIDED."""
+                     progress: Callable[[float, float], None] | None = None,
+                     climb_fraction: float = 0.95, climb_timeout_s: float | None = None
+                     ) -> OffboardReport:
+        """Stream the plan's trajectory (relative to the vehicle's home) in OFFBOARD/GUIDED.
+
+        The first setpoint (start position at cruise altitude) is held until the vehicle has
+        climbed to ``climb_fraction`` of the cruise altitude, then the trajectory runs.
+        """
         self.adopt_plan(plan)
+        if climb_timeout_s is None:
+            climb_timeout_s = max(10.0, 300.0 / time_scale)
         home = self.read_home()
         schedule = offboard_schedule(plan, home, rate_hz=rate_hz)
         streamer = OffboardStreamer(self.transport, self.info.system_id,
@@ -186,4 +195,55 @@ class VehicleSession:
                                     time_scale=time_scale)
         alt = -float(schedule.position_ned_m[0, 2])
         return fly_offboard(streamer, self.commander(), prestream_s=1.0, takeoff_alt_m=alt,
-                            progress=progress)
+                            progress=progress,
+                            before_begin=lambda: self.wait_altitude(
+                                climb_fraction * alt, timeout_s=climb_timeout_s),
+                            wait_step=self._watch_mode(FlightMode.OFFBOARD))
+
+    def _watch_mode(self, mode: FlightMode) -> Callable[[float], None]:
+        """A ``wait_step`` that reads the vehicle's heartbeats and raises :class:`LinkError` if
+        it reports another mode (a failsafe), naming the last STATUSTEXT seen."""
+        texts: list[str] = []
+
+        def observe(msg) -> None:
+            if msg.get_type() == "STATUSTEXT" and msg.get_srcSystem() == self.info.system_id:
+                texts.append(str(msg.text))
+
+        rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id,
+                            observer=observe)
+        fw = self.firmware or Firmware.ARDUPILOT
+
+        def step(dt_s: float) -> None:
+            deadline_s = self.transport.clock.monotonic() + dt_s
+            while True:
+                hb = rx.wait_for(("HEARTBEAT",), deadline_s)
+                if hb is None:
+                    return
+                if not mode_matches(fw, self.vehicle, mode, hb.custom_mode):
+                    why = f" ({texts[-1]})" if texts else ""
+                    raise LinkError(f"the vehicle left {mode.value} mode (custom_mode "
+                                    f"{hb.custom_mode}){why}", endpoint=self.transport.endpoint)
+
+        return step
+
+    def wait_altitude(self, alt_rel_home_m: float, *, timeout_s: float = 120.0) -> float:
+        """Wait until GLOBAL_POSITION_INT.relative_alt reaches ``alt_rel_home_m`` (m).
+
+        Raises
+        ------
+        LinkError
+            Not reached within ``timeout_s`` (s, transport clock).
+        """
+        rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id)
+        clock = self.transport.clock
+        deadline_s = clock.monotonic() + timeout_s
+        alt = float("nan")
+        while clock.monotonic() < deadline_s:
+            msg = rx.wait_for(("GLOBAL_POSITION_INT",), deadline_s)
+            if msg is None:
+                break
+            alt = msg.relative_alt / 1000.0
+            if alt >= alt_rel_home_m:
+                return alt
+        raise LinkError(f"the vehicle did not climb to {alt_rel_home_m:.1f} m above home within "
+                        f"{timeout_s:g} s (last {alt:.1f} m)", endpoint=self.transport.endpoint)

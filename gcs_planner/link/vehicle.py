@@ -65,6 +65,17 @@ def mode_parameters(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode
     return base, float(table[mode]), 0.0
 
 
+def mode_matches(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode,
+                 custom_mode: int) -> bool:
+    """True when a HEARTBEAT ``custom_mode`` is ``mode`` for this firmware."""
+    _, main, sub = mode_parameters(firmware, vehicle, mode)
+    if firmware is Firmware.PX4:
+        got_main = (int(custom_mode) >> 16) & 0xFF
+        got_sub = (int(custom_mode) >> 24) & 0xFF
+        return got_main == int(main) and (int(sub) == 0 or got_sub == int(sub))
+    return int(custom_mode) == int(main)
+
+
 @dataclass(frozen=True)
 class VehicleInfo:
     """What a vehicle's HEARTBEAT says about it."""
