@@ -8,7 +8,8 @@ Run it::
 
 (``python -m sim --help`` lists the extras: per-direction faults ``--loss-in/--loss-out`` etc.,
 ``--fence-action``, ``--reboot-at``, ``--cruise``, ``--turn-rate``, ``--heading-accel``,
-``--control-port``, ``--max-wall-s``, ``--exit-with-parent``.)
+``--control-port``, ``--max-wall-s``, ``--exit-with-parent``, ``--signing-key HEX`` (MAVLink 2
+signing: everything sent is signed, unsigned input other than RADIO_STATUS is dropped).)
 
 Connection topology
 -------------------

@@ -61,6 +61,7 @@ class SimConfig:
     exit_with_parent: bool = False
     max_items: int = 1000
     profile: VehicleProfile | None = None
+    signing_key: bytes | None = None           # MAVLink 2 signing: sign all, drop unsigned
 
     def __post_init__(self) -> None:
         if not self.speedup > 0:
@@ -87,6 +88,15 @@ class Autopilot:
         self.mav = mav.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
         self.parser = mav.MAVLink(None)
         self.parser.robust_parsing = True
+        if cfg.signing_key is not None:
+            stamp = int((time.time() - 1_420_070_400) * 1e5)   # 10 µs units since 2015
+            for m in (self.mav, self.parser):
+                m.signing.secret_key = cfg.signing_key
+                m.signing.timestamp = stamp
+                m.signing.link_id = 0
+            self.mav.signing.sign_outgoing = True
+            # like ArduPilot: only RADIO_STATUS may come unsigned
+            self.parser.signing.allow_unsigned_callback = lambda _m, msg_id: msg_id == 109
         self.link = UdpLink(Endpoint.parse(cfg.connect), faults_in=cfg.faults_in,
                             faults_out=cfg.faults_out, seed=cfg.seed)
         self.control: socket.socket | None = None

@@ -96,6 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cruise", default=None, help="cruise speed (e.g. 9, 30ft/s)")
     p.add_argument("--turn-rate", default=None, help="turn-rate limit (e.g. 25deg/s)")
     p.add_argument("--heading-accel", default=None, help="heading-acceleration limit (1deg/s2)")
+    p.add_argument("--signing-key", default=None, metavar="HEX",
+                   help="MAVLink 2 signing key (64 hex digits): sign everything, drop unsigned")
     p.add_argument("--dt", type=float, default=0.02, help="simulation step, s")
     p.add_argument("--log-level", default="WARNING")
     return p
@@ -125,6 +127,14 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         from dataclasses import replace
         profile = replace(profile, **changes)
     keeps = {"yes": True, "no": False, "flavour": None}[args.reboot_keeps_mission]
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = bytes.fromhex(args.signing_key)
+        except ValueError:
+            raise ValueError("--signing-key: expected 64 hex digits") from None
+        if len(key) != 32:
+            raise ValueError(f"--signing-key: expected 32 bytes, got {len(key)}")
     lat, lon, alt = args.home
     return SimConfig(
         connect=args.connect, autopilot=args.autopilot, vehicle=args.vehicle, home_lat_deg=lat,
@@ -133,7 +143,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         dt_s=args.dt, fence_action=args.fence_action, reboot_keeps_mission=keeps,
         reboot_at_s=args.reboot_at, reboot_duration_s=args.reboot_duration,
         control_port=args.control_port, max_wall_s=args.max_wall_s,
-        exit_with_parent=args.exit_with_parent, max_items=args.max_items, profile=profile)
+        exit_with_parent=args.exit_with_parent, max_items=args.max_items, profile=profile,
+        signing_key=key)
 
 
 def main(argv: list[str] | None = None) -> int:

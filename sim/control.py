@@ -68,6 +68,7 @@ def snapshot(self: Autopilot) -> dict:
         "nacks_sent": self.mission_server.nacks_sent, "packets_in": self.packets_in,
         "dropped_in": self.link.inbound.dropped, "dropped_out": self.link.outbound.dropped,
         "gcs_connection": self.link.gcs_connection, "cruise_m_s": fc.cruise_m_s,
+        "signing_rejected": self.parser.signing.reject_count,
     }
 
 

@@ -57,7 +57,7 @@ class SimProcess:
 
     Parameters mirror the CLI flags (``autopilot``, ``vehicle``, ``home`` as (lat, lon, alt_m),
     ``speedup``, ``seed``, ``loss``/``dup``/``reorder``/``latency_ms`` both ways, ``tlog`` path,
-    ``sysid``); ``extra_args`` are passed through verbatim (e.g. ``["--loss-in", "0.2"]``).
+    ``sysid``, ``signing_key`` (32 bytes)); ``extra_args`` are passed through verbatim (e.g. ``["--loss-in", "0.2"]``).
 
     Attributes (after :meth:`start`): ``gcs_connection`` (pymavlink string, ``udpout:127.0.0.1:
     PORT``), ``mavsdk_connection`` (``udpout://127.0.0.1:PORT``), ``port``, ``control_address``,
@@ -68,7 +68,8 @@ class SimProcess:
                  home: tuple[float, float, float] = (41.8781, -87.6298, 180.0),
                  speedup: float = 10.0, seed: int = 0, loss: float = 0.0, dup: float = 0.0,
                  reorder: float = 0.0, latency_ms: float = 0.0, tlog: str | Path | None = None,
-                 sysid: int = 1, extra_args: Sequence[str] = (), startup_timeout_s: float = 30.0,
+                 sysid: int = 1, signing_key: bytes | None = None,
+                 extra_args: Sequence[str] = (), startup_timeout_s: float = 30.0,
                  max_wall_s: float = 900.0, log_level: str = "INFO") -> None:
         self.argv = [
             sys.executable, "-m", "sim", "--connect", "udpin:127.0.0.1:0",
@@ -79,6 +80,8 @@ class SimProcess:
             "--control-port", "0", "--exit-with-parent", "--max-wall-s", repr(max_wall_s),
             "--log-level", log_level, *extra_args,
         ]
+        if signing_key is not None:
+            self.argv += ["--signing-key", bytes(signing_key).hex()]
         self.tlog_path = Path(tlog) if tlog is not None else None
         if self.tlog_path is not None:
             self.argv += ["--tlog", str(self.tlog_path)]

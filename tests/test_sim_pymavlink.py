@@ -154,3 +154,18 @@ def test_cli_help_and_bad_arguments():
     bad = subprocess.run([sys.executable, "-m", "sim", "--loss", "1.5"], capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2
+
+
+def test_signing_key_signs_replies_and_drops_unsigned(sim_factory):
+    key = bytes(range(32))
+    sim = sim_factory("ardupilot", "copter", speedup=5.0, signing_key=key)
+    with MiniGcs(sim.gcs_connection) as unsigned:
+        unsigned.connect()                                   # the vehicle still talks...
+        assert unsigned.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, retries=1) is None
+    assert sim.state()["signing_rejected"] > 0 and not sim.state()["armed"]
+    with MiniGcs(sim.gcs_connection) as gcs:
+        gcs.m.setup_signing(key, sign_outgoing=True)
+        hb = gcs.connect()
+        assert hb.get_signed()                               # ...and signs what it sends
+        assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert sim.state()["armed"]
