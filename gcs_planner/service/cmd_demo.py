@@ -29,8 +29,9 @@ def run(args: argparse.Namespace) -> int:
     if result.flight:
         f = result.flight
         if f.get("ok"):
-            print(f"\nSITL flight of scenario 2 ({f.get('autopilot')}, {f.get('mode')} mode): "
-                  f"{f.get('items_reached')} of {f.get('items_total')} items reached, "
+            print(f"\nSITL flight of scenario 2 ({f.get('autopilot')} {f.get('vehicle')}, "
+                  f"{f.get('mode')} mode, {f.get('items_total')} items): "
+                  f"last item reached: {'yes' if f.get('last_item_reached') else 'NO'}, "
                   f"max cross-track error {f.get('max_cross_track_m', float('nan')):.2f} m, "
                   f"min obstacle distance {f.get('min_obstacle_distance_m', float('nan')):.2f} m")
         else:

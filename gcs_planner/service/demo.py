@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gcs_planner.mission.items import VehicleKind
 from gcs_planner.service.pipeline import PlanContext, PlanOutcome, run_plan
 from gcs_planner.service.request import Method, ScenarioName, SearchName, chicago_paper_request
 from gcs_planner.units import m_to_ft
@@ -89,7 +90,10 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    base = chicago_paper_request(search=SearchName.FIRST)
+    # The paper's Triplanner takes the first channel A* finds (SearchMode.FIRST).  The paper's
+    # limits (3-9 m/s, 25 deg/s) fit a small multirotor, which also takes off vertically at the
+    # start point: the SITL flight uses ArduPilot's copter conventions.
+    base = chicago_paper_request(search=SearchName.FIRST, vehicle=VehicleKind.COPTER)
     progress("map", f"loading {base.map_path.name}, triangulating free space")
     context = PlanContext.load(base)
     om = context.obstacle_map

@@ -81,7 +81,7 @@ class SitlProcess:
 
 
 def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
-                vehicle: str = "plane", mode: str = "mission", speedup: float = 50.0,
+                vehicle: str = "copter", mode: str = "mission", speedup: float = 50.0,
                 progress: Callable[[str], None] | None = None) -> dict:
     """Upload ``plan_dir``'s mission (and fence) to a fresh SITL, fly it, compare with the plan.
 
@@ -137,10 +137,13 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
         "wall_time_s": round(wall, 2),
         "items_total": n_items,
         "items_reached": len(set(reached)),
+        "last_item_reached": bool(reached) and max(reached) == n_items - 1,
         "max_cross_track_m": cj["cross_track_m"]["max"],
         "rms_cross_track_m": cj["cross_track_m"]["rms"],
         "min_obstacle_distance_m": cj["min_obstacle_distance_m"],
         "planned_clearance_m": cj["planned_clearance_m"],
+        # the flown plan's own clearance: the optimal path's when it verified, else the seed's
+        "planned_path_clearance_m": _path_clearance(plan_json),
         "planned_duration_s": cj["planned_duration_s"],
         "flown_duration_s": cj["flown_duration_s"],
         "reached_goal": cj["reached_goal"],
@@ -156,6 +159,13 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
     except (ImportError, TypeError, AttributeError) as exc:
         log.info("no planned-vs-flown figure: %s", exc)
     return summary
+
+
+def _path_clearance(plan_json: dict) -> float | None:
+    opt = plan_json.get("optimal") or {}
+    if plan_json.get("status") == "ok" and opt.get("min_obstacle_distance_m") is not None:
+        return float(opt["min_obstacle_distance_m"])
+    return float(plan_json["seed"]["radius_m"])
 
 
 def _describe(result) -> str:
