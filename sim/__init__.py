@@ -62,6 +62,6 @@ Flavour differences worth knowing
   to AUTO.LOITER (``COM_OBL_RC_ACT``).  ArduPilot GUIDED never fails safe; velocity setpoints
   expire after 3 s.
 
-This package imports only ``gcs_planner.units``, ``gcs_planner.frames`` (and ``errors``),
+This package imports only ``gcs_planner.units`` and ``gcs_planner.frames``,
 pymavlink, numpy and the standard library; ``gcs_planner`` never imports ``sim``.
 """

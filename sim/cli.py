@@ -17,7 +17,6 @@ import os
 import signal
 import sys
 
-from gcs_planner.errors import ConfigError
 from gcs_planner.units import (
     ANGULAR_ACCEL_UNITS,
     parse_angular_rate_rad_s,
@@ -46,7 +45,7 @@ def _home(text: str) -> tuple[float, float, float]:
     try:
         lat, lon = float(parts[0]), float(parts[1])
         alt = parse_length_m(parts[2], "--home altitude") if len(parts) == 3 else 0.0
-    except (ValueError, ConfigError) as exc:
+    except ValueError as exc:  # ConfigError is a ValueError
         raise argparse.ArgumentTypeError(str(exc)) from None
     if not (-90 <= lat <= 90 and -180 <= lon <= 180):
         raise argparse.ArgumentTypeError(f"latitude/longitude out of range in {text!r}")
@@ -155,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = config_from_args(args)
         ap = Autopilot(cfg)
-    except (ValueError, ConfigError, OSError) as exc:
+    except (ValueError, OSError) as exc:  # ConfigError is a ValueError
         print(f"python -m sim: error: {exc}", file=sys.stderr)
         return 2
 

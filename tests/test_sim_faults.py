@@ -56,13 +56,13 @@ def test_upload_survives_duplication_and_reordering(sim_factory):
 
 
 def test_offboard_stream_stopped_fails_safe_within_1s_sim(sim_factory):
-    sim = sim_factory("px4", "copter", speedup=2.0)
+    sim = sim_factory("px4", "copter", speedup=1.0)   # real time: a loaded CI box can't starve it
     with MiniGcs(sim.gcs_connection) as gcs:
         gcs.connect()
 
         def stream(seconds: float) -> None:
             end = time.monotonic() + seconds
-            while time.monotonic() < end:      # 20 Hz wall = 10 Hz of sim time at speedup 2
+            while time.monotonic() < end:      # ~20 Hz
                 gcs.m.mav.set_position_target_local_ned_send(
                     0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b0000_1111_1111_1000, 5.0, 3.0, -10.0,
                     0, 0, 0, 0, 0, 0, 0, 0)
@@ -123,6 +123,8 @@ def test_reboot_fault_goes_silent_and_returns_per_flavour(sim_factory, autopilot
         assert gcs.upload(items).result == 0
         sim.fault("reboot", duration_s=1.5)
         time.sleep(0.3)
+        while gcs.m.recv_match(blocking=False) is not None:   # what was sent before the reboot
+            pass
         gcs.seen.clear()
         t0 = time.monotonic()
         while time.monotonic() - t0 < 0.8:

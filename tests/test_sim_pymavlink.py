@@ -169,3 +169,16 @@ def test_signing_key_signs_replies_and_drops_unsigned(sim_factory):
         assert hb.get_signed()                               # ...and signs what it sends
         assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
     assert sim.state()["armed"]
+
+
+def test_fixtures_start_two_sims_on_free_ports_and_stop_them(sim_ardupilot, sim_px4):
+    assert sim_ardupilot.port != sim_px4.port
+    for sim, autopilot in ((sim_ardupilot, mav.MAV_AUTOPILOT_ARDUPILOTMEGA),
+                           (sim_px4, mav.MAV_AUTOPILOT_PX4)):
+        with MiniGcs(sim.gcs_connection) as gcs:
+            assert gcs.connect().autopilot == autopilot
+    pid = sim_px4.pid
+    assert sim_px4.stop() == 0 and not sim_px4.running()
+    import os
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)

@@ -24,7 +24,7 @@ SIM_DIR = Path(__file__).resolve().parents[1] / "sim"
 
 # --- import boundary -------------------------------------------------------------------------
 def test_sim_imports_only_units_frames_pymavlink_numpy_stdlib():
-    allowed_pkg = {"gcs_planner.units", "gcs_planner.frames", "gcs_planner.errors"}
+    allowed_pkg = {"gcs_planner.units", "gcs_planner.frames"}
     import sys
     stdlib = set(sys.stdlib_module_names)
     for path in SIM_DIR.glob("*.py"):
