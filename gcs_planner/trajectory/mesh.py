@@ -47,12 +47,26 @@ class RefinementSettings:
 #: Overshoot of the scaled ω̂ / v̂ interpolant beyond its bound that is tolerated (= the
 #: verification's relative bound tolerance); more counts as interval error.
 OVERSHOOT_TOL = 1e-3
+#: Flagged (switch) intervals are cut at their switch once their error exceeds this × tolerance.
+SWITCH_FACTOR = 0.1
 
 
 @lru_cache(maxsize=64)
 def lgr_integration_matrix(n: int) -> np.ndarray:
     """A (n, n): X[1:] − X[0] = A @ F for the n LGR points plus the right end."""
     return np.linalg.inv(lgr_diff_matrix(n)[:, 1:])
+
+
+@dataclass(frozen=True)
+class PositionBudget:
+    """Goal-oriented refinement (beyond GPOPS-II): each interval's local state errors are
+    propagated to a predicted end-position error — α error × triangle size, heading error × v ×
+    time left, heading-rate error × ω_max v (time left)²/2, speed error × time left — and compared
+    with its time share of ``budget_m`` (a fraction of the verification tolerance)."""
+
+    budget_m: float
+    total_s: float
+    tolerance: float
 
 
 @lru_cache(maxsize=64)
@@ -63,11 +77,20 @@ def _error_matrices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             lgr_integration_matrix(n + 1).T)
 
 
-def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolution) -> np.ndarray:
+def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolution, *,
+                    position: PositionBudget | None = None, t0_s: float = 0.0) -> np.ndarray:
     """Relative ODE error of every interval of ``ph`` (see the module docstring); negative where
-    the error comes with a saturated control or a state overshoot (a switch inside the interval)."""
+    the error comes with a saturated control or a state overshoot (a switch inside the interval).
+
+    With ``position`` the error is max(relative error, tolerance × (predicted end-position error
+    of the interval's local errors / its share of the position budget)) — see
+    :class:`PositionBudget`; ``t0_s`` is the phase's start time."""
     coeffs = problem.coeff_vector(phase)
     lo, hi = problem.state_bounds(phase)
+    lim = problem.limits
+    tri = problem.corridor.triangles_m[phase]
+    diam = float(max(np.hypot(*(tri[i] - tri[j])) for i, j in ((0, 1), (1, 2), (0, 2))))
+    b = ph.mesh.breaks()
     errs = []
     for k, h in enumerate(ph.mesh.fractions):
         xk, uk, n = ph.interval(k)
@@ -86,16 +109,56 @@ def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolutio
         over = over if over > OVERSHOOT_TOL else 0.0
         clipped = bool(np.any(np.abs(raw) > 1.0 + 1e-6))
         e = max(float(err.max()), over)
+        if position is not None and position.total_s > 0:
+            d = np.abs(xhat - xi[:, 1:]).max(axis=1)          # absolute, scaled units
+            t_left = max(position.total_s - (t0_s + b[k + 1] * ph.duration_s), 0.0)
+            v = lim.speed_max_m_s
+            e_pos = (d[:3].max() * diam + d[3] * v * t_left
+                     + 0.5 * d[4] * lim.turn_rate_max_rad_s * v * t_left ** 2)
+            if len(d) > 5:
+                e_pos += d[5] * v * t_left
+            share = position.budget_m * max(h * ph.duration_s, 1e-6) / position.total_s
+            e = max(e, position.tolerance * e_pos / share)
         # a negative error flags "non-smooth here" (saturated control / state overshoot): split
         errs.append(-e if (clipped or over > 0) and e > 0 else e)
     return np.asarray(errs)
 
 
-def refine_phase(mesh: PhaseMesh, errors: np.ndarray, settings: RefinementSettings) -> PhaseMesh:
-    """The ph update of one phase's mesh (unchanged intervals stay as they are)."""
+def switch_brackets(ph: PhaseSolution) -> list[tuple[float, float]]:
+    """Per interval, the normalised (σ_a, σ_b) ⊂ [0, 1] between the two consecutive collocation
+    points where the control jumps most: where a bang-bang switch sits."""
+    out = []
+    for k in range(len(ph.mesh.degrees)):
+        _, uk, n = ph.interval(k)
+        sig = (lgr_points(n) + 1.0) / 2.0
+        if n < 2:
+            out.append((0.0, 1.0))
+            continue
+        jump = np.abs(np.diff(uk, axis=1)).max(axis=0)
+        j = int(np.argmax(jump))
+        out.append((float(sig[j]), float(sig[j + 1])))
+    return out
+
+
+def refine_phase(mesh: PhaseMesh, errors: np.ndarray, settings: RefinementSettings,
+                 switches: list[tuple[float, float]] | None = None) -> PhaseMesh:
+    """The ph update of one phase's mesh (unchanged intervals stay as they are).
+
+    A flagged interval (negative error: a switch inside) is cut around its switch bracket
+    (``switches``, from :func:`switch_brackets`): [0, a], [a, b], [b, 1] — the switch is then
+    isolated in a short interval; without brackets it is split into equal parts."""
     fr: list[float] = []
     dg: list[int] = []
-    for h, n, e in zip(mesh.fractions, mesh.degrees, errors):
+    for k, (h, n, e) in enumerate(zip(mesh.fractions, mesh.degrees, errors)):
+        cuts = []
+        if e < -SWITCH_FACTOR * settings.tolerance and switches is not None:
+            cuts = [c for c in switches[k] if 0.02 < c < 0.98]
+        if cuts:
+            edges = [0.0, *cuts, 1.0]
+            for lo_, hi_ in zip(edges[:-1], edges[1:]):
+                fr.append(h * (hi_ - lo_))
+                dg.append(max(settings.min_degree, n - 1))
+            continue
         if abs(e) <= settings.tolerance:
             fr.append(h)
             dg.append(n)

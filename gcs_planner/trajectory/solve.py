@@ -20,7 +20,14 @@ from gcs_planner.errors import TrajectoryInfeasible, VerificationFailed
 from gcs_planner.trajectory.collocation import LGRTranscription, PhaseMesh, is_acceptable
 from gcs_planner.trajectory.guess import GuessPath, SeedTiming, guess_on_mesh, retime_seed
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
-from gcs_planner.trajectory.mesh import RefinementSettings, interval_errors, refine_phase, transfer
+from gcs_planner.trajectory.mesh import (
+    PositionBudget,
+    RefinementSettings,
+    interval_errors,
+    refine_phase,
+    switch_brackets,
+    transfer,
+)
 from gcs_planner.trajectory.problem import Corridor, OptimalControlProblem
 from gcs_planner.trajectory.result import SolveProgress, TrajectoryResult
 from gcs_planner.trajectory.verify import ControlHistory, verify
@@ -54,6 +61,7 @@ class SolveOptions:
     guess_spacing_m: float = 1.0
     warm_barrier: bool = False
     control_regularization: float = 1e-4
+    position_budget_fraction: float = 0.0  # >0: goal-oriented refinement (experimental, pessimistic)
     trapezoid_segments: int = 8
     trapezoid_target_error_m: float = 1.0
     require_verified: bool = False
@@ -259,7 +267,13 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
             raise TrajectoryInfeasible(
                 f"IPOPT failed on mesh pass {refinement} ({tr.n_w} variables, {problem.n_phases} phases)",
                 solver_status=out.status)
-        errs = [interval_errors(problem, p, ph) for p, ph in enumerate(out.phases)]
+        budget = None
+        if options.position_budget_fraction > 0:
+            budget = PositionBudget(options.position_budget_fraction * options.verify_tolerance_m,
+                                    out.objective_s, tol)
+        starts = np.concatenate([[0.0], np.cumsum([ph.duration_s for ph in out.phases])])
+        errs = [interval_errors(problem, p, ph, position=budget, t0_s=float(starts[p]))
+                for p, ph in enumerate(out.phases)]
         worst = max(float(np.abs(e).max()) for e in errs)
         if log.isEnabledFor(logging.DEBUG):
             wp = int(np.argmax([np.abs(e).max() for e in errs]))
@@ -277,7 +291,8 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
             tol *= 0.1
             log.debug("re-integration check failed: mesh tolerance tightened to %.1e", tol)
         step = RefinementSettings(tol, settings.min_degree, settings.max_degree, settings.max_passes)
-        new_meshes = [refine_phase(m, e, step) for m, e in zip(meshes, errs)]
+        new_meshes = [refine_phase(m, e, step, switch_brackets(ph))
+                      for m, e, ph in zip(meshes, errs, out.phases)]
         guess = [transfer(ph, m) for ph, m in zip(out.phases, new_meshes)]
         meshes = new_meshes
         lam = None
