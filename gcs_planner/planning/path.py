@@ -140,11 +140,13 @@ class CorridorTriangle:
     exit_edge: tuple[int, int] | None
 
     def __post_init__(self) -> None:
-        v = np.asarray(self.vertices_m, dtype=float)
+        v = self.vertices_m
+        if not (isinstance(v, np.ndarray) and v.dtype == np.float64 and not v.flags.writeable):
+            v = np.array(v, dtype=np.float64)
+            v.setflags(write=False)
+            object.__setattr__(self, "vertices_m", v)
         if v.shape != (3, 2):
             raise ConfigError(f"CorridorTriangle.vertices_m must be (3, 2), got {v.shape}")
-        v.setflags(write=False)
-        object.__setattr__(self, "vertices_m", v)
 
     def contains(self, x: float, y: float, tol_m: float = 1e-6) -> bool:
         """True if (x, y) lies in the triangle (within ``tol_m``)."""

@@ -55,6 +55,26 @@ class MeshTables:
             match = nb[n[ok]] == rows[:, None]
             back[rows, j] = np.argmax(match, axis=1)
         self.back = back.tolist()
+        # flat per-edge tables (edge id 3 t + j): start vertex, unit direction, length,
+        # neighbour, and the corner width of the traversal from entry edge i to exit edge j
+        A = P.reshape(-1, 2)
+        B = np.roll(P, -1, axis=1).reshape(-1, 2)
+        L = np.hypot(*(B - A).T)
+        U = (B - A) / np.where(L > 0, L, 1.0)[:, None]
+        self.ax, self.ay = A[:, 0].tolist(), A[:, 1].tolist()
+        self.ux, self.uy = U[:, 0].tolist(), U[:, 1].tolist()
+        self.elen = L.tolist()
+        self.enb = nb.reshape(-1).tolist()
+        self.eback = back.reshape(-1).tolist()
+        # corner between entry edge i and exit edge j: (i + 1) % 3 if j == (i + 1) % 3 else i
+        W = mesh.width_m
+        cw = np.full((T, 4, 3), np.inf)  # [t, entry (3 = start), exit]
+        for i in range(3):
+            for j in range(3):
+                if i != j:
+                    cw[:, i, j] = W[:, (i + 1) % 3] if j == (i + 1) % 3 else W[:, i]
+        cw[:, 3, :] = L.reshape(T, 3)
+        self.cw = cw.reshape(-1).tolist()  # index 12 t + 3 (entry or 3) + exit
 
 
 def _shrunk_edge(tb: MeshTables, t: int, j: int, r: float) -> tuple[float, float, float, float]:
@@ -138,20 +158,27 @@ def iter_channels_first(
     two_r = 2.0 * r
     if ts == tg:
         yield [ts], []
+    AX, AY, UX, UY, ELEN, ENB, EBACK, CW = (
+        tb.ax, tb.ay, tb.ux, tb.uy, tb.elen, tb.enb, tb.eback, tb.cw)
+    hypot = math.hypot
+    push = heapq.heappush
+    pop = heapq.heappop
     nodes_t = [ts]
     nodes_e = [-1]
     nodes_parent = [-1]
     nodes_exit = [-1]
-    nodes_p = [(sx, sy)]
+    nodes_x = [sx]
+    nodes_y = [sy]
     nodes_g = [0.0]
-    best_g: dict[tuple[int, int], float] = {(ts, -1): 0.0}
-    heap = [(math.hypot(gx - sx, gy - sy), 0)]
+    best_g: dict[int, float] = {ts * 4 + 3: 0.0}
+    heap = [(hypot(gx - sx, gy - sy), 0)]
     expansions = 0
     while heap:
-        f, k = heapq.heappop(heap)
+        f, k = pop(heap)
         t = nodes_t[k]
         e_in = nodes_e[k]
-        if nodes_g[k] > best_g.get((t, e_in), math.inf):
+        g = nodes_g[k]
+        if g > best_g.get(t * 4 + (3 if e_in < 0 else e_in), math.inf):
             continue
         if t == tg and k > 0:
             yield _reconstruct(nodes_t, nodes_e, nodes_parent, nodes_exit, k)
@@ -159,30 +186,60 @@ def iter_channels_first(
         expansions += 1
         if expansions > max_expansions:
             return
-        px, py = nodes_p[k]
-        g = nodes_g[k]
-        nbt = tb.nb[t]
-        for j in range(3):
+        px = nodes_x[k]
+        py = nodes_y[k]
+        base = 3 * t
+        cwb = 12 * t + 3 * (3 if e_in < 0 else e_in)
+        for j in (0, 1, 2):
             if j == e_in:
                 continue
-            n = nbt[j]
-            if n < 0 or not _corner_ok(tb, t, e_in, j, two_r):
+            eid = base + j
+            n = ENB[eid]
+            if n < 0 or CW[cwb + j] < two_r:
                 continue
-            e = _shrunk_edge(tb, t, j, r)
-            qx, qy = _pull_point(px, py, gx, gy, e)
-            g2 = g + math.hypot(qx - px, qy - py)
-            key = (n, tb.back[t][j])
+            L = ELEN[eid]
+            ux = UX[eid]
+            uy = UY[eid]
+            ax = AX[eid] + r * ux
+            ay = AY[eid] + r * uy
+            sxe = (L - 2.0 * r) * ux
+            sye = (L - 2.0 * r) * uy
+            bx = ax + sxe
+            by = ay + sye
+            # pull point: crossing of p->goal with the shrunk edge, else its better end
+            rx = gx - px
+            ry = gy - py
+            den = rx * sye - ry * sxe
+            qx = qy = None
+            if den != 0.0:
+                wx = ax - px
+                wy = ay - py
+                tt = (wx * sye - wy * sxe) / den
+                uu = (wx * ry - wy * rx) / den
+                if 0.0 <= tt <= 1.0 and 0.0 <= uu <= 1.0:
+                    qx = ax + uu * sxe
+                    qy = ay + uu * sye
+            if qx is None:
+                da = hypot(ax - px, ay - py) + hypot(gx - ax, gy - ay)
+                db = hypot(bx - px, by - py) + hypot(gx - bx, gy - by)
+                if da <= db:
+                    qx, qy = ax, ay
+                else:
+                    qx, qy = bx, by
+            g2 = g + hypot(qx - px, qy - py)
+            back = EBACK[eid]
+            key = n * 4 + back
             if g2 >= best_g.get(key, math.inf):
                 continue
             best_g[key] = g2
             nodes_t.append(n)
-            nodes_e.append(key[1])
+            nodes_e.append(back)
             nodes_parent.append(k)
             nodes_exit.append(j)
-            nodes_p.append((qx, qy))
+            nodes_x.append(qx)
+            nodes_y.append(qy)
             nodes_g.append(g2)
-            h = math.hypot(gx - qx, gy - qy)
-            heapq.heappush(heap, (g2 + h, len(nodes_t) - 1))
+            push(heap, (g2 + hypot(gx - qx, gy - qy), len(nodes_g) - 1))
 
 
 def iter_channels_bounded(

@@ -139,6 +139,10 @@ def channel_path(
 
 def _corridor(mesh: NavMesh, channel: Channel) -> tuple[CorridorTriangle, ...]:
     tb = _tables(mesh)
+    P = mesh._cache.get("tri_vertices")
+    if P is None:
+        P = mesh._cache["tri_vertices"] = mesh.vertices_m[mesh.triangles]
+        P.setflags(write=False)
     tris, crossed = channel
     out = []
     for i, t in enumerate(tris):
@@ -151,7 +155,7 @@ def _corridor(mesh: NavMesh, channel: Channel) -> tuple[CorridorTriangle, ...]:
         if i < len(tris) - 1:
             j = crossed[i][1]
             exit_ = (j, (j + 1) % 3)
-        out.append(CorridorTriangle(t, mesh.vertices_m[mesh.triangles[t]], entry, exit_))
+        out.append(CorridorTriangle(t, P[t], entry, exit_))
     return tuple(out)
 
 
