@@ -193,10 +193,18 @@ def test_crash_during_plan_and_during_upload(tmp_path: Path, chicago: Path, sims
                           queued[1]: "done"}
         kinds = [e["kind"] for e in c.get("/v1/events", params={"limit": 5000}).json()["events"]]
         assert kinds.count("daemon.start") == 3 and "upload.interrupted" in kinds
+        assert "upload.done" not in kinds
         # the vehicle is still usable: the same upload again completes, verified
         wait_vehicle(c, 2)
+        assert vehicle(c, 2)["mission"]["plan_id"] is None  # the interrupted upload never counts
         again = c.post(f"/v1/plans/{done_id}/upload", json={"system_id": 2}).json()["id"]
         assert wait_state(c, f"/v1/uploads/{again}", UP_FINAL, 60)["state"] == "done"
+        # after one more restart the vehicle's mission is still attributed to its plan
+        d.stop()
+        d.start()
+        c = d.client()
+        v = wait_vehicle(c, 2)
+        assert v["mission"]["plan_id"] == done_id and v["mission"]["total_items"] > 2
     finally:
         d.close()
 

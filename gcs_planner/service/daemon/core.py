@@ -147,7 +147,7 @@ class Daemon:
             from gcs_planner.service.daemon.checks import load_checker
 
             self.checker = load_checker(str(self.settings.map_path), self.settings.preset)
-        self.vehicles.start()
+        self.vehicles.start(known_missions=self._known_missions())
         for rec in queued_plans:
             self._submit(rec.id, rec.request)
         for up in queued_uploads:
@@ -159,6 +159,15 @@ class Daemon:
                                       poll_s=self.settings.inbox_poll_s)
             self.inbox.start()
         self.started_s = time.time()
+
+    def _known_missions(self) -> dict[int, tuple[int, str]]:
+        """Per vehicle, the last verified mission upload in the store: (items, plan id)."""
+        known: dict[int, tuple[int, str]] = {}
+        for up in self.store.list_uploads(state=UploadState.DONE):  # oldest first
+            mission = (up.result or {}).get("mission")
+            if mission and mission.get("count"):
+                known[int(up.request["system_id"])] = (int(mission["count"]), up.plan_id)
+        return known
 
     def stop(self) -> None:
         """Graceful stop: no new work; queued plans stay queued (resumed on the next start)."""

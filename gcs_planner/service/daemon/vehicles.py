@@ -212,6 +212,8 @@ class VehicleLink:
         self._thread = threading.Thread(target=self._run, name=f"vehicle-{self.name}", daemon=True)
         self._tlog: _Tlog | None = None
         self.sessions = 0
+        #: system id → (item count, plan id) of the last verified upload (shared, see manager)
+        self.known_missions: dict[int, tuple[int, str]] = {}
         self.tlog_paths: list[Path] = []
         self.heartbeats_sent = 0
 
@@ -366,6 +368,9 @@ class VehicleLink:
                     tel = None
                 else:
                     tel = VehicleTelemetry(sysid, compid, self.name)
+                    known = self.known_missions.get(sysid)
+                    if known is not None:  # what the store says it holds (from before a restart)
+                        tel.mission_uploaded_total, tel.mission_plan_id = known
                     self._registry[sysid] = tel
                     self._on_event("vehicle.seen", system_id=sysid, link=self.name,
                                    conn=self.conn)
@@ -460,8 +465,11 @@ class VehicleManager:
             for i, conn in enumerate(connections)
         ]
 
-    def start(self) -> None:
+    def start(self, known_missions: dict[int, tuple[int, str]] | None = None) -> None:
+        """Start every link; ``known_missions`` (system id → (items, plan id)) seeds the mission
+        progress of vehicles that were given a plan before a restart."""
         for link in self.links:
+            link.known_missions = dict(known_missions or {})
             link.start()
 
     def stop(self) -> None:
