@@ -32,9 +32,9 @@ class Sim:
     """``python -m sim`` on a free UDP port of 127.0.0.1 (its READY line gives the address)."""
 
     def __init__(self, tmp: Path, *, sysid: int, speedup: float, home: tuple[float, float],
-                 extra: tuple[str, ...] = ()) -> None:
-        self.tlog = tmp / f"sim-{sysid}.tlog"
-        cmd = [sys.executable, "-m", "sim", "--connect", "udpin:127.0.0.1:0", "--autopilot",
+                 extra: tuple[str, ...] = (), port: int = 0) -> None:
+        self.tlog = tmp / f"sim-{sysid}-{time.monotonic_ns()}.tlog"
+        cmd = [sys.executable, "-m", "sim", "--connect", f"udpin:127.0.0.1:{port}", "--autopilot",
                "ardupilot", "--vehicle", "plane", "--sysid", str(sysid), "--speedup",
                str(speedup), "--home", f"{home[0]:.7f},{home[1]:.7f},180", "--tlog",
                str(self.tlog), "--exit-with-parent", *extra]
@@ -63,8 +63,10 @@ class Sim:
 def sims(tmp_path: Path):
     started: list[Sim] = []
 
-    def start(sysid: int, speedup: float = 40.0, extra: tuple[str, ...] = ()) -> Sim:
-        sim = Sim(tmp_path, sysid=sysid, speedup=speedup, home=plan_home(), extra=extra)
+    def start(sysid: int, speedup: float = 40.0, extra: tuple[str, ...] = (),
+              port: int = 0) -> Sim:
+        sim = Sim(tmp_path, sysid=sysid, speedup=speedup, home=plan_home(), extra=extra,
+                  port=port)
         started.append(sim)
         return sim
 
@@ -246,3 +248,27 @@ def test_two_vehicles_get_different_plans(tmp_path: Path, chicago: Path, sims) -
         ma = read_qgc_plan(d.data_dir / "plans" / a / "mission.plan")[0].items
         mb = read_qgc_plan(d.data_dir / "plans" / b / "mission.plan")[0].items
         assert [(i.x, i.y) for i in ma] != [(i.x, i.y) for i in mb]
+
+
+def test_link_comes_back_after_the_vehicle_restarts(tmp_path: Path, chicago: Path, sims) -> None:
+    first = sims(21, speedup=5.0)
+    port = int(first.gcs_connection.rsplit(":", 1)[1])
+    d = DaemonProcess(chicago, tmp_path / "data", connections=[first.gcs_connection],
+                      extra_args=["--preset", "chicago-paper", "--link-timeout", "1.5",
+                                  "--workers", "1"])
+    with d:
+        c = d.client()
+        wait_vehicle(c, 21)
+        first.close()  # the vehicle (its radio) goes away
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and vehicle(c, 21)["connected"]:
+            time.sleep(0.2)
+        assert not vehicle(c, 21)["connected"]
+        assert vehicle(c, 21)["last_heartbeat_age_s"] > 1.5
+        sims(21, speedup=5.0, port=port)  # and comes back on the same address
+        v = wait_vehicle(c, 21, timeout_s=20)
+        assert v["connected"] and v["last_heartbeat_age_s"] < 2
+        links = c.get("/v1/vehicles").json()["links"]
+        assert links[0]["sessions"] >= 2 and len(links[0]["tlogs"]) >= 2
+        kinds = [e.get("event") for e in d.log_events()]
+        assert "link.lost" in kinds and kinds.count("link.open") >= 2
