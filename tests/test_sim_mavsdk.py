@@ -72,3 +72,26 @@ def test_mavsdk_uploads_arms_starts_and_sees_every_item_reached(sim_factory, aut
         assert state["armed"] and state["mission_status"] == "complete"
     finally:
         drone.destroy()
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_mavsdk_action_takeoff_goto_rtl_copter(sim_factory, autopilot):
+    sim = sim_factory(autopilot, "copter", speedup=20.0)
+    drone = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        drone.add_any_connection(sim.mavsdk_connection)
+        system = drone.first_autopilot(15.0)
+        assert system is not None
+        action = Action(system)
+        action.arm()
+        action.takeoff()                                  # GUIDED takeoff / AUTO.TAKEOFF
+        sim.wait_for(lambda s: s["alt_rel_m"] > 1.5 and not s["on_ground"], 20.0)
+        action.goto_location(41.8790, -87.6298, HOME[2] + 20.0, 0.0)   # DO_REPOSITION, ~100 m N
+        st = sim.wait_for(lambda s: abs(s["y_m"] - 100.0) < 2.0 and abs(s["alt_rel_m"] - 20) < 1,
+                          30.0)
+        assert st["mode_name"] in ("GUIDED", "HOLD")
+        action.return_to_launch()
+        st = sim.wait_for(lambda s: not s["armed"], 40.0)  # copter RTL lands and disarms
+        assert st["on_ground"] and abs(st["y_m"]) < 3.0
+    finally:
+        drone.destroy()
