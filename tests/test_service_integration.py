@@ -105,8 +105,7 @@ def wait_vehicle(c, sysid: int, timeout_s: float = 20.0) -> dict:
 
 
 PLAN = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
-#: the flown plan: the seed path (always clearance-verified); the optimal solve is exercised
-#: by the crash test, where it only needs to be running
+#: a seed-only plan (fast): for the tests that need finished plans, not their optimality
 FLOWN = {"preset": "chicago-paper", "method": "seed"}
 
 
@@ -117,11 +116,12 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
     with d:
         c = d.client()
         wait_vehicle(c, 1)
-        r = c.post("/v1/plans", json=FLOWN)
+        r = c.post("/v1/plans", json=PLAN)
         assert r.status_code == 202
         plan_id = r.json()["id"]
         body = wait_state(c, f"/v1/plans/{plan_id}", FINAL, 120)
         assert body["state"] == "done" and body["verified"], body
+        assert body["plan"]["method"] == "optimal" and body["plan"]["optimal"]["verified"]
         n_items = body["plan"]["mission"]["items"]
         r = c.post(f"/v1/plans/{plan_id}/upload",
                    json={"system_id": 1, "mode": "mission", "fence": True, "start": True})
