@@ -60,7 +60,11 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING)
 
     from gcs_planner.maps import chicago_paper_obstacles
-    from gcs_planner.presets import CHICAGO_PAPER, PAPER_RADIUS_MAX_SPEED_M, PAPER_RADIUS_MIN_SPEED_M
+    from gcs_planner.presets import (
+        CHICAGO_PAPER,
+        PAPER_RADIUS_MAX_SPEED_M,
+        PAPER_RADIUS_MIN_SPEED_M,
+    )
     from gcs_planner.trajectory import SolveOptions, VehicleLimits, solve_blended, solve_optimal
     from gcs_planner.trajectory.collocation import _SOLVER_CACHE
 
@@ -77,7 +81,7 @@ def main(argv=None) -> int:
     for name, kind, radius in cases:
         _SOLVER_CACHE.clear()
         times, res = [], None
-        for i in range(args.runs + 1):
+        for _ in range(args.runs + 1):
             t0 = time.perf_counter()
             if kind == "blend":
                 blend = solve_blended(seeds[PAPER_RADIUS_MAX_SPEED_M], seeds[PAPER_RADIUS_MIN_SPEED_M],

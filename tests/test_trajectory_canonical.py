@@ -9,7 +9,11 @@ import pytest
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import InputError, TrajectoryInfeasible
-from gcs_planner.trajectory.canonical import l_corridor, straight_corridor, turn_then_straight_time_s
+from gcs_planner.trajectory.canonical import (
+    l_corridor,
+    straight_corridor,
+    turn_then_straight_time_s,
+)
 from gcs_planner.trajectory.collocation import lgr_diff_matrix, lgr_points, lgr_quadrature_weights
 from gcs_planner.trajectory.guess import samples_line_arc
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
@@ -125,6 +129,6 @@ def test_phase_links_map_through_the_shared_edge() -> None:
     pr = OptimalControlProblem(cor, PAPER, Scenario.SPEED)
     for p, lk in enumerate(pr.links):
         a, b = cor.triangles_m[p], cor.triangles_m[p + 1]
-        for i, j in zip(lk.shared_prev, lk.shared_next):
+        for i, j in zip(lk.shared_prev, lk.shared_next, strict=True):
             assert np.allclose(a[i], b[j])
         assert lk.opp_prev not in lk.shared_prev and lk.opp_next not in lk.shared_next

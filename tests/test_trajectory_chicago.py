@@ -58,6 +58,13 @@ def test_chicago_optimal_is_verified_and_beats_its_seed(chicago, scenario, radiu
     assert res.objective_s > straight / LIMITS.speed_max_m_s
     assert res.phase.max() == len(seed.corridor) - 1
     assert abs(res.heading_rate_rad_s).max() <= LIMITS.turn_rate_max_rad_s * (1 + 1e-3)
+    try:
+        from gcs_planner.trajectory import lower_bound_s
+        lb = lower_bound_s(om.obstacles, om.area, CHICAGO_PAPER.start_xy_m, CHICAGO_PAPER.goal_xy_m, LIMITS)
+    except ImportError:
+        lb = None
+    if lb is not None:  # (b): the clearance-0 shortest path at max speed bounds every objective
+        assert lb <= res.objective_s < 1.1 * lb
     if scenario == "speed":
         assert res.speed_m_s.min() >= LIMITS.speed_min_m_s * (1 - 1e-3)
         guess = seed_trajectory(seed, LIMITS, scenario)

@@ -1,8 +1,8 @@
-"""A stand-in seed (corridor + Dubins-like path) for trajectory tests while planning is absent.
+"""A stand-in seed (corridor + Dubins-like path), used only if ``gcs_planner.planning`` is absent.
 
 Not the project's planner: a shapely CDT of the free space, A* over triangles with a crude width
-test, a string-pulled channel path whose corners are pushed out so that fillets of radius r wrap
-the obstacle corners.  Duck-types planning's ``SeedPath`` (corridor, sample, radius_m, length_m).
+test, the shortest path inside the channel polygon (visibility graph), its corners pushed out so
+that fillets of radius r wrap the obstacle corners.  Duck-types planning's ``SeedPath``.
 """
 
 from __future__ import annotations
@@ -52,45 +52,6 @@ def _key(p):
     return (round(float(p[0]), 6), round(float(p[1]), 6))
 
 
-def _tri2(a, b, c):
-    ax, ay = b[0] - a[0], b[1] - a[1]
-    bx, by = c[0] - a[0], c[1] - a[1]
-    return bx * ay - ax * by
-
-
-def _funnel(portals, start, goal):
-    """Simple stupid funnel (Mononen) through portals [(left, right)]; returns interior corners."""
-    pts = [(tuple(start), tuple(start))] + list(portals) + [(tuple(goal), tuple(goal))]
-    apex, left, right = pts[0][0], pts[0][0], pts[0][1]
-    ai = li = ri = 0
-    out = []
-    i = 1
-    while i < len(pts):
-        lft, rgt = pts[i]
-        if _tri2(apex, right, rgt) <= 0.0:
-            if apex == right or _tri2(apex, left, rgt) > 0.0:
-                right, ri = rgt, i
-            else:
-                out.append(left)
-                apex, ai = left, li
-                left = right = apex
-                li = ri = ai
-                i = ai + 1
-                continue
-        if _tri2(apex, left, lft) >= 0.0:
-            if apex == left or _tri2(apex, right, lft) < 0.0:
-                left, li = lft, i
-            else:
-                out.append(right)
-                apex, ai = right, ri
-                left = right = apex
-                li = ri = ai
-                i = ai + 1
-                continue
-        i += 1
-    return [(c, 0) for c in out]
-
-
 def build_standin_seed(obstacles, area: Polygon, start, goal, radius_m: float) -> StandinSeed:
     free = shapely.segmentize(area.difference(shapely.union_all(list(obstacles))), 30.0)
     tris = [np.asarray(t.exterior.coords)[:3] for t in shapely.constrained_delaunay_triangles(free).geoms]
@@ -99,7 +60,6 @@ def build_standin_seed(obstacles, area: Polygon, start, goal, radius_m: float) -
         for j in range(3):
             e = tuple(sorted((_key(t[j]), _key(t[(j + 1) % 3]))))
             edge_map.setdefault(e, []).append(i)
-    blocked = shapely.union_all(list(obstacles)).boundary.union(area.exterior)
     adj: dict = {i: [] for i in range(len(tris))}
     for e, ts in edge_map.items():
         if len(ts) == 2:
@@ -110,7 +70,6 @@ def build_standin_seed(obstacles, area: Polygon, start, goal, radius_m: float) -
     polys = [Polygon(t) for t in tris]
     s_tri = next(i for i, p in enumerate(polys) if p.buffer(1e-9).contains(Point(start)))
     g_tri = next(i for i, p in enumerate(polys) if p.buffer(1e-9).contains(Point(goal)))
-    cent = [t.mean(axis=0) for t in tris]
     # A* on (triangle, entry point = portal midpoint)
     dist = {s_tri: 0.0}
     prev: dict = {}
@@ -147,7 +106,7 @@ def build_standin_seed(obstacles, area: Polygon, start, goal, radius_m: float) -
     segs = shapely.linestrings(np.stack([nodes[ii], nodes[jj]], axis=1))
     ok = shapely.covers(channel, segs)
     graph: dict = {k: [] for k in range(n)}
-    for a_, b_ in zip(ii[ok], jj[ok]):
+    for a_, b_ in zip(ii[ok], jj[ok], strict=True):
         d = float(np.hypot(*(nodes[a_] - nodes[b_])))
         graph[a_].append((b_, d))
         graph[b_].append((a_, d))
@@ -172,7 +131,6 @@ def build_standin_seed(obstacles, area: Polygon, start, goal, radius_m: float) -
     route.reverse()
     corners = [(tuple(nodes[k]), 0) for k in route[1:-1]]
     # push corners out so fillets of radius r wrap them
-    import logging; logging.getLogger(__name__).debug('corners %s', corners)
     pts = [np.asarray(start, float)] + [np.asarray(c, float) for c, _ in corners] + [np.asarray(goal, float)]
     base = [p.copy() for p in pts]
     for _ in range(20):

@@ -44,7 +44,7 @@ def plot_states(path: Path | str, optimal: Any, seed: Any | None = None, *, limi
         rows += [("speed_m_s", "speed (m/s)", None, None),
                  ("u_accel_m_s2", "speed rate a (m/s²)", None, "accel_max_m_s2")]
     fig, axes = plt.subplots(len(rows), 1, figsize=(10, 2.1 * len(rows) + 0.8), dpi=110, sharex=True)
-    for ax, (name, label, conv, lim_name) in zip(axes, rows):
+    for ax, (name, label, conv, lim_name) in zip(axes, rows, strict=True):
         f = conv if conv is not None else (lambda a: a)
         if seed is not None:
             ax.plot(seed.t_s, f(np.asarray(getattr(seed, name))), color=SEED_COLOR, linestyle="--",

@@ -8,8 +8,9 @@ the speed scenario; the best *verified* result is kept and both are reported.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 from shapely.geometry import Polygon
 
@@ -45,7 +46,7 @@ class BlendResult:
 
 
 def solve_blended(seed_max_radius: Any, seed_min_radius: Any, *, limits: VehicleLimits,
-                  obstacles: Sequence[Polygon], options: SolveOptions = SolveOptions(),
+                  obstacles: Sequence[Polygon], options: SolveOptions | None = None,
                   progress: Progress | None = None, lower_bound_s: float | None = None) -> BlendResult:
     """Solve the speed scenario from both seeds; keep the fastest verified trajectory.
 
@@ -57,6 +58,7 @@ def solve_blended(seed_max_radius: Any, seed_min_radius: Any, *, limits: Vehicle
     TrajectoryInfeasible
         Both solves failed (the message lists both solver statuses).
     """
+    options = options if options is not None else SolveOptions()
     cands = []
     for label, seed in (("max-speed-radius", seed_max_radius), ("min-speed-radius", seed_min_radius)):
         def relay(p: SolveProgress, label: str = label) -> None:

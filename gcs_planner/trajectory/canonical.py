@@ -7,7 +7,7 @@ one side stays put the pair collapses to a single fan triangle.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -17,7 +17,7 @@ from gcs_planner.trajectory.problem import Corridor
 def chain_from_sections(sections: Sequence[tuple[Sequence[float], Sequence[float]]]) -> list[np.ndarray]:
     """Triangles between consecutive (left, right) cross-sections, each sharing an edge with the next."""
     tris: list[np.ndarray] = []
-    for (l0, r0), (l1, r1) in zip(sections[:-1], sections[1:]):
+    for (l0, r0), (l1, r1) in zip(sections[:-1], sections[1:], strict=True):
         l0, r0, l1, r1 = (np.asarray(v, float) for v in (l0, r0, l1, r1))
         same_l, same_r = np.allclose(l0, l1), np.allclose(r0, r1)
         if same_l and same_r:
@@ -112,7 +112,7 @@ def turn_then_straight_time_s(start_xy_m: Sequence[float], heading_rad: float, g
 
     ts = np.linspace(0.0, 2 * math.pi / wmax, 400)
     vals = [miss(t) for t in ts]
-    for a, b, fa, fb in zip(ts[:-1], ts[1:], vals[:-1], vals[1:]):
+    for a, b, fa, fb in zip(ts[:-1], ts[1:], vals[:-1], vals[1:], strict=True):
         if fa > 0 >= fb:
             t1 = brentq(miss, a, b, xtol=1e-14)
             p2, _ = end_of_ramp(t1)

@@ -18,9 +18,9 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -111,7 +111,7 @@ class PhaseMesh:
             raise ValueError(f"PhaseMesh.fractions must be > 0 and sum to 1, got {self.fractions}")
 
     @classmethod
-    def uniform(cls, n_intervals: int, degree: int) -> "PhaseMesh":
+    def uniform(cls, n_intervals: int, degree: int) -> PhaseMesh:
         return cls(tuple([1.0 / n_intervals] * n_intervals), tuple([degree] * n_intervals))
 
     @property
@@ -388,7 +388,7 @@ class LGRTranscription:
         for p, lk in enumerate(pr.links):
             end_p = self.offsets[p][1] - nx
             start_n = self.offsets[p + 1][0]
-            for i_prev, i_next in zip(lk.shared_prev, lk.shared_next):
+            for i_prev, i_next in zip(lk.shared_prev, lk.shared_next, strict=True):
                 g.append(w[end_p + i_prev] - w[start_n + i_next])
             g.append(w[end_p + 3:end_p + nx] - w[start_n + 3:start_n + nx])
         taus = w[[o[2] for o in self.offsets]]
@@ -416,7 +416,6 @@ class LGRTranscription:
 
     def bounds(self, t_ref_s: float) -> tuple[np.ndarray, np.ndarray]:
         pr = self.problem
-        nx, nu = pr.n_states, pr.n_controls
         lbx = np.empty(self.n_w)
         ubx = np.empty(self.n_w)
         ulo, uhi = pr.control_bounds()

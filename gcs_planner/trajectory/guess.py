@@ -193,10 +193,13 @@ def samples_line_arc(points_m: list[tuple[float, float]], radius_m: float, spaci
             a, b = data
             length = float(np.linalg.norm(b - a))
             n = max(int(np.ceil(length / spacing_m)), 1)
-            f = np.linspace(0, 1, n + 1)[:-1] if xs else np.linspace(0, 1, n + 1)[:-1]
+            f = np.linspace(0, 1, n + 1)[:-1]
             h = np.arctan2(*(b - a)[::-1])
-            xs.append(a[0] + f * (b - a)[0]); ys.append(a[1] + f * (b - a)[1])
-            hs.append(np.full(n, h)); ks.append(np.zeros(n)); ss.append(s0 + f * length)
+            xs.append(a[0] + f * (b - a)[0])
+            ys.append(a[1] + f * (b - a)[1])
+            hs.append(np.full(n, h))
+            ks.append(np.zeros(n))
+            ss.append(s0 + f * length)
             s0 += length
         else:
             p_in, c, turn = data
@@ -205,11 +208,16 @@ def samples_line_arc(points_m: list[tuple[float, float]], radius_m: float, spaci
             f = np.linspace(0, 1, n + 1)[:-1]
             ang0 = np.arctan2(p_in[1] - c[1], p_in[0] - c[0])
             ang = ang0 + f * turn
-            xs.append(c[0] + radius_m * np.cos(ang)); ys.append(c[1] + radius_m * np.sin(ang))
-            hs.append(ang + np.sign(turn) * np.pi / 2); ks.append(np.full(n, np.sign(turn) / radius_m))
+            xs.append(c[0] + radius_m * np.cos(ang))
+            ys.append(c[1] + radius_m * np.sin(ang))
+            hs.append(ang + np.sign(turn) * np.pi / 2)
+            ks.append(np.full(n, np.sign(turn) / radius_m))
             ss.append(s0 + f * length)
             s0 += length
-    xs.append([pts[-1][0]]); ys.append([pts[-1][1]]); hs.append([hs[-1][-1]]); ks.append([0.0])
+    xs.append([pts[-1][0]])
+    ys.append([pts[-1][1]])
+    hs.append([hs[-1][-1]])
+    ks.append([0.0])
     ss.append([s0])
     return GuessPath(np.concatenate(ss), np.concatenate(xs), np.concatenate(ys),
                      np.unwrap(np.concatenate(hs)), np.concatenate(ks))

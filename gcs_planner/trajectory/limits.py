@@ -24,7 +24,7 @@ class Scenario(Enum):
     SPEED = "speed"
 
     @classmethod
-    def parse(cls, value: "Scenario | str") -> "Scenario":
+    def parse(cls, value: Scenario | str) -> Scenario:
         """Accept a :class:`Scenario` or its name (``"heading"`` / ``"speed"``)."""
         if isinstance(value, Scenario):
             return value
@@ -71,7 +71,7 @@ class VehicleLimits:
             )
 
     @classmethod
-    def paper(cls) -> "VehicleLimits":
+    def paper(cls) -> VehicleLimits:
         """The paper's group-1 SUAS profile: 30 ft/s, 10 ft/s, 25 deg/s, 1 deg/s², 2 ft/s²."""
         return cls(
             speed_max_m_s=presets.PAPER_SPEED_MAX_M_S,

@@ -149,13 +149,13 @@ def refine_phase(mesh: PhaseMesh, errors: np.ndarray, settings: RefinementSettin
     isolated in a short interval; without brackets it is split into equal parts."""
     fr: list[float] = []
     dg: list[int] = []
-    for k, (h, n, e) in enumerate(zip(mesh.fractions, mesh.degrees, errors)):
+    for k, (h, n, e) in enumerate(zip(mesh.fractions, mesh.degrees, errors, strict=True)):
         cuts = []
         if e < -SWITCH_FACTOR * settings.tolerance and switches is not None:
             cuts = [c for c in switches[k] if 0.02 < c < 0.98]
         if cuts:
             edges = [0.0, *cuts, 1.0]
-            for lo_, hi_ in zip(edges[:-1], edges[1:]):
+            for lo_, hi_ in zip(edges[:-1], edges[1:], strict=True):
                 fr.append(h * (hi_ - lo_))
                 dg.append(max(settings.min_degree, n - 1))
             continue

@@ -13,8 +13,9 @@ controls ψ̂ = ψ/ψ_max, â = a/a_max; phase duration T_p = T_ref · τ_p.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -48,9 +49,6 @@ class Corridor:
         Triangle vertices, ENU metres.
     start_xy_m, goal_xy_m : tuple of float
         Start (inside the first triangle) and goal (inside the last), ENU metres.
-    open_edges : tuple of tuple of bool, optional
-        Per triangle, per edge (edge j is opposite vertex j): True where the edge is known to
-        border free space (so no inset is applied); shared edges are detected automatically.
     """
 
     triangles_m: tuple[np.ndarray, ...]

@@ -85,7 +85,7 @@ class TrajectoryResult:
     def duration_s(self) -> float:
         return float(self.t_s[-1] - self.t_s[0]) if len(self.t_s) else 0.0
 
-    def resample(self, dt_s: float) -> "TrajectoryResult":
+    def resample(self, dt_s: float) -> TrajectoryResult:
         """The same trajectory on a uniform time grid of step ``dt_s`` (linear interpolation;
         the last sample is kept exactly)."""
         if not dt_s > 0:

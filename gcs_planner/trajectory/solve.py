@@ -10,8 +10,9 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from shapely.geometry import Polygon
@@ -116,7 +117,7 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     ctrl_coll = []
     for p, ph in enumerate(phases):
         t0, T = starts[p], ph.duration_s
-        for s0, s1, c in ph.control_pieces():
+        for s0, _s1, c in ph.control_pieces():
             breaks.append(t0 + T * s0)
             coeffs.append(c * cscale[:, None])
         s_pts = ph.state_points()
@@ -292,8 +293,8 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
             log.debug("re-integration check failed: mesh tolerance tightened to %.1e", tol)
         step = RefinementSettings(tol, settings.min_degree, settings.max_degree, settings.max_passes)
         new_meshes = [refine_phase(m, e, step, switch_brackets(ph))
-                      for m, e, ph in zip(meshes, errs, out.phases)]
-        guess = [transfer(ph, m) for ph, m in zip(out.phases, new_meshes)]
+                      for m, e, ph in zip(meshes, errs, out.phases, strict=True)]
+        guess = [transfer(ph, m) for ph, m in zip(out.phases, new_meshes, strict=True)]
         meshes = new_meshes
         lam = None
         passes += 1
@@ -369,5 +370,6 @@ def lower_bound_s(obstacles: Sequence[Polygon], area: Polygon, start_xy_m: Seque
     seed's radius it is the shortest *seed-like* path's time.
     """
     from gcs_planner.planning import exact_shortest_length_m
-    return float(exact_shortest_length_m(obstacles, area, tuple(start_xy_m), tuple(goal_xy_m), radius_m)) \
+    r = max(float(radius_m), 1e-6)  # the reference needs r > 0; 1 µm is clearance 0 in effect
+    return float(exact_shortest_length_m(obstacles, area, tuple(start_xy_m), tuple(goal_xy_m), r)) \
         / limits.speed_max_m_s

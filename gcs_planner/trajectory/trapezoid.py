@@ -72,7 +72,7 @@ def _build(problem: OptimalControlProblem, n: int, ipopt: dict) -> tuple[ca.Func
         xs.append(x)
     for p, lk in enumerate(problem.links):
         xa, xb = xs[p][:, -1], xs[p + 1][:, 0]
-        for i, j in zip(lk.shared_prev, lk.shared_next):
+        for i, j in zip(lk.shared_prev, lk.shared_next, strict=True):
             g.append(xa[i] - xb[j])
         g.append(xa[3:] - xb[3:])
     obj = ca.sum1(ca.vertcat(*[w[p * per + per - 1] for p in range(n_ph)])) / n_ph

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import bisect
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import shapely
@@ -84,7 +84,7 @@ class ControlHistory:
         """u(t) from interval ``k``'s polynomial (also at its right end, where u may jump)."""
         s = (t - self.starts[k]) / self.widths[k]
         out = []
-        for row, lo, hi in zip(self.coeffs[k], self.lower, self.upper):
+        for row, lo, hi in zip(self.coeffs[k], self.lower, self.upper, strict=True):
             acc = 0.0
             for c in row:
                 acc = acc * s + c
@@ -182,7 +182,7 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
     viol_u = 0.0
     if collocated_controls is not None and collocated_controls.size:
         caps = [limits.heading_accel_max_rad_s2, limits.accel_max_m_s2][:collocated_controls.shape[0]]
-        viol_u = max(max(0.0, float(np.abs(row).max()) - cap) / cap for row, cap in zip(collocated_controls, caps))
+        viol_u = max(max(0.0, float(np.abs(row).max()) - cap) / cap for row, cap in zip(collocated_controls, caps, strict=True))
     bounds_ok = (viol_w <= bounds_rel_tol * w_max and viol_v <= bounds_rel_tol * v_hi
                  and viol_u <= bounds_rel_tol)
     verified = bool(max_err < tolerance_m and clearance >= safety_margin_m and bounds_ok
