@@ -325,6 +325,8 @@ class Autopilot:
         self.rebooting_until = time.monotonic() + duration
         self.link.drop_pending()
         self.reboots += 1
+        self.sysid = self.params.sysid()          # SYSID_THISMAV / MAV_SYS_ID apply at boot
+        self.mav.srcSystem = self.sysid
         self.fc = self._new_vehicle()
         self.telemetry = Telemetry(self.fc, self.cfg.speedup)
         self.mission_server.reset_transfers()

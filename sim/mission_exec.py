@@ -58,6 +58,8 @@ class MissionExecutor:
         self._jumps.clear()
         self._prev_xy = None
         self.fc.emit("current", self.current)
+        if self.fc.armed and self.fc.mode.value == "mission" and self.has_items:
+            self.start()              # replaced while flying it: fly the new one
 
     @property
     def count(self) -> int:
