@@ -26,7 +26,6 @@ Frames and units: ENU metres throughout.
 from __future__ import annotations
 
 import numpy as np
-import shapely
 from numpy.typing import NDArray
 
 __all__ = [
@@ -77,6 +76,65 @@ def corner_widths_local(
     return width
 
 
+def _cells(lo, hi, origin, cell):
+    i0 = np.floor((lo - origin) / cell).astype(np.int64)
+    i1 = np.floor((hi - origin) / cell).astype(np.int64)
+    nx = i1[:, 0] - i0[:, 0] + 1
+    ny = i1[:, 1] - i0[:, 1] + 1
+    cnt = nx * ny
+    owner = np.repeat(np.arange(lo.shape[0]), cnt)
+    k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    nxo = nx[owner]
+    cx = i0[owner, 0] + k % nxo
+    cy = i0[owner, 1] + k // nxo
+    return owner, cx * np.int64(1 << 31) + cy
+
+
+def box_pairs(
+    qlo: NDArray[np.float64], qhi: NDArray[np.float64], seg_a: NDArray[np.float64],
+    seg_b: NDArray[np.float64],
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Pairs (query box, segment) whose bounding boxes may overlap (uniform-grid join).
+
+    A superset of the true overlaps (cells, not boxes, are compared); exact tests follow.
+    Long segments are indexed by pieces so that each covers few cells.
+    """
+    if qlo.shape[0] == 0 or seg_a.shape[0] == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    seg_len = np.hypot(*(seg_b - seg_a).T)
+    ext = np.maximum(qhi - qlo, 0.0).max(axis=1)
+    cell = float(max(np.median(seg_len), np.median(ext), 1e-6))
+    # pieces of at most 2 cells per segment
+    n_piece = np.maximum(1, np.ceil(seg_len / (2.0 * cell)).astype(np.int64))
+    sid = np.repeat(np.arange(seg_a.shape[0]), n_piece)
+    j = np.arange(int(n_piece.sum())) - np.repeat(np.cumsum(n_piece) - n_piece, n_piece)
+    f0 = (j / n_piece[sid])[:, None]
+    f1 = ((j + 1) / n_piece[sid])[:, None]
+    d = seg_b[sid] - seg_a[sid]
+    pa = seg_a[sid] + f0 * d
+    pb = seg_a[sid] + f1 * d
+    slo, shi = np.minimum(pa, pb), np.maximum(pa, pb)
+    origin = np.minimum(qlo.min(axis=0), slo.min(axis=0))
+    s_owner, s_key = _cells(slo, shi, origin, cell)
+    order = np.argsort(s_key, kind="stable")
+    s_key, s_owner = s_key[order], s_owner[order]
+    q_owner, q_key = _cells(qlo, qhi, origin, cell)
+    lo = np.searchsorted(s_key, q_key, side="left")
+    hi = np.searchsorted(s_key, q_key, side="right")
+    cnt = hi - lo
+    qi = np.repeat(q_owner, cnt)
+    ck = np.repeat(q_key, cnt)
+    k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    pi = s_owner[np.repeat(lo, cnt) + k]
+    # true box overlap, reported once: in the cell holding the overlap's lower corner
+    ov_lo = np.maximum(qlo[qi], slo[pi])
+    ov_hi = np.minimum(qhi[qi], shi[pi])
+    keep = np.all(ov_lo <= ov_hi, axis=1)
+    ref = np.floor((ov_lo - origin) / cell).astype(np.int64)
+    keep &= (ref[:, 0] * np.int64(1 << 31) + ref[:, 1]) == ck
+    return qi[keep], sid[pi[keep]]
+
+
 def find_disturbances(
     vertices_m: NDArray[np.float64],
     triangles: NDArray[np.int64],
@@ -84,8 +142,8 @@ def find_disturbances(
     width_local: NDArray[np.float64],
     seg_a: NDArray[np.float64],
     seg_b: NDArray[np.float64],
-    seg_tree: shapely.STRtree,
     triangle_mask: NDArray[np.bool_] | None = None,
+    neighbors: NDArray[np.int64] | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
     """Find the nearest constraint point beyond the opposite edge of each corner, if closer.
 
@@ -94,11 +152,14 @@ def find_disturbances(
     vertices_m, triangles, constrained, width_local
         The mesh (ENU m) and its local corner widths (:func:`corner_widths_local`).
     seg_a, seg_b : ndarray (S, 2)
-        Constrained segments (ENU m), the geometries of ``seg_tree`` in the same order.
-    seg_tree : shapely.STRtree
-        Spatial index over those segments as LineStrings.
+        Constrained segments (ENU m).
     triangle_mask : ndarray (T,) bool, optional
         Only examine these triangles.
+    neighbors : ndarray (T, 3) int, optional
+        Triangle adjacency (edge ``i`` joins vertices ``i`` and ``i + 1``).  When given, corners
+        whose disk ``(c, m)`` does not reach the two far edges of the triangle across ``s`` are
+        skipped: the part of the disk beyond ``s`` then lies inside that triangle, which holds
+        no constraint.
 
     Returns
     -------
@@ -118,6 +179,28 @@ def find_disturbances(
     if tri_idx.size == 0 or T == 0:
         return empty
     P = vertices_m[triangles]
+    if neighbors is not None:
+        opp = (corner_idx + 1) % 3
+        n = neighbors[tri_idx, opp]
+        ok = n >= 0
+        tri_idx, corner_idx, opp, n = tri_idx[ok], corner_idx[ok], opp[ok], n[ok]
+        sb_ = triangles[tri_idx, opp]  # edge s runs b -> a in t, so a -> b in n
+        # apex of n: the vertex of n that is not on s
+        tn = triangles[n]
+        d_idx = np.where((tn != sb_[:, None]) & (tn != triangles[tri_idx, (opp + 1) % 3][:, None]))
+        apex = np.empty(n.size, np.int64)
+        apex[d_idx[0]] = tn[d_idx]
+        c = P[tri_idx, corner_idx]
+        m = width_local[tri_idx, corner_idx]
+        d = vertices_m[apex]
+        reach = np.minimum(
+            point_segment_distance(c, P[tri_idx, (corner_idx + 1) % 3], d),
+            point_segment_distance(c, P[tri_idx, (corner_idx + 2) % 3], d),
+        )
+        keep = reach < m * (1.0 - 1e-7)
+        tri_idx, corner_idx = tri_idx[keep], corner_idx[keep]
+        if tri_idx.size == 0:
+            return empty
     c = P[tri_idx, corner_idx]
     b = P[tri_idx, (corner_idx + 1) % 3]  # first CCW neighbour of c
     a = P[tri_idx, (corner_idx + 2) % 3]
@@ -137,10 +220,7 @@ def find_disturbances(
     r2 = r1 + depth[:, None] * nrm
     r3 = r0 + depth[:, None] * nrm
     R = np.stack([r0, r1, r2, r3], axis=1)
-    lo_xy = R.min(axis=1)
-    hi_xy = R.max(axis=1)
-    boxes = shapely.box(lo_xy[:, 0], lo_xy[:, 1], hi_xy[:, 0], hi_xy[:, 1])
-    qi, si = seg_tree.query(boxes)  # envelope test only; the clipping below is exact
+    qi, si = box_pairs(R.min(axis=1), R.max(axis=1), seg_a, seg_b)
     if qi.size == 0:
         return empty
     cc, bb, aa, mm = c[qi], b[qi], a[qi], m[qi]

@@ -53,11 +53,11 @@ def _free_space_rings(area: Polygon, obstacles: Sequence[Polygon]) -> list[NDArr
         simple = bool(np.all(a == b))
     if simple:
         coords, idx = shapely.get_coordinates(shapely.get_exterior_ring(arr), return_index=True)
+        last = np.ones(idx.size, bool)
+        last[:-1] = idx[1:] != idx[:-1]  # closing coordinate of each ring
+        coords, idx = coords[~last], idx[~last]
         cuts = np.flatnonzero(np.diff(idx)) + 1
-        rings = [_ring_coords(area.exterior)]
-        for r in np.split(coords, cuts):
-            rings.append(r[:-1] if len(r) > 1 and np.array_equal(r[0], r[-1]) else r)
-        return rings
+        return [_ring_coords(area.exterior)] + np.split(coords, cuts)
     free = area.difference(shapely.union_all(arr))
     rings = []
     for poly in getattr(free, "geoms", [free]):
@@ -66,6 +66,37 @@ def _free_space_rings(area: Polygon, obstacles: Sequence[Polygon]) -> list[NDArr
         rings.append(_ring_coords(poly.exterior))
         rings.extend(_ring_coords(r) for r in poly.interiors)
     return rings
+
+
+def _rings_to_constraints(
+    rings: list[NDArray[np.float64]], max_edge_m: float | None
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Vertices and edges (index pairs) of the rings, long edges split into equal pieces."""
+    rings = [r for r in rings if len(r) >= 3]
+    lens = np.array([len(r) for r in rings])
+    V = np.concatenate(rings)
+    ring_id = np.repeat(np.arange(len(rings)), lens)
+    first = np.cumsum(lens) - lens
+    nxt = np.arange(V.shape[0]) + 1
+    ends = first + lens - 1
+    nxt[ends] = first
+    L = np.hypot(*(V[nxt] - V).T)
+    if max_edge_m is None:
+        max_edge_m = 4.0 * float(np.median(L)) if L.size else np.inf
+    pieces = np.maximum(1, np.ceil(L / max_edge_m).astype(np.int64))
+    if np.any(pieces > 1):
+        # insert pieces - 1 points after each vertex, keep ring order
+        j = np.arange(int(pieces.sum())) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+        src = np.repeat(np.arange(V.shape[0]), pieces)
+        f = (j / pieces[src])[:, None]
+        V = V[src] + f * (V[nxt[src]] - V[src])
+        ring_id = ring_id[src]
+        lens = np.bincount(ring_id, minlength=len(rings))
+        first = np.cumsum(lens) - lens
+        nxt = np.arange(V.shape[0]) + 1
+        nxt[first + lens - 1] = first
+    E = np.column_stack([np.arange(V.shape[0]), nxt])
+    return V, E
 
 
 def _triangulate(V: NDArray[np.float64], E: NDArray[np.int64]):
@@ -145,7 +176,12 @@ class NavMesh:
     # ------------------------------------------------------------------ build
     @classmethod
     def build(
-        cls, area: Polygon, obstacles: Sequence[Polygon], *, max_rounds: int = 3
+        cls,
+        area: Polygon,
+        obstacles: Sequence[Polygon],
+        *,
+        max_rounds: int = 3,
+        max_edge_m: float | None = None,
     ) -> NavMesh:
         """Triangulate ``area`` minus ``obstacles`` and refine it to a local clearance triangulation.
 
@@ -158,6 +194,9 @@ class NavMesh:
             boundary are handled by a boolean difference).
         max_rounds : int
             Refinement rounds before remaining disturbances are folded into the widths.
+        max_edge_m : float, optional
+            Boundary edges longer than this are split (Steiner points on the boundary) so that
+            no sliver triangle spans a long wall; default 4 x the median boundary edge length.
         """
         t0 = time.perf_counter()
         if not isinstance(area, Polygon) or area.is_empty or not area.is_valid:
@@ -167,17 +206,7 @@ class NavMesh:
             if not isinstance(o, Polygon):
                 raise InputError(f"obstacles[{i}] must be a shapely Polygon, got {type(o).__name__}")
         rings = _free_space_rings(area, obstacles)
-        V_list, E_list, off = [], [], 0
-        for r in rings:
-            n = len(r)
-            if n < 3:
-                continue
-            V_list.append(r)
-            idx = np.arange(off, off + n)
-            E_list.append(np.column_stack([idx, np.roll(idx, -1)]))
-            off += n
-        V = np.concatenate(V_list)
-        E = np.concatenate(E_list)
+        V, E = _rings_to_constraints(rings, max_edge_m)
         # merge duplicate coordinates (rings touching at a vertex)
         V, inv = np.unique(V, axis=0, return_inverse=True)
         E = inv.reshape(-1)[E]
@@ -197,11 +226,10 @@ class NavMesh:
             cons = _constrained_flags(tri, fixed, Vm.shape[0])
             width = corner_widths_local(Vm, tri, cons)
             seg_a, seg_b = Vm[fixed[:, 0]], Vm[fixed[:, 1]]
-            tree = shapely.STRtree(shapely.linestrings(np.stack([seg_a, seg_b], axis=1)))
             keys = _tri_keys(tri)
             todo = ~np.isin(keys, final_keys)
             dt, dk, ds, du, dd = find_disturbances(
-                Vm, tri, cons, width, seg_a, seg_b, tree, triangle_mask=todo
+                Vm, tri, cons, width, seg_a, seg_b, triangle_mask=todo, neighbors=nb
             )
             seg_len = np.hypot(*(seg_b[ds] - seg_a[ds]).T)
             eps = np.maximum(1e-3, 1e-6 * seg_len) / np.maximum(seg_len, 1e-300)
@@ -262,7 +290,8 @@ class NavMesh:
             steiner_points=int(Vm.shape[0] - n_orig),
             residual_disturbances=n_res,
         )
-        mesh._cache["segment_tree"] = tree
+        mesh._cache["segment_tree"] = shapely.STRtree(
+            shapely.linestrings(np.stack([seg_a, seg_b], axis=1)))
         mesh._prepare_locator()
         object.__setattr__(mesh, "build_time_s", time.perf_counter() - t0)
         log.info(
