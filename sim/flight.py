@@ -176,8 +176,14 @@ class FlightController:
         return True, ""
 
     def hold_here(self) -> None:
-        self.hold_xy = (self.state.x_m, self.state.y_m)
-        self.hold_alt_rel_m = self.state.alt_rel_m
+        """Hold where the vehicle can stop: a copter's braking point ahead, a plane's position."""
+        s = self.state
+        ahead = 0.0
+        if self.profile.can_hover and not s.on_ground:
+            ahead = s.speed_m_s ** 2 / (2.0 * 0.7 * self.profile.accel_max_m_s2)
+        self.hold_xy = (s.x_m + ahead * math.cos(s.heading_rad),
+                        s.y_m + ahead * math.sin(s.heading_rad))
+        self.hold_alt_rel_m = s.alt_rel_m
 
     def hold_steer(self) -> tuple[Steer, float]:
         steer = loiter_steer(self.state, self.profile, self.hold_xy[0], self.hold_xy[1],

@@ -92,6 +92,15 @@ def _heading_rate(theta_d: float, state: VehicleState, ff: float,
     return ff + fb
 
 
+def _turn_in_place(speed_m_s: float, theta_d: float, state: VehicleState,
+                   profile: VehicleProfile) -> float:
+    """A hovering vehicle slows while it turns towards its course (cos of the heading error,
+    nothing beyond 90°), so it never orbits a point it cannot turn tightly enough to reach."""
+    if not profile.can_hover:
+        return speed_m_s
+    return speed_m_s * max(0.0, math.cos(wrap(theta_d - state.heading_rad)))
+
+
 def fillet(start: tuple[float, float], corner: tuple[float, float], nxt: tuple[float, float],
            radius_m: float) -> tuple[float, Arc | None, float]:
     """Fillet of radius ``radius_m`` at ``corner`` between legs start→corner and corner→nxt.
@@ -211,6 +220,7 @@ class LegFollower:
         if dist_end <= self.acceptance_radius_m or to_go <= 0.0:
             return Steer(0.0, speed, reached=True)
         theta_d = self.theta_line - math.atan(cross / _lookahead_m(max(state.speed_m_s, speed)))
+        speed = _turn_in_place(speed, theta_d, state, self.profile)
         return Steer(_heading_rate(theta_d, state, 0.0, self.profile.heading_accel_max_rad_s2),
                      speed)
 
@@ -224,7 +234,9 @@ def loiter_steer(state: VehicleState, profile: VehicleProfile, cx_m: float, cy_m
         if dist < 0.3:
             return Steer(0.0, 0.0, reached=True)
         speed = min(speed_m_s, math.sqrt(2.0 * BRAKE_FRACTION * profile.accel_max_m_s2 * dist))
-        return Steer(_heading_rate(math.atan2(dy, dx), state, 0.0, profile.heading_accel_max_rad_s2),
+        theta_d = math.atan2(dy, dx)
+        speed = _turn_in_place(speed, theta_d, state, profile)
+        return Steer(_heading_rate(theta_d, state, 0.0, profile.heading_accel_max_rad_s2),
                      speed, reached=dist < 1.0)
     radius = max(radius_m, profile.turn_radius_m(speed_m_s) / TURN_RATE_MARGIN * 1.05)
     arc = Arc(cx_m, cy_m, radius, direction)
@@ -243,5 +255,7 @@ def velocity_steer(state: VehicleState, profile: VehicleProfile, vx_m_s: float, 
     speed = math.hypot(vx_m_s, vy_m_s)
     if speed < 1e-3:
         return Steer(0.0, 0.0)
-    return Steer(_heading_rate(math.atan2(vy_m_s, vx_m_s), state, turn_rate_ff_rad_s,
+    theta_d = math.atan2(vy_m_s, vx_m_s)
+    speed = _turn_in_place(speed, theta_d, state, profile)
+    return Steer(_heading_rate(theta_d, state, turn_rate_ff_rad_s,
                                profile.heading_accel_max_rad_s2), speed)

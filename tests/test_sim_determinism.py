@@ -123,3 +123,19 @@ def test_mission_do_items_jump_and_speed():
     assert reached == [0, 2, 2, 4]
     assert fc.cruise_m_s == pytest.approx(8.0)
     assert fc.mission.status == "complete"
+
+
+def test_copter_hold_from_full_speed_converges_instead_of_orbiting():
+    fc = _vehicle("px4", "copter")
+    fc.arm(True)
+    fc.set_setpoint(None, (0.0, 5.0, 1.0))
+    fc.set_mode(Mode.OFFBOARD)
+    for k in range(int(10 / 0.02)):
+        if k % 5 == 0:
+            fc.set_setpoint(None, (0.0, 5.0, 1.0))
+        fc.step(0.02)
+    assert fc.state.speed_m_s == pytest.approx(5.0, abs=0.1)
+    fc.set_mode(Mode.HOLD)
+    _fly(fc, 20.0)
+    assert fc.state.speed_m_s < 0.05
+    assert math.hypot(fc.state.x_m - fc.hold_xy[0], fc.state.y_m - fc.hold_xy[1]) < 0.5

@@ -3,6 +3,9 @@ commands, the mission protocol (MISSION_ITEM_INT and legacy), and a flown missio
 
 from __future__ import annotations
 
+import math
+import time
+
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -182,3 +185,33 @@ def test_fixtures_start_two_sims_on_free_ports_and_stop_them(sim_ardupilot, sim_
     import os
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
+
+
+def test_guided_global_int_position_and_local_velocity_setpoints(sim_factory):
+    sim = sim_factory("ardupilot", "copter", speedup=10.0)
+    frame = LocalFrame(HOME[0], HOME[1])
+    lat, lon, _ = frame.enu_to_geodetic(40.0, 30.0, 0.0)
+    with MiniGcs(sim.gcs_connection) as gcs:
+        gcs.connect()
+        assert gcs.command(mav.MAV_CMD_DO_SET_MODE, 1, 4).result == 0          # GUIDED
+        assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        assert gcs.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10).result == 0
+        sim.wait_for(lambda s: s["alt_rel_m"] > 9.0, 20.0)
+        gcs.m.mav.set_position_target_global_int_send(
+            0, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b0000_1111_1111_1000,
+            round(float(lat) * 1e7), round(float(lon) * 1e7), 15.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        st = sim.wait_for(lambda s: abs(s["x_m"] - 40) < 1 and abs(s["y_m"] - 30) < 1
+                          and abs(s["alt_rel_m"] - 15) < 0.5, 30.0)
+        assert st["mode_name"] == "GUIDED"
+        # velocity in LOCAL_NED: 3 m/s north, held by repeating it (GUIDED expires it after 3 s)
+        end = time.monotonic() + 1.0                                       # 10 s of sim time
+        while time.monotonic() < end:
+            gcs.m.mav.set_position_target_local_ned_send(
+                0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b0000_1111_1100_0111, 0, 0, 0, 3.0, 0, 0,
+                0, 0, 0, 0, 0)
+            gcs.poll(0.05)
+        st = sim.state()
+        assert st["speed_m_s"] == pytest.approx(3.0, abs=0.3)
+        assert abs(math.sin(st["heading_rad"]) - 1.0) < 0.02               # ENU heading north
+        st = sim.wait_for(lambda s: s["speed_m_s"] < 0.2, 20.0)            # expired: it stops
+        assert st["mode_name"] == "GUIDED"
