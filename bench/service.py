@@ -83,7 +83,7 @@ def main(argv=None) -> int:
                     if p["id"] in pending and p["state"] in ("done", "failed", "interrupted"):
                         pending.discard(p["id"])
                 if pending:
-                    time.sleep(0.05)
+                    time.sleep(0.25)
             wall = time.perf_counter() - t0
             for pid in ids:
                 bodies[pid] = client.get(f"/v1/plans/{pid}").json()
