@@ -97,7 +97,7 @@ def main(argv=None) -> int:
         entry = {
             "control": "psi" if kind == "heading" else "a, psi",
             "seed_radius_m": radius, "seed_length_m": None if radius is None else seeds[radius].length_m,
-            "solve_time_s": _stats(warm), "solve_time_cold_s": cold, "build_time_cold_s": None,
+            "solve_time_s": _stats(warm), "solve_time_cold_s": cold,
             "iterations": res.iterations, "mesh_refinements": res.mesh_refinements,
             "collocation_points": res.collocation_points, "nlp_variables": res.nlp_variables,
             "objective_s": res.objective_s, "seed_objective_s": res.seed_objective_s,
@@ -112,6 +112,15 @@ def main(argv=None) -> int:
                                         {"objective_s": c.result.objective_s, "verified": c.verified})
                               for c in blend.candidates}
             entry["kept"] = blend.best_label
+        if kind != "blend":  # the same with expand=True (SX evaluation): build slower, iterate faster
+            _SOLVER_CACHE.clear()
+            etimes = []
+            for _ in range(args.runs + 1):
+                t0 = time.perf_counter()
+                solve_optimal(seeds[radius], limits=lim, scenario=kind, obstacles=om.obstacles,
+                              options=replace(opts, expand=True))
+                etimes.append(time.perf_counter() - t0)
+            entry["expand_sx"] = {"solve_time_s": _stats(etimes[1:]), "solve_time_cold_s": etimes[0]}
         if kind != "blend" and not args.no_trapezoid:
             topts = replace(opts, transcription="trapezoid",
                             trapezoid_target_error_m=max(v.max_reintegration_error_m, 1e-3))

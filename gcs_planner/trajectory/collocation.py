@@ -305,13 +305,14 @@ class LGRTranscription:
 
     def __init__(self, problem: OptimalControlProblem, meshes: list[PhaseMesh], *,
                  ipopt_options: dict | None = None, with_progress: bool = False,
-                 regularization: float = 1e-4) -> None:
+                 regularization: float = 1e-4, expand: bool = EXPAND) -> None:
         if len(meshes) != problem.n_phases:
             raise ValueError(f"need one mesh per phase ({problem.n_phases}), got {len(meshes)}")
         self.problem = problem
         self.meshes = list(meshes)
         self.ipopt = {**DEFAULT_IPOPT, **(ipopt_options or {})}
         self.regularization = float(regularization)
+        self.expand = bool(expand)
         nx, nu = problem.n_states, problem.n_controls
         self.offsets = []
         off = 0
@@ -322,7 +323,7 @@ class LGRTranscription:
             self.offsets.append((ox, ou, ot))
             off = ot + 1
         self.n_w = off
-        key = _structure_key(problem, self.meshes, with_progress, self.ipopt, self.regularization)
+        key = _structure_key(problem, self.meshes, with_progress, self.ipopt, self.regularization) + (self.expand,)
         compiled = _SOLVER_CACHE.get(key)
         self.cache_hit = compiled is not None
         if compiled is None:
@@ -395,7 +396,7 @@ class LGRTranscription:
         obj = (ca.sum1(taus) + self.regularization * ca.sum1(ca.vertcat(*effort))) / n_ph
         gg = ca.vertcat(*g)
         nlp = {"x": w, "p": par, "f": obj, "g": gg}
-        opts: dict = {"ipopt": dict(self.ipopt), "print_time": False, "expand": EXPAND}
+        opts: dict = {"ipopt": dict(self.ipopt), "print_time": False, "expand": self.expand}
         n_par = int(par.shape[0])
         cb = None
         if with_progress:

@@ -61,6 +61,7 @@ class SolveOptions:
     inset_m: float = 0.25
     guess_spacing_m: float = 1.0
     warm_barrier: bool = False
+    expand: bool = False  # CasADi MX → SX: slower to build, faster to evaluate
     control_regularization: float = 1e-4
     position_budget_fraction: float = 0.0  # >0: goal-oriented refinement (experimental, pessimistic)
     trapezoid_segments: int = 8
@@ -188,7 +189,8 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     def check(phases: list) -> bool:
         checked["out"] = assemble(problem, phases, obstacles, options)
         checked["phases"] = phases
-        return checked["out"][1].max_reintegration_error_m < options.verify_tolerance_m
+        check.last_ratio = checked["out"][1].max_reintegration_error_m / options.verify_tolerance_m
+        return check.last_ratio < 1.0
 
     if options.transcription == "trapezoid":
         from gcs_planner.trajectory.trapezoid import solve_trapezoid
@@ -238,8 +240,9 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
                progress: Progress | None, label: str,
                check: Callable[[list], bool] | None = None) -> tuple[list, Any, int]:
     """LGR solve with ph refinement to ``options.mesh_tolerance``; then, while ``check`` (the
-    re-integration test) fails, the tolerance is tightened ×0.1 and refinement goes on (within
-    ``max_refinements`` passes in all)."""
+    re-integration test) fails, the tolerance is tightened (×0.05–0.3, by how far the error is off)
+    and refinement goes on (within
+    ``max_refinements`` passes in all).  ``check`` sets ``check.last_ratio`` = error / tolerance."""
     settings = RefinementSettings(options.mesh_tolerance, options.min_degree, options.max_degree,
                                   options.max_refinements)
     tol = settings.tolerance
@@ -259,7 +262,7 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
             # primal warm start: start the barrier small and do not push the point off the bounds
             ipopt = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6, **ipopt}
         tr = LGRTranscription(problem, meshes, ipopt_options=ipopt, with_progress=progress is not None,
-                              regularization=options.control_regularization)
+                              regularization=options.control_regularization, expand=options.expand)
         out = tr.solve(guess, t_ref_s=t_ref, lam_x=lam[0] if lam else None, lam_g=lam[1] if lam else None,
                        progress=cb)
         iterations += out.iterations
@@ -289,7 +292,9 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
         if worst <= tol:
             if check is None or check(out.phases):
                 break
-            tol *= 0.1
+            # tighten in proportion to how far the re-integration error is off (position error
+            # scales about linearly with the local ODE error)
+            tol *= float(np.clip(0.5 / max(check.last_ratio, 1e-9), 0.05, 0.3))
             log.debug("re-integration check failed: mesh tolerance tightened to %.1e", tol)
         step = RefinementSettings(tol, settings.min_degree, settings.max_degree, settings.max_passes)
         new_meshes = [refine_phase(m, e, step, switch_brackets(ph))
