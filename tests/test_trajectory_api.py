@@ -68,6 +68,7 @@ def test_result_resample_progress_and_figure(tmp_path) -> None:
     res = solve_corridor(cor, guess, limits=PAPER, scenario="speed", progress=seen.append)
     assert seen and all(p.iteration >= 1 for p in seen)
     assert seen[-1].objective_s == pytest.approx(res.objective_s, rel=1e-3)
+    assert all(0.0 <= p.fraction < 1.0 for p in seen) and "iteration" in str(seen[-1])
     uni = res.resample(0.5)
     assert np.allclose(np.diff(uni.t_s)[:-1], 0.5)
     assert uni.t_s[-1] == pytest.approx(res.t_s[-1])

@@ -29,6 +29,16 @@ class SolveProgress:
     infeasibility: float
     label: str = ""
 
+    @property
+    def fraction(self) -> float:
+        """A rough completion estimate in [0, 1) for progress bars (about 4 passes expected)."""
+        return min(0.99, (self.refinement + min(self.iteration, 40) / 40.0) / 4.0)
+
+    def __str__(self) -> str:
+        who = f"{self.label}: " if self.label else ""
+        return (f"{who}mesh pass {self.refinement}, iteration {self.iteration}: "
+                f"objective {self.objective_s:.2f} s, infeasibility {self.infeasibility:.1e}")
+
 
 @dataclass(frozen=True)
 class TrajectoryResult:
