@@ -43,6 +43,8 @@ class PlanContext:
     mesh: Any
     build_time_s: float
     city: Any = None
+    #: exact-reference results per (start, goal, radius, v_max): the same query is not redone
+    bounds_cache: dict = field(default_factory=dict)
 
     @staticmethod
     def key_for(request: PlanRequest) -> tuple:
@@ -176,8 +178,12 @@ def run_plan(
             except PlannerError as exc:
                 log.info("no max-speed-radius seed for blending: %s", exc)
     seed_traj = seed_trajectory(seed, limits, scenario)
-    exact_len, lower_bound_s, lower_bound_free_s = _lower_bounds(
-        om, start_xy, goal_xy, radius, limits.speed_max_m_s)
+    bound_key = (round(start_xy[0], 6), round(start_xy[1], 6), round(goal_xy[0], 6),
+                 round(goal_xy[1], 6), round(radius, 9), limits.speed_max_m_s)
+    if bound_key not in context.bounds_cache:
+        context.bounds_cache[bound_key] = _lower_bounds(
+            om, start_xy, goal_xy, radius, limits.speed_max_m_s)
+    exact_len, lower_bound_s, lower_bound_free_s = context.bounds_cache[bound_key]
     trajectory = None
     status, exit_code, error = "ok", 0, None
     optimal_json: dict | None = None
@@ -256,7 +262,10 @@ def _solve(seed, seed_other, limits, scenario, om, report):
     from gcs_planner import trajectory as traj
 
     def on_progress(p) -> None:
-        report("optimal", 0.3 + 0.5 * min(1.0, getattr(p, "fraction", 0.0) or 0.0), str(p))
+        label = f"{p.label}: " if getattr(p, "label", "") else ""
+        report("optimal", 0.3 + 0.05 * min(10, int(p.refinement)),
+               f"{label}mesh pass {p.refinement}, iteration {p.iteration}, objective "
+               f"{float(p.objective_s):.2f} s, infeasibility {float(p.infeasibility):.1e}")
 
     if seed_other is not None:
         blended = traj.solve_blended(
