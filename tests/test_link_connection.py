@@ -165,3 +165,17 @@ def test_mission_follower_stall_is_a_link_error():
     clock.call_at(1.0, lambda: veh.send(veh.mav.mission_item_reached_encode(0)))
     with pytest.raises(LinkError, match="no mission progress"):
         MissionFollower(gcs, 1, 1, last_seq=3, stall_timeout_s=5.0).follow()
+
+
+def test_set_param_roundtrip_and_refusal():
+    from gcs_planner.link.vehicle import set_param
+
+    clock = FakeClock()
+    gcs, veh = MemoryTransport.pair(clock)
+    vehicle = ScriptedVehicle(veh)
+    assert set_param(gcs, 1, 1, "COM_OF_LOSS_T", 1.0) == pytest.approx(1.0)
+    assert vehicle.params["COM_OF_LOSS_T"] == pytest.approx(1.0)
+    with pytest.raises(LinkError, match="keeps 0"):
+        set_param(gcs, 1, 1, "RO_THING", 3.0, retries=1)
+    with pytest.raises(ConfigError):
+        set_param(gcs, 1, 1, "A_NAME_FAR_TOO_LONG", 1.0)

@@ -1,5 +1,7 @@
 """Integration: ``gcs-planner upload`` and ``fly`` against the SITL (``python -m sim``) over real
-UDP loopback, both firmware flavours, mission and offboard modes, and a lossy link."""
+UDP loopback: uploads for both firmware flavours and over faulty links, copter flights in both
+modes on a short synthetic route, offboard refusal.  The planes fly the Chicago plan in
+``test_link_sim_chicago.py``."""
 
 from __future__ import annotations
 
@@ -112,8 +114,7 @@ def test_cli_upload_over_lossy_link_recovers(sim_factory, tmp_path, capsys, auto
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("autopilot", "vehicle"), [("ardupilot", "plane"), ("px4", "plane"),
-                                                    ("ardupilot", "copter"), ("px4", "copter")])
+@pytest.mark.parametrize(("autopilot", "vehicle"), [("ardupilot", "copter"), ("px4", "copter")])
 def test_cli_fly_mission_to_completion(sim_factory, tmp_path, capsys, autopilot, vehicle):
     d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind(vehicle))
     tlog = tmp_path / "gcs.tlog"
@@ -139,8 +140,7 @@ def test_cli_fly_mission_to_completion(sim_factory, tmp_path, capsys, autopilot,
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("autopilot", "vehicle"), [("px4", "plane"), ("ardupilot", "copter"),
-                                                    ("px4", "copter"), ("ardupilot", "plane")])
+@pytest.mark.parametrize(("autopilot", "vehicle"), [("ardupilot", "copter"), ("px4", "copter")])
 def test_cli_fly_offboard_follows_trajectory(sim_factory, tmp_path, capsys, autopilot, vehicle):
     d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind(vehicle), leg_m=150.0)
     sim = sim_factory(autopilot, vehicle, home=HOME, speedup=OFFBOARD_SPEEDUP)

@@ -94,6 +94,7 @@ class ScriptedVehicle:
         self.nack_out_of_sequence = nack_out_of_sequence
         self.fly_item_interval_s = fly_item_interval_s
         self.home = home
+        self.params: dict[str, float] = {}
         self.stores: dict[MissionType, tuple[MissionItem, ...]] = {t: () for t in MissionType}
         self.current_seq = 0
         self.received: list[Any] = []
@@ -254,6 +255,16 @@ class ScriptedVehicle:
 
     def send_mission_current(self) -> None:
         self._send(self.transport.mav.mission_current_encode(self.current_seq))
+
+    def _on_param_set(self, msg: Any, partner: tuple[int, int]) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.rstrip("\x00")
+        if name.startswith("RO_"):  # read-only parameters keep their value
+            value = self.params.setdefault(name, 0.0)
+        else:
+            value = self.params[name] = float(msg.param_value)
+        self._send(self.transport.mav.param_value_encode(
+            name.encode(), value, msg.param_type, len(self.params), 0))
 
     def _on_command_long(self, msg: Any, partner: tuple[int, int]) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,

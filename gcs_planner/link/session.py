@@ -187,7 +187,7 @@ class VehicleSession:
         """
         self.adopt_plan(plan)
         if climb_timeout_s is None:
-            climb_timeout_s = max(10.0, 300.0 / time_scale)
+            climb_timeout_s = 600.0
         home = self.read_home()
         schedule = offboard_schedule(plan, home, rate_hz=rate_hz)
         streamer = OffboardStreamer(self.transport, self.info.system_id,
@@ -226,24 +226,35 @@ class VehicleSession:
 
         return step
 
-    def wait_altitude(self, alt_rel_home_m: float, *, timeout_s: float = 120.0) -> float:
+    def wait_altitude(self, alt_rel_home_m: float, *, timeout_s: float = 600.0,
+                      stall_s: float = 15.0) -> float:
         """Wait until GLOBAL_POSITION_INT.relative_alt reaches ``alt_rel_home_m`` (m).
+
+        Gives up when the altitude has not risen by 1 m for ``stall_s`` or after ``timeout_s``
+        (s, transport clock): progress-based, so a slow (loaded) simulator is not a failure.
 
         Raises
         ------
         LinkError
-            Not reached within ``timeout_s`` (s, transport clock).
+            Not reached.
         """
         rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id)
         clock = self.transport.clock
-        deadline_s = clock.monotonic() + timeout_s
+        start_s = clock.monotonic()
+        best, best_s = -float("inf"), start_s
         alt = float("nan")
-        while clock.monotonic() < deadline_s:
-            msg = rx.wait_for(("GLOBAL_POSITION_INT",), deadline_s)
-            if msg is None:
+        while True:
+            now_s = clock.monotonic()
+            if now_s - best_s > stall_s or now_s - start_s > timeout_s:
                 break
+            msg = rx.wait_for(("GLOBAL_POSITION_INT",), now_s + 1.0)
+            if msg is None:
+                continue
             alt = msg.relative_alt / 1000.0
             if alt >= alt_rel_home_m:
                 return alt
-        raise LinkError(f"the vehicle did not climb to {alt_rel_home_m:.1f} m above home within "
-                        f"{timeout_s:g} s (last {alt:.1f} m)", endpoint=self.transport.endpoint)
+            if alt > best + 1.0:
+                best, best_s = alt, clock.monotonic()
+        raise LinkError(f"the vehicle did not climb to {alt_rel_home_m:.1f} m above home "
+                        f"(last {alt:.1f} m; no progress for {stall_s:g} s or over "
+                        f"{timeout_s:g} s)", endpoint=self.transport.endpoint)

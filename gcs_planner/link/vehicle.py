@@ -195,6 +195,47 @@ def send_command(
                     f"{timeout_s:g} s", endpoint=transport.endpoint)
 
 
+def set_param(transport: Transport, target_system: int, target_component: int, name: str,
+              value: float, *, timeout_s: float = 1.5, retries: int = 5) -> float:
+    """PARAM_SET ``name`` = ``value`` (REAL32) and wait for the PARAM_VALUE echo; returns the
+    value the vehicle reports.
+
+    Raises
+    ------
+    ConfigError
+        A name longer than 16 characters.
+    LinkError
+        No PARAM_VALUE for ``name`` after the retries, or the vehicle kept another value.
+    """
+    if not name or len(name) > 16:
+        raise ConfigError(f"parameter name: 1..16 characters, got {name!r}")
+    rx = TargetReceiver(transport, target_system, target_component)
+    clock = transport.clock
+    got = None
+    for _ in range(retries + 1):
+        transport.send(transport.mav.param_set_encode(
+            target_system, target_component, name.encode(), float(value),
+            mavlink.MAV_PARAM_TYPE_REAL32))
+        msg = rx.wait_for(("PARAM_VALUE",), clock.monotonic() + timeout_s,
+                          accept=lambda m: _param_name(m.param_id) == name)
+        if msg is None:
+            continue
+        got = float(msg.param_value)
+        if abs(got - float(value)) <= 1e-6 * max(1.0, abs(float(value))):
+            return got
+    if got is not None:
+        raise LinkError(f"parameter {name}: set to {value:g}, the vehicle keeps {got:g}",
+                        endpoint=transport.endpoint)
+    raise LinkError(f"no PARAM_VALUE for {name} after {retries} retries of {timeout_s:g} s",
+                    endpoint=transport.endpoint)
+
+
+def _param_name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).rstrip("\x00")
+
+
 class VehicleCommander:
     """Command helpers bound to one vehicle (firmware/vehicle kind decide mode numbers)."""
 
@@ -220,6 +261,11 @@ class VehicleCommander:
 
     def disarm(self, *, force: bool = False) -> None:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0)
+
+    def set_param(self, name: str, value: float) -> float:
+        """Set a vehicle parameter (PARAM_SET / PARAM_VALUE)."""
+        return set_param(self.transport, self.target_system, self.target_component, name, value,
+                         timeout_s=self.timeout_s, retries=self.retries)
 
     def set_mode(self, mode: FlightMode) -> None:
         """MAV_CMD_DO_SET_MODE with this firmware's numbers for ``mode``."""

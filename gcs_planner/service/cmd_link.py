@@ -44,6 +44,17 @@ def _retries(text: str) -> int:
     return value
 
 
+def _param_arg(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or not name or len(name) > 16:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (name up to 16 chars), got {text!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: value {value!r} is not a number") from None
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("plan", metavar="PLAN", help="plan directory, .plan or .waypoints file")
     p.add_argument("--connect", required=True, metavar="CONN",
@@ -83,6 +94,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="offboard setpoint rate, Hz (default 10, at least 2)")
     fly.add_argument("--time-scale", type=_positive_float, default=1.0,
                      help="simulated seconds per wall second (match the SITL's --speedup)")
+    fly.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                     type=_param_arg,
+                     help="set a vehicle parameter before flying (repeatable), e.g. "
+                          "COM_OF_LOSS_T=1.0")
     fly.add_argument("--stall-timeout-s", type=_positive_float, default=60.0,
                      help="give up when no mission progress is seen for this long, s")
     fly.set_defaults(func=run_fly)
@@ -158,6 +173,9 @@ def run_fly(args: argparse.Namespace) -> int:
     bar = _Bar()
     session = _open(args)
     with session:
+        for name, value in args.param:
+            got = session.commander().set_param(name, value)
+            print(f"parameter {name} = {got:g}")
         if args.mode == "mission":
             plan, _ = _upload(session, args, bar)
             last = len(plan.mission.items) - 1

@@ -1,0 +1,82 @@
+"""Integration: the Chicago plan (``plan --preset chicago-paper``) flown in the SITL with
+``gcs-planner fly``, both firmware flavours, mission and offboard modes, to completion; the
+flown track (the sim's own tlog) keeps clear of the buildings above the cap."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from gcs_planner.service.cli import main
+
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
+
+MISSION_SPEEDUP = 40.0
+OFFBOARD_SPEEDUP = 10.0  # PX4's 0.5 s setpoint-loss timeout is 50 ms of wall time at 10x
+
+
+@pytest.fixture(scope="module")
+def chicago_plan(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("chicago") / "plan"
+    assert main(["plan", "--preset", "chicago-paper", "--method", "seed", "--out", str(out)]) == 0
+    return out
+
+
+def _flown_track(tlog: Path, after_alt_m: float) -> np.ndarray:
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    pts = []
+    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        if m.relative_alt / 1000.0 >= after_alt_m:
+            pts.append((m.lat / 1e7, m.lon / 1e7))
+    log.close()
+    return np.asarray(pts)
+
+
+def _min_obstacle_distance_m(pts: np.ndarray) -> float:
+    from gcs_planner.maps import chicago_paper_obstacles
+
+    om = chicago_paper_obstacles()
+    x, y, _ = om.frame.geodetic_to_enu(pts[:, 0], pts[:, 1], np.zeros(len(pts)))
+    union = shapely.union_all(list(om.obstacles))
+    return float(np.min(shapely.distance(union, shapely.points(np.column_stack([x, y])))))
+
+
+@pytest.mark.parametrize("mode", ["mission", "offboard"])
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot, mode):
+    pj = json.loads((chicago_plan / "plan.json").read_text())
+    home = (pj["start"]["lat_deg"], pj["start"]["lon_deg"], 180.0)
+    speedup = MISSION_SPEEDUP if mode == "mission" else OFFBOARD_SPEEDUP
+    tlog = tmp_path / "sim.tlog"
+    sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog)
+    argv = ["fly", "--connect", sim.gcs_connection, "--mode", mode, "--fence", str(chicago_plan)]
+    if mode == "offboard":
+        argv += ["--time-scale", str(speedup)]
+        if autopilot == "px4":
+            # PX4's stock setpoint-loss timeout (the sim defaults to a stricter 0.5 s): 100 ms of
+            # wall time at 10x, a margin a loaded 2-core CI machine still keeps
+            argv += ["--param", "COM_OF_LOSS_T=1.0"]
+    code = main(argv)
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert ("mission complete" if mode == "mission" else "offboard trajectory complete") in out.out
+    state = sim.state()
+    sim.stop()
+    assert state["fence_count"] == pj["mission"]["fence_items"]
+    assert state["offboard_failsafes"] == 0
+    # once at cruise altitude, the flown track stays clear of every building above the cap
+    pts = _flown_track(tlog, after_alt_m=0.95 * pj["cruise_alt_rel_home_m"])
+    assert len(pts) > 50
+    d_min = _min_obstacle_distance_m(pts)
+    print(f"{autopilot} {mode}: min distance to obstacles {d_min:.1f} m, "
+          f"fence breaches {state['fence_breaches']}")
+    # offboard follows the trajectory itself (planned clearance: the seed radius, 68 ft); the
+    # mission's legs are flown by the autopilot's own guidance, which cuts corners
+    radius_m = pj["seed"]["radius_m"]
+    assert d_min > (radius_m / 2 if mode == "offboard" else 0.0)
