@@ -16,7 +16,8 @@ Storage for the three plan types (mission, fence, rally) and the transfers:
 NACKs: unsupported command MAV_MISSION_UNSUPPORTED; frame MAV_MISSION_UNSUPPORTED_FRAME; latitude /
 longitude out of range MAV_MISSION_INVALID_PARAM5/6; too many items MAV_MISSION_NO_SPACE; fence
 polygon whose vertex count (param1) disagrees with its run of vertices, or circle radius ≤ 0,
-MAV_MISSION_INVALID_PARAM1; item of another mission type MAV_MISSION_INVALID.
+MAV_MISSION_INVALID_PARAM1; MISSION_COUNT from a second GCS while another uploads
+MAV_MISSION_DENIED.
 
 ArduPilot flavour: the mission list keeps home at seq 0.  Downloads return the current home there
 (frame MAV_FRAME_GLOBAL, altitude AMSL), whatever was uploaded; a cleared mission has one item.
@@ -217,6 +218,10 @@ class MissionServer:
             log.info("upload of %d %s items refused (capacity %d)", count, TYPE_NAMES[mtype],
                      self.max_items[mtype])
             self._ack(peer, mtype, mav.MAV_MISSION_NO_SPACE)
+            return
+        busy = self._up
+        if busy is not None and busy["peer"] != peer:
+            self._ack(peer, mtype, mav.MAV_MISSION_DENIED)   # another GCS is mid-upload
             return
         self._last_up = None
         if count == 0:

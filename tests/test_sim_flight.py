@@ -47,9 +47,10 @@ def _reference(corners: list[tuple[float, float]], radius_m: float) -> LineStrin
     return LineString(pts)
 
 
-def test_plane_square_cross_track_within_3m_and_tlog_reads_back(sim_factory, tmp_path):
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_plane_square_cross_track_within_3m_and_tlog_reads_back(sim_factory, tmp_path, autopilot):
     tlog = tmp_path / "square.tlog"
-    sim = sim_factory("ardupilot", "plane", speedup=30.0, tlog=tlog,
+    sim = sim_factory(autopilot, "plane", speedup=30.0, tlog=tlog,
                       extra_args=["--cruise", str(SPEED_M_S)])
     frame = LocalFrame(HOME[0], HOME[1])
     corners = [(0.0, 150.0), (SIDE_M, 150.0), (SIDE_M, 150.0 + SIDE_M), (0.0, 150.0 + SIDE_M),
@@ -59,8 +60,10 @@ def test_plane_square_cross_track_within_3m_and_tlog_reads_back(sim_factory, tmp
         lat, lon, _ = frame.enu_to_geodetic(x, y, 0.0)
         return (3, cmd, 0, 0, 0, 0, round(float(lat) * 1e7), round(float(lon) * 1e7), alt)
 
-    items = [(0, 16, 0, 0, 0, 0, round(HOME[0] * 1e7), round(HOME[1] * 1e7), HOME[2]),
-             wp(0, 0, 22)] + [wp(x, y) for x, y in corners]
+    items = [wp(0, 0, 22)] + [wp(x, y) for x, y in corners]
+    if autopilot == "ardupilot":                          # seq 0 = home
+        items.insert(0, (0, 16, 0, 0, 0, 0, round(HOME[0] * 1e7), round(HOME[1] * 1e7), HOME[2]))
+    first = 1 if autopilot == "ardupilot" else 0
     with MiniGcs(sim.gcs_connection) as gcs:
         gcs.connect()
         assert gcs.upload(items).result == 0
@@ -90,8 +93,8 @@ def test_plane_square_cross_track_within_3m_and_tlog_reads_back(sim_factory, tmp
         elif kind == "ATTITUDE":
             rates.append((msg._timestamp, abs(msg.yawspeed)))
     assert gcs_msgs > 10                                 # both directions were recorded
-    assert sorted(reached) == list(range(1, len(items)))
-    t_first, t_last = reached[2], reached[len(items) - 1]   # first and last corner
+    assert sorted(reached) == list(range(first, len(items)))
+    t_first, t_last = reached[first + 1], reached[len(items) - 1]   # first and last corner
     track = [(x, y, v) for t, x, y, v in positions if t_first <= t <= t_last]
     assert len(track) > 500
 

@@ -289,3 +289,14 @@ def test_copter_slows_for_a_sharp_corner():
     prof = VehicleProfile.copter()
     f = LegFollower(Leg(0, 0, 100, 0, next_xy=(0, 5)), prof, 5.0, 2.0)
     assert f.v_corner < 1.0
+
+
+def test_second_gcs_is_denied_during_an_upload():
+    srv, sent, _, _ = _server()
+    srv.handle(mav.MAVLink_mission_count_message(1, 1, 2, 0), PEER)
+    srv.handle(mav.MAVLink_mission_count_message(1, 1, 2, 0), (254, 1))
+    assert sent[-1].get_type() == "MISSION_ACK" and sent[-1].type == mav.MAV_MISSION_DENIED
+    assert sent[-1].target_system == 254
+    srv.handle(_item_msg(0), PEER)                       # the first upload carries on
+    srv.handle(_item_msg(1), PEER)
+    assert sent[-1].type == mav.MAV_MISSION_ACCEPTED and sent[-1].target_system == 255
