@@ -25,7 +25,13 @@ from numpy.typing import NDArray
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import InputError
-from gcs_planner.planning.clearance import corner_widths_local, find_disturbances
+from gcs_planner.planning.clearance import (
+    corner_widths_local,
+    find_disturbances,
+    point_segment_distance,
+)
+from gcs_planner.planning.grid import GridIndex
+from gcs_planner.planning.search import MeshTables
 
 __all__ = ["NavMesh"]
 
@@ -39,47 +45,50 @@ def _ring_coords(ring) -> NDArray[np.float64]:
     return xy[:-1] if len(xy) > 1 and np.array_equal(xy[0], xy[-1]) else xy
 
 
-def _free_space_rings(area: Polygon, obstacles: Sequence[Polygon]) -> list[NDArray[np.float64]]:
-    """Boundary rings of ``area`` minus ``obstacles`` (each an (n, 2) array, not closed)."""
+def _free_space_rings(
+    area: Polygon, obstacles: Sequence[Polygon]
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Boundary rings of ``area`` minus ``obstacles``: stacked vertices (open rings), lengths."""
     obs = [o for o in obstacles if not o.is_empty]
-    if not obs:
-        return [_ring_coords(area.exterior)] + [_ring_coords(r) for r in area.interiors]
-    arr = np.array(obs, dtype=object)
-    inside = shapely.contains_properly(area, arr)
-    simple = bool(np.all(inside)) and not area.interiors
-    if simple:
-        tree = shapely.STRtree(arr)
-        a, b = tree.query(arr, predicate="intersects")
-        simple = bool(np.all(a == b))
-    if simple:
-        coords, idx = shapely.get_coordinates(shapely.get_exterior_ring(arr), return_index=True)
-        last = np.ones(idx.size, bool)
-        last[:-1] = idx[1:] != idx[:-1]  # closing coordinate of each ring
-        coords, idx = coords[~last], idx[~last]
-        cuts = np.flatnonzero(np.diff(idx)) + 1
-        return [_ring_coords(area.exterior)] + np.split(coords, cuts)
-    free = area.difference(shapely.union_all(arr))
-    rings = []
+    rings: list[NDArray[np.float64]] = []
+    if obs:
+        arr = np.array(obs, dtype=object)
+        simple = bool(np.all(shapely.contains_properly(area, arr))) and not area.interiors
+        if simple:
+            a, b = shapely.STRtree(arr).query(arr, predicate="intersects")
+            simple = bool(np.all(a == b))
+        if simple:
+            coords, idx = shapely.get_coordinates(shapely.get_exterior_ring(arr),
+                                                  return_index=True)
+            last = np.ones(idx.size, bool)
+            last[:-1] = idx[1:] != idx[:-1]  # closing coordinate of each ring
+            outer = _ring_coords(area.exterior)
+            lengths = np.concatenate([[len(outer)], np.bincount(idx[~last])])
+            return np.concatenate([outer, coords[~last]]), lengths
+        free = area.difference(shapely.union_all(arr))
+    else:
+        free = area
     for poly in getattr(free, "geoms", [free]):
         if poly.geom_type != "Polygon" or poly.is_empty:
             continue
         rings.append(_ring_coords(poly.exterior))
         rings.extend(_ring_coords(r) for r in poly.interiors)
-    return rings
+    rings = [r for r in rings if len(r) >= 3]
+    return np.concatenate(rings), np.array([len(r) for r in rings], dtype=np.int64)
 
 
 def _rings_to_constraints(
-    rings: list[NDArray[np.float64]], max_edge_m: float | None
+    V: NDArray[np.float64], lens: NDArray[np.int64], max_edge_m: float | None
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Vertices and edges (index pairs) of the rings, long edges split into equal pieces."""
-    rings = [r for r in rings if len(r) >= 3]
-    lens = np.array([len(r) for r in rings])
-    V = np.concatenate(rings)
-    ring_id = np.repeat(np.arange(len(rings)), lens)
+    """Vertices and edges (index pairs) of stacked rings, long edges split into equal pieces."""
+    keep = lens >= 3
+    if not np.all(keep):
+        V = V[np.repeat(keep, lens)]
+        lens = lens[keep]
+    ring_id = np.repeat(np.arange(lens.size), lens)
     first = np.cumsum(lens) - lens
     nxt = np.arange(V.shape[0]) + 1
-    ends = first + lens - 1
-    nxt[ends] = first
+    nxt[first + lens - 1] = first
     L = np.hypot(*(V[nxt] - V).T)
     if max_edge_m is None:
         max_edge_m = 4.0 * float(np.median(L)) if L.size else np.inf
@@ -91,7 +100,7 @@ def _rings_to_constraints(
         f = (j / pieces[src])[:, None]
         V = V[src] + f * (V[nxt[src]] - V[src])
         ring_id = ring_id[src]
-        lens = np.bincount(ring_id, minlength=len(rings))
+        lens = np.bincount(ring_id, minlength=lens.size)
         first = np.cumsum(lens) - lens
         nxt = np.arange(V.shape[0]) + 1
         nxt[first + lens - 1] = first
@@ -205,8 +214,7 @@ class NavMesh:
         for i, o in enumerate(obstacles):
             if not isinstance(o, Polygon):
                 raise InputError(f"obstacles[{i}] must be a shapely Polygon, got {type(o).__name__}")
-        rings = _free_space_rings(area, obstacles)
-        V, E = _rings_to_constraints(rings, max_edge_m)
+        V, E = _rings_to_constraints(*_free_space_rings(area, obstacles), max_edge_m)
         # merge duplicate coordinates (rings touching at a vertex)
         V, inv = np.unique(V, axis=0, return_inverse=True)
         E = inv.reshape(-1)[E]
@@ -290,9 +298,8 @@ class NavMesh:
             steiner_points=int(Vm.shape[0] - n_orig),
             residual_disturbances=n_res,
         )
-        mesh._cache["segment_tree"] = shapely.STRtree(
-            shapely.linestrings(np.stack([seg_a, seg_b], axis=1)))
         mesh._prepare_locator()
+        mesh._cache["tables"] = MeshTables(mesh)
         object.__setattr__(mesh, "build_time_s", time.perf_counter() - t0)
         log.info(
             "navmesh: %d triangles, %d constrained segments, %d Steiner points, %d rounds, %.3f s",
@@ -307,22 +314,27 @@ class NavMesh:
         return int(self.triangles.shape[0])
 
     @property
-    def segment_tree(self) -> shapely.STRtree:
-        """STRtree over the constrained segments (LineStrings in ``segments_m`` order)."""
-        return self._cache["segment_tree"]
+    def segment_grid(self) -> GridIndex:
+        """Grid index over the constrained segments (rows of ``segments_m``)."""
+        return self._cache["seg_grid"]
 
     def _prepare_locator(self) -> None:
         P = self.vertices_m[self.triangles]
         lo = P.min(axis=1)
         hi = P.max(axis=1)
-        boxes = shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1])
-        self._cache["tri_tree"] = shapely.STRtree(boxes)
+        cell = float(np.median((hi - lo).max(axis=1))) if lo.shape[0] else 1.0
+        self._cache["tri_grid"] = GridIndex(lo, hi, max(cell, 1e-6))
         self._cache["tri_pts"] = P
+        S = self.segments_m
+        slo, shi = S.min(axis=1), S.max(axis=1)
+        seg_len = np.hypot(*(S[:, 1] - S[:, 0]).T)
+        cell = 2.0 * float(np.median(seg_len)) if seg_len.size else 1.0
+        self._cache["seg_grid"] = GridIndex(slo, shi, max(cell, 1e-6))
 
     def locate(self, xy_m: Sequence[float]) -> int:
         """Index of a triangle containing point ``xy_m`` (ENU m), or -1 if none does."""
         x, y = float(xy_m[0]), float(xy_m[1])
-        cand = self._cache["tri_tree"].query(shapely.Point(x, y))
+        cand = self._cache["tri_grid"].query_point(x, y)
         if cand.size == 0:
             return -1
         P = self._cache["tri_pts"][cand]
@@ -342,8 +354,27 @@ class NavMesh:
         margin = np.minimum(np.minimum(s1, s2), s3)[hit] / scale[hit]
         return int(cand[hit[np.argmax(margin)]])
 
-    def obstacle_distance_m(self, xy_m: Sequence[float]) -> float:
-        """Distance (m) from a point to the nearest constrained segment (obstacle or boundary)."""
-        pt = shapely.Point(float(xy_m[0]), float(xy_m[1]))
-        _, d = self.segment_tree.query_nearest(pt, return_distance=True)
-        return float(d[0]) if d.size else float("inf")
+    def obstacle_distance_m(self, xy_m: Sequence[float], search_m: float | None = None) -> float:
+        """Distance (m) from a point to the nearest constrained segment (obstacle or boundary).
+
+        With ``search_m``, only segments within that distance are considered (``inf`` if none).
+        """
+        x, y = float(xy_m[0]), float(xy_m[1])
+        grid: GridIndex = self._cache["seg_grid"]
+        S = self.segments_m
+        if S.shape[0] == 0:
+            return float("inf")
+        reach = grid.cell_m if search_m is None else float(search_m)
+        while True:
+            ids = grid.query_box(x - reach, y - reach, x + reach, y + reach)
+            dmin = float("inf")
+            if ids.size:
+                d = point_segment_distance(np.broadcast_to([x, y], (ids.size, 2)),
+                                           S[ids, 0], S[ids, 1])
+                dmin = float(d.min())
+            if dmin <= reach or search_m is not None:
+                return dmin if dmin <= reach else float("inf")
+            lo, hi = S.reshape(-1, 2).min(axis=0), S.reshape(-1, 2).max(axis=0)
+            if reach >= float(np.hypot(*np.maximum(np.abs(lo - (x, y)), np.abs(hi - (x, y))))):
+                return dmin
+            reach *= 2.0

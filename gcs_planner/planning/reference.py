@@ -141,7 +141,9 @@ class ExactReference:
                         pa_l.append(pa[idx])
                         pb_l.append(pb[idx])
                         t_l.append(t[idx])
-        cat = (lambda x, shape: np.concatenate(x) if x else np.zeros(shape))
+        def cat(x, shape):
+            return np.concatenate(x) if x else np.zeros(shape)
+
         self._tan = (cat(ca_l, 0).astype(int), cat(sa_l, 0), cat(cb_l, 0).astype(int),
                      cat(sb_l, 0), cat(pa_l, (0, 2)), cat(pb_l, (0, 2)), cat(t_l, 0))
         # blocked samples of each corner circle (closer than r to another boundary segment)

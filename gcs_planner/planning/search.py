@@ -23,7 +23,10 @@ from __future__ import annotations
 
 import heapq
 import math
+from array import array
 from collections.abc import Callable, Iterator
+
+import numpy as np
 
 __all__ = ["Channel", "MeshTables", "iter_channels_first", "iter_channels_bounded"]
 
@@ -31,76 +34,62 @@ __all__ = ["Channel", "MeshTables", "iter_channels_first", "iter_channels_bounde
 Channel = tuple[list[int], list[tuple[int, int]]]
 
 
+def _flat(arr, code: str) -> array:
+    out = array(code)
+    out.frombytes(np.ascontiguousarray(arr, dtype=np.float64 if code == "d" else np.int64)
+                  .reshape(-1).tobytes())
+    return out
+
+
 class MeshTables:
-    """Plain-Python copies of the mesh arrays for the search's inner loop."""
+    """Flat copies of the mesh arrays (``array.array``) for the search's inner loop.
+
+    Edge id ``3 t + j`` is edge ``j`` of triangle ``t`` (vertices ``j`` and ``j + 1``).
+    """
 
     def __init__(self, mesh) -> None:
-        import numpy as np
-
         tri = mesh.triangles
         nb = mesh.neighbors
         T = tri.shape[0]
-        self.tri = tri.tolist()
-        self.nb = nb.tolist()
-        self.width = mesh.width_m.tolist()
-        self.xy = mesh.vertices_m.tolist()
-        P = mesh.vertices_m[tri]
-        self.edge_len = np.hypot(*(np.roll(P, -1, axis=1) - P).transpose(2, 0, 1)).tolist()
         # local index of the shared edge in the neighbour
         back = np.full((T, 3), -1, dtype=np.int64)
         for j in range(3):
             n = nb[:, j]
             ok = n >= 0
             rows = np.nonzero(ok)[0]
-            match = nb[n[ok]] == rows[:, None]
-            back[rows, j] = np.argmax(match, axis=1)
-        self.back = back.tolist()
-        # flat per-edge tables (edge id 3 t + j): start vertex, unit direction, length,
-        # neighbour, and the corner width of the traversal from entry edge i to exit edge j
+            back[rows, j] = np.argmax(nb[n[ok]] == rows[:, None], axis=1)
+        P = mesh.vertices_m[tri]
         A = P.reshape(-1, 2)
         B = np.roll(P, -1, axis=1).reshape(-1, 2)
         L = np.hypot(*(B - A).T)
         U = (B - A) / np.where(L > 0, L, 1.0)[:, None]
-        self.ax, self.ay = A[:, 0].tolist(), A[:, 1].tolist()
-        self.ux, self.uy = U[:, 0].tolist(), U[:, 1].tolist()
-        self.elen = L.tolist()
-        self.enb = nb.reshape(-1).tolist()
-        self.eback = back.reshape(-1).tolist()
-        # corner between entry edge i and exit edge j: (i + 1) % 3 if j == (i + 1) % 3 else i
-        W = mesh.width_m
-        cw = np.full((T, 4, 3), np.inf)  # [t, entry (3 = start), exit]
-        for i in range(3):
-            for j in range(3):
-                if i != j:
-                    cw[:, i, j] = W[:, (i + 1) % 3] if j == (i + 1) % 3 else W[:, i]
-        cw[:, 3, :] = L.reshape(T, 3)
-        self.cw = cw.reshape(-1).tolist()  # index 12 t + 3 (entry or 3) + exit
+        self.tri = _flat(tri, "q")
+        self.x = _flat(mesh.vertices_m[:, 0], "d")
+        self.y = _flat(mesh.vertices_m[:, 1], "d")
+        self.ax = _flat(A[:, 0], "d")
+        self.ay = _flat(A[:, 1], "d")
+        self.ux = _flat(U[:, 0], "d")
+        self.uy = _flat(U[:, 1], "d")
+        self.elen = _flat(L, "d")
+        self.enb = _flat(nb, "q")
+        self.eback = _flat(back, "q")
+        self.width = _flat(mesh.width_m, "d")
+
+
+def traversal_width(tb: MeshTables, t: int, e_in: int, j: int) -> float:
+    """Width (m) of the traversal of ``t`` from edge ``e_in`` (-1: start) to edge ``j``."""
+    if e_in < 0:
+        return tb.elen[3 * t + j]
+    return tb.width[3 * t + ((e_in + 1) % 3 if j == (e_in + 1) % 3 else e_in)]
 
 
 def _shrunk_edge(tb: MeshTables, t: int, j: int, r: float) -> tuple[float, float, float, float]:
-    v = tb.tri[t]
-    ax, ay = tb.xy[v[j]]
-    bx, by = tb.xy[v[(j + 1) % 3]]
-    L = tb.edge_len[t][j]
-    f = r / L
-    return (ax + f * (bx - ax), ay + f * (by - ay), bx - f * (bx - ax), by - f * (by - ay))
-
-
-def _pull_point(px, py, gx, gy, e) -> tuple[float, float]:
-    ax, ay, bx, by = e
-    # crossing of segment p->g with segment a->b
-    rx, ry = gx - px, gy - py
-    sx, sy = bx - ax, by - ay
-    den = rx * sy - ry * sx
-    if den != 0.0:
-        qx, qy = ax - px, ay - py
-        t = (qx * sy - qy * sx) / den
-        u = (qx * ry - qy * rx) / den
-        if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
-            return (ax + u * sx, ay + u * sy)
-    da = math.hypot(ax - px, ay - py) + math.hypot(gx - ax, gy - ay)
-    db = math.hypot(bx - px, by - py) + math.hypot(gx - bx, gy - by)
-    return (ax, ay) if da <= db else (bx, by)
+    eid = 3 * t + j
+    L = tb.elen[eid]
+    ux, uy = tb.ux[eid], tb.uy[eid]
+    ax = tb.ax[eid] + r * ux
+    ay = tb.ay[eid] + r * uy
+    return (ax, ay, ax + (L - 2 * r) * ux, ay + (L - 2 * r) * uy)
 
 
 def _pt_seg(px, py, ax, ay, bx, by) -> float:
@@ -129,10 +118,7 @@ def _seg_seg(e, f) -> float:
 
 
 def _corner_ok(tb: MeshTables, t: int, e_in: int, j: int, two_r: float) -> bool:
-    if e_in < 0:
-        return tb.edge_len[t][j] >= two_r
-    corner = (e_in + 1) % 3 if j == (e_in + 1) % 3 else e_in
-    return tb.width[t][corner] >= two_r
+    return traversal_width(tb, t, e_in, j) >= two_r
 
 
 def _reconstruct(nodes_t, nodes_e, nodes_parent, nodes_exit, k) -> Channel:
@@ -158,8 +144,8 @@ def iter_channels_first(
     two_r = 2.0 * r
     if ts == tg:
         yield [ts], []
-    AX, AY, UX, UY, ELEN, ENB, EBACK, CW = (
-        tb.ax, tb.ay, tb.ux, tb.uy, tb.elen, tb.enb, tb.eback, tb.cw)
+    AX, AY, UX, UY, ELEN, ENB, EBACK, W = (
+        tb.ax, tb.ay, tb.ux, tb.uy, tb.elen, tb.enb, tb.eback, tb.width)
     hypot = math.hypot
     push = heapq.heappush
     pop = heapq.heappop
@@ -189,15 +175,20 @@ def iter_channels_first(
         px = nodes_x[k]
         py = nodes_y[k]
         base = 3 * t
-        cwb = 12 * t + 3 * (3 if e_in < 0 else e_in)
+        e_next = (e_in + 1) % 3
         for j in (0, 1, 2):
             if j == e_in:
                 continue
             eid = base + j
             n = ENB[eid]
-            if n < 0 or CW[cwb + j] < two_r:
+            if n < 0:
                 continue
             L = ELEN[eid]
+            if e_in < 0:
+                if L < two_r:
+                    continue
+            elif W[base + (e_next if j == e_next else e_in)] < two_r:
+                continue
             ux = UX[eid]
             uy = UY[eid]
             ax = AX[eid] + r * ux
@@ -298,11 +289,10 @@ def iter_channels_bounded(
         g = nodes_g[k]
         e_prev = nodes_edge[k]
         # triangles already on this channel (short walk up the parents)
-        nbt = tb.nb[t]
         for j in range(3):
             if j == e_in:
                 continue
-            n = nbt[j]
+            n = tb.enb[3 * t + j]
             if n < 0 or not _corner_ok(tb, t, e_in, j, two_r):
                 continue
             p = k
@@ -323,7 +313,7 @@ def iter_channels_bounded(
             if f2 >= ub:
                 continue
             nodes_t.append(n)
-            nodes_e.append(tb.back[t][j])
+            nodes_e.append(tb.eback[3 * t + j])
             nodes_parent.append(k)
             nodes_exit.append(j)
             nodes_edge.append(e)

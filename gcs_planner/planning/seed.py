@@ -66,7 +66,7 @@ def _check_endpoint(mesh: NavMesh, name: str, xy: tuple[float, float], r: float)
             depth = mesh.obstacles[i].exterior.distance(pt)
             raise InputError(f"{name} {xy} m is inside obstacle {i} ({depth:.2f} m from its edge)")
         raise InputError(f"{name} {xy} m is not in the free space of the map")
-    d = mesh.obstacle_distance_m(xy)
+    d = mesh.obstacle_distance_m(xy, search_m=r)
     if d < r:
         raise InputError(
             f"{name} {xy} m is {d:.2f} m from the nearest obstacle or area boundary, "
@@ -91,10 +91,9 @@ def channel_path(
     G = (goal[0], goal[1], 0.0, "goal")
     portals = [(S, S)]
     for t, j in crossed:
-        v = tb.tri[t]
-        a, b = v[j], v[(j + 1) % 3]
-        xa, ya = tb.xy[a]
-        xb, yb = tb.xy[b]
+        a, b = tb.tri[3 * t + j], tb.tri[3 * t + (j + 1) % 3]
+        xa, ya = tb.x[a], tb.y[a]
+        xb, yb = tb.x[b], tb.y[b]
         portals.append(((xb, yb, r, b), (xa, ya, -r, a)))
     portals.append((G, G))
     nodes = funnel_nodes(portals)
@@ -150,7 +149,7 @@ def _corridor(mesh: NavMesh, channel: Channel) -> tuple[CorridorTriangle, ...]:
         exit_ = None
         if i > 0:
             pt, pj = crossed[i - 1]
-            e = tb.back[pt][pj]
+            e = tb.eback[3 * pt + pj]
             entry = (e, (e + 1) % 3)
         if i < len(tris) - 1:
             j = crossed[i][1]
@@ -167,7 +166,7 @@ def _evaluate(mesh, channel, start, goal, r):
         log.debug("channel rejected: %s", exc)
         return None
     seg = mesh.segments_m
-    clr = elements_clearance_m(elements, seg[:, 0], seg[:, 1], mesh.segment_tree, r)
+    clr = elements_clearance_m(elements, seg[:, 0], seg[:, 1], mesh.segment_grid, r)
     if clr < r - VERIFY_SLACK_M:
         log.debug("channel rejected: path clearance %.6f m < %.6f m", clr, r)
         return None

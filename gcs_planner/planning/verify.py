@@ -10,8 +10,9 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import shapely
 from numpy.typing import NDArray
+
+from gcs_planner.planning.grid import GridIndex
 
 __all__ = ["arc_segments_distance", "elements_clearance_m", "segment_segments_distance"]
 
@@ -94,29 +95,45 @@ def arc_segments_distance(center, radius, start_angle, sweep, a: NDArray, b: NDA
 
 
 def elements_clearance_m(
-    elements: Sequence, seg_a: NDArray, seg_b: NDArray, tree: shapely.STRtree, reach_m: float
+    elements: Sequence, seg_a: NDArray, seg_b: NDArray, grid: GridIndex, reach_m: float
 ) -> float:
     """Least distance (m) from the path elements to the segments within ``reach_m`` of them.
 
-    Returns ``inf`` when no segment lies within the reach of any element's bounding box.
+    Returns ``inf`` when no segment lies within the reach of any element.  ``grid`` indexes
+    the segments ``seg_a[i]``–``seg_b[i]`` (:class:`~gcs_planner.planning.grid.GridIndex`).
     """
     lines = [el for el in elements if not hasattr(el, "sweep_rad")]
     arcs = [el for el in elements if hasattr(el, "sweep_rad")]
     best = math.inf
     if lines:
         P = np.array([(*el.start_m, *el.end_m) for el in lines], float)
-        lo = np.minimum(P[:, :2], P[:, 2:]) - reach_m
-        hi = np.maximum(P[:, :2], P[:, 2:]) + reach_m
-        ei, si = tree.query(shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]))
+        # query by chunks of at most one grid cell so long lines meet few cells
+        L = np.hypot(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])
+        n = np.maximum(1, np.ceil(L / grid.cell_m).astype(np.int64))
+        row = np.repeat(np.arange(len(lines)), n)
+        j = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+        f0 = (j / n[row])[:, None]
+        f1 = ((j + 1) / n[row])[:, None]
+        a0 = P[row, :2] + f0 * (P[row, 2:] - P[row, :2])
+        a1 = P[row, :2] + f1 * (P[row, 2:] - P[row, :2])
+        qi, si = grid.query_boxes(np.minimum(a0, a1) - reach_m, np.maximum(a0, a1) + reach_m)
         if si.size:
+            ei = row[qi]
             d = segment_segments_distance(P[ei, :2], P[ei, 2:], seg_a[si], seg_b[si])
             best = min(best, float(d.min()))
     if arcs:
         A = np.array([(*el.center_m, el.radius_m, el.start_angle_rad, el.sweep_rad) for el in arcs])
-        rr = A[:, 2] + reach_m
-        ei, si = tree.query(shapely.box(A[:, 0] - rr, A[:, 1] - rr, A[:, 0] + rr, A[:, 1] + rr))
+        rr = (A[:, 2] + reach_m)[:, None]
+        qi, si = grid.query_boxes(A[:, :2] - rr, A[:, :2] + rr)
         if si.size:
-            Ae = A[ei]
-            d = arc_segments_distance(Ae[:, :2], Ae[:, 2], Ae[:, 3], Ae[:, 4], seg_a[si], seg_b[si])
-            best = min(best, float(d.min()))
+            # a segment at least radius + reach from the centre is at least reach from the arc
+            Ae = A[qi]
+            dc = _pt_segs(Ae[:, :2], seg_a[si], seg_b[si])
+            near = dc < Ae[:, 2] + reach_m
+            if not np.all(near):
+                best = min(best, float((dc[~near] - Ae[~near, 2]).min()))
+            if np.any(near):
+                Ae, sa, sb = Ae[near], seg_a[si[near]], seg_b[si[near]]
+                d = arc_segments_distance(Ae[:, :2], Ae[:, 2], Ae[:, 3], Ae[:, 4], sa, sb)
+                best = min(best, float(d.min()))
     return best

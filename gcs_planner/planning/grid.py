@@ -1,0 +1,93 @@
+"""A uniform-grid spatial index over axis-aligned boxes (numpy; built in milliseconds).
+
+Items (triangles, segments) are registered in every grid cell their bounding box covers; a
+query returns the items registered in the cells a query box covers (a superset of the true
+overlaps; callers run exact tests).  Long items are expected to be split by the caller or to
+cover a moderate number of cells.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["GridIndex", "cell_keys"]
+
+_SHIFT = np.int64(1 << 31)
+
+
+def cell_keys(
+    lo: NDArray[np.float64], hi: NDArray[np.float64], origin: NDArray[np.float64], cell: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(owner row, cell key) for every cell each box ``lo``–``hi`` (N, 2) covers."""
+    i0 = np.floor((lo - origin) / cell).astype(np.int64)
+    i1 = np.floor((hi - origin) / cell).astype(np.int64)
+    nx = i1[:, 0] - i0[:, 0] + 1
+    ny = i1[:, 1] - i0[:, 1] + 1
+    cnt = nx * ny
+    owner = np.repeat(np.arange(lo.shape[0]), cnt)
+    k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    nxo = nx[owner]
+    cx = i0[owner, 0] + k % nxo
+    cy = i0[owner, 1] + k // nxo
+    return owner, cx * _SHIFT + cy
+
+
+class GridIndex:
+    """Uniform grid over item boxes ``lo``–``hi`` (N, 2), ENU m, with cell size ``cell_m``."""
+
+    def __init__(self, lo: NDArray[np.float64], hi: NDArray[np.float64], cell_m: float) -> None:
+        self.cell_m = float(cell_m)
+        self.origin = lo.min(axis=0) if lo.shape[0] else np.zeros(2)
+        owner, key = cell_keys(lo, hi, self.origin, self.cell_m)
+        order = np.argsort(key, kind="stable")
+        self._keys = key[order]
+        self._owner = owner[order]
+        uniq, start = np.unique(self._keys, return_index=True)
+        self._ukeys = uniq
+        self._ustart = np.append(start, self._keys.size)
+
+    def query_cells(self, i0x: int, i0y: int, i1x: int, i1y: int) -> NDArray[np.int64]:
+        """Items registered in cells [i0x, i1x] x [i0y, i1y] (may repeat)."""
+        parts = []
+        uk, us, ow = self._ukeys, self._ustart, self._owner
+        for cx in range(i0x, i1x + 1):
+            base = cx * int(_SHIFT)
+            a = np.searchsorted(uk, base + i0y, side="left")
+            b = np.searchsorted(uk, base + i1y, side="right")
+            if b > a:
+                parts.append(ow[us[a]:us[b]])
+        if not parts:
+            return np.zeros(0, np.int64)
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+    def query_box(self, x0: float, y0: float, x1: float, y1: float) -> NDArray[np.int64]:
+        """Unique items whose cells meet the box [x0, x1] x [y0, y1] (ENU m)."""
+        c = self.cell_m
+        ox, oy = float(self.origin[0]), float(self.origin[1])
+        ids = self.query_cells(int(np.floor((x0 - ox) / c)), int(np.floor((y0 - oy) / c)),
+                               int(np.floor((x1 - ox) / c)), int(np.floor((y1 - oy) / c)))
+        return np.unique(ids) if ids.size > 1 else ids
+
+    def query_point(self, x: float, y: float) -> NDArray[np.int64]:
+        """Items registered in the cell holding (x, y)."""
+        c = self.cell_m
+        ix = int(np.floor((x - float(self.origin[0])) / c))
+        iy = int(np.floor((y - float(self.origin[1])) / c))
+        return self.query_cells(ix, iy, ix, iy)
+
+    def query_boxes(self, lo: NDArray[np.float64], hi: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(query row, item) pairs for many boxes at once (unique pairs)."""
+        q_owner, q_key = cell_keys(lo, hi, self.origin, self.cell_m)
+        a = np.searchsorted(self._ukeys, q_key, side="left")
+        found = (a < self._ukeys.size) & (self._ukeys[np.minimum(a, self._ukeys.size - 1)] == q_key)
+        q_owner, a = q_owner[found], a[found]
+        s0 = self._ustart[a]
+        cnt = self._ustart[a + 1] - s0
+        qi = np.repeat(q_owner, cnt)
+        k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        items = self._owner[np.repeat(s0, cnt) + k]
+        n = np.int64(max(int(self._owner.max(initial=0)) + 1, 1))
+        key = np.unique(qi * n + items)
+        return key // n, key % n
