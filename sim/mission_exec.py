@@ -91,6 +91,7 @@ class MissionExecutor:
         self._reset_item()
 
     def _reset_item(self) -> None:
+        self._here: tuple[int, float, float] | None = None
         self._follower = None
         self._phase = ""
         self._item_t0 = self.fc.t_s
@@ -98,8 +99,11 @@ class MissionExecutor:
 
     # --- geometry helpers ------------------------------------------------------------------
     def target_xy(self, it: StoredItem) -> tuple[float, float]:
+        """Item position in ENU; 0/0 means "where the vehicle was when the item began"."""
         if it.x == 0 and it.y == 0:
-            return self.fc.state.x_m, self.fc.state.y_m
+            if self._here is None or self._here[0] != it.seq:
+                self._here = (it.seq, self.fc.state.x_m, self.fc.state.y_m)
+            return self._here[1], self._here[2]
         return self.fc.latlon_to_xy(dege7_to_deg(it.x), dege7_to_deg(it.y))
 
     def target_alt_rel(self, it: StoredItem) -> float:

@@ -139,3 +139,16 @@ def test_copter_hold_from_full_speed_converges_instead_of_orbiting():
     _fly(fc, 20.0)
     assert fc.state.speed_m_s < 0.05
     assert math.hypot(fc.state.x_m - fc.hold_xy[0], fc.state.y_m - fc.hold_xy[1]) < 0.5
+
+
+def test_plane_loiter_here_item_circles_a_fixed_point():
+    fc = _vehicle("px4", "plane")
+    here = StoredItem(1, 3, 17, 0, 1, 0, 0, 0, 0, 0, 0, 30.0, 0)   # loiter unlimited at 0/0
+    fc.mission.load([_item(0, 0, 0, 30, 22), here])
+    fc.arm(True)
+    fc.set_mode(Mode.MISSION)
+    _fly(fc, 40.0)
+    track = _fly(fc, 120.0)
+    xs = [p[0] for p in track]
+    ys = [p[1] for p in track]
+    assert max(xs) - min(xs) < 2 * 80 + 20 and max(ys) - min(ys) < 2 * 80 + 20  # NAV_LOITER_RAD
