@@ -4,8 +4,9 @@ For each scenario (heading from the max-speed-radius seed, speed from the min-sp
 and the speed scenario blended over both corridors): one cold solve (solver functions built), then
 ``--runs`` warm solves (compiled solvers reused), each including ph refinement and verification;
 median/min/max.  Baseline: the same problem by the uniform trapezoidal transcription, refined
-(segments doubled) until its re-integration error is no worse than the LGR result's — the ratio
-of its time to the LGR median is reported.
+(segments doubled) until its re-integration error is no worse than the LGR result's (and, a
+second time, until its objective also agrees with LGR's to 1e-5) — the ratio of its time to the
+LGR median is reported.
 
     .venv/bin/python bench/ocp.py [--runs 5] [--no-trapezoid]
 """
@@ -127,7 +128,18 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             tr = solve_optimal(seeds[radius], limits=lim, scenario=kind, obstacles=om.obstacles, options=topts)
             tt = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            tr2 = solve_optimal(seeds[radius], limits=lim, scenario=kind, obstacles=om.obstacles,
+                                options=replace(topts, trapezoid_target_objective_s=res.objective_s))
+            tt2 = time.perf_counter() - t0
+            entry["trapezoid_objective_matched"] = {
+                "criterion": "re-integration error <= LGR's and |J - J_lgr| <= 1e-5 J_lgr",
+                "solve_time_s": tt2, "ratio_to_lgr_median": tt2 / statistics.median(warm),
+                "objective_s": tr2.objective_s, "nodes": tr2.collocation_points,
+                "segments_doublings": tr2.mesh_refinements,
+                "max_reintegration_error_m": tr2.verification.max_reintegration_error_m}
             entry["trapezoid"] = {
+                "criterion": "re-integration error <= LGR's",
                 "solve_time_s": tt, "ratio_to_lgr_median": tt / statistics.median(warm),
                 "ratio_to_lgr_cold": tt / cold, "objective_s": tr.objective_s,
                 "segments_doublings": tr.mesh_refinements, "nodes": tr.collocation_points,

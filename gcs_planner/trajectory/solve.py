@@ -66,6 +66,8 @@ class SolveOptions:
     position_budget_fraction: float = 0.0  # >0: goal-oriented refinement (experimental, pessimistic)
     trapezoid_segments: int = 8
     trapezoid_target_error_m: float = 1.0
+    trapezoid_target_objective_s: float | None = None
+    trapezoid_objective_rtol: float = 1e-5
     require_verified: bool = False
     start_heading_rad: float | None = None
     start_turn_rate_rad_s: float | None = None

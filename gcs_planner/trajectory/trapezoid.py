@@ -129,7 +129,8 @@ def _resample(ph: TrapPhase, n: int) -> TrapPhase:
 def solve_trapezoid(problem: OptimalControlProblem, timing: SeedTiming, options: Any,
                     progress: Any = None, label: str = "") -> tuple[list[TrapPhase], NlpOutcome, int]:
     """Uniform trapezoid solve, doubling segments per phase until the re-integration error is
-    below ``options.trapezoid_target_error_m`` (or 6 doublings)."""
+    below ``options.trapezoid_target_error_m`` and — when ``trapezoid_target_objective_s`` is set —
+    the objective is within ``trapezoid_objective_rtol`` of it (or 6 doublings)."""
     from gcs_planner.trajectory.solve import assemble
 
     ipopt = {**DEFAULT_IPOPT, "tol": options.nlp_tolerance, "max_iter": options.max_iterations,
@@ -150,7 +151,9 @@ def solve_trapezoid(problem: OptimalControlProblem, timing: SeedTiming, options:
         _, ver = assemble(problem, phases, (), options)
         log.debug("trapezoid n=%d: objective %.4f s, error %.3g m", n, out.objective_s,
                   ver.max_reintegration_error_m)
-        if ver.max_reintegration_error_m <= target or doubling == 6:
+        j_ref = getattr(options, "trapezoid_target_objective_s", None)
+        j_ok = j_ref is None or abs(out.objective_s - j_ref) <= options.trapezoid_objective_rtol * j_ref
+        if (ver.max_reintegration_error_m <= target and j_ok) or doubling == 6:
             break
         n *= 2
         guess = [_resample(ph, n) for ph in phases]
