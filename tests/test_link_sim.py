@@ -170,3 +170,29 @@ def test_cli_fly_offboard_refused_when_setpoints_too_slow(sim_factory, tmp_path,
     assert code == 6, err
     assert "command 176" in err and "MAV_RESULT_TEMPORARILY_REJECTED" in err
     assert not sim.state()["armed"]
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_cli_upload_rejected_item_is_named(sim_factory, tmp_path, capsys, autopilot):
+    """An item the autopilot does not support: exit 6, the MAV_MISSION_RESULT and the item."""
+    from dataclasses import replace
+
+    from gcs_planner.mission.items import MissionPlan
+
+    fw = Firmware(autopilot)
+    d = _write_plan_dir(tmp_path / "plan", fw, VehicleKind.PLANE)
+    plan = load_plan(d)
+    bad_seq = 2
+    items = list(plan.mission.items)
+    items[bad_seq] = replace(items[bad_seq], command=31999)  # MAV_CMD_USER_5: not a nav command
+    bad = MissionPlan(tuple(items), firmware=fw, vehicle=VehicleKind.PLANE, home=plan.mission.home)
+    from gcs_planner.mission.waypoints_file import write_waypoints
+
+    path = write_waypoints(tmp_path / "bad.waypoints", bad)
+    sim = sim_factory(autopilot, "plane", home=HOME, speedup=SPEEDUP)
+    code = main(["upload", "--connect", sim.gcs_connection, "--firmware", autopilot, str(path)])
+    err = capsys.readouterr().err
+    assert code == 6, err
+    assert "MAV_MISSION_UNSUPPORTED" in err and f"at item {bad_seq}" in err, err
+    # nothing stored: ArduPilot keeps only its home item, PX4 nothing
+    assert sim.state()["mission_count"] == (1 if fw is Firmware.ARDUPILOT else 0)
