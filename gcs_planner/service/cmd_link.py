@@ -154,7 +154,7 @@ def _upload(session, args, bar: _Bar):
         state = "uploaded and verified" if r.verified else "uploaded (not verified)"
         extra = f", {r.retries} retries" if r.retries else ""
         print(f"{r.mission_type.name.lower()}: {r.count} items {state} to system "
-              f"{session.info.system_id} ({session.firmware.value}) in {r.duration_s:.2f} s"
+              f"{session.info.system_id} ({session.firmware.value}) in {r.duration_s:.3f} s"
               f"{extra}")
     return plan, results
 
