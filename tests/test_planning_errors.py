@@ -86,3 +86,19 @@ def test_same_triangle(mesh):
     p = plan_seed(mesh, (20.0, 50.0), (21.0, 50.5), 2.0)
     assert len(p.corridor) >= 1
     assert p.length_m == pytest.approx(math.dist((20, 50), (21, 50.5)))
+
+
+def test_start_equals_goal(mesh):
+    p = plan_seed(mesh, (20.0, 50.0), (20.0, 50.0), 2.0)
+    assert p.length_m == 0.0 and len(p.elements) == 1
+    assert p.sample(1.0).x_m.tolist() == [20.0, 20.0]
+
+
+def test_goal_short_of_a_corner_circle_is_reached_directly():
+    """A goal inside the angular shadow of a corner circle but short of it: straight shot."""
+    area = box(0, 0, 300, 200)
+    ob = box(200, 100, 260, 160)
+    mesh = NavMesh.build(area, [ob])
+    s, g = (20.0, 60.0), (190.0, 85.0)  # the corner (200, 100) is 18 m from g; r = 10
+    p = plan_seed(mesh, s, g, 10.0)
+    assert p.length_m == pytest.approx(math.dist(s, g), rel=1e-12)

@@ -86,12 +86,21 @@ def funnel_nodes(portals: Sequence[tuple[Node, Node]]) -> list[Node]:
     left = right = apex
     apex_i = left_i = right_i = 0
     out = [apex]
+    goal = portals[-1][0]
     i = 1
     guard = 0
+    shot_from = -1
     while i < n:
         guard += 1
         if guard > 8 * n * n + 64:
             raise FunnelError("funnel did not terminate")
+        if apex_i != shot_from:
+            # the goal may be in plain sight although inside a circle's angular shadow (it can
+            # lie short of a circle the tangent test would wrap): check the straight shot
+            shot_from = apex_i
+            if _direct_shot(apex, goal, portals, apex_i):
+                out.append(goal)
+                return out
         L, R = portals[i]
         # right side: tighten if the new right is counter-clockwise of the current right
         dR = tangent_direction(apex, R)
@@ -123,7 +132,35 @@ def funnel_nodes(portals: Sequence[tuple[Node, Node]]) -> list[Node]:
                 i = apex_i + 1
                 continue
         i += 1
-    goal = portals[-1][0]
     if out[-1][3] != goal[3]:
         out.append(goal)
     return out
+
+
+def _direct_shot(apex: Node, goal: Node, portals: Sequence[tuple[Node, Node]], apex_i: int) -> bool:
+    """True if the tangent from ``apex`` to ``goal`` passes every later portal between its
+    circles: left nodes on its left and right nodes on its right, each at least its radius away.
+    """
+    d = tangent_direction(apex, goal)
+    if d == (0.0, 0.0):
+        return False
+    # tangent point on the apex: c - k left(d), left(d) = (-dy, dx)
+    px = apex[0] + apex[2] * d[1]
+    py = apex[1] - apex[2] * d[0]
+    gx, gy = goal[0], goal[1]
+    sx, sy = gx - px, gy - py
+    L2 = sx * sx + sy * sy
+    if L2 == 0.0:
+        return False
+    for k in range(apex_i + 1, len(portals) - 1):
+        for node, side in ((portals[k][0], 1.0), (portals[k][1], -1.0)):
+            if node[3] == apex[3]:
+                continue
+            cx, cy, rad = node[0], node[1], abs(node[2])
+            wx, wy = cx - px, cy - py
+            if side * (sx * wy - sy * wx) <= 0.0:
+                return False
+            t = max(0.0, min(1.0, (wx * sx + wy * sy) / L2))
+            if math.hypot(wx - t * sx, wy - t * sy) < rad * (1.0 - 1e-12) - 1e-12:
+                return False
+    return True

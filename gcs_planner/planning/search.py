@@ -30,6 +30,8 @@ import numpy as np
 
 __all__ = ["Channel", "MeshTables", "iter_channels_first", "iter_channels_bounded"]
 
+_LOOP_CHECK_DEPTH = 24
+
 #: (triangles in order, crossed edges as (triangle, local edge) in order)
 Channel = tuple[list[int], list[tuple[int, int]]]
 
@@ -250,7 +252,7 @@ def iter_channels_bounded(
     Yields ``(f, channel)`` for channels reaching the goal triangle while ``f`` is below
     ``upper_bound()`` (re-read after each yield, so the caller can tighten it).  Each state
     (triangle, entry edge) is expanded at most ``per_state`` times, which keeps the search
-    finite; loops (a triangle twice in one channel) are not expanded.
+    finite; short loops (a triangle twice within 24 steps) are not expanded.
     """
     sx, sy = start
     gx, gy = goal
@@ -295,13 +297,16 @@ def iter_channels_bounded(
             n = tb.enb[3 * t + j]
             if n < 0 or not _corner_ok(tb, t, e_in, j, two_r):
                 continue
+            # no short loops (around a vertex fan); longer ones are rejected by the caller
             p = k
+            depth = 0
             loop = False
-            while p >= 0:
+            while p >= 0 and depth < _LOOP_CHECK_DEPTH:
                 if nodes_t[p] == n:
                     loop = True
                     break
                 p = nodes_parent[p]
+                depth += 1
             if loop:
                 continue
             e = _shrunk_edge(tb, t, j, r)

@@ -54,22 +54,23 @@ def _tables(mesh: NavMesh) -> MeshTables:
 
 def _check_endpoint(mesh: NavMesh, name: str, xy: tuple[float, float], r: float) -> int:
     t = mesh.locate(xy)
+    where = f"({xy[0]:.2f}, {xy[1]:.2f})"
     pt = shapely.Point(xy)
     if t < 0:
         if not mesh.area.covers(pt):
             d = mesh.area.exterior.distance(pt)
-            raise InputError(f"{name} {xy} m is outside the area of interest by {d:.2f} m")
+            raise InputError(f"{name} {where} m is outside the area of interest by {d:.2f} m")
         tree = mesh._cache.get("obstacle_tree")
         if tree is None:
             tree = mesh._cache["obstacle_tree"] = shapely.STRtree(list(mesh.obstacles))
         for i in tree.query(pt, predicate="covered_by").tolist():
             depth = mesh.obstacles[i].exterior.distance(pt)
-            raise InputError(f"{name} {xy} m is inside obstacle {i} ({depth:.2f} m from its edge)")
-        raise InputError(f"{name} {xy} m is not in the free space of the map")
+            raise InputError(f"{name} {where} m is inside obstacle {i} ({depth:.2f} m from its edge)")
+        raise InputError(f"{name} {where} m is not in the free space of the map")
     d = mesh.obstacle_distance_m(xy, search_m=r)
     if d < r:
         raise InputError(
-            f"{name} {xy} m is {d:.2f} m from the nearest obstacle or area boundary, "
+            f"{name} {where} m is {d:.2f} m from the nearest obstacle or area boundary, "
             f"less than the clearance radius {r:.2f} m"
         )
     return t
@@ -87,6 +88,8 @@ def channel_path(
     """
     tb = _tables(mesh)
     tris, crossed = channel
+    if start[0] == goal[0] and start[1] == goal[1]:
+        return (LineElement(start, goal),), 0.0
     S = (start[0], start[1], 0.0, "start")
     G = (goal[0], goal[1], 0.0, "goal")
     portals = [(S, S)]
@@ -133,6 +136,9 @@ def channel_path(
             elements.append(line)
             length += line.length_m
         prev_pt = p_in
+    if not elements:  # start and goal coincide (to rounding)
+        elements.append(LineElement((start[0], start[1]), (goal[0], goal[1])))
+        length = elements[0].length_m
     return tuple(elements), length
 
 
