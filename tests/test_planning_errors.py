@@ -95,10 +95,14 @@ def test_start_equals_goal(mesh):
 
 
 def test_goal_short_of_a_corner_circle_is_reached_directly():
-    """A goal inside the angular shadow of a corner circle but short of it: straight shot."""
-    area = box(0, 0, 300, 200)
-    ob = box(200, 100, 260, 160)
-    mesh = NavMesh.build(area, [ob])
-    s, g = (20.0, 60.0), (190.0, 85.0)  # the corner (200, 100) is 18 m from g; r = 10
-    p = plan_seed(mesh, s, g, 10.0)
-    assert p.length_m == pytest.approx(math.dist(s, g), rel=1e-12)
+    """Regression (Chicago, R = 20.96 m): the goal lies 34 m from a building corner, inside the
+    angular shadow of that corner's circle as seen from the start but short of it; the straight
+    line keeps 34 m of clearance, so the path is the straight line."""
+    from gcs_planner.maps import chicago_paper_obstacles
+
+    om = chicago_paper_obstacles()
+    mesh = NavMesh.build(om.area, om.obstacles)
+    s, g = (188.9211432956477, 623.0694313592082), (499.94979478494264, 694.8726770262779)
+    for mode in SearchMode:
+        p = plan_seed(mesh, s, g, 20.95650431470499, mode=mode)
+        assert p.length_m == pytest.approx(math.dist(s, g), rel=1e-12)
