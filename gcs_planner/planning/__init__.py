@@ -7,6 +7,18 @@ Public API::
     SearchMode.FIRST / SearchMode.BEST
     SeedPath, LineElement, ArcElement, CorridorTriangle, PathSamples
     exact_shortest_length_m(obstacles, area, start_xy_m, goal_xy_m, radius_m) -> float
+    ExactReference(obstacles, area, radius_m).shortest_length_m(start, goal)  # many queries
+
+Conventions: ENU metres.  The clearance radius is kept from every ORIGINAL obstacle polygon
+and from the area boundary (the boundary is a wall: start/goal closer than r to it are
+rejected).  Every returned path is verified exactly (segment-segment and arc-segment distances
+to the boundary segments) before it is returned; a failing channel is rejected and the search
+goes on.  The mesh does not depend on the radius.
+
+Modules: ``navmesh`` (CDT + LCT refinement), ``clearance`` (corner widths, disturbances),
+``grid`` (numpy spatial index), ``search`` (A* / branch and bound over channels), ``funnel``
+(funnel with circles), ``path`` (result types), ``verify`` (exact clearance), ``seed``
+(``plan_seed``), ``reference`` (tangent visibility graph).
 """
 
 from gcs_planner.planning.navmesh import NavMesh

@@ -94,7 +94,7 @@ def funnel_nodes(portals: Sequence[tuple[Node, Node]]) -> list[Node]:
         guard += 1
         if guard > 8 * n * n + 64:
             raise FunnelError("funnel did not terminate")
-        if apex_i != shot_from:
+        if i == n - 1 and apex_i != shot_from:
             # the goal may be in plain sight although inside a circle's angular shadow (it can
             # lie short of a circle the tangent test would wrap): check the straight shot
             shot_from = apex_i

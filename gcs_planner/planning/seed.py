@@ -234,7 +234,9 @@ def plan_seed(
             break
     if best is None:
         raise NoPathError(
-            f"no channel lets a disk of radius {r:.2f} m pass from {start} to {goal}", radius_m=r
+            f"no channel lets a disk of radius {r:.2f} m pass from ({start[0]:.2f}, "
+            f"{start[1]:.2f}) to ({goal[0]:.2f}, {goal[1]:.2f})",
+            radius_m=r,
         )
     if mode is SearchMode.BEST:
         holder = [best]
