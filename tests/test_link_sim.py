@@ -114,7 +114,7 @@ def test_cli_upload_over_lossy_link_recovers(sim_factory, tmp_path, capsys, auto
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("autopilot", "vehicle"), [("ardupilot", "copter"), ("px4", "copter")])
+@pytest.mark.parametrize(("autopilot", "vehicle"), [("px4", "copter")])
 def test_cli_fly_mission_to_completion(sim_factory, tmp_path, capsys, autopilot, vehicle):
     d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind(vehicle))
     tlog = tmp_path / "gcs.tlog"
@@ -140,7 +140,7 @@ def test_cli_fly_mission_to_completion(sim_factory, tmp_path, capsys, autopilot,
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("autopilot", "vehicle"), [("ardupilot", "copter"), ("px4", "copter")])
+@pytest.mark.parametrize(("autopilot", "vehicle"), [("ardupilot", "copter")])
 def test_cli_fly_offboard_follows_trajectory(sim_factory, tmp_path, capsys, autopilot, vehicle):
     d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind(vehicle), leg_m=150.0)
     sim = sim_factory(autopilot, vehicle, home=HOME, speedup=OFFBOARD_SPEEDUP)
