@@ -189,7 +189,7 @@ class NavMesh:
         area: Polygon,
         obstacles: Sequence[Polygon],
         *,
-        max_rounds: int = 3,
+        max_rounds: int = 1,
         max_edge_m: float | None = None,
     ) -> NavMesh:
         """Triangulate ``area`` minus ``obstacles`` and refine it to a local clearance triangulation.
@@ -215,11 +215,15 @@ class NavMesh:
             if not isinstance(o, Polygon):
                 raise InputError(f"obstacles[{i}] must be a shapely Polygon, got {type(o).__name__}")
         V, E = _rings_to_constraints(*_free_space_rings(area, obstacles), max_edge_m)
-        # merge duplicate coordinates (rings touching at a vertex)
-        V, inv = np.unique(V, axis=0, return_inverse=True)
-        E = inv.reshape(-1)[E]
-        E = E[E[:, 0] != E[:, 1]]
-        E = np.unique(np.sort(E, axis=1), axis=0)
+        # merge duplicate coordinates (rings touching at a vertex, repeated ring points)
+        key = np.ascontiguousarray(V).view(np.complex128).ravel()
+        order = np.argsort(key, kind="stable")
+        dup = key[order][1:] == key[order][:-1]
+        if np.any(dup):
+            V, inv = np.unique(V, axis=0, return_inverse=True)
+            E = inv.reshape(-1)[E]
+            E = E[E[:, 0] != E[:, 1]]
+            E = np.unique(np.sort(E, axis=1), axis=0)
         n_orig = V.shape[0]
 
         rounds = 0
