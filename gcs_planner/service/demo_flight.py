@@ -122,7 +122,7 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
                 reached = session.fly_mission(plan.mission, progress=on_progress,
                                               stall_timeout_s=120.0)
             else:
-                session.fly_offboard(plan)
+                session.fly_offboard(plan, time_scale=speedup)
                 reached = []
     wall = time.perf_counter() - t0
     report = read_log(tlog)
