@@ -160,10 +160,11 @@ def test_cli_fly_offboard_follows_trajectory(sim_factory, tmp_path, capsys, auto
 
 
 def test_cli_fly_offboard_refused_when_setpoints_too_slow(sim_factory, tmp_path, capsys):
-    """2 Hz of wall time against a sim at 8x is 0.25 Hz of sim time: PX4 refuses OFFBOARD
-    (no fresh setpoints) and ``fly`` exits 6 naming the refused DO_SET_MODE."""
+    """2 Hz of wall time against a sim at 40x is 0.05 Hz of sim time: PX4 refuses OFFBOARD
+    (no fresh setpoints) and ``fly`` exits 6 naming the refused DO_SET_MODE.  (At 8x a loaded
+    machine slows the sim enough for the stream to look fresh; 40x leaves a wide margin.)"""
     d = _write_plan_dir(tmp_path / "plan", Firmware.PX4, VehicleKind.COPTER, leg_m=150.0)
-    sim = sim_factory("px4", "copter", home=HOME, speedup=OFFBOARD_SPEEDUP)
+    sim = sim_factory("px4", "copter", home=HOME, speedup=40.0)
     code = main(["fly", "--connect", sim.gcs_connection, "--mode", "offboard", "--rate-hz", "2",
                  str(d)])
     err = capsys.readouterr().err
