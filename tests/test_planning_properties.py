@@ -26,7 +26,13 @@ CLEARANCE_TOL_M = 1e-6
 
 @functools.lru_cache(maxsize=8)
 def city(seed: int, n_segments: int = 300):
-    om = synthetic_city(seed, n_segments=n_segments)
+    """Synthetic city ``seed`` (the embedded Chicago map for seed -1) and its mesh."""
+    if seed < 0:
+        from gcs_planner.maps import chicago_paper_obstacles
+
+        om = chicago_paper_obstacles()
+    else:
+        om = synthetic_city(seed, n_segments=n_segments)
     return om, NavMesh.build(om.area, om.obstacles)
 
 
@@ -99,9 +105,9 @@ def check_path(path, obstacles, area, start, goal, r) -> None:
     assert path.corridor[0].contains(*start) and path.corridor[-1].contains(*goal)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(
-    seed=st.integers(0, 3),
+    seed=st.integers(-1, 3),
     fs=st.tuples(st.floats(0.02, 0.98), st.floats(0.02, 0.98)),
     fg=st.tuples(st.floats(0.02, 0.98), st.floats(0.02, 0.98)),
     r=st.floats(1.0, 25.0),
