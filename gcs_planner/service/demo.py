@@ -153,7 +153,7 @@ def table_rows(outcomes: dict[str, PlanOutcome]) -> list[DemoRow]:
                             opt.get("objective_s"),
                             f"{opt['solve_time_s']:.2f} s" if "solve_time_s" in opt else "failed",
                             opt.get("solve_time_s"), opt_row[3], opt_row[4],
-                            pj.get("lower_bound_s"), opt.get("verified")))
+                            pj.get("lower_bound_free_s"), opt.get("verified")))
     return rows
 
 
@@ -236,6 +236,11 @@ def write_report(out_dir: Path, result: DemoResult, context: PlanContext) -> Non
         "## Table 2, ours beside the paper's",
         "",
         format_table(result.rows),
+        "",
+        "Lower bound: for a seed row, the exact shortest path keeping the seed's clearance R, "
+        "over max speed (no path keeping R is faster); for an optimal row, the exact shortest "
+        "obstacle-free path over max speed (the optimum keeps only the corridor, so this is its "
+        "true bound).",
         "",
         "The paper's building polygons are not published, so objective values are not "
         "comparable number for number; compare seed query time, optimal solve time, the "
