@@ -184,6 +184,7 @@ def write_figures(out_dir: Path, om, outcomes: dict[str, PlanOutcome]) -> list[s
     from gcs_planner.figures.plan import plot_optimal_figure, plot_seed_figure
     from gcs_planner.figures.profile import plot_profile
     from gcs_planner.figures.states import plot_states
+    from gcs_planner.trajectory import VehicleLimits
 
     names = []
     spec = (("scenario1", "fig06_seed_R68ft.png", "fig07_optimal_heading.png",
@@ -203,6 +204,7 @@ def write_figures(out_dir: Path, om, outcomes: dict[str, PlanOutcome]) -> list[s
                                 f"over its seed")
             names.append(f_opt)
             plot_states(out_dir / f_states, optimal=oc.trajectory, seed=oc.seed_trajectory,
+                        limits=VehicleLimits.paper(),
                         title=f"{label}: states and controls (seed guess dashed)")
             names.append(f_states)
     best = outcomes["scenario2"]
