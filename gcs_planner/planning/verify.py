@@ -134,6 +134,30 @@ def elements_clearance_m(
                 best = min(best, float((dc[~near] - Ae[~near, 2]).min()))
             if np.any(near):
                 Ae, sa, sb = Ae[near], seg_a[si[near]], seg_b[si[near]]
-                d = arc_segments_distance(Ae[:, :2], Ae[:, 2], Ae[:, 3], Ae[:, 4], sa, sb)
-                best = min(best, float(d.min()))
+                # segments starting at the arc's centre (its own vertex): the distance is the
+                # radius exactly when the arc stays behind the segment's start, i.e. when
+                # max over the arc of (q - c) . u <= 0 with u along the segment; else it is less
+                c = Ae[:, :2]
+                at_a = np.all(sa == c, axis=1)
+                at_b = np.all(sb == c, axis=1)
+                own = at_a | at_b
+                if np.any(own):
+                    u = np.where(at_a[:, None], sb - sa, sa - sb)[own]
+                    phi_u = np.arctan2(u[:, 1], u[:, 0])
+                    a0, sw = Ae[own, 3], Ae[own, 4]
+                    reach_u = _angle_in(phi_u, a0, sw)
+                    ang = np.stack([a0, a0 + sw], axis=1)
+                    un = u / np.hypot(u[:, 0], u[:, 1])[:, None]
+                    dots = np.cos(ang) * un[:, :1] + np.sin(ang) * un[:, 1:]
+                    behind = ~reach_u & np.all(dots <= 1e-12, axis=1)
+                    if not np.all(behind):
+                        o = np.nonzero(own)[0][~behind]
+                        d = arc_segments_distance(c[o], Ae[o, 2], Ae[o, 3], Ae[o, 4], sa[o], sb[o])
+                        best = min(best, float(d.min()))
+                    else:
+                        best = min(best, float(Ae[own, 2].min()))
+                if not np.all(own):
+                    o = ~own
+                    d = arc_segments_distance(c[o], Ae[o, 2], Ae[o, 3], Ae[o, 4], sa[o], sb[o])
+                    best = min(best, float(d.min()))
     return best
