@@ -227,11 +227,26 @@ def plan_seed(
     tb = _tables(mesh)
 
     best = None
+    rejected = 0
     for channel in iter_channels_first(tb, ts, tg, start, goal, r):
+        rejected += 1
         res = _evaluate(mesh, channel, start, goal, r)
         if res is not None:
             best = (res, channel)
             break
+    if best is None and rejected:
+        # every channel A* reached was rejected by the funnel or the verification (or none
+        # exists): let the branch and bound revisit states through other channels before giving up
+        for _f, channel in iter_channels_bounded(
+            tb, ts, tg, start, goal, r, upper_bound=lambda: math.inf, per_state=2,
+            max_expansions=200_000,
+        ):
+            if len(set(channel[0])) != len(channel[0]):
+                continue
+            res = _evaluate(mesh, channel, start, goal, r)
+            if res is not None:
+                best = (res, channel)
+                break
     if best is None:
         raise NoPathError(
             f"no channel lets a disk of radius {r:.2f} m pass from ({start[0]:.2f}, "
