@@ -202,7 +202,10 @@ class NavMesh:
             Obstacle footprints, ENU m (valid; overlapping ones and ones crossing the area
             boundary are handled by a boolean difference).
         max_rounds : int
-            Refinement rounds before remaining disturbances are folded into the widths.
+            Refinement rounds (detect disturbances, split the blocking constrained segments,
+            re-triangulate, re-check the new triangles).  The disturbances left after the last
+            round (a handful per 10K segments after one round) are folded into the corner
+            widths, so the clearance test is exact whatever the number of rounds.
         max_edge_m : float, optional
             Boundary edges longer than this are split (Steiner points on the boundary) so that
             no sliver triangle spans a long wall; default 4 x the median boundary edge length.

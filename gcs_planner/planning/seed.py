@@ -55,8 +55,8 @@ def _tables(mesh: NavMesh) -> MeshTables:
 def _check_endpoint(mesh: NavMesh, name: str, xy: tuple[float, float], r: float) -> int:
     t = mesh.locate(xy)
     where = f"({xy[0]:.2f}, {xy[1]:.2f})"
-    pt = shapely.Point(xy)
     if t < 0:
+        pt = shapely.Point(xy)
         if not mesh.area.covers(pt):
             d = mesh.area.exterior.distance(pt)
             raise InputError(f"{name} {where} m is outside the area of interest by {d:.2f} m")
