@@ -288,8 +288,9 @@ class _Compiled:
 
 
 A_WEIGHT = 1.0  # relative regularization weight of the speed rate
-EXPAND = False  # MX + map: cheap to build (ph rebuilds every pass); expand=True evaluates faster
+EXPAND = False  # MX + map (cheapest build + first solve per pass); True: one flat SX graph
 _SOLVER_CACHE: dict[tuple, _Compiled] = {}
+_INTERVAL_CACHE: dict[tuple, ca.Function] = {}
 _CACHE_MAX = 16
 
 
@@ -335,7 +336,15 @@ class LGRTranscription:
 
     # ---------------------------------------------------------------- symbolic NLP
     def _interval_function(self, n: int) -> ca.Function:
-        """SX defect and control-effort of one interval of degree ``n`` (mapped over intervals)."""
+        """SX defect and control-effort of one interval of degree ``n`` (cached: it depends only on
+        the scenario, the limits and ``n``)."""
+        key = (self.problem.scenario.value, self.problem.limits, n)
+        fn = _INTERVAL_CACHE.get(key)
+        if fn is None:
+            fn = _INTERVAL_CACHE[key] = self._make_interval_function(n)
+        return fn
+
+    def _make_interval_function(self, n: int) -> ca.Function:
         pr = self.problem
         nx, nu = pr.n_states, pr.n_controls
         xk = ca.SX.sym("x", nx, n + 1)
@@ -354,49 +363,69 @@ class LGRTranscription:
         return ca.Function(f"lgr{n}", [xk, uk, tau, c, h, t_ref], [ca.vec(defect), effort])
 
     def _build(self, with_progress: bool) -> _Compiled:
-        """MX NLP: one SX interval function per degree, mapped over all intervals of that degree."""
+        """The NLP: one SX interval function per degree (cached across builds), either inlined into
+        one flat SX graph (``expand``, the default: cheap to differentiate, fast to evaluate) or
+        mapped over all intervals of that degree in an MX graph."""
         t0 = time.perf_counter()
         pr = self.problem
         nx, nu, n_ph = pr.n_states, pr.n_controls, pr.n_phases
         n_int = sum(len(m.degrees) for m in self.meshes)
         n_par = 1 + 4 * n_ph + n_int
-        w = ca.MX.sym("w", self.n_w)
-        par = ca.MX.sym("p", n_par)
-        groups: dict[int, dict[str, list]] = {}
-        hk = 1 + 4 * n_ph
-        for p, m in enumerate(self.meshes):
-            ox, ou, ot = self.offsets[p]
-            col = 0
-            for n in m.degrees:
-                gr = groups.setdefault(n, {"x": [], "u": [], "tau": [], "c": [], "h": []})
-                gr["x"].extend(range(ox + nx * col, ox + nx * (col + n + 1)))
-                gr["u"].extend(range(ou + nu * col, ou + nu * (col + n)))
-                gr["tau"].append(ot)
-                gr["c"].extend(range(1 + 4 * p, 5 + 4 * p))
-                gr["h"].append(hk)
-                hk += 1
-                col += n
+        sym = ca.SX if self.expand else ca.MX
+        w = sym.sym("w", self.n_w)
+        par = sym.sym("p", n_par)
         g = []
         effort = []
-        for n, gr in sorted(groups.items()):
-            cnt = len(gr["tau"])
-            fm = self._interval_function(n).map(cnt)
-            d, e = fm(ca.reshape(w[gr["x"]], nx, (n + 1) * cnt), ca.reshape(w[gr["u"]], nu, n * cnt),
-                      ca.reshape(w[gr["tau"]], 1, cnt), ca.reshape(par[gr["c"]], 4, cnt),
-                      ca.reshape(par[gr["h"]], 1, cnt), par[0])
-            g.append(ca.vec(d))
-            effort.append(ca.sum2(e))
+        if self.expand:
+            hk = 1 + 4 * n_ph
+            for p, m in enumerate(self.meshes):
+                ox, ou, ot = self.offsets[p]
+                c = par[1 + 4 * p:5 + 4 * p]
+                col = 0
+                for n in m.degrees:
+                    d, e = self._interval_function(n)(
+                        ca.reshape(w[ox + nx * col:ox + nx * (col + n + 1)], nx, n + 1),
+                        ca.reshape(w[ou + nu * col:ou + nu * (col + n)], nu, n), w[ot], c, par[hk], par[0])
+                    g.append(d)
+                    effort.append(e)
+                    hk += 1
+                    col += n
+        else:
+            groups: dict[int, dict[str, list]] = {}
+            hk = 1 + 4 * n_ph
+            for p, m in enumerate(self.meshes):
+                ox, ou, ot = self.offsets[p]
+                col = 0
+                for n in m.degrees:
+                    gr = groups.setdefault(n, {"x": [], "u": [], "tau": [], "c": [], "h": []})
+                    gr["x"].extend(range(ox + nx * col, ox + nx * (col + n + 1)))
+                    gr["u"].extend(range(ou + nu * col, ou + nu * (col + n)))
+                    gr["tau"].append(ot)
+                    gr["c"].extend(range(1 + 4 * p, 5 + 4 * p))
+                    gr["h"].append(hk)
+                    hk += 1
+                    col += n
+            for n, gr in sorted(groups.items()):
+                cnt = len(gr["tau"])
+                fm = self._interval_function(n).map(cnt)
+                d, e = fm(ca.reshape(w[gr["x"]], nx, (n + 1) * cnt), ca.reshape(w[gr["u"]], nu, n * cnt),
+                          ca.reshape(w[gr["tau"]], 1, cnt), ca.reshape(par[gr["c"]], 4, cnt),
+                          ca.reshape(par[gr["h"]], 1, cnt), par[0])
+                g.append(ca.vec(d))
+                effort.append(ca.sum2(e))
         for p, lk in enumerate(pr.links):
             end_p = self.offsets[p][1] - nx
             start_n = self.offsets[p + 1][0]
             for i_prev, i_next in zip(lk.shared_prev, lk.shared_next, strict=True):
                 g.append(w[end_p + i_prev] - w[start_n + i_next])
             g.append(w[end_p + 3:end_p + nx] - w[start_n + 3:start_n + nx])
-        taus = w[[o[2] for o in self.offsets]]
+        taus = ca.vertcat(*[w[o[2]] for o in self.offsets])
         obj = (ca.sum1(taus) + self.regularization * ca.sum1(ca.vertcat(*effort))) / n_ph
         gg = ca.vertcat(*g)
         nlp = {"x": w, "p": par, "f": obj, "g": gg}
-        opts: dict = {"ipopt": dict(self.ipopt), "print_time": False, "expand": self.expand}
+        # no_nlp_grad / calc_lam_p: skip derivative functions nothing here uses (faster build)
+        opts: dict = {"ipopt": dict(self.ipopt), "print_time": False, "no_nlp_grad": True,
+                      "calc_lam_p": False}
         n_par = int(par.shape[0])
         cb = None
         if with_progress:

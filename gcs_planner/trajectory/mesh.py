@@ -182,7 +182,11 @@ def refine_phase(mesh: PhaseMesh, errors: np.ndarray, settings: RefinementSettin
 
 
 def transfer(ph: PhaseSolution, new_mesh: PhaseMesh) -> PhaseSolution:
-    """Interpolate ``ph`` onto ``new_mesh`` (warm start of the next pass)."""
+    """Interpolate ``ph`` onto ``new_mesh`` (warm start of the next pass); an unchanged mesh keeps
+    the solution as it is."""
+    old = ph.mesh
+    if old.degrees == new_mesh.degrees and np.allclose(old.fractions, new_mesh.fractions, rtol=0, atol=1e-13):
+        return PhaseSolution(new_mesh, ph.x.copy(), ph.u.copy(), ph.duration_s)
     s = new_mesh.state_points()
     x, _ = ph.evaluate(s)
     _, u = ph.evaluate(s[:-1])

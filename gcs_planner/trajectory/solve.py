@@ -61,7 +61,7 @@ class SolveOptions:
     inset_m: float = 0.25
     guess_spacing_m: float = 1.0
     warm_barrier: bool = False
-    expand: bool = False  # CasADi MX → SX: slower to build, faster to evaluate
+    expand: bool = False  # True: one flat SX graph (faster iterations, slower build); False: MX + map
     control_regularization: float = 1e-4
     position_budget_fraction: float = 0.0  # >0: goal-oriented refinement (experimental, pessimistic)
     trapezoid_segments: int = 8

@@ -1,8 +1,12 @@
 """Independent verification of a solved trajectory.
 
-The solved *control* history alone is re-integrated with ``scipy.integrate.solve_ivp`` (DOP853,
-tight tolerances) in Cartesian coordinates (x, y, θ, ω, v) from the solved start state — no
-barycentric coordinates, no collocation.  Reported: the max position error against the collocated
+The solved *control* history alone is re-integrated in Cartesian coordinates (x, y, θ, ω, v) from
+the solved start state — no barycentric coordinates, no collocation.  Piece by piece (between
+control breaks): where neither the control clip nor the state limiter acts inside the piece, ω, θ
+and v are the exact polynomial integrals of the control and x, y come from Gauss–Legendre
+quadrature of v cos θ, v sin θ between consecutive output times (error ≪ 1 µm); any other piece is
+integrated by ``scipy.integrate.solve_ivp`` (DOP853, tight tolerances).  ``method="solve_ivp"``
+integrates every piece with solve_ivp (the reference the fast path is tested against).  Reported: the max position error against the collocated
 states, the min signed distance of the re-integrated path to the *original* obstacle polygons
 (negative = inside), and bound violations (of the collocated states and controls, and of the
 re-integrated states; the applied control saturates at the state limits as a rate limiter does).  The control history is the transcription's own
@@ -99,15 +103,131 @@ def _limit(u: float, x: float, cap: float) -> float:
     return u
 
 
+#: Gauss–Legendre rule used between consecutive output times of an exactly integrable piece.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+#: A polynomial piece within this (relative to the cap) of a limit counts as not limited.
+_LIMIT_SLACK = 1e-9
+
+
+_RANGE_GRID = np.linspace(0.0, 1.0, 17)
+
+
+def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
+    """Min and max of the polynomial ``c`` (highest first) over σ ∈ [0, 1] — exact (end points and
+    real critical points) unless a grid with a Lipschitz margin already shows it inside (lo, hi),
+    in which case the grid's values are returned."""
+    n = len(c)
+    if n == 1:
+        return float(c[0]), float(c[0])
+    vals = np.polyval(c, _RANGE_GRID)
+    vmin, vmax = float(vals.min()), float(vals.max())
+    lip = float(np.sum(np.abs(c[:-1]) * np.arange(n - 1, 0, -1)))
+    margin = 0.5 * lip * (_RANGE_GRID[1] - _RANGE_GRID[0])
+    if vmin - margin > lo and vmax + margin < hi:
+        return vmin, vmax
+    pts = [0.0, 1.0]
+    if n > 2:
+        r = np.roots(np.polyder(c))
+        pts.extend(float(z.real) for z in r if abs(z.imag) < 1e-9 and 0.0 < z.real < 1.0)
+    vals = np.polyval(c, np.asarray(pts))
+    return float(vals.min()), float(vals.max())
+
+
+def _compose_affine(c: np.ndarray, d: float, s0: float) -> np.ndarray:
+    """Coefficients (highest first) of p(s0 + d·x) for p = ``c``."""
+    out = np.zeros(1)
+    for ci in c:
+        nxt = np.zeros(len(out) + 1)
+        nxt[:-1] += d * out
+        nxt[1:] += s0 * out
+        nxt[-1] += ci
+        out = nxt
+    return out[len(out) - len(c):] if len(out) > len(c) else out
+
+
+def _clipped_subpieces(control: ControlHistory, k: int) -> list[tuple[float, float, list[np.ndarray]]]:
+    """Piece ``k`` cut where a control row crosses its clip limit: (σ_a, σ_b, rows) with each row
+    the applied (clipped) control as a polynomial in the local σ' ∈ [0, 1] of [σ_a, σ_b]."""
+    rows = [np.asarray(r, float) for r in control.coeffs[k]]
+    cuts = {0.0, 1.0}
+    for c, lo, hi in zip(rows, control.lower, control.upper, strict=True):
+        umin, umax = _poly_range(c, lo, hi)
+        if umin >= lo and umax <= hi:
+            continue
+        for bound in (lo, hi):
+            r = np.roots(np.polysub(c, [bound])) if len(c) > 1 else []
+            cuts.update(float(z.real) for z in r if abs(z.imag) < 1e-9 and 0.0 < z.real < 1.0)
+    edges = sorted(cuts)
+    out = []
+    for s0, s1 in zip(edges[:-1], edges[1:], strict=True):
+        if s1 - s0 <= 1e-12:
+            continue
+        mid = 0.5 * (s0 + s1)
+        local = []
+        for c, lo, hi in zip(rows, control.lower, control.upper, strict=True):
+            um = float(np.polyval(c, mid))
+            if um > hi:
+                local.append(np.array([hi]))
+            elif um < lo:
+                local.append(np.array([lo]))
+            elif s0 == 0.0 and s1 == 1.0:
+                local.append(c)
+            else:
+                local.append(_compose_affine(c, s1 - s0, s0))
+        out.append((s0, s1, local))
+    return out
+
+
+def _exact_piece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_ctrl: bool,
+                 limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Polynomials (σ ∈ [0, 1], highest first) of ω, θ, v over a (sub-)piece of ``width`` s with
+    applied control ``rows``, from state ``y`` — or None when the ω / v limiter would act in it."""
+    w_max = limits.turn_rate_max_rad_s
+    cap = w_max * (1 + _LIMIT_SLACK)
+    omega = np.polyint(rows[0] * width, k=y[3])
+    wmin, wmax = _poly_range(omega, -cap, cap)
+    if wmax > w_max * (1 + _LIMIT_SLACK) or wmin < -w_max * (1 + _LIMIT_SLACK):
+        return None
+    theta = np.polyint(omega * width, k=y[2])
+    if speed_ctrl:
+        speed = np.polyint(rows[1] * width, k=y[4])
+        vmin, vmax = _poly_range(speed, limits.speed_min_m_s * (1 - _LIMIT_SLACK),
+                                 limits.speed_max_m_s * (1 + _LIMIT_SLACK))
+        if (vmax > limits.speed_max_m_s * (1 + _LIMIT_SLACK)
+                or vmin < limits.speed_min_m_s * (1 - _LIMIT_SLACK)):
+            return None
+    else:
+        speed = np.array([y[4]])
+    return omega, theta, speed
+
+
+def _quadrature_positions(theta: np.ndarray, speed: np.ndarray, width: float, xy0: np.ndarray,
+                          sig: np.ndarray) -> np.ndarray:
+    """x, y (2, len(sig)) at the sorted σ ``sig`` (ending with 1) by composite Gauss–Legendre."""
+    edges = np.concatenate([[0.0], sig])
+    half = 0.5 * np.diff(edges)
+    nodes = (0.5 * (edges[1:] + edges[:-1]))[:, None] + half[:, None] * _GL_X[None, :]
+    th = np.polyval(theta, nodes)
+    v = np.polyval(speed, nodes)
+    wts = (width * half)[:, None] * _GL_W[None, :]
+    dx = np.sum(wts * v * np.cos(th), axis=1)
+    dy = np.sum(wts * v * np.sin(th), axis=1)
+    return np.vstack([xy0[0] + np.cumsum(dx), xy0[1] + np.cumsum(dy)])
+
+
 def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_s: float,
                 t_eval: np.ndarray, scenario: Scenario, limits: VehicleLimits, *, rtol: float = 1e-10,
-                atol: float = 1e-9) -> np.ndarray:
+                atol: float = 1e-9, method: str = "auto") -> np.ndarray:
     """Integrate ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, ω̇ = ψ(t), v̇ = a(t); rows x, y, θ, ω, v at ``t_eval``.
 
     The applied control is the history's value, except that (like any autopilot's limiter) a rate
     that would drive ω beyond ±ω_max or v outside [v_min, v_max] is zeroed while the state sits
-    at that limit.  Integrated piece by piece between control breaks (u may jump there).
+    at that limit.  Integrated piece by piece between control breaks (u may jump there):
+    ``method="auto"`` exactly (polynomials + quadrature, see the module docstring) where no clip or
+    limiter acts in the piece, else — and everywhere with ``method="solve_ivp"`` — by solve_ivp.
     """
+    if method not in ("auto", "solve_ivp"):
+        raise ValueError(f"reintegrate method must be 'auto' or 'solve_ivp', got {method!r}")
     speed_ctrl = scenario is Scenario.SPEED
     cos, sin = np.cos, np.sin
     w_max = limits.turn_rate_max_rad_s
@@ -120,6 +240,8 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
     for k in range(n):
         a = control.starts[k]
         b = control.starts[k + 1] if k + 1 < n else max(control.t_end, duration_s)
+        width = control.widths[k]
+        last = k == n - 1
 
         def rhs(t: float, s: np.ndarray, k: int = k) -> list[float]:
             u = control.eval_in(k, t)
@@ -128,14 +250,40 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
             acc = _limit(u[1], v - v_mid, v_half) if speed_ctrl else 0.0
             return [v * cos(s[2]), v * sin(s[2]), s[3], psi, acc]
 
-        last = k == n - 1
-        sel = (t_eval >= a) & ((t_eval <= b) if last else (t_eval < b))
-        if k == 0:
-            sel |= t_eval < a
-        sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
-        if sel.any():
-            out[:, sel] = sol.sol(np.clip(t_eval[sel], a, b))
-        y = sol.y[:, -1]
+        exact_ok = method == "auto" and abs(b - (a + width)) <= 1e-12 * max(1.0, abs(b))
+        subs = _clipped_subpieces(control, k) if exact_ok else [(0.0, 1.0, [])]
+        for i, (s0, s1, rows) in enumerate(subs):
+            ta = a + s0 * width
+            tb = b if i == len(subs) - 1 else a + s1 * width
+            end_incl = last and i == len(subs) - 1
+            sel = (t_eval >= ta) & ((t_eval <= tb) if end_incl else (t_eval < tb))
+            if k == 0 and i == 0:
+                sel |= t_eval < ta
+            exact = _exact_piece(rows, tb - ta, y, speed_ctrl, limits) if exact_ok else None
+            if exact is None:
+                # the limiter acts (or solve_ivp was asked for): integrate the rest of the piece
+                sel = (t_eval >= ta) & ((t_eval <= b) if last else (t_eval < b))
+                if k == 0 and i == 0:
+                    sel |= t_eval < ta
+                sol = solve_ivp(rhs, (ta, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
+                if sel.any():
+                    out[:, sel] = sol.sol(np.clip(t_eval[sel], ta, b))
+                y = sol.y[:, -1]
+                break
+            omega, theta, speed = exact
+            sw = tb - ta
+            ts = np.clip(t_eval[sel], ta, tb)
+            sig = np.append((ts - ta) / sw, 1.0)
+            order = np.argsort(sig, kind="stable")
+            xy = np.empty((2, len(sig)))
+            xy[:, order] = _quadrature_positions(theta, speed, sw, y[:2], sig[order])
+            sc = sig[:-1]
+            if sel.any():
+                out[0, sel], out[1, sel] = xy[0, :-1], xy[1, :-1]
+                out[2, sel] = np.polyval(theta, sc)
+                out[3, sel] = np.polyval(omega, sc)
+                out[4, sel] = np.polyval(speed, sc)
+            y = np.array([xy[0, -1], xy[1, -1], theta.sum(), omega.sum(), speed.sum()])  # at σ = 1
     if n == 0:
         out[:] = np.asarray(start_state, float)[:, None]
     return out

@@ -1,0 +1,64 @@
+"""The verification's fast re-integration (exact polynomial pieces + quadrature) against solve_ivp."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_planner.trajectory import Scenario, VehicleLimits
+from gcs_planner.trajectory.verify import ControlHistory, _clipped_subpieces, reintegrate
+
+PAPER = VehicleLimits.paper()
+
+
+def _history(rng: np.random.Generator, scenario: Scenario, pieces: int, amplitude: float) -> ControlHistory:
+    """Random cubic control pieces that overshoot the limits by up to ``amplitude`` × the cap."""
+    caps = np.array([PAPER.heading_accel_max_rad_s2, PAPER.accel_max_m_s2])
+    nu = 1 if scenario is Scenario.HEADING else 2
+    breaks = np.concatenate([[0.0], np.cumsum(rng.uniform(0.5, 6.0, pieces))])
+    coeffs = [rng.uniform(-amplitude, amplitude, (nu, 4)) * caps[:nu, None] for _ in range(pieces)]
+    return ControlHistory(breaks, coeffs, -caps[:nu], caps[:nu])
+
+
+@pytest.mark.parametrize("scenario", [Scenario.HEADING, Scenario.SPEED])
+@pytest.mark.parametrize("amplitude", [0.3, 2.5])
+def test_fast_reintegration_matches_tight_solve_ivp(scenario, amplitude) -> None:
+    rng = np.random.default_rng(7)
+    hist = _history(rng, scenario, 25, amplitude)
+    t_end = hist.t_end
+    t_eval = np.unique(np.concatenate([np.linspace(0.0, t_end, 400), rng.uniform(0, t_end, 50)]))
+    # start near the turn-rate cap and mid speed: the ω / v limiters engage now and then
+    start = [10.0, -5.0, 0.3, 0.9 * PAPER.turn_rate_max_rad_s, 6.0]
+    fast = reintegrate(hist, start, t_end, t_eval, scenario, PAPER)
+    ref = reintegrate(hist, start, t_end, t_eval, scenario, PAPER, rtol=1e-13, atol=1e-12, method="solve_ivp")
+    assert np.all(np.isfinite(fast))
+    # exact pieces agree to ~1e-10 m; pieces where a limiter acts go through solve_ivp at the
+    # default tolerances (~1e-5 m here) — both far below the 1 m verification tolerance
+    assert np.abs(fast[:2] - ref[:2]).max() < 1e-4  # m
+    assert np.abs(fast[2:] - ref[2:]).max() < 1e-4  # rad, rad/s, m/s (limiter pieces: solve_ivp)
+    assert np.abs(fast[3]).max() <= PAPER.turn_rate_max_rad_s * (1 + 1e-5)
+
+
+def test_fast_reintegration_is_exact_without_limiters() -> None:
+    rng = np.random.default_rng(3)
+    hist = _history(rng, Scenario.HEADING, 20, 0.5)  # clipped controls, ω far from its cap
+    t_eval = np.linspace(0.0, hist.t_end, 300)
+    start = [0.0, 0.0, 1.0, 0.0, PAPER.speed_max_m_s]
+    fast = reintegrate(hist, start, hist.t_end, t_eval, Scenario.HEADING, PAPER)
+    ref = reintegrate(hist, start, hist.t_end, t_eval, Scenario.HEADING, PAPER, rtol=1e-13, atol=1e-13,
+                      method="solve_ivp")
+    assert np.abs(fast[3]).max() < 0.9 * PAPER.turn_rate_max_rad_s
+    assert np.abs(fast[:2] - ref[:2]).max() < 1e-7
+
+
+def test_clipped_subpieces_cut_at_the_limit_crossings() -> None:
+    cap = PAPER.heading_accel_max_rad_s2
+    # u(σ) = 4 cap (σ − ½): above +cap for σ > ¾, below −cap for σ < ¼
+    hist = ControlHistory(np.array([0.0, 2.0]), [np.array([[4 * cap, -2 * cap]])], np.array([-cap]), np.array([cap]))
+    subs = _clipped_subpieces(hist, 0)
+    assert [(round(a, 12), round(b, 12)) for a, b, _ in subs] == [(0.0, 0.25), (0.25, 0.75), (0.75, 1.0)]
+    assert subs[0][2][0].tolist() == [-cap] and subs[2][2][0].tolist() == [cap]
+    mid = subs[1][2][0]  # the polynomial on the middle third, in its own σ' ∈ [0, 1]
+    assert np.polyval(mid, 0.0) == pytest.approx(-cap) and np.polyval(mid, 1.0) == pytest.approx(cap)
+    with pytest.raises(ValueError, match="method"):
+        reintegrate(hist, [0, 0, 0, 0, 5.0], 2.0, np.array([0.0, 1.0]), Scenario.HEADING, PAPER, method="rk4")
