@@ -164,3 +164,75 @@ def _direct_shot(apex: Node, goal: Node, portals: Sequence[tuple[Node, Node]], a
             if math.hypot(wx - t * sx, wy - t * sy) < rad * (1.0 - 1e-12) - 1e-12:
                 return False
     return True
+
+
+def _turn(din: tuple[float, float], dout: tuple[float, float]) -> float:
+    return math.atan2(din[0] * dout[1] - din[1] * dout[0], din[0] * dout[0] + din[1] * dout[1])
+
+
+def repair_nodes(nodes: list[Node], portals: Sequence[tuple[Node, Node]]) -> list[Node]:
+    """Make a wrapped-node sequence consistent: every node turned the right way, every portal
+    vertex kept at its radius from the tangents.
+
+    The string-pulling test compares tangent directions, which is exact for points but can be
+    fooled by circles (a target can lie short of a circle inside its angular shadow).  This pass
+    removes a node the path turns the wrong way around, inserts the portal vertex that a tangent
+    passes too close to (on its own side, in channel order), and repeats until neither happens.
+
+    Raises
+    ------
+    FunnelError
+        If no consistent sequence is found.
+    """
+    first: dict[object, int] = {}
+    last: dict[object, int] = {}
+    verts: list[Node] = []
+    for k, (L, R) in enumerate(portals[1:-1], start=1):
+        for node in (L, R):
+            key = (node[3], node[2])
+            if key not in first:
+                first[key] = k
+                verts.append(node)
+            last[key] = k
+    pos = {(n[3], n[2]): (0 if n[3] == "start" else len(portals) - 1 if n[3] == "goal"
+                          else first[(n[3], n[2])]) for n in nodes}
+    seq = list(nodes)
+    for _ in range(4 * len(portals) + 8):
+        dirs = [tangent_direction(seq[i], seq[i + 1]) for i in range(len(seq) - 1)]
+        # 1. a node turned the wrong way: drop the worst
+        worst, worst_i = 1e-9, -1
+        for i in range(1, len(seq) - 1):
+            tr = _turn(dirs[i - 1], dirs[i]) * (1.0 if seq[i][2] > 0 else -1.0)
+            if -tr > worst:
+                worst, worst_i = -tr, i
+        if worst_i > 0:
+            del seq[worst_i]
+            continue
+        # 2. a portal vertex closer than its radius to a tangent: insert the worst
+        worst, ins = 1e-9, None
+        for i in range(len(seq) - 1):
+            a, b = seq[i], seq[i + 1]
+            d = dirs[i]
+            px, py = a[0] + a[2] * d[1], a[1] - a[2] * d[0]
+            qx, qy = b[0] + b[2] * d[1], b[1] - b[2] * d[0]
+            sx, sy = qx - px, qy - py
+            L2 = sx * sx + sy * sy
+            lo = pos[(a[3], a[2])]
+            hi = pos[(b[3], b[2])]
+            for v in verts:
+                key = (v[3], v[2])
+                if last[key] < lo - 1 or first[key] > hi + 1:
+                    continue
+                if key in pos or (v[3], -v[2]) in pos and v[3] in (a[3], b[3]):
+                    continue
+                wx, wy = v[0] - px, v[1] - py
+                t = 0.0 if L2 == 0.0 else max(0.0, min(1.0, (wx * sx + wy * sy) / L2))
+                gap = abs(v[2]) - math.hypot(wx - t * sx, wy - t * sy)
+                if gap > worst * max(1.0, abs(v[2])):
+                    worst, ins = gap / max(1.0, abs(v[2])), (i + 1, first[key], v)
+        if ins is None:
+            return seq
+        i, k, v = ins
+        seq.insert(i, v)
+        pos[(v[3], v[2])] = k
+    raise FunnelError("funnel repair did not converge")

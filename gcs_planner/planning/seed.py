@@ -17,7 +17,12 @@ from collections.abc import Sequence
 import shapely
 
 from gcs_planner.errors import ConfigError, InputError, NoPathError
-from gcs_planner.planning.funnel import FunnelError, funnel_nodes, tangent_direction
+from gcs_planner.planning.funnel import (
+    FunnelError,
+    funnel_nodes,
+    repair_nodes,
+    tangent_direction,
+)
 from gcs_planner.planning.navmesh import NavMesh
 from gcs_planner.planning.path import (
     ArcElement,
@@ -77,9 +82,11 @@ def _check_endpoint(mesh: NavMesh, name: str, xy: tuple[float, float], r: float)
 
 
 def channel_path(
-    mesh: NavMesh, channel: Channel, start, goal, r: float
+    mesh: NavMesh, channel: Channel, start, goal, r: float, *, repair: bool = False
 ) -> tuple[tuple[LineElement | ArcElement, ...], float]:
     """Funnel a channel into tangent-continuous elements; returns (elements, length_m).
+
+    With ``repair``, the funnel's wrapped nodes go through :func:`repair_nodes` first.
 
     Raises
     ------
@@ -100,6 +107,8 @@ def channel_path(
         portals.append(((xb, yb, r, b), (xa, ya, -r, a)))
     portals.append((G, G))
     nodes = funnel_nodes(portals)
+    if repair:
+        nodes = repair_nodes(nodes, portals)
     elements: list[LineElement | ArcElement] = []
     dirs = [tangent_direction(nodes[i], nodes[i + 1]) for i in range(len(nodes) - 1)]
     length = 0.0
@@ -165,18 +174,24 @@ def _corridor(mesh: NavMesh, channel: Channel) -> tuple[CorridorTriangle, ...]:
 
 
 def _evaluate(mesh, channel, start, goal, r):
-    """(elements, length, clearance) of a channel's funnel path, or None if it is rejected."""
-    try:
-        elements, length = channel_path(mesh, channel, start, goal, r)
-    except FunnelError as exc:
-        log.debug("channel rejected: %s", exc)
-        return None
+    """(elements, length, clearance) of a channel's funnel path, or None if it is rejected.
+
+    The plain funnel is tried first; if it fails (no tangent, a wrong turn, or a clearance
+    violation) the wrapped nodes are repaired and the path is checked again.
+    """
     seg = mesh.segments_m
-    clr = elements_clearance_m(elements, seg[:, 0], seg[:, 1], mesh.segment_grid, r)
-    if clr < r - VERIFY_SLACK_M:
-        log.debug("channel rejected: path clearance %.6f m < %.6f m", clr, r)
-        return None
-    return elements, length, clr
+    for repair in (False, True):
+        try:
+            elements, length = channel_path(mesh, channel, start, goal, r, repair=repair)
+        except FunnelError as exc:
+            log.debug("channel path (repair=%s) failed: %s", repair, exc)
+            continue
+        clr = elements_clearance_m(elements, seg[:, 0], seg[:, 1], mesh.segment_grid, r)
+        if clr >= r - VERIFY_SLACK_M:
+            return elements, length, clr
+        log.debug("channel path (repair=%s): clearance %.6f m < %.6f m", repair, clr, r)
+    log.debug("channel rejected")
+    return None
 
 
 def plan_seed(
