@@ -324,6 +324,7 @@ class LGRTranscription:
             self.offsets.append((ox, ou, ot))
             off = ot + 1
         self.n_w = off
+        self.defect_offsets = self._defect_layout()
         key = _structure_key(problem, self.meshes, with_progress, self.ipopt, self.regularization) + (self.expand,)
         compiled = _SOLVER_CACHE.get(key)
         self.cache_hit = compiled is not None
@@ -333,6 +334,28 @@ class LGRTranscription:
                 _SOLVER_CACHE.pop(next(iter(_SOLVER_CACHE)))
             _SOLVER_CACHE[key] = compiled
         self.compiled = compiled
+
+    def _defect_layout(self) -> list[list[int]]:
+        """Per phase, per interval: index in g of its first defect entry (the interval's defect is
+        the (nx, N) matrix, column-major); the phase links follow all defects (``link_offset``)."""
+        nx = self.problem.n_states
+        layout: list[list[int]] = [[] for _ in self.meshes]
+        pos = 0
+        if self.expand:  # phase by phase
+            for p, m in enumerate(self.meshes):
+                for n in m.degrees:
+                    layout[p].append(pos)
+                    pos += nx * n
+        else:  # grouped by degree (ascending), phase-major inside a group
+            for n in sorted({d for m in self.meshes for d in m.degrees}):
+                for p, m in enumerate(self.meshes):
+                    for k, d in enumerate(m.degrees):
+                        if d == n:
+                            layout[p].append((k, pos))
+                            pos += nx * n
+            layout = [[o for _, o in sorted(ph)] for ph in layout]
+        self.link_offset = pos
+        return layout
 
     # ---------------------------------------------------------------- symbolic NLP
     def _interval_function(self, n: int) -> ca.Function:

@@ -27,11 +27,13 @@ from functools import lru_cache
 import numpy as np
 
 from gcs_planner.trajectory.collocation import (
+    LGRTranscription,
     PhaseMesh,
     PhaseSolution,
     lagrange_matrix,
     lgr_diff_matrix,
     lgr_points,
+    lgr_quadrature_weights,
 )
 from gcs_planner.trajectory.problem import OptimalControlProblem
 
@@ -191,3 +193,67 @@ def transfer(ph: PhaseSolution, new_mesh: PhaseMesh) -> PhaseSolution:
     x, _ = ph.evaluate(s)
     _, u = ph.evaluate(s[:-1])
     return PhaseSolution(new_mesh, x, u, ph.duration_s)
+
+
+def _column_weights(mesh: PhaseMesh) -> np.ndarray:
+    """h_k · w_j per collocation column (the quadrature weight of the point in the phase)."""
+    return np.concatenate([h * lgr_quadrature_weights(n) for h, n in zip(mesh.fractions, mesh.degrees, strict=True)])
+
+
+def _nearest(src_s: np.ndarray, dst_s: np.ndarray) -> np.ndarray:
+    """Index into sorted ``src_s`` of the nearest point to each of ``dst_s``."""
+    i = np.clip(np.searchsorted(src_s, dst_s), 1, len(src_s) - 1)
+    return np.where(np.abs(dst_s - src_s[i - 1]) <= np.abs(src_s[i] - dst_s), i - 1, i)
+
+
+def transfer_multipliers(old: LGRTranscription, lam_x: np.ndarray, lam_g: np.ndarray,
+                         new: LGRTranscription) -> tuple[np.ndarray, np.ndarray]:
+    """Multipliers of ``old``'s solution mapped onto ``new``'s NLP (the dual warm start of the
+    next pass).  Unchanged phases keep theirs exactly.  In a refined phase the defect multipliers
+    ν_j are LGR costate samples times quadrature weights (λ_j = ν_j / w_j, Garg et al. 2010):
+    λ is interpolated like a control and re-weighted; bound multipliers, which jump where a bound
+    becomes active, are taken from the nearest old point and re-weighted (h_k w_j); the phase
+    durations' and the links' multipliers are copied."""
+    pr = new.problem
+    nx, nu = pr.n_states, pr.n_controls
+    lx = np.zeros(new.n_w)
+    lg = np.zeros(new.compiled.n_g)
+    for p, (mo, mn) in enumerate(zip(old.meshes, new.meshes, strict=True)):
+        oxo, ouo, oto = old.offsets[p]
+        oxn, oun, otn = new.offsets[p]
+        same = mo.degrees == mn.degrees and np.allclose(mo.fractions, mn.fractions, rtol=0, atol=1e-13)
+        if same:
+            lx[oxn:otn + 1] = lam_x[oxo:oto + 1]
+            for a, b, n in zip(old.defect_offsets[p], new.defect_offsets[p], mo.degrees, strict=True):
+                lg[b:b + nx * n] = lam_g[a:a + nx * n]
+            continue
+        # defects → costate samples at the old collocation points
+        cols = []
+        for a, n in zip(old.defect_offsets[p], mo.degrees, strict=True):
+            cols.append(lam_g[a:a + nx * n].reshape((nx, n), order="F") / lgr_quadrature_weights(n)[None, :])
+        costate = PhaseSolution(mo, np.zeros((nx, mo.n_collocation + 1)), np.hstack(cols), 1.0)
+        s_new = mn.state_points()
+        _, lam_new = costate.evaluate(s_new[:-1])
+        col = 0
+        for b, n in zip(new.defect_offsets[p], mn.degrees, strict=True):
+            blk = lam_new[:, col:col + n] * lgr_quadrature_weights(n)[None, :]
+            lg[b:b + nx * n] = blk.ravel(order="F")
+            col += n
+        # bound multipliers: nearest old point, re-weighted
+        s_old = mo.state_points()
+        wo, wn = _column_weights(mo), _column_weights(mn)
+        zx = lam_x[oxo:ouo].reshape((nx, mo.n_collocation + 1), order="F")
+        zu = lam_x[ouo:oto].reshape((nu, mo.n_collocation), order="F")
+        idx = np.zeros(mn.n_collocation, dtype=int)
+        if mo.n_collocation > 1:  # interior points from interior points (the end ones are point-like)
+            idx[1:] = 1 + _nearest(s_old[1:-1], s_new[1:-1])
+        scale = wn / np.maximum(wo[idx], 1e-300)
+        zx_new = np.empty((nx, mn.n_collocation + 1))
+        zx_new[:, :-1] = zx[:, idx] * scale[None, :]
+        zx_new[:, 0] = zx[:, 0]    # the phase's end points carry point (junction / boundary)
+        zx_new[:, -1] = zx[:, -1]  # multipliers as well: kept as they are
+        lx[oxn:oun] = zx_new.ravel(order="F")
+        lx[oun:otn] = (zu[:, idx] * scale[None, :]).ravel(order="F")
+        lx[otn] = lam_x[oto]
+    lg[new.link_offset:] = lam_g[old.link_offset:]
+    return lx, lg

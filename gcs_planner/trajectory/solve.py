@@ -28,6 +28,7 @@ from gcs_planner.trajectory.mesh import (
     refine_phase,
     switch_brackets,
     transfer,
+    transfer_multipliers,
 )
 from gcs_planner.trajectory.problem import Corridor, OptimalControlProblem
 from gcs_planner.trajectory.result import SolveProgress, TrajectoryResult
@@ -61,6 +62,10 @@ class SolveOptions:
     inset_m: float = 0.25
     guess_spacing_m: float = 1.0
     warm_barrier: bool = False
+    #: refinement passes start from the previous pass's primal *and* dual solution (multipliers
+    #: transferred to the new mesh) with IPOPT's warm-start point and a small barrier parameter
+    warm_start: bool = True
+    warm_start_mu: float = 1e-5
     expand: bool = False  # True: one flat SX graph (faster iterations, slower build); False: MX + map
     control_regularization: float = 1e-4
     position_budget_fraction: float = 0.0  # >0: goal-oriented refinement (experimental, pessimistic)
@@ -251,6 +256,8 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
     meshes = initial_meshes(problem, timing, options)
     guess, t_ref = guess_on_mesh(problem, timing, meshes)
     lam = None
+    prev_tr: LGRTranscription | None = None
+    prev_out: Any = None
     iterations = 0
     build = 0.0
     passes = 0
@@ -260,13 +267,21 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
             def cb(it: int, obj: float, inf: float, r: int = refinement) -> None:
                 progress(SolveProgress(r, it, obj, inf, label))
         ipopt = _ipopt(options)
-        if refinement > 0 and options.warm_barrier:
+        if refinement > 0 and options.warm_start:
+            ipopt = {"warm_start_init_point": "yes", "mu_init": options.warm_start_mu,
+                     "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
+                     "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
+                     "warm_start_mult_bound_push": 1e-9, **ipopt}
+        elif refinement > 0 and options.warm_barrier:
             # primal warm start: start the barrier small and do not push the point off the bounds
             ipopt = {"mu_init": 1e-4, "bound_push": 1e-6, "bound_frac": 1e-6, **ipopt}
         tr = LGRTranscription(problem, meshes, ipopt_options=ipopt, with_progress=progress is not None,
                               regularization=options.control_regularization, expand=options.expand)
+        if refinement > 0 and options.warm_start and prev_tr is not None:
+            lam = transfer_multipliers(prev_tr, prev_out.lam_x, prev_out.lam_g, tr)
         out = tr.solve(guess, t_ref_s=t_ref, lam_x=lam[0] if lam else None, lam_g=lam[1] if lam else None,
                        progress=cb)
+        prev_tr, prev_out = tr, out
         iterations += out.iterations
         build += out.build_time_s
         if not is_acceptable(out.status):
