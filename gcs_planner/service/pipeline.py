@@ -43,8 +43,18 @@ class PlanContext:
     mesh: Any
     build_time_s: float
     city: Any = None
-    #: exact-reference results per (start, goal, radius, v_max): the same query is not redone
-    bounds_cache: dict = field(default_factory=dict)
+    #: exact-reference graphs (tangent visibility graphs) per clearance radius, built on demand
+    references: dict = field(default_factory=dict)
+
+    def reference(self, radius_m: float):
+        """The exact shortest-path reference at clearance ``radius_m`` (cached)."""
+        from gcs_planner.planning import ExactReference
+
+        key = round(float(radius_m), 9)
+        if key not in self.references:
+            om = self.obstacle_map
+            self.references[key] = ExactReference(om.obstacles, om.area, float(radius_m))
+        return self.references[key]
 
     @staticmethod
     def key_for(request: PlanRequest) -> tuple:
@@ -178,12 +188,8 @@ def run_plan(
             except PlannerError as exc:
                 log.info("no max-speed-radius seed for blending: %s", exc)
     seed_traj = seed_trajectory(seed, limits, scenario)
-    bound_key = (round(start_xy[0], 6), round(start_xy[1], 6), round(goal_xy[0], 6),
-                 round(goal_xy[1], 6), round(radius, 9), limits.speed_max_m_s)
-    if bound_key not in context.bounds_cache:
-        context.bounds_cache[bound_key] = _lower_bounds(
-            om, start_xy, goal_xy, radius, limits.speed_max_m_s)
-    exact_len, lower_bound_s, lower_bound_free_s = context.bounds_cache[bound_key]
+    exact_len, lower_bound_s, lower_bound_free_s = _lower_bounds(
+        context, start_xy, goal_xy, radius, limits.speed_max_m_s)
     trajectory = None
     status, exit_code, error = "ok", 0, None
     optimal_json: dict | None = None
@@ -235,7 +241,8 @@ def run_plan(
 FREE_CLEARANCE_M = 1e-3
 
 
-def _lower_bounds(om, start_xy, goal_xy, radius_m: float, speed_max_m_s: float):
+def _lower_bounds(context: PlanContext, start_xy, goal_xy, radius_m: float,
+                  speed_max_m_s: float):
     """Exact shortest path at the seed's clearance, and two bounds on the flight time.
 
     ``lower_bound_s`` (INTERFACES.md) is the shortest clearance-r path over max speed: no path
@@ -243,12 +250,10 @@ def _lower_bounds(om, start_xy, goal_xy, radius_m: float, speed_max_m_s: float):
     (clearance >= the safety margin), so its true bound is ``lower_bound_free_s``, the shortest
     obstacle-free path over max speed.
     """
-    from gcs_planner.planning import exact_shortest_length_m
-
     out: list[float | None] = []
     for r in (radius_m, FREE_CLEARANCE_M):
         try:
-            out.append(exact_shortest_length_m(om.obstacles, om.area, start_xy, goal_xy, r))
+            out.append(float(context.reference(r).shortest_length_m(start_xy, goal_xy)))
         except PlannerError as exc:  # the reference is reported, never fatal
             log.warning("exact reference at r = %.3f m not computed: %s", r, exc)
             out.append(None)
