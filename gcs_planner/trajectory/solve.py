@@ -38,6 +38,12 @@ log = logging.getLogger(__name__)
 
 Progress = Callable[[SolveProgress], None]
 
+#: After a failed re-integration check the mesh tolerance is multiplied by (0.5 / ratio) ** this
+#: (clipped to [0.05, 0.3]); ratio = re-integration error / its tolerance.  The position error
+#: falls faster than linearly with the mesh tolerance (≈ tol^1.5–2 on the Chicago runs), so a
+#: proportional cut (exponent 1) over-refines; 2/3 took the fewest passes over a 9-query suite.
+TIGHTEN_EXPONENT = 0.67
+
 
 @dataclass(frozen=True)
 class SolveOptions:
@@ -247,7 +253,8 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
                progress: Progress | None, label: str,
                check: Callable[[list], bool] | None = None) -> tuple[list, Any, int]:
     """LGR solve with ph refinement to ``options.mesh_tolerance``; then, while ``check`` (the
-    re-integration test) fails, the tolerance is tightened (×0.05–0.3, by how far the error is off)
+    re-integration test) fails, the tolerance is tightened (×0.05–0.3, by how far the error is off,
+    see ``TIGHTEN_EXPONENT``)
     and refinement goes on (within
     ``max_refinements`` passes in all).  ``check`` sets ``check.last_ratio`` = error / tolerance."""
     settings = RefinementSettings(options.mesh_tolerance, options.min_degree, options.max_degree,
@@ -311,7 +318,7 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
                 break
             # tighten in proportion to how far the re-integration error is off (position error
             # scales about linearly with the local ODE error)
-            tol *= float(np.clip(0.5 / max(check.last_ratio, 1e-9), 0.05, 0.3))
+            tol *= float(np.clip((0.5 / max(check.last_ratio, 1e-9)) ** TIGHTEN_EXPONENT, 0.05, 0.3))
             log.debug("re-integration check failed: mesh tolerance tightened to %.1e", tol)
         step = RefinementSettings(tol, settings.min_degree, settings.max_degree, settings.max_passes)
         new_meshes = [refine_phase(m, e, step, switch_brackets(ph))
