@@ -101,3 +101,20 @@ def test_seed_trajectory_constant_speed_is_the_paper_triplanner_time() -> None:
     assert st.verification is None and st.method == "seed"
     assert st.objective_s == pytest.approx(seed.length_m / PAPER.speed_min_m_s, rel=2e-3)
     assert st.phase[0] == 0 and st.phase[-1] == len(seed.corridor) - 1
+
+
+def test_states_figure_labels_the_solid_curve(tmp_path, monkeypatch) -> None:
+    import gcs_planner.figures.states as states
+
+    cor = straight_corridor(200.0, 40.0, 4)
+    seed = _Seed(cor, [cor.start_xy_m, cor.goal_xy_m], 10.0)
+    retimed = seed_trajectory(seed, PAPER, "heading")
+    kept = []
+    monkeypatch.setattr(states.plt, "close", kept.append)
+    states.plot_states(tmp_path / "a.png", retimed, limits=PAPER, optimal_label="seed (re-timed)")
+    states.plot_states(tmp_path / "b.png", retimed, retimed, limits=PAPER)
+    labels = [[t.get_text() for t in fig.axes[0].get_legend().get_texts()] for fig in kept]
+    assert labels[0] == ["seed (re-timed)"]
+    assert labels[1][:2] == ["seed guess (re-timed)", "optimal"]
+    with pytest.raises(ValueError, match="optimal_label"):
+        states.plot_states(tmp_path / "c.png", retimed, optimal_label="")

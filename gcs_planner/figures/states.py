@@ -21,7 +21,7 @@ LIMIT_COLOR = "#555555"
 
 
 def plot_states(path: Path | str, optimal: Any, seed: Any | None = None, *, limits: Any | None = None,
-                title: str = "") -> Path:
+                title: str = "", optimal_label: str = "optimal") -> Path:
     """Write ``states.png``-style histories of ``optimal`` (and the ``seed`` guess, dashed).
 
     Parameters
@@ -33,7 +33,12 @@ def plot_states(path: Path | str, optimal: Any, seed: Any | None = None, *, limi
         ``speed_m_s``, ``u_accel_m_s2`` and ``scenario``.
     limits : VehicleLimits, optional
         Draws ±ω_max, ±ψ_max, the speed limits and ±a_max.
+    optimal_label : str
+        Legend label of the solid curve — e.g. "seed (re-timed)" when no optimal trajectory
+        exists and the re-timed seed is drawn in its place.
     """
+    if not isinstance(optimal_label, str) or not optimal_label.strip():
+        raise ValueError(f"plot_states optimal_label must be a non-empty string, got {optimal_label!r}")
     speed = getattr(getattr(optimal, "scenario", None), "value", "heading") == "speed"
     rows = [("heading_rad", "heading (deg)", np.degrees, None),
             ("heading_rate_rad_s", "heading rate ω (deg/s)", np.degrees,
@@ -50,7 +55,7 @@ def plot_states(path: Path | str, optimal: Any, seed: Any | None = None, *, limi
             ax.plot(seed.t_s, f(np.asarray(getattr(seed, name))), color=SEED_COLOR, linestyle="--",
                     linewidth=1.3, label="seed guess (re-timed)")
         ax.plot(optimal.t_s, f(np.asarray(getattr(optimal, name))), color=OPT_COLOR, linewidth=1.6,
-                label="optimal")
+                label=optimal_label)
         if limits is not None and lim_name is not None:
             cap = float(f(np.asarray(getattr(limits, lim_name))))
             ax.axhline(cap, color=LIMIT_COLOR, linestyle=":", linewidth=1, label="limit")
