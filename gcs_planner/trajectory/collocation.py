@@ -25,6 +25,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from gcs_planner.trajectory.derivatives import build_derivative_functions, interval_derivatives
 from gcs_planner.trajectory.problem import OptimalControlProblem
 
 log = logging.getLogger(__name__)
@@ -291,6 +292,9 @@ A_WEIGHT = 1.0  # relative regularization weight of the speed rate
 EXPAND = False  # MX + map (cheapest build + first solve per pass); True: one flat SX graph
 _SOLVER_CACHE: dict[tuple, _Compiled] = {}
 _INTERVAL_CACHE: dict[tuple, ca.Function] = {}
+#: MX path: give nlpsol exact derivatives assembled from cached per-interval ones (see
+#: :mod:`.derivatives`) instead of letting it differentiate the whole graph on every pass.
+CUSTOM_DERIVATIVES = True
 _CACHE_MAX = 16
 
 
@@ -419,8 +423,9 @@ class LGRTranscription:
             for p, m in enumerate(self.meshes):
                 ox, ou, ot = self.offsets[p]
                 col = 0
-                for n in m.degrees:
-                    gr = groups.setdefault(n, {"x": [], "u": [], "tau": [], "c": [], "h": []})
+                for k, n in enumerate(m.degrees):
+                    gr = groups.setdefault(n, {"x": [], "u": [], "tau": [], "c": [], "h": [], "pk": []})
+                    gr["pk"].append((p, k))
                     gr["x"].extend(range(ox + nx * col, ox + nx * (col + n + 1)))
                     gr["u"].extend(range(ou + nu * col, ou + nu * (col + n)))
                     gr["tau"].append(ot)
@@ -449,6 +454,8 @@ class LGRTranscription:
         # no_nlp_grad / calc_lam_p: skip derivative functions nothing here uses (faster build)
         opts: dict = {"ipopt": dict(self.ipopt), "print_time": False, "no_nlp_grad": True,
                       "calc_lam_p": False}
+        if not self.expand and CUSTOM_DERIVATIVES:
+            opts.update(self._assembled_derivatives(w, par, obj, gg, groups))
         n_par = int(par.shape[0])
         cb = None
         if with_progress:
@@ -458,6 +465,45 @@ class LGRTranscription:
         bt = time.perf_counter() - t0
         log.debug("LGR NLP built: %d variables, %d constraints, %.3f s", self.n_w, gg.shape[0], bt)
         return _Compiled(solver, cb, self.n_w, int(gg.shape[0]), bt)
+
+    def _assembled_derivatives(self, w: ca.MX, par: ca.MX, obj: ca.MX, gg: ca.MX, groups: dict) -> dict:
+        """``grad_f`` / ``jac_g`` / ``hess_lag`` assembled from cached per-degree interval
+        derivatives (:mod:`.derivatives`), so that ``nlpsol`` differentiates nothing."""
+        pr = self.problem
+        nx, nu, n_ph = pr.n_states, pr.n_controls, pr.n_phases
+        dgroups = []
+        for n, gr in sorted(groups.items()):
+            cnt = len(gr["tau"])
+            xi = np.asarray(gr["x"], int).reshape(cnt, nx * (n + 1)).T
+            ui = np.asarray(gr["u"], int).reshape(cnt, nu * n).T
+            zi = np.vstack([xi, ui, np.asarray(gr["tau"], int)[None, :]])
+            qi = np.vstack([np.asarray(gr["c"], int).reshape(cnt, 4).T, np.asarray(gr["h"], int)[None, :],
+                            np.zeros((1, cnt), int)])
+            rows = np.array([self.defect_offsets[p][k] for p, k in gr["pk"]], int)
+            key = (pr.scenario.value, pr.limits, n)
+            der = interval_derivatives(key, self._interval_function(n), nx, nu, n)
+            dgroups.append({"deriv": der, "z": zi, "q": qi, "rows": rows, "nd": nx * n})
+        lr, lc, lv = [], [], []
+        row = self.link_offset
+        for p, lk in enumerate(pr.links):
+            end_p = self.offsets[p][1] - nx
+            start_n = self.offsets[p + 1][0]
+            pairs = list(zip(lk.shared_prev, lk.shared_next, strict=True)) + [(j, j) for j in range(3, nx)]
+            for i_prev, i_next in pairs:
+                lr += [row, row]
+                lc += [end_p + i_prev, start_n + i_next]
+                lv += [1.0, -1.0]
+                row += 1
+        tau_idx = np.array([o[2] for o in self.offsets], int)
+        d = build_derivative_functions(w, par, dgroups, np.array(lr, int), np.array(lc, int), np.array(lv),
+                                       int(gg.shape[0]), self.n_w, tau_idx, 1.0 / n_ph, self.regularization)
+        lam_f, lam_g = d["lam_f"], d["lam_g"]
+        return {
+            "grad_f": ca.Function("nlp_grad_f", [w, par], [obj, d["grad_f"]], ["x", "p"], ["f", "grad_f_x"]),
+            "jac_g": ca.Function("nlp_jac_g", [w, par], [gg, d["jac_g"]], ["x", "p"], ["g", "jac_g_x"]),
+            "hess_lag": ca.Function("nlp_hess_l", [w, par, lam_f, lam_g], [d["hess_lag"]],
+                                    ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
+        }
 
     # ---------------------------------------------------------------- numeric pieces
     def parameters(self, t_ref_s: float) -> np.ndarray:

@@ -200,10 +200,15 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     checked: dict = {}
 
     def check(phases: list) -> bool:
+        """The whole verification passes; ``last_ratio`` = error / tolerance, at least 1.5 when
+        only the clearance fails (the re-integrated path strays into an obstacle)."""
         checked["out"] = assemble(problem, phases, obstacles, options)
         checked["phases"] = phases
-        check.last_ratio = checked["out"][1].max_reintegration_error_m / options.verify_tolerance_m
-        return check.last_ratio < 1.0
+        ver = checked["out"][1]
+        check.last_ratio = ver.max_reintegration_error_m / options.verify_tolerance_m
+        if ver.min_obstacle_distance_m < options.safety_margin_m:
+            check.last_ratio = max(check.last_ratio, 1.5)
+        return ver.verified
 
     if options.transcription == "trapezoid":
         from gcs_planner.trajectory.trapezoid import solve_trapezoid

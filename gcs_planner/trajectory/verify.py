@@ -300,7 +300,16 @@ def signed_clearance_m(xy_m: np.ndarray, obstacles: Sequence[Polygon]) -> float:
     pts = shapely.points(xy_m)
     inside = shapely.contains(union, pts)
     if not inside.any():
-        return 0.0  # touches the boundary or crosses between samples
+        # touches the boundary (0) or cuts a corner between samples: then the depth of the chord
+        # inside, sampled along it (at least 1e-9 m, so that it counts as a violation)
+        inter = line.intersection(union)
+        if inter.length <= 1e-9:
+            return 0.0
+        parts = getattr(inter, "geoms", [inter])
+        chord = [p.interpolate(f, normalized=True) for p in parts if p.length > 0
+                 for f in np.linspace(0.0, 1.0, 21)]
+        depth = float(shapely.distance(union.boundary, np.asarray(chord, dtype=object)).max()) if chord else 0.0
+        return -max(depth, 1e-9)
     return -float(shapely.distance(union.boundary, pts[inside]).max())
 
 
