@@ -46,9 +46,32 @@ class GridIndex:
         uniq, start = np.unique(self._keys, return_index=True)
         self._ukeys = uniq
         self._ustart = np.append(start, self._keys.size)
+        self._cells: dict[int, NDArray[np.int64]] = {}
+
+    def cell(self, ix: int, iy: int) -> NDArray[np.int64]:
+        """Items registered in cell (ix, iy) (memoised; do not modify the result)."""
+        key = ix * int(_SHIFT) + iy
+        items = self._cells.get(key)
+        if items is None:
+            uk = self._ukeys
+            a = int(np.searchsorted(uk, key))
+            if a < uk.size and int(uk[a]) == key:
+                items = self._owner[self._ustart[a]:self._ustart[a + 1]]
+            else:
+                items = np.zeros(0, np.int64)
+            if len(self._cells) >= 1 << 20:  # queries far and wide: keep the memo bounded
+                self._cells.clear()
+            self._cells[key] = items
+        return items
 
     def query_cells(self, i0x: int, i0y: int, i1x: int, i1y: int) -> NDArray[np.int64]:
         """Items registered in cells [i0x, i1x] x [i0y, i1y] (may repeat)."""
+        if (i1x - i0x + 1) * (i1y - i0y + 1) <= 9:
+            cells = [self.cell(cx, cy) for cx in range(i0x, i1x + 1) for cy in range(i0y, i1y + 1)]
+            cells = [c for c in cells if c.size]
+            if not cells:
+                return np.zeros(0, np.int64)
+            return np.concatenate(cells) if len(cells) > 1 else cells[0]
         parts = []
         uk, us, ow = self._ukeys, self._ustart, self._owner
         for cx in range(i0x, i1x + 1):
@@ -74,7 +97,7 @@ class GridIndex:
         c = self.cell_m
         ix = int(np.floor((x - float(self.origin[0])) / c))
         iy = int(np.floor((y - float(self.origin[1])) / c))
-        return self.query_cells(ix, iy, ix, iy)
+        return self.cell(ix, iy)
 
     def query_boxes(self, lo: NDArray[np.float64], hi: NDArray[np.float64]
                     ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:

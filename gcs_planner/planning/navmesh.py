@@ -14,6 +14,7 @@ the obstacles.  Everything is ENU metres.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -28,10 +29,10 @@ from gcs_planner.errors import InputError
 from gcs_planner.planning.clearance import (
     corner_widths_local,
     find_disturbances,
-    point_segment_distance,
 )
 from gcs_planner.planning.grid import GridIndex
 from gcs_planner.planning.search import MeshTables
+from gcs_planner.planning.verify import _pt_seg_cols
 
 __all__ = ["NavMesh"]
 
@@ -337,6 +338,7 @@ class NavMesh:
         seg_len = np.hypot(*(S[:, 1] - S[:, 0]).T)
         cell = 2.0 * float(np.median(seg_len)) if seg_len.size else 1.0
         self._cache["seg_grid"] = GridIndex(slo, shi, max(cell, 1e-6))
+        self._cache["seg_cols"] = np.ascontiguousarray(S.reshape(-1, 4).T)  # ax, ay, bx, by
 
     def locate(self, xy_m: Sequence[float]) -> int:
         """Index of a triangle containing point ``xy_m`` (ENU m), or -1 if none does."""
@@ -344,22 +346,24 @@ class NavMesh:
         cand = self._cache["tri_grid"].query_point(x, y)
         if cand.size == 0:
             return -1
-        P = self._cache["tri_pts"][cand]
-        a, b, c = P[:, 0], P[:, 1], P[:, 2]
-
-        def side(p, q):
-            return (q[:, 0] - p[:, 0]) * (y - p[:, 1]) - (q[:, 1] - p[:, 1]) * (x - p[:, 0])
-
-        s1, s2, s3 = side(a, b), side(b, c), side(c, a)
-        scale = np.abs(s1) + np.abs(s2) + np.abs(s3) + 1e-300
-        tol = -1e-12 * scale
-        inside = (s1 >= tol) & (s2 >= tol) & (s3 >= tol)
-        hit = np.nonzero(inside)[0]
-        if hit.size == 0:
-            return -1
-        # prefer the triangle where the point is most interior
-        margin = np.minimum(np.minimum(s1, s2), s3)[hit] / scale[hit]
-        return int(cand[hit[np.argmax(margin)]])
+        tb = self._cache["tables"]
+        tri, vx, vy = tb.tri, tb.x, tb.y
+        best_t = -1
+        best_m = -math.inf
+        for t in cand.tolist():
+            i, j, k = tri[3 * t], tri[3 * t + 1], tri[3 * t + 2]
+            ax, ay, bx, by, cx, cy = vx[i], vy[i], vx[j], vy[j], vx[k], vy[k]
+            s1 = (bx - ax) * (y - ay) - (by - ay) * (x - ax)
+            s2 = (cx - bx) * (y - by) - (cy - by) * (x - bx)
+            s3 = (ax - cx) * (y - cy) - (ay - cy) * (x - cx)
+            scale = abs(s1) + abs(s2) + abs(s3) + 1e-300
+            tol = -1e-12 * scale
+            if s1 >= tol and s2 >= tol and s3 >= tol:
+                # prefer the triangle where the point is most interior
+                m = min(s1, s2, s3) / scale
+                if m > best_m:
+                    best_t, best_m = t, m
+        return best_t
 
     def obstacle_distance_m(self, xy_m: Sequence[float], search_m: float | None = None) -> float:
         """Distance (m) from a point to the nearest constrained segment (obstacle or boundary).
@@ -373,12 +377,14 @@ class NavMesh:
             return float("inf")
         reach = grid.cell_m if search_m is None else float(search_m)
         while True:
-            ids = grid.query_box(x - reach, y - reach, x + reach, y + reach)
+            c = grid.cell_m
+            ox, oy = float(grid.origin[0]), float(grid.origin[1])
+            ids = grid.query_cells(math.floor((x - reach - ox) / c), math.floor((y - reach - oy) / c),
+                                   math.floor((x + reach - ox) / c), math.floor((y + reach - oy) / c))
             dmin = float("inf")
             if ids.size:
-                d = point_segment_distance(np.broadcast_to([x, y], (ids.size, 2)),
-                                           S[ids, 0], S[ids, 1])
-                dmin = float(d.min())
+                ax, ay, bx, by = self._cache["seg_cols"][:, ids]
+                dmin = float(_pt_seg_cols(x, y, ax, ay, bx, by).min())
             if dmin <= reach or search_m is not None:
                 return dmin if dmin <= reach else float("inf")
             lo, hi = S.reshape(-1, 2).min(axis=0), S.reshape(-1, 2).max(axis=0)

@@ -37,7 +37,7 @@ from gcs_planner.planning.search import (
     iter_channels_bounded,
     iter_channels_first,
 )
-from gcs_planner.planning.verify import elements_clearance_m
+from gcs_planner.planning.verify import SegmentTable, path_clearance_m
 
 __all__ = ["plan_seed", "channel_path"]
 
@@ -55,6 +55,14 @@ def _tables(mesh: NavMesh) -> MeshTables:
         tb = MeshTables(mesh)
         mesh._cache["tables"] = tb
     return tb
+
+
+def _segment_table(mesh: NavMesh) -> SegmentTable:
+    st = mesh._cache.get("seg_table")
+    if st is None:
+        S = mesh.segments_m
+        st = mesh._cache["seg_table"] = SegmentTable(S[:, 0], S[:, 1], mesh.segment_grid)
+    return st
 
 
 def _check_endpoint(mesh: NavMesh, name: str, xy: tuple[float, float], r: float) -> int:
@@ -179,14 +187,14 @@ def _evaluate(mesh, channel, start, goal, r):
     The plain funnel is tried first; if it fails (no tangent, a wrong turn, or a clearance
     violation) the wrapped nodes are repaired and the path is checked again.
     """
-    seg = mesh.segments_m
+    table = _segment_table(mesh)
     for repair in (False, True):
         try:
             elements, length = channel_path(mesh, channel, start, goal, r, repair=repair)
         except FunnelError as exc:
             log.debug("channel path (repair=%s) failed: %s", repair, exc)
             continue
-        clr = elements_clearance_m(elements, seg[:, 0], seg[:, 1], mesh.segment_grid, r)
+        clr = path_clearance_m(elements, table, r)
         if clr >= r - VERIFY_SLACK_M:
             return elements, length, clr
         log.debug("channel path (repair=%s): clearance %.6f m < %.6f m", repair, clr, r)

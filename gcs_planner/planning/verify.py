@@ -14,7 +14,13 @@ from numpy.typing import NDArray
 
 from gcs_planner.planning.grid import GridIndex
 
-__all__ = ["arc_segments_distance", "elements_clearance_m", "segment_segments_distance"]
+__all__ = [
+    "SegmentTable",
+    "arc_segments_distance",
+    "elements_clearance_m",
+    "path_clearance_m",
+    "segment_segments_distance",
+]
 
 
 def _cross(u, v):
@@ -161,3 +167,199 @@ def elements_clearance_m(
                     d = arc_segments_distance(c[o], Ae[o, 2], Ae[o, 3], Ae[o, 4], sa[o], sb[o])
                     best = min(best, float(d.min()))
     return best
+
+
+# ---------------------------------------------------------------- fast path (column form)
+
+class SegmentTable:
+    """The constrained segments in column form with their boxes, for :func:`path_clearance_m`.
+
+    Built once per mesh.  Small sets are scanned whole (one vectorised box test); large ones are
+    searched through ``grid`` (a :class:`~gcs_planner.planning.grid.GridIndex` over the rows).
+    """
+
+    #: above this many element-segment box tests, candidates come from the grid
+    SCAN_LIMIT = 24_000
+
+    def __init__(self, seg_a: NDArray, seg_b: NDArray, grid: GridIndex) -> None:
+        self.a = np.ascontiguousarray(seg_a, dtype=np.float64)
+        self.b = np.ascontiguousarray(seg_b, dtype=np.float64)
+        self.ax, self.ay = self.a[:, 0].copy(), self.a[:, 1].copy()
+        self.bx, self.by = self.b[:, 0].copy(), self.b[:, 1].copy()
+        self.lox = np.minimum(self.ax, self.bx)
+        self.loy = np.minimum(self.ay, self.by)
+        self.hix = np.maximum(self.ax, self.bx)
+        self.hiy = np.maximum(self.ay, self.by)
+        self.cols = np.stack([self.ax, self.ay, self.bx, self.by])  # (4, S)
+        self.grid = grid
+        self.n = int(self.ax.size)
+
+    def scan(self, lo: NDArray, hi: NDArray) -> tuple[NDArray, NDArray]:
+        """(box row, segment) pairs whose boxes overlap, by one vectorised test of all pairs."""
+        hit = ((self.lox <= hi[:, :1]) & (self.hix >= lo[:, :1])
+               & (self.loy <= hi[:, 1:]) & (self.hiy >= lo[:, 1:]))
+        return np.nonzero(hit)
+
+
+_LINE_ROWS = np.array([[0, 2, 4, 6], [1, 3, 5, 7], [4, 4, 0, 0], [5, 5, 1, 1], [6, 6, 2, 2],
+                       [7, 7, 3, 3]])
+_ZERO_ONE = np.array([[0.0], [1.0]])
+_MINUS_PLUS = np.array([[-1.0], [1.0]])
+
+
+def _pt_seg_cols(px, py, ax, ay, bx, by):
+    """Point-segment distances (m), column arrays (any broadcastable shapes)."""
+    dx = bx - ax
+    dy = by - ay
+    L2 = dx * dx + dy * dy
+    wx = px - ax
+    wy = py - ay
+    t = (wx * dx + wy * dy) / np.where(L2 > 0.0, L2, 1.0)
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, 1.0, out=t)
+    return np.hypot(wx - t * dx, wy - t * dy)
+
+
+def path_clearance_m(elements: Sequence, table: SegmentTable, reach_m: float) -> float:
+    """Least distance (m) from path elements to the segments of ``table`` (exact below ``reach_m``).
+
+    Pairs (element, segment) whose boxes, widened by ``reach_m``, do not overlap are at least
+    ``reach_m`` apart and are skipped, and so are arc-segment pairs whose segment is at least
+    ``radius + reach_m`` from the arc's centre; every other pair is measured exactly (closed
+    form, as :func:`segment_segments_distance` and :func:`arc_segments_distance`).  The result
+    is the exact least distance when that is below ``reach_m``, otherwise a value >= ``reach_m``
+    (``inf`` when no segment is near); 0.0 as soon as a line crosses a segment or a segment
+    crosses an arc.
+    """
+    lines = []
+    arcs = []
+    for el in elements:
+        if hasattr(el, "sweep_rad"):
+            arcs.append((*el.center_m, el.radius_m, el.start_angle_rad, el.sweep_rad))
+        else:
+            lines.append((*el.start_m, *el.end_m))
+    nl = len(lines)
+    na = len(arcs)
+    if table.n == 0 or nl + na == 0:
+        return math.inf
+    # element boxes widened by the reach: lines by their end points, arcs by their circle
+    lo = np.empty((nl + na, 2))
+    hi = np.empty((nl + na, 2))
+    Lm = Am = None
+    if nl:
+        Lm = np.array(lines)
+        np.minimum(Lm[:, :2], Lm[:, 2:], out=lo[:nl])
+        np.maximum(Lm[:, :2], Lm[:, 2:], out=hi[:nl])
+    if na:
+        Am = np.array(arcs)
+        np.subtract(Am[:, :2], Am[:, 2:3], out=lo[nl:])
+        np.add(Am[:, :2], Am[:, 2:3], out=hi[nl:])
+    lo -= reach_m
+    hi += reach_m
+    if (nl + na) * table.n <= table.SCAN_LIMIT:
+        ei, si = table.scan(lo, hi)
+    else:
+        ei, si = _grid_pairs(Lm, lo, hi, nl, table.grid, reach_m)
+    if si.size == 0:
+        return math.inf
+    best = math.inf
+    n_line = int(np.searchsorted(ei, nl))  # pairs come sorted by element: lines first
+    if n_line:
+        # rows p0x, p0y, p1x, p1y (line), ax, ay, bx, by (segment); the four point-segment
+        # distances in one call: p0, p1 to the segment; a, b to the line
+        M = np.concatenate((Lm[ei[:n_line]].T, table.cols[:, si[:n_line]]))
+        X, Y, AX, AY, BX, BY = M[_LINE_ROWS]
+        best = float(_pt_seg_cols(X, Y, AX, AY, BX, BY).min())
+        # proper crossings: the end points of each on opposite sides of the other
+        side = ((BX - AX) * (Y - AY) - (BY - AY) * (X - AX))  # rows: p0|s, p1|s, a|line, b|line
+        if np.any((side[0] * side[1] < 0) & (side[2] * side[3] < 0)):
+            return 0.0
+    if n_line < ei.size:
+        A = Am[ei[n_line:] - nl].T  # cx, cy, R, a0, sweep
+        sg = table.cols[:, si[n_line:]]
+        # a segment at least R + reach from the centre is at least reach from the arc
+        dc = _pt_seg_cols(A[0], A[1], sg[0], sg[1], sg[2], sg[3])
+        near = dc < A[2] + reach_m
+        if not near.all():
+            best = min(best, float((dc - A[2])[~near].min()))
+            if not near.any():
+                return best
+            A, sg = A[:, near], sg[:, near]
+        best = min(best, _arc_seg_min(A, sg))
+    return best
+
+
+def _arc_seg_min(A: NDArray, sg: NDArray) -> float:
+    """Least distance (m) between arcs ``A`` (5, n: cx, cy, R, start, sweep) and segments
+    ``sg`` (4, n: ax, ay, bx, by), one pair per column; 0.0 if any pair meets."""
+    cx, cy, R, a0, sw = A
+    # a vector w from the centre points at the arc when the angle between w and the arc's mid
+    # direction u is at most half the sweep (+ 1e-12 rad, as :func:`_angle_in`)
+    mid = a0 + 0.5 * sw
+    ux, uy = np.cos(mid), np.sin(mid)
+    half = 0.5 * np.abs(sw) + 1e-12
+    ang = a0 + _ZERO_ONE * sw
+    ex = cx + R * np.cos(ang)  # (2, n) arc end points
+    ey = cy + R * np.sin(ang)
+    d = _pt_seg_cols(ex, ey, sg[0], sg[1], sg[2], sg[3]).min(axis=0)
+    acx, acy = sg[0] - cx, sg[1] - cy
+    sx, sy = sg[2] - sg[0], sg[3] - sg[1]
+    L2 = sx * sx + sy * sy
+    Ls = np.where(L2 > 0, L2, 1.0)
+    t = -(acx * sx + acy * sy) / Ls
+    # vectors from the centre to a, b and the foot of the centre on the segment's line
+    K = np.empty((3, t.size))
+    K[0] = 0.0
+    K[1] = 1.0
+    K[2] = t
+    wx = acx + K * sx
+    wy = acy + K * sy
+    rho = np.hypot(wx, wy)
+    on = np.arctan2(np.abs(wx * uy - wy * ux), wx * ux + wy * uy) <= half
+    # end points: |rho - R| when on the arc; the foot: rho - R when inside the segment, on the
+    # arc and outside the circle (inside it, the segment meets the circle or the least
+    # distance is at an end)
+    on[2] &= (t > 0) & (t < 1) & (rho[2] >= R)
+    if on.any():
+        d = np.minimum(d, np.where(on, np.abs(rho - R), np.inf).min(axis=0))
+    # the segment crossing the circle at a point of the arc: distance 0
+    B = 2.0 * (acx * sx + acy * sy)
+    C = acx * acx + acy * acy - R * R
+    disc = B * B - 4.0 * Ls * C
+    has = (disc >= 0) & (L2 > 0)
+    if has.any():
+        sq = np.sqrt(np.where(has, disc, 0.0))
+        u = (_MINUS_PLUS * sq - B) / (2.0 * Ls)
+        qx = acx + u * sx
+        qy = acy + u * sy
+        hit = (has & (u >= 0) & (u <= 1)
+               & (np.arctan2(np.abs(qx * uy - qy * ux), qx * ux + qy * uy) <= half))
+        if hit.any():
+            return 0.0
+    return float(d.min())
+
+
+def _grid_pairs(Lm, lo, hi, nl: int, grid: GridIndex, reach_m: float):
+    """(element, segment) candidate pairs from the grid; lines are queried by pieces of at most
+    one cell so that a long line meets few cells."""
+    parts_lo = [lo[nl:]]
+    parts_hi = [hi[nl:]]
+    rows = [np.arange(nl, lo.shape[0])]
+    if nl:
+        L = np.hypot(Lm[:, 2] - Lm[:, 0], Lm[:, 3] - Lm[:, 1])
+        k = np.maximum(1, np.ceil(L / grid.cell_m).astype(np.int64))
+        row = np.repeat(np.arange(nl), k)
+        j = np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k)
+        f0 = (j / k[row])[:, None]
+        f1 = ((j + 1) / k[row])[:, None]
+        a0 = Lm[row, :2] + f0 * (Lm[row, 2:] - Lm[row, :2])
+        a1 = Lm[row, :2] + f1 * (Lm[row, 2:] - Lm[row, :2])
+        parts_lo.insert(0, np.minimum(a0, a1) - reach_m)
+        parts_hi.insert(0, np.maximum(a0, a1) + reach_m)
+        rows.insert(0, row)
+    qi, si = grid.query_boxes(np.concatenate(parts_lo), np.concatenate(parts_hi))
+    ei = np.concatenate(rows)[qi]
+    # a line's pieces may meet the same segment more than once; sorted by element on return
+    n_s = np.int64(int(si.max(initial=0)) + 1)
+    key = np.unique(ei * n_s + si)
+    return key // n_s, key % n_s
