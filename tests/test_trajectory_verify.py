@@ -22,21 +22,32 @@ def _history(rng: np.random.Generator, scenario: Scenario, pieces: int, amplitud
 
 @pytest.mark.parametrize("scenario", [Scenario.HEADING, Scenario.SPEED])
 @pytest.mark.parametrize("amplitude", [0.3, 2.5])
-def test_fast_reintegration_matches_tight_solve_ivp(scenario, amplitude) -> None:
+def test_fast_reintegration_matches_tight_solve_ivp(scenario, amplitude, monkeypatch) -> None:
+    import gcs_planner.trajectory.verify as verify
+
     rng = np.random.default_rng(7)
     hist = _history(rng, scenario, 25, amplitude)
     t_end = hist.t_end
     t_eval = np.unique(np.concatenate([np.linspace(0.0, t_end, 400), rng.uniform(0, t_end, 50)]))
     # start near the turn-rate cap and mid speed: the ω / v limiters engage now and then
     start = [10.0, -5.0, 0.3, 0.9 * PAPER.turn_rate_max_rad_s, 6.0]
+    ref = reintegrate(hist, start, t_end, t_eval, scenario, PAPER, rtol=1e-13, atol=1e-13, method="solve_ivp")
+
+    def no_ivp(*args, **kwargs):
+        raise AssertionError("the fast path fell back to solve_ivp")
+
+    monkeypatch.setattr(verify, "solve_ivp", no_ivp)
     fast = reintegrate(hist, start, t_end, t_eval, scenario, PAPER)
-    ref = reintegrate(hist, start, t_end, t_eval, scenario, PAPER, rtol=1e-13, atol=1e-12, method="solve_ivp")
     assert np.all(np.isfinite(fast))
-    # exact pieces agree to ~1e-10 m; pieces where a limiter acts go through solve_ivp at the
-    # default tolerances (~1e-5 m here) — both far below the 1 m verification tolerance
-    assert np.abs(fast[:2] - ref[:2]).max() < 1e-4  # m
-    assert np.abs(fast[2:] - ref[2:]).max() < 1e-4  # rad, rad/s, m/s (limiter pieces: solve_ivp)
-    assert np.abs(fast[3]).max() <= PAPER.turn_rate_max_rad_s * (1 + 1e-5)
+    # clip and limiter events are located by polynomial roots: agreement ~1e-8 m, better than
+    # solve_ivp at its default tolerances (the discontinuous limiter costs it accuracy)
+    assert np.abs(fast[:2] - ref[:2]).max() < 1e-6  # m
+    assert np.abs(fast[2:] - ref[2:]).max() < 1e-7  # rad, rad/s, m/s
+    assert np.abs(fast[3]).max() <= PAPER.turn_rate_max_rad_s * (1 + 1e-12)
+    if scenario is Scenario.SPEED:
+        assert PAPER.speed_min_m_s * (1 - 1e-12) <= fast[4].min() <= fast[4].max() <= PAPER.speed_max_m_s * (1 + 1e-12)
+    if amplitude > 1:  # the limiters did act
+        assert np.isclose(np.abs(fast[3]).max(), PAPER.turn_rate_max_rad_s, rtol=1e-12)
 
 
 def test_fast_reintegration_is_exact_without_limiters() -> None:

@@ -41,8 +41,9 @@ Progress = Callable[[SolveProgress], None]
 #: After a failed re-integration check the mesh tolerance is multiplied by (0.5 / ratio) ** this
 #: (clipped to [0.05, 0.3]); ratio = re-integration error / its tolerance.  The position error
 #: falls faster than linearly with the mesh tolerance (≈ tol^1.5–2 on the Chicago runs), so a
-#: proportional cut (exponent 1) over-refines; 2/3 took the fewest passes over a 9-query suite.
-TIGHTEN_EXPONENT = 0.67
+#: proportional cut (exponent 1) over-refines; 1/2 took the fewest passes over a 9-query Chicago
+#: suite (3 start/goal pairs × heading / speed / speed from the wide corridor).
+TIGHTEN_EXPONENT = 0.5
 
 
 @dataclass(frozen=True)

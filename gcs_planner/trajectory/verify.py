@@ -2,11 +2,13 @@
 
 The solved *control* history alone is re-integrated in Cartesian coordinates (x, y, θ, ω, v) from
 the solved start state — no barycentric coordinates, no collocation.  Piece by piece (between
-control breaks): where neither the control clip nor the state limiter acts inside the piece, ω, θ
-and v are the exact polynomial integrals of the control and x, y come from Gauss–Legendre
-quadrature of v cos θ, v sin θ between consecutive output times (error ≪ 1 µm); any other piece is
-integrated by ``scipy.integrate.solve_ivp`` (DOP853, tight tolerances).  ``method="solve_ivp"``
-integrates every piece with solve_ivp (the reference the fast path is tested against).  Reported: the max position error against the collocated
+control breaks), exactly: each piece is cut where its control polynomial crosses a control limit
+(clip) and where the ω / v limiter engages or releases (polynomial roots); in between, ω, θ and v
+are polynomials (the exact integrals of the applied control) and x, y come from Gauss–Legendre
+quadrature of v cos θ, v sin θ between consecutive output times (≈1e-8 m against solve_ivp at
+rtol 1e-13).  Should a piece need more than a few dozen limiter events, its rest is integrated by
+``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-10); ``method="solve_ivp"`` integrates every piece
+so (the reference the exact path is tested against).  Reported: the max position error against the collocated
 states, the min signed distance of the re-integrated path to the *original* obstacle polygons
 (negative = inside), and bound violations (of the collocated states and controls, and of the
 re-integrated states; the applied control saturates at the state limits as a rate limiter does).  The control history is the transcription's own
@@ -105,8 +107,6 @@ def _limit(u: float, x: float, cap: float) -> float:
 
 #: Gauss–Legendre rule used between consecutive output times of an exactly integrable piece.
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
-#: A polynomial piece within this (relative to the cap) of a limit counts as not limited.
-_LIMIT_SLACK = 1e-9
 
 
 _RANGE_GRID = np.linspace(0.0, 1.0, 17)
@@ -178,27 +178,109 @@ def _clipped_subpieces(control: ControlHistory, k: int) -> list[tuple[float, flo
     return out
 
 
-def _exact_piece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_ctrl: bool,
-                 limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Polynomials (σ ∈ [0, 1], highest first) of ω, θ, v over a (sub-)piece of ``width`` s with
-    applied control ``rows``, from state ``y`` — or None when the ω / v limiter would act in it."""
+def _first_root_after(c: np.ndarray, s0: float, s1: float) -> list[float]:
+    """Real roots of polynomial ``c`` in (s0, s1], ascending."""
+    if len(c) < 2 or not np.any(c[:-1]):
+        return []
+    r = np.roots(np.trim_zeros(c, "f"))
+    return sorted(float(z.real) for z in r if abs(z.imag) < 1e-9 and s0 + 1e-12 < z.real <= s1)
+
+
+def _limited_state_event(u: np.ndarray, width: float, s0: float, x0: float, lo: float, hi: float,
+                         held: int) -> tuple[float, int]:
+    """Next event (σ, new hold state) of a rate-limited state ẋ = u (u a polynomial in σ, time =
+    width·σ) from σ = s0, x(s0) = x0, bounds [lo, hi]; ``held`` = +1 / −1 while held at hi / lo.
+    Returns (2.0, held) when nothing happens before σ = 1."""
+    if held:
+        # held at a bound until the rate turns inward
+        umin, umax = _poly_range(u, 0.0 if held > 0 else -np.inf, np.inf if held > 0 else 0.0)
+        if (held > 0 and umin > 0) or (held < 0 and umax < 0):
+            return 2.0, held
+        for r in _first_root_after(u, s0, 1.0):
+            if held * float(np.polyval(u, min(r + 1e-9, 1.0))) < 0:
+                return r, 0
+        return 2.0, held
+    prim = np.polyint(u * width)
+    base = x0 - float(np.polyval(prim, s0))
+    state = np.polyadd(prim, [base])
+    xmin, xmax = _poly_range(state, lo, hi)  # over all of [0, 1] ⊇ [s0, 1]: a cheap sufficient test
+    if xmin > lo and xmax < hi:
+        return 2.0, 0
+    best, which = 2.0, 0
+    for bound, sign in ((hi, 1), (lo, -1)):
+        for r in _first_root_after(np.polyadd(prim, [base - bound]), s0, 1.0):
+            # it crosses (not just touches) the bound there
+            if sign * float(np.polyval(u, r)) > 0 or sign * (float(np.polyval(prim, min(r + 1e-7, 1.0))) + base
+                                                           - bound) > 0:
+                if r < best:
+                    best, which = r, sign
+                break
+    return best, which
+
+
+def _held_at(x: float, u0: float, du0: float, lo: float, hi: float) -> int:
+    """Hold state at the start of a piece: at a bound with the rate pushing outward."""
+    tol = 1e-12 * max(1.0, abs(hi), abs(lo))
+    if x >= hi - tol and (u0 > 0 or (u0 == 0 and du0 > 0)):
+        return 1
+    if x <= lo + tol and (u0 < 0 or (u0 == 0 and du0 < 0)):
+        return -1
+    return 0
+
+
+def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_ctrl: bool,
+                    limits: VehicleLimits, sig: np.ndarray,
+                    max_events: int = 32) -> tuple[np.ndarray, np.ndarray] | None:
+    """States (5, len(sig)) at the sorted σ ``sig`` ⊂ [0, 1] of a sub-piece of ``width`` s with
+    the applied (clipped) control ``rows``, from state ``y``, and the end state — exactly: between
+    limiter events (ω or v reaching its bound, or the rate turning back inward while held there)
+    ω, θ, v are polynomials and x, y come by quadrature.  None after ``max_events`` events."""
     w_max = limits.turn_rate_max_rad_s
-    cap = w_max * (1 + _LIMIT_SLACK)
-    omega = np.polyint(rows[0] * width, k=y[3])
-    wmin, wmax = _poly_range(omega, -cap, cap)
-    if wmax > w_max * (1 + _LIMIT_SLACK) or wmin < -w_max * (1 + _LIMIT_SLACK):
-        return None
-    theta = np.polyint(omega * width, k=y[2])
+    bounds = [(-w_max, w_max)]
     if speed_ctrl:
-        speed = np.polyint(rows[1] * width, k=y[4])
-        vmin, vmax = _poly_range(speed, limits.speed_min_m_s * (1 - _LIMIT_SLACK),
-                                 limits.speed_max_m_s * (1 + _LIMIT_SLACK))
-        if (vmax > limits.speed_max_m_s * (1 + _LIMIT_SLACK)
-                or vmin < limits.speed_min_m_s * (1 - _LIMIT_SLACK)):
-            return None
-    else:
-        speed = np.array([y[4]])
-    return omega, theta, speed
+        bounds.append((limits.speed_min_m_s, limits.speed_max_m_s))
+    out = np.empty((5, len(sig)))
+    y = np.array(y, float)
+    held = []
+    for i, (lo, hi) in enumerate(bounds):
+        c = rows[i]
+        du = float(np.polyval(np.polyder(c), 0.0)) if len(c) > 1 else 0.0
+        held.append(_held_at(y[3 + i], float(np.polyval(c, 0.0)), du, lo, hi))
+    s0 = 0.0
+    zero = np.zeros(1)
+    for _ in range(max_events):
+        events = [_limited_state_event(rows[i], width, s0, y[3 + i], lo, hi, held[i])
+                  for i, (lo, hi) in enumerate(bounds)]
+        s1 = min(1.0, min(e[0] for e in events))
+        d = s1 - s0
+        applied = [zero if held[i] else rows[i] for i in range(len(bounds))]
+        if d > 0:
+            aw = _compose_affine(applied[0], d, s0)
+            omega = np.polyint(aw * (width * d), k=y[3])
+            theta = np.polyint(omega * (width * d), k=y[2])
+            if speed_ctrl:
+                speed = np.polyint(_compose_affine(applied[1], d, s0) * (width * d), k=y[4])
+            else:
+                speed = np.array([y[4]])
+            last = s1 >= 1.0
+            sel = (sig >= s0) & ((sig <= s1) if last else (sig < s1))
+            loc = np.append((sig[sel] - s0) / d, 1.0)
+            xy = _quadrature_positions(theta, speed, width * d, y[:2], loc)
+            out[0, sel], out[1, sel] = xy[0, :-1], xy[1, :-1]
+            out[2, sel] = np.polyval(theta, loc[:-1])
+            out[3, sel] = np.polyval(omega, loc[:-1])
+            out[4, sel] = np.polyval(speed, loc[:-1])
+            y = np.array([xy[0, -1], xy[1, -1], theta.sum(), omega.sum(), speed.sum()])
+        if s1 >= 1.0:
+            return out, y
+        for i, (lo, hi) in enumerate(bounds):
+            t_ev, new = events[i]
+            if t_ev == s1:
+                held[i] = new
+                if new:
+                    y[3 + i] = hi if new > 0 else lo
+        s0 = s1
+    return None
 
 
 def _quadrature_positions(theta: np.ndarray, speed: np.ndarray, width: float, xy0: np.ndarray,
@@ -223,8 +305,8 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
     The applied control is the history's value, except that (like any autopilot's limiter) a rate
     that would drive ω beyond ±ω_max or v outside [v_min, v_max] is zeroed while the state sits
     at that limit.  Integrated piece by piece between control breaks (u may jump there):
-    ``method="auto"`` exactly (polynomials + quadrature, see the module docstring) where no clip or
-    limiter acts in the piece, else — and everywhere with ``method="solve_ivp"`` — by solve_ivp.
+    ``method="auto"`` exactly (polynomials between clip and limiter events + quadrature, see the
+    module docstring), ``method="solve_ivp"`` by solve_ivp.
     """
     if method not in ("auto", "solve_ivp"):
         raise ValueError(f"reintegrate method must be 'auto' or 'solve_ivp', got {method!r}")
@@ -259,9 +341,15 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
             sel = (t_eval >= ta) & ((t_eval <= tb) if end_incl else (t_eval < tb))
             if k == 0 and i == 0:
                 sel |= t_eval < ta
-            exact = _exact_piece(rows, tb - ta, y, speed_ctrl, limits) if exact_ok else None
+            exact = None
+            if exact_ok:
+                ts = np.clip(t_eval[sel], ta, tb)
+                sw = tb - ta
+                sig = (ts - ta) / sw
+                order = np.argsort(sig, kind="stable")
+                exact = _exact_subpiece(rows, sw, y, speed_ctrl, limits, sig[order])
             if exact is None:
-                # the limiter acts (or solve_ivp was asked for): integrate the rest of the piece
+                # too many limiter events (or solve_ivp was asked for): the rest of the piece by solve_ivp
                 sel = (t_eval >= ta) & ((t_eval <= b) if last else (t_eval < b))
                 if k == 0 and i == 0:
                     sel |= t_eval < ta
@@ -270,20 +358,11 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
                     out[:, sel] = sol.sol(np.clip(t_eval[sel], ta, b))
                 y = sol.y[:, -1]
                 break
-            omega, theta, speed = exact
-            sw = tb - ta
-            ts = np.clip(t_eval[sel], ta, tb)
-            sig = np.append((ts - ta) / sw, 1.0)
-            order = np.argsort(sig, kind="stable")
-            xy = np.empty((2, len(sig)))
-            xy[:, order] = _quadrature_positions(theta, speed, sw, y[:2], sig[order])
-            sc = sig[:-1]
+            vals, y = exact
             if sel.any():
-                out[0, sel], out[1, sel] = xy[0, :-1], xy[1, :-1]
-                out[2, sel] = np.polyval(theta, sc)
-                out[3, sel] = np.polyval(omega, sc)
-                out[4, sel] = np.polyval(speed, sc)
-            y = np.array([xy[0, -1], xy[1, -1], theta.sum(), omega.sum(), speed.sum()])  # at σ = 1
+                tmp = np.empty_like(vals)
+                tmp[:, order] = vals
+                out[:, sel] = tmp
     if n == 0:
         out[:] = np.asarray(start_state, float)[:, None]
     return out
