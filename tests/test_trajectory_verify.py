@@ -73,3 +73,11 @@ def test_clipped_subpieces_cut_at_the_limit_crossings() -> None:
     assert np.polyval(mid, 0.0) == pytest.approx(-cap) and np.polyval(mid, 1.0) == pytest.approx(cap)
     with pytest.raises(ValueError, match="method"):
         reintegrate(hist, [0, 0, 0, 0, 5.0], 2.0, np.array([0.0, 1.0]), Scenario.HEADING, PAPER, method="rk4")
+
+
+def test_vectorised_control_evaluation_matches_the_scalar_one() -> None:
+    rng = np.random.default_rng(5)
+    hist = _history(rng, Scenario.SPEED, 12, 2.0)
+    hist.coeffs[3] = [row[2:] for row in hist.coeffs[3]]  # a lower-degree piece among them
+    t = np.concatenate([rng.uniform(-1.0, hist.t_end + 1.0, 200), hist.breaks])
+    assert np.allclose(hist.evaluate(t), np.array([hist(x) for x in t]), atol=1e-15)

@@ -119,15 +119,19 @@ def build_problem(corridor: Corridor, timing: SeedTiming, limits: VehicleLimits,
 
 # ---------------------------------------------------------------------- post-processing
 def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[Polygon],
-             options: SolveOptions) -> tuple[dict[str, np.ndarray], Any]:
-    """Dense samples, control history and verification of a solution (any transcription)."""
+             options: SolveOptions, *, dense: bool = True,
+             verification: Any = None) -> tuple[dict[str, np.ndarray], Any]:
+    """Dense samples, control history and verification of a solution (any transcription).
+
+    ``dense=False`` skips the samples (returns ``{}``); a given ``verification`` is returned as it
+    is instead of verifying again."""
     lim = problem.limits
     cscale = problem.control_scale()
     nu = problem.n_controls
     starts = np.concatenate([[0.0], np.cumsum([ph.duration_s for ph in phases])])
     breaks, coeffs = [], []
     st_t, st_xy = [], []
-    dense: dict[str, list] = {k: [] for k in ("t_s", "x_m", "y_m", "heading_rad", "heading_rate_rad_s",
+    samples: dict[str, list] = {k: [] for k in ("t_s", "x_m", "y_m", "heading_rad", "heading_rate_rad_s",
                                               "speed_m_s", "u_heading_accel_rad_s2", "u_accel_m_s2", "phase")}
     ctrl_coll = []
     for p, ph in enumerate(phases):
@@ -144,7 +148,7 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     lo = -problem.control_scale()
     hist = ControlHistory(np.asarray(breaks), coeffs, lo, -lo)
     # dense samples: each phase on a grid fine enough for plots and missions
-    for p, ph in enumerate(phases):
+    for p, ph in enumerate(phases if dense else ()):
         t0, T = starts[p], ph.duration_s
         s, x = ph.dense_states(2)
         if p < len(phases) - 1:
@@ -153,20 +157,23 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
             s, x = s[:1], x[:, :1]
         phys = problem.to_physical(p, x)
         tt = t0 + T * s
-        u = np.array([hist(t) for t in tt]).reshape(len(tt), nu)
-        dense["t_s"].append(tt)
+        u = hist.evaluate(tt).reshape(len(tt), nu)
+        samples["t_s"].append(tt)
         for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
-            dense[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
-        dense["u_heading_accel_rad_s2"].append(u[:, 0])
-        dense["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
-        dense["phase"].append(np.full(len(tt), p))
-    arrays = {k: np.concatenate(v) for k, v in dense.items()}
+            samples[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
+        samples["u_heading_accel_rad_s2"].append(u[:, 0])
+        samples["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
+        samples["phase"].append(np.full(len(tt), p))
+    arrays = {k: np.concatenate(v) for k, v in samples.items()} if dense else {}
     # the state interpolants may overshoot a bound slightly between collocation points; the
     # flown (limited) trajectory does not, so the samples are clipped to the limits
     w_max = lim.turn_rate_max_rad_s
-    arrays["heading_rate_rad_s"] = np.clip(arrays["heading_rate_rad_s"], -w_max, w_max)
-    if problem.scenario is Scenario.SPEED:
-        arrays["speed_m_s"] = np.clip(arrays["speed_m_s"], lim.speed_min_m_s, lim.speed_max_m_s)
+    if dense:
+        arrays["heading_rate_rad_s"] = np.clip(arrays["heading_rate_rad_s"], -w_max, w_max)
+        if problem.scenario is Scenario.SPEED:
+            arrays["speed_m_s"] = np.clip(arrays["speed_m_s"], lim.speed_min_m_s, lim.speed_max_m_s)
+    if verification is not None:
+        return arrays, verification
     first = problem.to_physical(0, phases[0].x[:, :1])
     start_state = [float(first[k][0]) for k in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s")]
     t_all = np.concatenate(st_t)
@@ -203,7 +210,7 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     def check(phases: list) -> bool:
         """The whole verification passes; ``last_ratio`` = error / tolerance, at least 1.5 when
         only the clearance fails (the re-integrated path strays into an obstacle)."""
-        checked["out"] = assemble(problem, phases, obstacles, options)
+        checked["out"] = assemble(problem, phases, obstacles, options, dense=False)
         checked["phases"] = phases
         ver = checked["out"][1]
         check.last_ratio = ver.max_reintegration_error_m / options.verify_tolerance_m
@@ -217,7 +224,7 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     else:
         phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label, check)
     if checked.get("phases") is phases:
-        arrays, ver = checked["out"]
+        arrays, ver = assemble(problem, phases, obstacles, options, verification=checked["out"][1])
     else:
         arrays, ver = assemble(problem, phases, obstacles, options)
     total = time.perf_counter() - t_start

@@ -148,7 +148,7 @@ def solve_trapezoid(problem: OptimalControlProblem, timing: SeedTiming, options:
         if not is_acceptable(out.status):
             raise TrajectoryInfeasible(f"IPOPT failed on the trapezoid mesh of {n} segments/phase",
                                        solver_status=out.status)
-        _, ver = assemble(problem, phases, (), options)
+        _, ver = assemble(problem, phases, (), options, dense=False)
         log.debug("trapezoid n=%d: objective %.4f s, error %.3g m", n, out.objective_s,
                   ver.max_reintegration_error_m)
         j_ref = getattr(options, "trapezoid_target_objective_s", None)

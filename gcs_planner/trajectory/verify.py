@@ -86,6 +86,24 @@ class ControlHistory:
         k = min(max(bisect.bisect_right(self.starts, t) - 1, 0), len(self.starts) - 1)
         return self.eval_in(k, t)
 
+    def evaluate(self, t_s: np.ndarray) -> np.ndarray:
+        """u at the times ``t_s`` (vectorised ``__call__``): array (len(t_s), nu)."""
+        t = np.atleast_1d(np.asarray(t_s, float))
+        nu = len(self.lower)
+        if not self.starts:
+            return np.zeros((len(t), nu))
+        deg = max(len(row) for rows in self.coeffs for row in rows)
+        c = np.zeros((len(self.starts), nu, deg))
+        for k, rows in enumerate(self.coeffs):
+            for i, row in enumerate(rows):
+                c[k, i, deg - len(row):] = row
+        k = np.clip(np.searchsorted(np.asarray(self.starts), t, side="right") - 1, 0, len(self.starts) - 1)
+        sig = (t - np.asarray(self.starts)[k]) / np.asarray(self.widths)[k]
+        acc = np.zeros((len(t), nu))
+        for j in range(deg):
+            acc = acc * sig[:, None] + c[k, :, j]
+        return np.clip(acc, np.asarray(self.lower), np.asarray(self.upper))
+
     def eval_in(self, k: int, t: float) -> list[float]:
         """u(t) from interval ``k``'s polynomial (also at its right end, where u may jump)."""
         s = (t - self.starts[k]) / self.widths[k]
