@@ -126,3 +126,24 @@ def test_cli_exit_codes_for_bad_map_and_no_path(tmp_path, capsys):
     assert code in (3, 4)
     err = capsys.readouterr().err
     assert "Traceback" not in err and "error" in err
+
+
+def test_safety_margin_is_kept_from_the_original_footprints(tmp_path):
+    """With --safety-margin 5m the seed keeps r + 5 m and the optimum keeps 5 m from the
+    original footprints (planning avoids grown footprints; verification uses the originals)."""
+    from gcs_planner.service.request import ScenarioName
+
+    req = chicago_paper_request(scenario=ScenarioName.SPEED, safety_margin_m=5.0)
+    ctx = PlanContext.load(req)
+    assert len(ctx.planning_obstacles) > 0
+    outcome = run_plan(req, tmp_path, context=ctx, write_figures=False)
+    assert outcome.status == "ok", outcome.error
+    obstacles = np.asarray(ctx.obstacle_map.obstacles, dtype=object)
+    s = outcome.seed.sample(0.25)
+    seed_d = min(shapely.distance(LineString(np.column_stack([s.x_m, s.y_m])), obstacles))
+    assert seed_d >= outcome.seed.radius_m + 5.0 - 0.01
+    traj = outcome.trajectory
+    opt_d = min(shapely.distance(LineString(np.column_stack([traj.x_m, traj.y_m])), obstacles))
+    assert opt_d >= 5.0
+    assert outcome.plan_json["safety_margin_m"] == 5.0
+    assert outcome.plan_json["optimal"]["min_obstacle_distance_m"] >= 5.0

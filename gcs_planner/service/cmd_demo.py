@@ -29,7 +29,11 @@ def run(args: argparse.Namespace) -> int:
     if result.flight:
         f = result.flight
         if f.get("ok"):
-            print(f"\nSITL flight of scenario 2 ({f.get('autopilot')} {f.get('vehicle')}, "
+            fp = result.outcomes["flight_plan"].plan_json
+            print(f"\nSITL flight of scenario 2 re-planned with a {fp['safety_margin_m']:g} m "
+                  f"safety margin (optimal {fp['optimal']['objective_s']:.1f} s, min obstacle "
+                  f"distance {fp['optimal']['min_obstacle_distance_m']:.2f} m) —")
+            print(f"flown by the SITL ({f.get('autopilot')} {f.get('vehicle')}, "
                   f"{f.get('mode')} mode, {f.get('items_total')} items): "
                   f"last item reached: {'yes' if f.get('last_item_reached') else 'NO'}, "
                   f"max cross-track error {f.get('max_cross_track_m', float('nan')):.2f} m, "
@@ -37,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"\nSITL flight: failed — {f.get('error')}")
     print(f"\nFiles in {result.out_dir}/: report.md, demo.json, "
-          f"{', '.join(result.figures)}, scenario1/, scenario2/"
+          f"{', '.join(result.figures)}, scenario1/, scenario2/, flight_plan/"
           + (", flight/" if result.flight else ""))
     print(f"Demo finished in {result.elapsed_s:.1f} s.")
     failed = [k for k, o in result.outcomes.items() if o.status != "ok"]

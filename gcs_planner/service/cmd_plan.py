@@ -40,6 +40,9 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--area", help="area size 'WIDTH,HEIGHT' east/north of the origin ('5600ft,2800ft')")
     p.add_argument("--firmware", default="ardupilot", help="px4 | ardupilot (default ardupilot)")
     p.add_argument("--vehicle", default="plane", help="plane | copter (default plane)")
+    p.add_argument("--safety-margin", default=None,
+                   help="distance kept from every building on top of the clearance radius, "
+                   "e.g. 5m (default 0, as the paper)")
     p.add_argument("--no-blend", action="store_true",
                    help="speed scenario: do not also solve from the max-speed-radius corridor")
 
@@ -80,6 +83,8 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
     changes["firmware"] = Firmware.parse(args.firmware)
     changes["vehicle"] = VehicleKind.parse(args.vehicle)
     changes["blend"] = not args.no_blend
+    if args.safety_margin:
+        changes["safety_margin_m"] = parse_length_m(args.safety_margin, "--safety-margin")
     if args.preset:
         return PRESETS[args.preset](**changes)
     missing = [n for n in ("map_path", "start", "goal") if n not in changes]

@@ -25,6 +25,9 @@ from gcs_planner.units import m_to_ft
 
 log = logging.getLogger(__name__)
 
+#: Safety margin of the plan the demo flies (m): larger than the SITL's tracking error.
+FLIGHT_SAFETY_MARGIN_M = 5.0
+
 #: Table 2 of the paper: (control, method, seed, objective s, compute time text).
 PAPER_TABLE = (
     ("ψ", "Triplanner (R = 68 ft)", "—", 134.0, "4.07 ms"),
@@ -118,11 +121,22 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
     flight = None
     notes: list[str] = []
     if fly:
-        progress("flight", "flying scenario 2 in the SITL (ArduPilot, mission mode)")
+        # The paper plans with no safety margin: its optimum grazes building corners (~0.2 m),
+        # closer than any autopilot tracks (~2-3 m here).  The flight re-plans scenario 2 with
+        # a margin larger than the tracking error, as an operator would.
+        progress("flight", f"re-planning scenario 2 with a {FLIGHT_SAFETY_MARGIN_M:g} m safety "
+                 "margin for the flight")
+        flight_req = base.with_(method=method, scenario=ScenarioName.SPEED,
+                                safety_margin_m=FLIGHT_SAFETY_MARGIN_M)
+        outcomes["flight_plan"] = run_plan(flight_req, out_dir / "flight_plan",
+                                           progress=stage_progress("flight plan"))
+        progress("flight", "flying it in the SITL (ArduPilot copter, mission mode)")
         try:
             from gcs_planner.service.demo_flight import fly_in_sitl
 
-            flight = fly_in_sitl(out_dir / "scenario2", out_dir / "flight",
+            if outcomes["flight_plan"].status != "ok":
+                raise RuntimeError("the flight plan did not verify; nothing is flown")
+            flight = fly_in_sitl(out_dir / "flight_plan", out_dir / "flight",
                                  speedup=50.0 if not quick else 100.0,
                                  progress=lambda m: progress("flight", m))
         except Exception as exc:  # noqa: BLE001 - the demo reports, never hides, a failed flight

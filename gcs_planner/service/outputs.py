@@ -107,6 +107,7 @@ def plan_summary(*, request, status, om, seed, seed_traj, trajectory, optimal_js
         "cruise_alt_rel_home_m": float(request.cruise_alt_rel_home_m),
         "obstacle_cutoff_m": float(request.alt_cap_m - request.vertical_margin_m),
         "obstacles_count": len(om.obstacles),
+        "safety_margin_m": float(request.safety_margin_m),
         "mesh_build_s": float(context.build_time_s),
         "limits": {
             "speed_max_m_s": limits.speed_max_m_s,

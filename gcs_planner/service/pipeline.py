@@ -43,6 +43,10 @@ class PlanContext:
     mesh: Any
     build_time_s: float
     city: Any = None
+    #: the obstacles the planner avoids: the footprints grown by the safety margin (the
+    #: footprints themselves at margin 0); verification always uses the original footprints
+    planning_obstacles: tuple = ()
+    safety_margin_m: float = 0.0
     #: exact-reference graphs (tangent visibility graphs) per clearance radius, built on demand
     references: dict = field(default_factory=dict)
 
@@ -53,7 +57,8 @@ class PlanContext:
         key = round(float(radius_m), 9)
         if key not in self.references:
             om = self.obstacle_map
-            self.references[key] = ExactReference(om.obstacles, om.area, float(radius_m))
+            obstacles = self.planning_obstacles or om.obstacles
+            self.references[key] = ExactReference(obstacles, om.area, float(radius_m))
         return self.references[key]
 
     @staticmethod
@@ -65,6 +70,7 @@ class PlanContext:
             round(request.level_height_m, 6),
             None if request.origin is None else (request.origin.lat_deg, request.origin.lon_deg),
             request.area_size_m,
+            round(request.safety_margin_m, 6),
         )
 
     @classmethod
@@ -90,13 +96,35 @@ class PlanContext:
             vertical_margin_m=request.vertical_margin_m,
             level_height_m=request.level_height_m,
         )
-        mesh = NavMesh.build(obstacle_map.area, obstacle_map.obstacles)
+        planning = grow_obstacles(obstacle_map.obstacles, obstacle_map.area,
+                                  request.safety_margin_m)
+        mesh = NavMesh.build(obstacle_map.area, planning)
         dt = time.perf_counter() - t0
         log.info("plan context for %s built in %.3f s", request.map_path, dt)
-        return cls(Path(request.map_path), cls.key_for(request), obstacle_map, mesh, dt, city)
+        return cls(Path(request.map_path), cls.key_for(request), obstacle_map, mesh, dt, city,
+                   planning_obstacles=tuple(planning),
+                   safety_margin_m=request.safety_margin_m)
 
     def matches(self, request: PlanRequest) -> bool:
         return self.key == self.key_for(request)
+
+
+def grow_obstacles(obstacles, area, margin_m: float) -> list:
+    """Footprints grown by ``margin_m`` (mitred, so every point outside is at least ``margin_m``
+    from the original), merged where they meet, holes filled, clipped to the area."""
+    if margin_m <= 0:
+        return list(obstacles)
+    import shapely
+    from shapely.geometry import Polygon
+
+    grown = shapely.unary_union([shapely.buffer(o, margin_m, join_style="mitre",
+                                                mitre_limit=10.0) for o in obstacles])
+    grown = shapely.intersection(grown, area)
+    out = []
+    for g in getattr(grown, "geoms", [grown]):
+        if isinstance(g, Polygon) and not g.is_empty and g.area > 0:
+            out.append(Polygon(g.exterior.coords))
+    return out
 
 
 def _map_south_west(city: Any) -> GeoPoint:
@@ -196,7 +224,8 @@ def run_plan(
     if request.method is Method.OPTIMAL:
         report("optimal", 0.3, f"optimal control, {scenario.value} scenario")
         try:
-            trajectory, optimal_json = _solve(seed, seed_other, limits, scenario, om, report)
+            trajectory, optimal_json = _solve(seed, seed_other, limits, scenario, om, report,
+                                              request.safety_margin_m)
         except TrajectoryInfeasible as exc:
             status, exit_code, error = "seed-only", exc.exit_code, str(exc)
             optimal_json = {"verified": False, "error": str(exc),
@@ -262,7 +291,7 @@ def _lower_bounds(context: PlanContext, start_xy, goal_xy, radius_m: float,
             None if exact_free is None else exact_free / speed_max_m_s)
 
 
-def _solve(seed, seed_other, limits, scenario, om, report):
+def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: float = 0.0):
     """Solve the optimal-control problem (blended over two seeds in the speed scenario)."""
     from gcs_planner import trajectory as traj
 
@@ -272,9 +301,11 @@ def _solve(seed, seed_other, limits, scenario, om, report):
                f"{label}mesh pass {p.refinement}, iteration {p.iteration}, objective "
                f"{float(p.objective_s):.2f} s, infeasibility {float(p.infeasibility):.1e}")
 
+    options = traj.SolveOptions(safety_margin_m=safety_margin_m)
     if seed_other is not None:
         blended = traj.solve_blended(
             seed_other, seed, limits=limits, obstacles=om.obstacles, progress=on_progress,
+            options=options,
         )
         result = blended.best
         extra = {"blend": {
@@ -291,7 +322,8 @@ def _solve(seed, seed_other, limits, scenario, om, report):
         }}
     else:
         result = traj.solve_optimal(
-            seed, limits=limits, scenario=scenario, obstacles=om.obstacles, progress=on_progress
+            seed, limits=limits, scenario=scenario, obstacles=om.obstacles, progress=on_progress,
+            options=options,
         )
         extra = {}
     v = result.verification

@@ -152,6 +152,10 @@ class PlanRequest:
         ENU origin (south-west corner of the area); ``None`` → the preset's or the map's.
     area_size_m : (width, height) or None
         Area of interest east/north extent from the origin; ``None`` → preset's or map bbox.
+    safety_margin_m : float
+        Horizontal distance every part of the plan keeps from the buildings, on top of the
+        seed's clearance radius: planning uses the footprints grown by this margin, and
+        verification requires it against the original footprints (default 0, as the paper).
     """
 
     map_path: Path
@@ -171,11 +175,12 @@ class PlanRequest:
     preset: str | None = None
     blend: bool = True
     level_height_m: float = 4.0
+    safety_margin_m: float = 0.0
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "map_path", Path(self.map_path))
-        for name in ("alt_cap_m", "vertical_margin_m", "level_height_m"):
+        for name in ("alt_cap_m", "vertical_margin_m", "level_height_m", "safety_margin_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"PlanRequest.{name}: expected a finite length >= 0, got {v!r}")
