@@ -79,12 +79,14 @@ class PlanOptions(BaseModel):
     alt_cap: str | float | None = Field(default=None, description="altitude cap, e.g. '600ft'")
     vertical_margin: str | float | None = Field(default=None, description="e.g. '50ft'")
     cruise_alt: str | float | None = Field(default=None, description="cruise altitude rel. home")
+    safety_margin: str | float | None = Field(
+        default=None, description="distance kept from every building, e.g. '5m' (default 0)")
     origin: str | dict[str, float] | None = Field(default=None, description="ENU origin 'LAT,LON'")
     firmware: Literal["px4", "ardupilot"] | None = None
     vehicle: Literal["plane", "copter"] | None = None
     figures: bool = Field(default=True, description="write plan.png and states.png")
 
-    @field_validator("radius", "alt_cap", "vertical_margin", "cruise_alt")
+    @field_validator("radius", "alt_cap", "vertical_margin", "cruise_alt", "safety_margin")
     @classmethod
     def _check_length(cls, value: Any, info) -> Any:
         if value is None:
@@ -107,7 +109,7 @@ class PlanOptions(BaseModel):
     def normalized(self) -> dict[str, Any]:
         """Options with lengths in metres (``radius_m`` ...), origin as lat/lon degrees."""
         out: dict[str, Any] = {}
-        for name in ("radius", "alt_cap", "vertical_margin", "cruise_alt"):
+        for name in ("radius", "alt_cap", "vertical_margin", "cruise_alt", "safety_margin"):
             value = getattr(self, name)
             if value is not None:
                 out[f"{name}_m"] = _length(value, name)

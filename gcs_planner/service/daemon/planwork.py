@@ -89,7 +89,7 @@ def to_plan_request(map_path: str, default_preset: str | None, req: dict[str, An
         else:
             changes[name] = Position(xy_m=(pos["x_m"], pos["y_m"]))
     opts = req.get("options") or {}
-    for key in ("radius_m", "alt_cap_m", "vertical_margin_m", "cruise_alt_m"):
+    for key in ("radius_m", "alt_cap_m", "vertical_margin_m", "cruise_alt_m", "safety_margin_m"):
         if key in opts:
             changes[key] = float(opts[key])
     if "origin" in opts:
