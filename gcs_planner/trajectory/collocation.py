@@ -92,6 +92,14 @@ def lgr_quadrature_weights(n: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
+def _control_fit_matrix(n: int) -> np.ndarray:
+    """A (n, n): values at the n LGR points (σ = (τ + 1)/2) @ A = power-basis coefficients in σ,
+    highest first, of the interpolating polynomial of degree n − 1."""
+    sig = (lgr_points(n) + 1.0) / 2.0
+    return np.linalg.inv(np.vander(sig, n)).T
+
+
+@lru_cache(maxsize=64)
 def _dense_matrix(n: int, per_point: int) -> tuple[np.ndarray, np.ndarray]:
     sig = np.arange(per_point * n) / (per_point * n)
     return sig, lagrange_matrix(np.append(lgr_points(n), 1.0), 2.0 * sig - 1.0).T
@@ -199,9 +207,7 @@ class PhaseSolution:
         out = []
         for k in range(len(self.mesh.degrees)):
             _, uk, n = self.interval(k)
-            sig = (lgr_points(n) + 1.0) / 2.0
-            coeffs = np.vstack([np.polyfit(sig, row, n - 1) if n > 1 else row[:1] for row in uk])
-            out.append((float(b[k]), float(b[k + 1]), coeffs))
+            out.append((float(b[k]), float(b[k + 1]), uk @ _control_fit_matrix(n)))
         return out
 
 

@@ -128,6 +128,15 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 
 
 _RANGE_GRID = np.linspace(0.0, 1.0, 17)
+_VANDER: dict[int, np.ndarray] = {}
+
+
+def _horner(c: np.ndarray, x: float) -> float:
+    """Polynomial ``c`` (highest first) at the scalar ``x`` (np.polyval without its overhead)."""
+    acc = 0.0
+    for ci in c:
+        acc = acc * x + float(ci)
+    return acc
 
 
 def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
@@ -137,7 +146,10 @@ def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple
     n = len(c)
     if n == 1:
         return float(c[0]), float(c[0])
-    vals = np.polyval(c, _RANGE_GRID)
+    vander = _VANDER.get(n)
+    if vander is None:
+        vander = _VANDER[n] = np.vander(_RANGE_GRID, n)
+    vals = vander @ c
     vmin, vmax = float(vals.min()), float(vals.max())
     lip = float(np.sum(np.abs(c[:-1]) * np.arange(n - 1, 0, -1)))
     margin = 0.5 * lip * (_RANGE_GRID[1] - _RANGE_GRID[0])
@@ -183,7 +195,7 @@ def _clipped_subpieces(control: ControlHistory, k: int) -> list[tuple[float, flo
         mid = 0.5 * (s0 + s1)
         local = []
         for c, lo, hi in zip(rows, control.lower, control.upper, strict=True):
-            um = float(np.polyval(c, mid))
+            um = _horner(c, mid)
             if um > hi:
                 local.append(np.array([hi]))
             elif um < lo:
@@ -215,11 +227,11 @@ def _limited_state_event(u: np.ndarray, width: float, s0: float, x0: float, lo: 
         if (held > 0 and umin > 0) or (held < 0 and umax < 0):
             return 2.0, held
         for r in _first_root_after(u, s0, 1.0):
-            if held * float(np.polyval(u, min(r + 1e-9, 1.0))) < 0:
+            if held * _horner(u, min(r + 1e-9, 1.0)) < 0:
                 return r, 0
         return 2.0, held
     prim = np.polyint(u * width)
-    base = x0 - float(np.polyval(prim, s0))
+    base = x0 - _horner(prim, s0)
     state = np.polyadd(prim, [base])
     xmin, xmax = _poly_range(state, lo, hi)  # over all of [0, 1] ⊇ [s0, 1]: a cheap sufficient test
     if xmin > lo and xmax < hi:
@@ -228,8 +240,7 @@ def _limited_state_event(u: np.ndarray, width: float, s0: float, x0: float, lo: 
     for bound, sign in ((hi, 1), (lo, -1)):
         for r in _first_root_after(np.polyadd(prim, [base - bound]), s0, 1.0):
             # it crosses (not just touches) the bound there
-            if sign * float(np.polyval(u, r)) > 0 or sign * (float(np.polyval(prim, min(r + 1e-7, 1.0))) + base
-                                                           - bound) > 0:
+            if sign * _horner(u, r) > 0 or sign * (_horner(prim, min(r + 1e-7, 1.0)) + base - bound) > 0:
                 if r < best:
                     best, which = r, sign
                 break
@@ -262,8 +273,8 @@ def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_c
     held = []
     for i, (lo, hi) in enumerate(bounds):
         c = rows[i]
-        du = float(np.polyval(np.polyder(c), 0.0)) if len(c) > 1 else 0.0
-        held.append(_held_at(y[3 + i], float(np.polyval(c, 0.0)), du, lo, hi))
+        du = float(c[-2]) if len(c) > 1 else 0.0  # u'(0)
+        held.append(_held_at(y[3 + i], float(c[-1]), du, lo, hi))
     s0 = 0.0
     zero = np.zeros(1)
     for _ in range(max_events):
