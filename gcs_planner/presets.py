@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gcs_planner.units import ft_to_m, deg_to_rad
+from gcs_planner.units import deg_to_rad, ft_to_m
 
 
 @dataclass(frozen=True)
