@@ -286,9 +286,7 @@ def test_chicago_grid_path_legs_keep_clearance():
 
 
 def test_chicago_seed_path_legs_keep_clearance():
-    planning = pytest.importorskip("gcs_planner.planning")
-    if not hasattr(planning, "plan_seed") or not hasattr(planning, "NavMesh"):
-        pytest.skip("gcs_planner.planning.plan_seed has not landed yet (another engineer's)")
+    from gcs_planner import planning
     from gcs_planner.maps import chicago_paper_obstacles
     from gcs_planner.presets import CHICAGO_PAPER
 

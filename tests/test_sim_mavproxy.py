@@ -35,8 +35,8 @@ def _mavproxy() -> str:
     if exe.exists():
         return str(exe)
     found = shutil.which("mavproxy.py")
-    if not found:
-        pytest.skip("mavproxy.py is not installed")
+    # MAVProxy is a test dependency (pyproject [test]): its absence is a failure, not a skip
+    assert found, "mavproxy.py is not installed (pip install -e '.[test]')"
     return found
 
 
