@@ -97,3 +97,39 @@ def test_overlapping_and_boundary_crossing_obstacles():
     assert float(tri_area.sum()) == pytest.approx(free.area, rel=1e-9)
     p = plan_seed(mesh, (20.0, 20.0), (180.0, 20.0), 4.0)
     assert p.length_m > 160.0
+
+
+def _triangle_set(mesh):
+    P = mesh.vertices_m[mesh.triangles]
+    return {tuple(sorted(map(tuple, p.round(9)))) for p in P}
+
+
+def test_local_insertion_matches_full_retriangulation(monkeypatch):
+    """The LCT split points inserted into the cavities give the mesh a whole new CDT gives."""
+    from gcs_planner.planning import navmesh
+
+    om = synthetic_city(4, n_segments=2000)
+    local = NavMesh.build(om.area, om.obstacles)
+    assert local.refinement_rounds == 1 and local.steiner_points > 0
+    monkeypatch.setattr(navmesh, "insert_split_points", lambda *a, **k: None)
+    full = NavMesh.build(om.area, om.obstacles)
+    assert _triangle_set(local) == _triangle_set(full)
+    assert local.residual_disturbances == full.residual_disturbances
+    order = lambda m: np.lexsort(np.sort(m.vertices_m[m.triangles].reshape(-1, 6), axis=1).T)  # noqa: E731
+    wl = np.sort(local.width_m[order(local)], axis=1)
+    wf = np.sort(full.width_m[order(full)], axis=1)
+    assert np.allclose(wl, wf, rtol=0, atol=1e-9)
+
+
+def test_numpy_erase_matches_pythoncdt():
+    from gcs_planner.planning import navmesh
+    from gcs_planner.planning.cdt import triangulate
+
+    om = synthetic_city(9, n_segments=1500)
+    V, lens, simple = navmesh._free_space_rings(om.area, om.obstacles)
+    assert simple
+    V, E = navmesh._rings_to_constraints(V, lens, None)
+    a = triangulate(V, E, rings_simple=True)
+    b = triangulate(V, E, rings_simple=False)
+    assert np.array_equal(a[0], b[0])
+    assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])

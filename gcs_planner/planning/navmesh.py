@@ -20,12 +20,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import pythoncdt
 import shapely
 from numpy.typing import NDArray
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import InputError
+from gcs_planner.planning.cdt import constrained_edges, insert_split_points, triangulate
 from gcs_planner.planning.clearance import (
     corner_widths_local,
     find_disturbances,
@@ -38,9 +38,6 @@ __all__ = ["NavMesh"]
 
 log = logging.getLogger(__name__)
 
-_NONE = pythoncdt.NO_NEIGHBOR
-
-
 def _ring_coords(ring) -> NDArray[np.float64]:
     xy = np.asarray(ring.coords, dtype=np.float64)[:, :2]
     return xy[:-1] if len(xy) > 1 and np.array_equal(xy[0], xy[-1]) else xy
@@ -48,8 +45,10 @@ def _ring_coords(ring) -> NDArray[np.float64]:
 
 def _free_space_rings(
     area: Polygon, obstacles: Sequence[Polygon]
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Boundary rings of ``area`` minus ``obstacles``: stacked vertices (open rings), lengths."""
+) -> tuple[NDArray[np.float64], NDArray[np.int64], bool]:
+    """Boundary rings of ``area`` minus ``obstacles``: stacked vertices (open rings), lengths,
+    and whether they are simple (the area's exterior first, then disjoint obstacles strictly
+    inside it, each ring bounding one region on its own)."""
     obs = [o for o in obstacles if not o.is_empty]
     rings: list[NDArray[np.float64]] = []
     if obs:
@@ -65,7 +64,7 @@ def _free_space_rings(
             last[:-1] = idx[1:] != idx[:-1]  # closing coordinate of each ring
             outer = _ring_coords(area.exterior)
             lengths = np.concatenate([[len(outer)], np.bincount(idx[~last])])
-            return np.concatenate([outer, coords[~last]]), lengths
+            return np.concatenate([outer, coords[~last]]), lengths, True
         free = area.difference(shapely.union_all(arr))
     else:
         free = area
@@ -75,7 +74,7 @@ def _free_space_rings(
         rings.append(_ring_coords(poly.exterior))
         rings.extend(_ring_coords(r) for r in poly.interiors)
     rings = [r for r in rings if len(r) >= 3]
-    return np.concatenate(rings), np.array([len(r) for r in rings], dtype=np.int64)
+    return np.concatenate(rings), np.array([len(r) for r in rings], dtype=np.int64), False
 
 
 def _rings_to_constraints(
@@ -109,39 +108,36 @@ def _rings_to_constraints(
     return V, E
 
 
-def _triangulate(V: NDArray[np.float64], E: NDArray[np.int64]):
-    cdt = pythoncdt.Triangulation(
-        pythoncdt.VertexInsertionOrder.AUTO, pythoncdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0
-    )
-    cdt.insert_vertices(np.ascontiguousarray(V, dtype=np.float64))
-    cdt.insert_edges(np.ascontiguousarray(E, dtype=np.uint32))
-    cdt.erase_outer_triangles_and_holes()
-    Vout = cdt.vertices_array()
-    Vout = np.column_stack([Vout["x"], Vout["y"]]).astype(np.float64)
-    ta = cdt.triangles_array()
-    tri = ta["vertices"].astype(np.int64)
-    nb = ta["neighbors"].astype(np.int64)
-    nb[nb == _NONE] = -1
-    # constraints do not intersect (rings of a valid polygon), so the fixed edges are E itself
-    return Vout, tri, nb, np.asarray(E, dtype=np.int64)
+def _split_edges(
+    fixed: NDArray[np.int64], ds: NDArray[np.int64], n_vert: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Constraint edges after splitting rows ``ds`` of ``fixed`` at new vertices.
 
-
-def _constrained_flags(tri: NDArray[np.int64], fixed: NDArray[np.int64], n_vert: int) -> NDArray[np.bool_]:
-    lo = np.minimum(fixed[:, 0], fixed[:, 1])
-    hi = np.maximum(fixed[:, 0], fixed[:, 1])
-    keys = np.sort(lo * n_vert + hi)
-    a = tri
-    b = np.roll(tri, -1, axis=1)
-    k = np.minimum(a, b) * n_vert + np.maximum(a, b)
-    pos = np.searchsorted(keys, k)
-    pos = np.minimum(pos, keys.size - 1)
-    return keys[pos] == k if keys.size else np.zeros(tri.shape, bool)
-
-
-def _tri_keys(tri: NDArray[np.int64]) -> NDArray[np.int64]:
-    s = np.sort(tri, axis=1).astype(np.int64)
-    n = np.int64(1 << 21)
-    return (s[:, 0] * n + s[:, 1]) * n + s[:, 2]
+    ``ds`` (sorted, one entry per new point, in order along each row) gives the row each new
+    vertex ``n_vert + i`` splits.  Returns the new edges (the unsplit rows in order, then each
+    split row's chain of pieces) and the new row of every old row (-1 where split).
+    """
+    n = ds.size
+    first = np.ones(n, bool)
+    first[1:] = ds[1:] != ds[:-1]
+    last = np.ones(n, bool)
+    last[:-1] = ds[1:] != ds[:-1]
+    group = np.cumsum(first) - 1
+    new_idx = n_vert + np.arange(n, dtype=np.int64)
+    pieces = np.empty((n + int(last.sum()), 2), np.int64)
+    pos = np.arange(n) + group
+    prev = np.empty(n, np.int64)
+    prev[1:] = new_idx[:-1]
+    prev[first] = fixed[ds[first], 0]
+    pieces[pos, 0] = prev
+    pieces[pos, 1] = new_idx
+    close = pos[last] + 1
+    pieces[close, 0] = new_idx[last]
+    pieces[close, 1] = fixed[ds[last], 1]
+    is_split = np.zeros(fixed.shape[0], bool)
+    is_split[ds] = True
+    row_map = np.where(is_split, -1, np.cumsum(~is_split) - 1)
+    return np.concatenate([fixed[~is_split], pieces]), row_map
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,7 +214,8 @@ class NavMesh:
         for i, o in enumerate(obstacles):
             if not isinstance(o, Polygon):
                 raise InputError(f"obstacles[{i}] must be a shapely Polygon, got {type(o).__name__}")
-        V, E = _rings_to_constraints(*_free_space_rings(area, obstacles), max_edge_m)
+        V, lens, simple = _free_space_rings(area, obstacles)
+        V, E = _rings_to_constraints(V, lens, max_edge_m)
         # merge duplicate coordinates (rings touching at a vertex, repeated ring points)
         key = np.ascontiguousarray(V).view(np.complex128).ravel()
         order = np.argsort(key, kind="stable")
@@ -231,19 +228,18 @@ class NavMesh:
         n_orig = V.shape[0]
 
         rounds = 0
-        # triangles (by sorted vertex triple) already checked and final, and the disturbances
-        # that could not be split, keyed by (triangle key, corner vertex)
-        final_keys = np.zeros(0, np.int64)
-        res_key = np.zeros(0, np.int64)
+        Vm, tri, nb = triangulate(V, E, rings_simple=simple and not np.any(dup))
+        fixed = E
+        eseg = constrained_edges(tri, fixed, Vm.shape[0])
+        cons = eseg >= 0
+        width = corner_widths_local(Vm, tri, cons)
+        todo = None  # triangles to check for disturbances (None: all)
+        # disturbances that could not be split: (triangle, corner vertex, distance)
+        res_t = np.zeros(0, np.int64)
         res_vert = np.zeros(0, np.int64)
         res_dist = np.zeros(0)
         while True:
-            Vm, tri, nb, fixed = _triangulate(V, E)
-            cons = _constrained_flags(tri, fixed, Vm.shape[0])
-            width = corner_widths_local(Vm, tri, cons)
             seg_a, seg_b = Vm[fixed[:, 0]], Vm[fixed[:, 1]]
-            keys = _tri_keys(tri)
-            todo = ~np.isin(keys, final_keys)
             dt, dk, ds, du, dd = find_disturbances(
                 Vm, tri, cons, width, seg_a, seg_b, triangle_mask=todo, neighbors=nb
             )
@@ -253,15 +249,13 @@ class NavMesh:
             if rounds >= max_rounds:
                 split[:] = False
             # unsplittable disturbances stay in the widths
-            res_key = np.concatenate([res_key, keys[dt[~split]]])
+            res_t = np.concatenate([res_t, dt[~split]])
             res_vert = np.concatenate([res_vert, tri[dt[~split], dk[~split]]])
             res_dist = np.concatenate([res_dist, dd[~split]])
-            again = np.zeros(tri.shape[0], bool)
-            again[dt[split]] = True
-            final_keys = np.union1d(final_keys, keys[todo & ~again])
             if not np.any(split):
                 break
             rounds += 1
+            again = np.unique(dt[split])
             ds, du, eps = ds[split], du[split], eps[split]
             order = np.lexsort((du, ds))
             ds, du, eps = ds[order], du[order], eps[order]
@@ -269,29 +263,41 @@ class NavMesh:
             uniq[1:] = (ds[1:] != ds[:-1]) | (du[1:] - du[:-1] > eps[1:])
             ds, du = ds[uniq], du[uniq]
             new_pts = seg_a[ds] + du[:, None] * (seg_b[ds] - seg_a[ds])
-            new_idx = Vm.shape[0] + np.arange(ds.size)
-            split_set = np.unique(ds)
-            kept_edges = np.delete(fixed, split_set, axis=0)
-            pieces = []
-            starts = np.searchsorted(ds, split_set, side="left")
-            ends = np.searchsorted(ds, split_set, side="right")
-            for s, lo, hi in zip(split_set.tolist(), starts.tolist(), ends.tolist(), strict=True):
-                chain = [int(fixed[s, 0])] + new_idx[lo:hi].tolist() + [int(fixed[s, 1])]
-                pieces.extend(zip(chain[:-1], chain[1:], strict=True))
-            V = np.concatenate([Vm, new_pts])
-            E = np.concatenate([kept_edges, np.array(pieces, dtype=np.int64).reshape(-1, 2)])
+            new_fixed, row_map = _split_edges(fixed, ds, Vm.shape[0])
             log.debug("LCT round %d: %d disturbances, %d split points", rounds, dt.size, ds.size)
+            out = insert_split_points(Vm, tri, nb, eseg, fixed, ds, new_pts, new_fixed)
+            if out is None:  # fall back to a whole new triangulation, every triangle re-checked
+                Vm = np.concatenate([Vm, new_pts])
+                Vm, tri, nb = triangulate(Vm, new_fixed)
+                fixed = new_fixed
+                eseg = constrained_edges(tri, fixed, Vm.shape[0])
+                cons = eseg >= 0
+                width = corner_widths_local(Vm, tri, cons)
+                todo = None
+                res_t = res_t[:0]
+                res_vert = res_vert[:0]
+                res_dist = res_dist[:0]
+                continue
+            Vm, tri2, nb, kept, n_kept = out
+            new_tri = tri2[n_kept:]
+            eseg_new = constrained_edges(new_tri, new_fixed, Vm.shape[0])
+            ek = eseg[kept >= 0]
+            eseg = np.concatenate([np.where(ek >= 0, row_map[np.maximum(ek, 0)], -1), eseg_new])
+            cons = eseg >= 0
+            width = np.concatenate([width[kept >= 0],
+                                    corner_widths_local(Vm, new_tri, cons[n_kept:])])
+            tri, fixed = tri2, new_fixed
+            # re-check the new triangles and the kept ones whose disturbance was split
+            todo = np.zeros(tri.shape[0], bool)
+            todo[n_kept:] = True
+            todo[kept[again][kept[again] >= 0]] = True
+            alive = kept[res_t] >= 0
+            res_t, res_vert, res_dist = kept[res_t[alive]], res_vert[alive], res_dist[alive]
         # fold the unsplittable disturbances of surviving triangles into the widths
-        n_res = 0
-        if res_key.size:
-            order = np.argsort(keys)
-            pos = np.searchsorted(keys[order], res_key)
-            pos = np.minimum(pos, keys.size - 1)
-            alive = keys[order][pos] == res_key
-            t_idx = order[pos[alive]]
-            corner = np.argmax(tri[t_idx] == res_vert[alive][:, None], axis=1)
-            np.minimum.at(width, (t_idx, corner), res_dist[alive])
-            n_res = int(alive.sum())
+        n_res = int(res_t.size)
+        if n_res:
+            corner = np.argmax(tri[res_t] == res_vert[:, None], axis=1)
+            np.minimum.at(width, (res_t, corner), res_dist)
         mesh = cls(
             vertices_m=Vm,
             triangles=tri,
