@@ -81,3 +81,26 @@ def test_vectorised_control_evaluation_matches_the_scalar_one() -> None:
     hist.coeffs[3] = [row[2:] for row in hist.coeffs[3]]  # a lower-degree piece among them
     t = np.concatenate([rng.uniform(-1.0, hist.t_end + 1.0, 200), hist.breaks])
     assert np.allclose(hist.evaluate(t), np.array([hist(x) for x in t]), atol=1e-15)
+
+
+def test_exact_pieces_and_solve_ivp_fallbacks_chain_correctly(monkeypatch) -> None:
+    import gcs_planner.trajectory.verify as verify
+
+    rng = np.random.default_rng(11)
+    hist = _history(rng, Scenario.SPEED, 20, 2.0)
+    t_eval = np.linspace(0.0, hist.t_end, 500)
+    start = [3.0, 4.0, -0.5, 0.2, 7.0]
+    ref = reintegrate(hist, start, hist.t_end, t_eval, Scenario.SPEED, PAPER, rtol=1e-13, atol=1e-13,
+                      method="solve_ivp")
+    exact = verify._exact_subpiece
+    calls = []
+
+    def sometimes(*args, **kwargs):  # every third sub-piece "has too many events"
+        calls.append(1)
+        return None if len(calls) % 3 == 0 else exact(*args, **kwargs)
+
+    monkeypatch.setattr(verify, "_exact_subpiece", sometimes)
+    mixed = reintegrate(hist, start, hist.t_end, t_eval, Scenario.SPEED, PAPER)
+    assert len(calls) >= 6
+    assert np.abs(mixed[:2] - ref[:2]).max() < 1e-4
+    assert np.abs(mixed[2:] - ref[2:]).max() < 1e-4

@@ -257,18 +257,65 @@ def _held_at(x: float, u0: float, du0: float, lo: float, hi: float) -> int:
     return 0
 
 
+class _PositionBatch:
+    """x, y by Gauss–Legendre quadrature of v cos θ, v sin θ, batched over many polynomial segments
+    (one vectorised evaluation instead of one per segment).  Segments are added in time order."""
+
+    def __init__(self) -> None:
+        self.segs: list[tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]] = []
+
+    def add(self, theta: np.ndarray, speed: np.ndarray, width: float, loc: np.ndarray, cols: np.ndarray) -> None:
+        """Segment of ``width`` s with θ, v polynomials in its σ ∈ [0, 1]; ``loc`` sorted output σ
+        ending with 1 (the segment end), ``cols`` the output columns of ``loc[:-1]``."""
+        self.segs.append((theta, speed, width, loc, cols))
+
+    def flush(self, xy0: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Write x, y of every pending output column into ``out`` rows 0, 1; return the end x, y."""
+        if not self.segs:
+            return np.asarray(xy0, float)
+        deg = max(max(len(t), len(v)) for t, v, *_ in self.segs)
+        n_sub = [len(loc) for *_, loc, _ in self.segs]
+        seg_of = np.repeat(np.arange(len(self.segs)), n_sub)
+        ct = np.zeros((len(self.segs), deg))
+        cv = np.zeros((len(self.segs), deg))
+        for i, (t, v, *_rest) in enumerate(self.segs):
+            ct[i, deg - len(t):] = t
+            cv[i, deg - len(v):] = v
+        locs = np.concatenate([loc for *_, loc, _ in self.segs])
+        starts = np.concatenate([np.concatenate([[0.0], loc[:-1]]) for *_, loc, _ in self.segs])
+        widths = np.array([w for _, _, w, _, _ in self.segs])[seg_of]
+        half = 0.5 * (locs - starts)
+        nodes = (0.5 * (locs + starts))[:, None] + half[:, None] * _GL_X[None, :]
+        th = np.zeros_like(nodes)
+        v = np.zeros_like(nodes)
+        for j in range(deg):
+            th = th * nodes + ct[seg_of, j][:, None]
+            v = v * nodes + cv[seg_of, j][:, None]
+        wts = (widths * half)[:, None] * _GL_W[None, :]
+        x = xy0[0] + np.cumsum(np.sum(wts * v * np.cos(th), axis=1))
+        y = xy0[1] + np.cumsum(np.sum(wts * v * np.sin(th), axis=1))
+        ends = np.cumsum(n_sub) - 1
+        keep = np.ones(len(locs), bool)
+        keep[ends] = False
+        cols = np.concatenate([c for *_, c in self.segs])
+        out[0, cols] = x[keep]
+        out[1, cols] = y[keep]
+        self.segs.clear()
+        return np.array([x[-1], y[-1]])
+
+
 def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_ctrl: bool,
-                    limits: VehicleLimits, sig: np.ndarray,
-                    max_events: int = 32) -> tuple[np.ndarray, np.ndarray] | None:
-    """States (5, len(sig)) at the sorted σ ``sig`` ⊂ [0, 1] of a sub-piece of ``width`` s with
-    the applied (clipped) control ``rows``, from state ``y``, and the end state — exactly: between
-    limiter events (ω or v reaching its bound, or the rate turning back inward while held there)
-    ω, θ, v are polynomials and x, y come by quadrature.  None after ``max_events`` events."""
+                    limits: VehicleLimits, sig: np.ndarray, cols: np.ndarray, out: np.ndarray,
+                    batch: _PositionBatch, max_events: int = 32) -> np.ndarray | None:
+    """θ, ω, v into ``out[2:5, cols]`` at the sorted σ ``sig`` ⊂ [0, 1] of a sub-piece of
+    ``width`` s with the applied (clipped) control ``rows``, from state ``y`` (x, y unused); x, y
+    go to ``batch``.  Exact: between limiter events (ω or v reaching its bound, or the rate turning
+    back inward while held there) ω, θ, v are polynomials.  Returns the end state (x, y NaN: in
+    the batch), or None after ``max_events`` events (``batch`` then holds part of the piece)."""
     w_max = limits.turn_rate_max_rad_s
     bounds = [(-w_max, w_max)]
     if speed_ctrl:
         bounds.append((limits.speed_min_m_s, limits.speed_max_m_s))
-    out = np.empty((5, len(sig)))
     y = np.array(y, float)
     held = []
     for i, (lo, hi) in enumerate(bounds):
@@ -294,14 +341,15 @@ def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_c
             last = s1 >= 1.0
             sel = (sig >= s0) & ((sig <= s1) if last else (sig < s1))
             loc = np.append((sig[sel] - s0) / d, 1.0)
-            xy = _quadrature_positions(theta, speed, width * d, y[:2], loc)
-            out[0, sel], out[1, sel] = xy[0, :-1], xy[1, :-1]
-            out[2, sel] = np.polyval(theta, loc[:-1])
-            out[3, sel] = np.polyval(omega, loc[:-1])
-            out[4, sel] = np.polyval(speed, loc[:-1])
-            y = np.array([xy[0, -1], xy[1, -1], theta.sum(), omega.sum(), speed.sum()])
+            batch.add(theta, speed, width * d, loc, cols[sel])
+            if sel.any():
+                c_sel = cols[sel]
+                out[2, c_sel] = np.polyval(theta, loc[:-1])
+                out[3, c_sel] = np.polyval(omega, loc[:-1])
+                out[4, c_sel] = np.polyval(speed, loc[:-1])
+            y = np.array([np.nan, np.nan, theta.sum(), omega.sum(), speed.sum()])
         if s1 >= 1.0:
-            return out, y
+            return y
         for i, (lo, hi) in enumerate(bounds):
             t_ev, new = events[i]
             if t_ev == s1:
@@ -310,20 +358,6 @@ def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_c
                     y[3 + i] = hi if new > 0 else lo
         s0 = s1
     return None
-
-
-def _quadrature_positions(theta: np.ndarray, speed: np.ndarray, width: float, xy0: np.ndarray,
-                          sig: np.ndarray) -> np.ndarray:
-    """x, y (2, len(sig)) at the sorted σ ``sig`` (ending with 1) by composite Gauss–Legendre."""
-    edges = np.concatenate([[0.0], sig])
-    half = 0.5 * np.diff(edges)
-    nodes = (0.5 * (edges[1:] + edges[:-1]))[:, None] + half[:, None] * _GL_X[None, :]
-    th = np.polyval(theta, nodes)
-    v = np.polyval(speed, nodes)
-    wts = (width * half)[:, None] * _GL_W[None, :]
-    dx = np.sum(wts * v * np.cos(th), axis=1)
-    dy = np.sum(wts * v * np.sin(th), axis=1)
-    return np.vstack([xy0[0] + np.cumsum(dx), xy0[1] + np.cumsum(dy)])
 
 
 def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_s: float,
@@ -345,7 +379,9 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
     v_mid = 0.5 * (limits.speed_max_m_s + limits.speed_min_m_s)
     v_half = 0.5 * (limits.speed_max_m_s - limits.speed_min_m_s)
     out = np.full((5, len(t_eval)), np.nan)
-    y = np.asarray(start_state, float)
+    y = np.array(start_state, float)
+    xy_known = y[:2].copy()  # x, y at the start of the batch's pending segments
+    batch = _PositionBatch()
     n = len(control.starts)
     t_eval = np.asarray(t_eval, float)
     for k in range(n):
@@ -370,15 +406,21 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
             sel = (t_eval >= ta) & ((t_eval <= tb) if end_incl else (t_eval < tb))
             if k == 0 and i == 0:
                 sel |= t_eval < ta
-            exact = None
+            y_end = None
             if exact_ok:
-                ts = np.clip(t_eval[sel], ta, tb)
-                sw = tb - ta
-                sig = (ts - ta) / sw
+                cols = np.nonzero(sel)[0]
+                ts = np.clip(t_eval[cols], ta, tb)
+                sig = (ts - ta) / (tb - ta)
                 order = np.argsort(sig, kind="stable")
-                exact = _exact_subpiece(rows, sw, y, speed_ctrl, limits, sig[order])
-            if exact is None:
+                mark = len(batch.segs)
+                y_end = _exact_subpiece(rows, tb - ta, y, speed_ctrl, limits, sig[order], cols[order], out,
+                                        batch)
+                if y_end is None:
+                    del batch.segs[mark:]
+            if y_end is None:
                 # too many limiter events (or solve_ivp was asked for): the rest of the piece by solve_ivp
+                if np.isnan(y[0]):
+                    y[:2] = batch.flush(xy_known, out)
                 sel = (t_eval >= ta) & ((t_eval <= b) if last else (t_eval < b))
                 if k == 0 and i == 0:
                     sel |= t_eval < ta
@@ -386,12 +428,13 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
                 if sel.any():
                     out[:, sel] = sol.sol(np.clip(t_eval[sel], ta, b))
                 y = sol.y[:, -1]
+                xy_known = y[:2].copy()
                 break
-            vals, y = exact
-            if sel.any():
-                tmp = np.empty_like(vals)
-                tmp[:, order] = vals
-                out[:, sel] = tmp
+            if not np.isnan(y[0]):
+                xy_known = y[:2].copy()
+            y = y_end
+    if batch.segs:
+        batch.flush(xy_known, out)
     if n == 0:
         out[:] = np.asarray(start_state, float)[:, None]
     return out
