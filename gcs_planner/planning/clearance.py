@@ -28,6 +28,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs_planner.planning.grid import sort_pairs
+
 __all__ = [
     "corner_widths_local",
     "find_disturbances",
@@ -116,8 +118,7 @@ def box_pairs(
     slo, shi = np.minimum(pa, pb), np.maximum(pa, pb)
     origin = np.minimum(qlo.min(axis=0), slo.min(axis=0))
     s_owner, s_key = _cells(slo, shi, origin, cell)
-    order = np.argsort(s_key, kind="stable")
-    s_key, s_owner = s_key[order], s_owner[order]
+    s_key, s_owner = sort_pairs(s_key, s_owner, pa.shape[0])
     q_owner, q_key = _cells(qlo, qhi, origin, cell)
     lo = np.searchsorted(s_key, q_key, side="left")
     hi = np.searchsorted(s_key, q_key, side="right")
@@ -144,6 +145,7 @@ def find_disturbances(
     seg_b: NDArray[np.float64],
     triangle_mask: NDArray[np.bool_] | None = None,
     neighbors: NDArray[np.int64] | None = None,
+    segment_grid=None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
     """Find the nearest constraint point beyond the opposite edge of each corner, if closer.
 
@@ -160,6 +162,9 @@ def find_disturbances(
         whose disk ``(c, m)`` does not reach the two far edges of the triangle across ``s`` are
         skipped: the part of the disk beyond ``s`` then lies inside that triangle, which holds
         no constraint.
+    segment_grid : GridIndex, optional
+        A grid over the segments' boxes (:class:`~gcs_planner.planning.grid.GridIndex`); when
+        given, candidate segments come from it instead of a fresh grid join.
 
     Returns
     -------
@@ -220,7 +225,10 @@ def find_disturbances(
     r2 = r1 + depth[:, None] * nrm
     r3 = r0 + depth[:, None] * nrm
     R = np.stack([r0, r1, r2, r3], axis=1)
-    qi, si = box_pairs(R.min(axis=1), R.max(axis=1), seg_a, seg_b)
+    if segment_grid is not None:
+        qi, si = segment_grid.query_boxes(R.min(axis=1), R.max(axis=1))
+    else:
+        qi, si = box_pairs(R.min(axis=1), R.max(axis=1), seg_a, seg_b)
     if qi.size == 0:
         return empty
     cc, bb, aa, mm = c[qi], b[qi], a[qi], m[qi]

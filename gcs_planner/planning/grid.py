@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["GridIndex", "cell_keys"]
+__all__ = ["GridIndex", "cell_keys", "sort_pairs"]
 
 _SHIFT = np.int64(1 << 31)
 
@@ -33,6 +33,22 @@ def cell_keys(
     return owner, cx * _SHIFT + cy
 
 
+def sort_pairs(
+    key: NDArray[np.int64], owner: NDArray[np.int64], n_owner: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """``key`` sorted, ``owner`` (values in [0, n_owner)) in the same order, ties by owner.
+
+    The (key, owner) pairs are sorted as one integer when that fits in int64 (several times
+    faster than a stable argsort), else by a stable argsort of ``key``.
+    """
+    n = np.int64(max(n_owner, 1))
+    if key.size and int(key.min()) >= 0 and int(key.max()) < (1 << 62) // int(n):
+        both = np.sort(key * n + owner)
+        return both // n, both % n
+    order = np.argsort(key, kind="stable")
+    return key[order], owner[order]
+
+
 class GridIndex:
     """Uniform grid over item boxes ``lo``–``hi`` (N, 2), ENU m, with cell size ``cell_m``."""
 
@@ -40,11 +56,11 @@ class GridIndex:
         self.cell_m = float(cell_m)
         self.origin = lo.min(axis=0) if lo.shape[0] else np.zeros(2)
         owner, key = cell_keys(lo, hi, self.origin, self.cell_m)
-        order = np.argsort(key, kind="stable")
-        self._keys = key[order]
-        self._owner = owner[order]
-        uniq, start = np.unique(self._keys, return_index=True)
-        self._ukeys = uniq
+        self._keys, self._owner = sort_pairs(key, owner, lo.shape[0])
+        head = np.ones(self._keys.size, bool)
+        head[1:] = self._keys[1:] != self._keys[:-1]
+        start = np.nonzero(head)[0]
+        self._ukeys = self._keys[start]
         self._ustart = np.append(start, self._keys.size)
         self._cells: dict[int, NDArray[np.int64]] = {}
 

@@ -43,23 +43,40 @@ def _ring_coords(ring) -> NDArray[np.float64]:
     return xy[:-1] if len(xy) > 1 and np.array_equal(xy[0], xy[-1]) else xy
 
 
+def _all_inside(area: Polygon, arr: NDArray) -> bool:
+    """True if every geometry of ``arr`` lies in the interior of ``area``."""
+    b = shapely.bounds(arr)
+    x0, y0, x1, y1 = area.bounds
+    inside_box = bool(np.all((b[:, 0] > x0) & (b[:, 1] > y0) & (b[:, 2] < x1) & (b[:, 3] < y1)))
+    if inside_box and len(area.exterior.coords) == 5 and area.area == (x1 - x0) * (y1 - y0):
+        return True  # an axis-aligned rectangle: the boxes decide
+    if not inside_box:
+        return False
+    shapely.prepare(area)
+    return bool(np.all(shapely.contains_properly(area, arr)))
+
+
 def _free_space_rings(
     area: Polygon, obstacles: Sequence[Polygon]
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], bool]:
     """Boundary rings of ``area`` minus ``obstacles``: stacked vertices (open rings), lengths,
     and whether they are simple (the area's exterior first, then disjoint obstacles strictly
     inside it, each ring bounding one region on its own)."""
-    obs = [o for o in obstacles if not o.is_empty]
+    arr = np.array(obstacles, dtype=object)
+    if arr.size:
+        arr = arr[~shapely.is_empty(arr)]
     rings: list[NDArray[np.float64]] = []
-    if obs:
-        arr = np.array(obs, dtype=object)
-        simple = bool(np.all(shapely.contains_properly(area, arr))) and not area.interiors
+    if arr.size:
+        simple = not area.interiors and _all_inside(area, arr)
         if simple:
             a, b = shapely.STRtree(arr).query(arr, predicate="intersects")
             simple = bool(np.all(a == b))
         if simple:
-            coords, idx = shapely.get_coordinates(shapely.get_exterior_ring(arr),
-                                                  return_index=True)
+            if np.any(shapely.get_num_interior_rings(arr)):
+                arr_rings = shapely.get_exterior_ring(arr)
+            else:  # the coordinates of a polygon without holes are its exterior's
+                arr_rings = arr
+            coords, idx = shapely.get_coordinates(arr_rings, return_index=True)
             last = np.ones(idx.size, bool)
             last[:-1] = idx[1:] != idx[:-1]  # closing coordinate of each ring
             outer = _ring_coords(area.exterior)
@@ -106,6 +123,13 @@ def _rings_to_constraints(
         nxt[first + lens - 1] = first
     E = np.column_stack([np.arange(V.shape[0]), nxt])
     return V, E
+
+
+def _segment_grid(seg_a: NDArray[np.float64], seg_b: NDArray[np.float64]) -> GridIndex:
+    """Grid over the segments' boxes, cells twice the median segment length."""
+    seg_len = np.hypot(*(seg_b - seg_a).T)
+    cell = 2.0 * float(np.median(seg_len)) if seg_len.size else 1.0
+    return GridIndex(np.minimum(seg_a, seg_b), np.maximum(seg_a, seg_b), max(cell, 1e-6))
 
 
 def _split_edges(
@@ -240,8 +264,11 @@ class NavMesh:
         res_dist = np.zeros(0)
         while True:
             seg_a, seg_b = Vm[fixed[:, 0]], Vm[fixed[:, 1]]
+            # a grid join of all triangles at first; a grid lookup for the few re-checked ones
+            seg_grid = None if todo is None else _segment_grid(seg_a, seg_b)
             dt, dk, ds, du, dd = find_disturbances(
-                Vm, tri, cons, width, seg_a, seg_b, triangle_mask=todo, neighbors=nb
+                Vm, tri, cons, width, seg_a, seg_b, triangle_mask=todo, neighbors=nb,
+                segment_grid=seg_grid,
             )
             seg_len = np.hypot(*(seg_b[ds] - seg_a[ds]).T)
             eps = np.maximum(1e-3, 1e-6 * seg_len) / np.maximum(seg_len, 1e-300)
@@ -312,7 +339,7 @@ class NavMesh:
             steiner_points=int(Vm.shape[0] - n_orig),
             residual_disturbances=n_res,
         )
-        mesh._prepare_locator()
+        mesh._prepare_locator(seg_grid)
         mesh._cache["tables"] = MeshTables(mesh)
         object.__setattr__(mesh, "build_time_s", time.perf_counter() - t0)
         log.info(
@@ -332,18 +359,16 @@ class NavMesh:
         """Grid index over the constrained segments (rows of ``segments_m``)."""
         return self._cache["seg_grid"]
 
-    def _prepare_locator(self) -> None:
+    def _prepare_locator(self, seg_grid: GridIndex | None = None) -> None:
         P = self.vertices_m[self.triangles]
-        lo = P.min(axis=1)
-        hi = P.max(axis=1)
-        cell = float(np.median((hi - lo).max(axis=1))) if lo.shape[0] else 1.0
+        lo = np.minimum(np.minimum(P[:, 0], P[:, 1]), P[:, 2])
+        hi = np.maximum(np.maximum(P[:, 0], P[:, 1]), P[:, 2])
+        ext = hi - lo
+        cell = float(np.median(np.maximum(ext[:, 0], ext[:, 1]))) if lo.shape[0] else 1.0
         self._cache["tri_grid"] = GridIndex(lo, hi, max(cell, 1e-6))
         self._cache["tri_pts"] = P
         S = self.segments_m
-        slo, shi = S.min(axis=1), S.max(axis=1)
-        seg_len = np.hypot(*(S[:, 1] - S[:, 0]).T)
-        cell = 2.0 * float(np.median(seg_len)) if seg_len.size else 1.0
-        self._cache["seg_grid"] = GridIndex(slo, shi, max(cell, 1e-6))
+        self._cache["seg_grid"] = seg_grid or _segment_grid(S[:, 0], S[:, 1])
         self._cache["seg_cols"] = np.ascontiguousarray(S.reshape(-1, 4).T)  # ax, ay, bx, by
 
     def locate(self, xy_m: Sequence[float]) -> int:
