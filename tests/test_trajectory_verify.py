@@ -1,4 +1,4 @@
-"""The verification's fast re-integration (exact polynomial pieces + quadrature) against solve_ivp."""
+"""The verification's re-integration (exact polynomial pieces + quadrature) against solve_ivp."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gcs_planner.trajectory import Scenario, VehicleLimits
-from gcs_planner.trajectory.verify import ControlHistory, _clipped_subpieces, reintegrate
+from gcs_planner.trajectory.reintegration import ControlHistory, _clipped_subpieces, reintegrate
 
 PAPER = VehicleLimits.paper()
 
@@ -23,7 +23,7 @@ def _history(rng: np.random.Generator, scenario: Scenario, pieces: int, amplitud
 @pytest.mark.parametrize("scenario", [Scenario.HEADING, Scenario.SPEED])
 @pytest.mark.parametrize("amplitude", [0.3, 2.5])
 def test_fast_reintegration_matches_tight_solve_ivp(scenario, amplitude, monkeypatch) -> None:
-    import gcs_planner.trajectory.verify as verify
+    import gcs_planner.trajectory.reintegration as verify
 
     rng = np.random.default_rng(7)
     hist = _history(rng, scenario, 25, amplitude)
@@ -84,7 +84,7 @@ def test_vectorised_control_evaluation_matches_the_scalar_one() -> None:
 
 
 def test_exact_pieces_and_solve_ivp_fallbacks_chain_correctly(monkeypatch) -> None:
-    import gcs_planner.trajectory.verify as verify
+    import gcs_planner.trajectory.reintegration as verify
 
     rng = np.random.default_rng(11)
     hist = _history(rng, Scenario.SPEED, 20, 2.0)

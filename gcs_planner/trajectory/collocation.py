@@ -18,14 +18,14 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from gcs_planner.trajectory.derivatives import build_derivative_functions, interval_derivatives
+from gcs_planner.trajectory.derivatives import assembled_derivatives
+from gcs_planner.trajectory.iteration_callback import IterationCallback, ProgressFn
 from gcs_planner.trajectory.problem import OptimalControlProblem
 
 log = logging.getLogger(__name__)
@@ -225,51 +225,6 @@ class NlpOutcome:
     build_time_s: float
 
 
-ProgressFn = Callable[[int, float, float], None]
-
-
-class _IterationCallback(ca.Callback):
-    """Forwards IPOPT iterations to a Python callable (iteration, objective, infeasibility)."""
-
-    def __init__(self, name: str, nx: int, ng: int, npar: int) -> None:
-        ca.Callback.__init__(self)
-        self.nx, self.ng, self.npar = nx, ng, npar
-        self.target: ProgressFn | None = None
-        self.scale = 1.0
-        self.iteration = 0
-        self.construct(name, {})
-
-    def get_n_in(self) -> int:
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_name_in(self, i: int) -> str:
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i: int) -> str:
-        return "ret"
-
-    def get_sparsity_in(self, i: int) -> ca.Sparsity:
-        n = ca.nlpsol_out(i)
-        if n == "f":
-            return ca.Sparsity.scalar()
-        if n in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.nx)
-        if n in ("g", "lam_g"):
-            return ca.Sparsity.dense(self.ng)
-        if n == "lam_p":
-            return ca.Sparsity.dense(self.npar)
-        return ca.Sparsity(0, 0)
-
-    def eval(self, arg: list) -> list:
-        self.iteration += 1
-        if self.target is not None:
-            g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
-            f = float(arg[ca.nlpsol_out().index("f")])
-            self.target(self.iteration, f * self.scale, float(np.abs(g).max()) if g.size else 0.0)
-        return [0]
 
 
 # ---------------------------------------------------------------------- transcription
@@ -291,7 +246,7 @@ DEFAULT_IPOPT = {
 @dataclass
 class _Compiled:
     solver: ca.Function
-    callback: _IterationCallback | None
+    callback: IterationCallback | None
     n_w: int
     n_g: int
     build_time_s: float
@@ -464,55 +419,16 @@ class LGRTranscription:
         opts: dict = {"ipopt": dict(self.ipopt), "print_time": False, "no_nlp_grad": True,
                       "calc_lam_p": False}
         if not self.expand and CUSTOM_DERIVATIVES:
-            opts.update(self._assembled_derivatives(w, par, obj, gg, groups))
+            opts.update(assembled_derivatives(self, w, par, obj, gg, groups))
         n_par = int(par.shape[0])
         cb = None
         if with_progress:
-            cb = _IterationCallback(f"lgr_cb_{id(self)}", self.n_w, gg.shape[0], n_par)
+            cb = IterationCallback(f"lgr_cb_{id(self)}", self.n_w, gg.shape[0], n_par)
             opts["iteration_callback"] = cb
         solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
         bt = time.perf_counter() - t0
         log.debug("LGR NLP built: %d variables, %d constraints, %.3f s", self.n_w, gg.shape[0], bt)
         return _Compiled(solver, cb, self.n_w, int(gg.shape[0]), bt)
-
-    def _assembled_derivatives(self, w: ca.MX, par: ca.MX, obj: ca.MX, gg: ca.MX, groups: dict) -> dict:
-        """``grad_f`` / ``jac_g`` / ``hess_lag`` assembled from cached per-degree interval
-        derivatives (:mod:`.derivatives`), so that ``nlpsol`` differentiates nothing."""
-        pr = self.problem
-        nx, nu, n_ph = pr.n_states, pr.n_controls, pr.n_phases
-        dgroups = []
-        for n, gr in sorted(groups.items()):
-            cnt = len(gr["tau"])
-            xi = np.asarray(gr["x"], int).reshape(cnt, nx * (n + 1)).T
-            ui = np.asarray(gr["u"], int).reshape(cnt, nu * n).T
-            zi = np.vstack([xi, ui, np.asarray(gr["tau"], int)[None, :]])
-            qi = np.vstack([np.asarray(gr["c"], int).reshape(cnt, 4).T, np.asarray(gr["h"], int)[None, :],
-                            np.zeros((1, cnt), int)])
-            rows = np.array([self.defect_offsets[p][k] for p, k in gr["pk"]], int)
-            key = (pr.scenario.value, pr.limits, n)
-            der = interval_derivatives(key, self._interval_function(n), nx, nu, n)
-            dgroups.append({"deriv": der, "z": zi, "q": qi, "rows": rows, "nd": nx * n})
-        lr, lc, lv = [], [], []
-        row = self.link_offset
-        for p, lk in enumerate(pr.links):
-            end_p = self.offsets[p][1] - nx
-            start_n = self.offsets[p + 1][0]
-            pairs = list(zip(lk.shared_prev, lk.shared_next, strict=True)) + [(j, j) for j in range(3, nx)]
-            for i_prev, i_next in pairs:
-                lr += [row, row]
-                lc += [end_p + i_prev, start_n + i_next]
-                lv += [1.0, -1.0]
-                row += 1
-        tau_idx = np.array([o[2] for o in self.offsets], int)
-        d = build_derivative_functions(w, par, dgroups, np.array(lr, int), np.array(lc, int), np.array(lv),
-                                       int(gg.shape[0]), self.n_w, tau_idx, 1.0 / n_ph, self.regularization)
-        lam_f, lam_g = d["lam_f"], d["lam_g"]
-        return {
-            "grad_f": ca.Function("nlp_grad_f", [w, par], [obj, d["grad_f"]], ["x", "p"], ["f", "grad_f_x"]),
-            "jac_g": ca.Function("nlp_jac_g", [w, par], [gg, d["jac_g"]], ["x", "p"], ["g", "jac_g_x"]),
-            "hess_lag": ca.Function("nlp_hess_l", [w, par, lam_f, lam_g], [d["hess_lag"]],
-                                    ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
-        }
 
     # ---------------------------------------------------------------- numeric pieces
     def parameters(self, t_ref_s: float) -> np.ndarray:

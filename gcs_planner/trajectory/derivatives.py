@@ -126,3 +126,45 @@ def build_derivative_functions(w: ca.MX, par: ca.MX, groups: list[dict[str, Any]
                                                  ca.vertcat(*g_vals)))
     hess = _scatter(n_w, n_w, np.concatenate(h_rows), np.concatenate(h_cols), ca.vertcat(*h_vals))
     return {"grad_f": grad, "jac_g": jac, "hess_lag": hess, "lam_f": lam_f, "lam_g": lam_g}
+
+
+def assembled_derivatives(self: Any, w: ca.MX, par: ca.MX, obj: ca.MX, gg: ca.MX, groups: dict) -> dict:
+    """nlpsol options ``grad_f`` / ``jac_g`` / ``hess_lag`` for the MX NLP of the transcription
+    ``self`` (an :class:`~.collocation.LGRTranscription`; ``groups`` as built in its ``_build``),
+    assembled from cached per-degree interval derivatives, so that ``nlpsol`` differentiates
+    nothing."""
+    pr = self.problem
+    nx, nu, n_ph = pr.n_states, pr.n_controls, pr.n_phases
+    dgroups = []
+    for n, gr in sorted(groups.items()):
+        cnt = len(gr["tau"])
+        xi = np.asarray(gr["x"], int).reshape(cnt, nx * (n + 1)).T
+        ui = np.asarray(gr["u"], int).reshape(cnt, nu * n).T
+        zi = np.vstack([xi, ui, np.asarray(gr["tau"], int)[None, :]])
+        qi = np.vstack([np.asarray(gr["c"], int).reshape(cnt, 4).T, np.asarray(gr["h"], int)[None, :],
+                        np.zeros((1, cnt), int)])
+        rows = np.array([self.defect_offsets[p][k] for p, k in gr["pk"]], int)
+        key = (pr.scenario.value, pr.limits, n)
+        der = interval_derivatives(key, self._interval_function(n), nx, nu, n)
+        dgroups.append({"deriv": der, "z": zi, "q": qi, "rows": rows, "nd": nx * n})
+    lr, lc, lv = [], [], []
+    row = self.link_offset
+    for p, lk in enumerate(pr.links):
+        end_p = self.offsets[p][1] - nx
+        start_n = self.offsets[p + 1][0]
+        pairs = list(zip(lk.shared_prev, lk.shared_next, strict=True)) + [(j, j) for j in range(3, nx)]
+        for i_prev, i_next in pairs:
+            lr += [row, row]
+            lc += [end_p + i_prev, start_n + i_next]
+            lv += [1.0, -1.0]
+            row += 1
+    tau_idx = np.array([o[2] for o in self.offsets], int)
+    d = build_derivative_functions(w, par, dgroups, np.array(lr, int), np.array(lc, int), np.array(lv),
+                                   int(gg.shape[0]), self.n_w, tau_idx, 1.0 / n_ph, self.regularization)
+    lam_f, lam_g = d["lam_f"], d["lam_g"]
+    return {
+        "grad_f": ca.Function("nlp_grad_f", [w, par], [obj, d["grad_f"]], ["x", "p"], ["f", "grad_f_x"]),
+        "jac_g": ca.Function("nlp_jac_g", [w, par], [gg, d["jac_g"]], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function("nlp_hess_l", [w, par, lam_f, lam_g], [d["hess_lag"]],
+                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
+    }
