@@ -1,4 +1,4 @@
-"""How (1): Legendre–Gauss–Radau (LGR) collocation of the multi-phase problem, CasADi SX + IPOPT.
+"""How (1): Legendre–Gauss–Radau (LGR) collocation of the multi-phase problem, CasADi + IPOPT.
 
 Each phase's normalised time s ∈ [0, 1] is split into mesh intervals; interval k with N_k
 collocation points carries N_k + 1 state points (the N_k LGR points, left end included, and the
@@ -11,6 +11,13 @@ The compiled solver depends only on the *structure* (scenario, degrees per inter
 link vertex maps); triangle coefficients, interval widths and the time scale are NLP parameters.
 Solvers are cached on that structure, so repeated solves with equal structure (a re-solve, the
 same corridor again, a refinement pass that changed nothing) reuse one compiled solver.
+
+Building a pass's solver is cheap (≈15 ms on Chicago): one SX function per interval degree
+(cached across passes and queries) is mapped over that degree's intervals in an MX graph for
+f and g, and the exact gradient, Jacobian and Hessian are assembled from cached per-degree
+interval derivatives (:mod:`.derivatives`) and handed to ``nlpsol`` — it differentiates nothing.
+``expand=True`` instead inlines everything into one flat SX graph that CasADi differentiates
+(faster evaluations, slower builds).
 """
 
 from __future__ import annotations

@@ -266,10 +266,11 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
                progress: Progress | None, label: str,
                check: Callable[[list], bool] | None = None) -> tuple[list, Any, int]:
     """LGR solve with ph refinement to ``options.mesh_tolerance``; then, while ``check`` (the
-    re-integration test) fails, the tolerance is tightened (×0.05–0.3, by how far the error is off,
-    see ``TIGHTEN_EXPONENT``)
-    and refinement goes on (within
-    ``max_refinements`` passes in all).  ``check`` sets ``check.last_ratio`` = error / tolerance."""
+    whole verification) fails, the tolerance is tightened (×0.05–0.3, by how far the error is off,
+    see ``TIGHTEN_EXPONENT``) and refinement goes on (within ``max_refinements`` passes in all).
+    ``check`` sets ``check.last_ratio`` = error / tolerance.  With ``options.warm_start`` every pass
+    after the first starts from the previous solution *and* its multipliers mapped to the new mesh
+    (:func:`.mesh.transfer_multipliers`), typically 1–7 IPOPT iterations a pass."""
     settings = RefinementSettings(options.mesh_tolerance, options.min_degree, options.max_degree,
                                   options.max_refinements)
     tol = settings.tolerance
