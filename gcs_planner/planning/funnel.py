@@ -85,6 +85,8 @@ def funnel_nodes(portals: Sequence[tuple[Node, Node]]) -> list[Node]:
     apex = portals[0][0]
     left = right = apex
     apex_i = left_i = right_i = 0
+    # tangent directions from the apex to the current left and right nodes, kept up to date
+    d_left = d_right = (0.0, 0.0)
     out = [apex]
     goal = portals[-1][0]
     i = 1
@@ -104,10 +106,10 @@ def funnel_nodes(portals: Sequence[tuple[Node, Node]]) -> list[Node]:
         L, R = portals[i]
         # right side: tighten if the new right is counter-clockwise of the current right
         dR = tangent_direction(apex, R)
-        if _cross(tangent_direction(apex, right), dR) >= 0.0:
+        if d_right[0] * dR[1] - d_right[1] * dR[0] >= 0.0:
             same_apex_right = apex[3] == right[3] and apex[2] == right[2]
-            if same_apex_right or _cross(tangent_direction(apex, left), dR) < 0.0:
-                right, right_i = R, i
+            if same_apex_right or d_left[0] * dR[1] - d_left[1] * dR[0] < 0.0:
+                right, right_i, d_right = R, i, dR
             else:
                 # the right crosses over the left: the left node becomes the apex
                 if not _same(out[-1], left):
@@ -115,20 +117,22 @@ def funnel_nodes(portals: Sequence[tuple[Node, Node]]) -> list[Node]:
                 apex, apex_i = left, left_i
                 left = right = apex
                 left_i = right_i = apex_i
+                d_left = d_right = (0.0, 0.0)
                 i = apex_i + 1
                 continue
         # left side: tighten if the new left is clockwise of the current left
         dL = tangent_direction(apex, L)
-        if _cross(tangent_direction(apex, left), dL) <= 0.0:
+        if d_left[0] * dL[1] - d_left[1] * dL[0] <= 0.0:
             same_apex_left = apex[3] == left[3] and apex[2] == left[2]
-            if same_apex_left or _cross(tangent_direction(apex, right), dL) > 0.0:
-                left, left_i = L, i
+            if same_apex_left or d_right[0] * dL[1] - d_right[1] * dL[0] > 0.0:
+                left, left_i, d_left = L, i, dL
             else:
                 if not _same(out[-1], right):
                     out.append(right)
                 apex, apex_i = right, right_i
                 left = right = apex
                 left_i = right_i = apex_i
+                d_left = d_right = (0.0, 0.0)
                 i = apex_i + 1
                 continue
         i += 1

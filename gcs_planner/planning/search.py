@@ -137,6 +137,18 @@ def _reconstruct(nodes_t, nodes_e, nodes_parent, nodes_exit, k) -> Channel:
     return tris, crossed
 
 
+class _FirstOf:
+    """``seq[k][0]`` as ``view[k]`` (the triangle of a node tuple)."""
+
+    __slots__ = ("seq",)
+
+    def __init__(self, seq) -> None:
+        self.seq = seq
+
+    def __getitem__(self, k: int) -> int:
+        return self.seq[k][0]
+
+
 def iter_channels_first(
     tb: MeshTables, ts: int, tg: int, start, goal, r: float, *, max_expansions: int = 2_000_000
 ) -> Iterator[Channel]:
@@ -151,33 +163,30 @@ def iter_channels_first(
     hypot = math.hypot
     push = heapq.heappush
     pop = heapq.heappop
-    nodes_t = [ts]
-    nodes_e = [-1]
+    inf = math.inf
+    # node k: (triangle, entry edge, g, x, y); parent and exit edge kept apart for the path
+    nodes = [(ts, -1, 0.0, sx, sy)]
     nodes_parent = [-1]
     nodes_exit = [-1]
-    nodes_x = [sx]
-    nodes_y = [sy]
-    nodes_g = [0.0]
     best_g: dict[int, float] = {ts * 4 + 3: 0.0}
+    get_best = best_g.get
     heap = [(hypot(gx - sx, gy - sy), 0)]
     expansions = 0
     while heap:
         f, k = pop(heap)
-        t = nodes_t[k]
-        e_in = nodes_e[k]
-        g = nodes_g[k]
-        if g > best_g.get(t * 4 + (3 if e_in < 0 else e_in), math.inf):
+        t, e_in, g, px, py = nodes[k]
+        if g > get_best(t * 4 + (3 if e_in < 0 else e_in), inf):
             continue
         if t == tg and k > 0:
-            yield _reconstruct(nodes_t, nodes_e, nodes_parent, nodes_exit, k)
+            yield _reconstruct(_FirstOf(nodes), None, nodes_parent, nodes_exit, k)
             continue
         expansions += 1
         if expansions > max_expansions:
             return
-        px = nodes_x[k]
-        py = nodes_y[k]
         base = 3 * t
         e_next = (e_in + 1) % 3
+        rx = gx - px
+        ry = gy - py
         for j in (0, 1, 2):
             if j == e_in:
                 continue
@@ -195,15 +204,10 @@ def iter_channels_first(
             uy = UY[eid]
             ax = AX[eid] + r * ux
             ay = AY[eid] + r * uy
-            sxe = (L - 2.0 * r) * ux
-            sye = (L - 2.0 * r) * uy
-            bx = ax + sxe
-            by = ay + sye
+            sxe = (L - two_r) * ux
+            sye = (L - two_r) * uy
             # pull point: crossing of p->goal with the shrunk edge, else its better end
-            rx = gx - px
-            ry = gy - py
             den = rx * sye - ry * sxe
-            qx = qy = None
             if den != 0.0:
                 wx = ax - px
                 wy = ay - py
@@ -212,7 +216,11 @@ def iter_channels_first(
                 if 0.0 <= tt <= 1.0 and 0.0 <= uu <= 1.0:
                     qx = ax + uu * sxe
                     qy = ay + uu * sye
-            if qx is None:
+                else:
+                    den = 0.0
+            if den == 0.0:
+                bx = ax + sxe
+                by = ay + sye
                 da = hypot(ax - px, ay - py) + hypot(gx - ax, gy - ay)
                 db = hypot(bx - px, by - py) + hypot(gx - bx, gy - by)
                 if da <= db:
@@ -222,17 +230,13 @@ def iter_channels_first(
             g2 = g + hypot(qx - px, qy - py)
             back = EBACK[eid]
             key = n * 4 + back
-            if g2 >= best_g.get(key, math.inf):
+            if g2 >= get_best(key, inf):
                 continue
             best_g[key] = g2
-            nodes_t.append(n)
-            nodes_e.append(back)
+            nodes.append((n, back, g2, qx, qy))
             nodes_parent.append(k)
             nodes_exit.append(j)
-            nodes_x.append(qx)
-            nodes_y.append(qy)
-            nodes_g.append(g2)
-            push(heap, (g2 + hypot(gx - qx, gy - qy), len(nodes_g) - 1))
+            push(heap, (g2 + hypot(gx - qx, gy - qy), len(nodes) - 1))
 
 
 def iter_channels_bounded(
