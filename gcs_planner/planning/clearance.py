@@ -51,6 +51,19 @@ def point_segment_distance(
     return np.hypot(*(p - q).T)
 
 
+def _pt_seg_cols(px, py, ax, ay, bx, by):
+    """Point-segment distances (m) in column form (1-D arrays)."""
+    dx = bx - ax
+    dy = by - ay
+    L2 = dx * dx + dy * dy
+    wx = px - ax
+    wy = py - ay
+    t = (wx * dx + wy * dy) / np.where(L2 > 0.0, L2, 1.0)
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, 1.0, out=t)
+    return np.hypot(wx - t * dx, wy - t * dy)
+
+
 def corner_widths_local(
     vertices_m: NDArray[np.float64],
     triangles: NDArray[np.int64],
@@ -183,32 +196,32 @@ def find_disturbances(
     empty = (np.zeros(0, np.int64),) * 3 + (np.zeros(0), np.zeros(0))
     if tri_idx.size == 0 or T == 0:
         return empty
-    P = vertices_m[triangles]
     if neighbors is not None:
         opp = (corner_idx + 1) % 3
         n = neighbors[tri_idx, opp]
         ok = n >= 0
         tri_idx, corner_idx, opp, n = tri_idx[ok], corner_idx[ok], opp[ok], n[ok]
-        sb_ = triangles[tri_idx, opp]  # edge s runs b -> a in t, so a -> b in n
+        ti = triangles[tri_idx]
+        ci = ti[np.arange(ti.shape[0]), corner_idx]
+        bi = ti[np.arange(ti.shape[0]), opp]  # edge s runs b -> a in t
+        ai = ti.sum(axis=1) - ci - bi
         # apex of n: the vertex of n that is not on s
-        tn = triangles[n]
-        d_idx = np.where((tn != sb_[:, None]) & (tn != triangles[tri_idx, (opp + 1) % 3][:, None]))
-        apex = np.empty(n.size, np.int64)
-        apex[d_idx[0]] = tn[d_idx]
-        c = P[tri_idx, corner_idx]
+        di = triangles[n].sum(axis=1) - ai - bi
+        VX = np.ascontiguousarray(vertices_m[:, 0])
+        VY = np.ascontiguousarray(vertices_m[:, 1])
+        cx, cy, dx, dy = VX[ci], VY[ci], VX[di], VY[di]
         m = width_local[tri_idx, corner_idx]
-        d = vertices_m[apex]
-        reach = np.minimum(
-            point_segment_distance(c, P[tri_idx, (corner_idx + 1) % 3], d),
-            point_segment_distance(c, P[tri_idx, (corner_idx + 2) % 3], d),
-        )
+        reach = np.minimum(_pt_seg_cols(cx, cy, VX[bi], VY[bi], dx, dy),
+                           _pt_seg_cols(cx, cy, VX[ai], VY[ai], dx, dy))
         keep = reach < m * (1.0 - 1e-7)
         tri_idx, corner_idx = tri_idx[keep], corner_idx[keep]
         if tri_idx.size == 0:
             return empty
-    c = P[tri_idx, corner_idx]
-    b = P[tri_idx, (corner_idx + 1) % 3]  # first CCW neighbour of c
-    a = P[tri_idx, (corner_idx + 2) % 3]
+    ti = triangles[tri_idx]
+    rows = np.arange(ti.shape[0])
+    c = vertices_m[ti[rows, corner_idx]]
+    b = vertices_m[ti[rows, (corner_idx + 1) % 3]]  # first CCW neighbour of c
+    a = vertices_m[ti[rows, (corner_idx + 2) % 3]]
     m = width_local[tri_idx, corner_idx]
     # candidate segments: those meeting the cap of the disk (c, m) beyond the line of s, bounded
     # by the rectangle on the chord (the wedge and the cap both lie inside it)

@@ -224,9 +224,8 @@ def path_clearance_m(elements: Sequence, table: SegmentTable, reach_m: float) ->
     """Least distance (m) from path elements to the segments of ``table`` (exact below ``reach_m``).
 
     Pairs (element, segment) whose boxes, widened by ``reach_m``, do not overlap are at least
-    ``reach_m`` apart and are skipped, and so are arc-segment pairs whose segment is at least
-    ``radius + reach_m`` from the arc's centre; every other pair is measured exactly (closed
-    form, as :func:`segment_segments_distance` and :func:`arc_segments_distance`).  The result
+    ``reach_m`` apart and are skipped; every other pair is measured exactly (closed form, as
+    :func:`segment_segments_distance` and :func:`arc_segments_distance`).  The result
     is the exact least distance when that is below ``reach_m``, otherwise a value >= ``reach_m``
     (``inf`` when no segment is near); 0.0 as soon as a line crosses a segment or a segment
     crosses an arc.
@@ -276,16 +275,7 @@ def path_clearance_m(elements: Sequence, table: SegmentTable, reach_m: float) ->
             return 0.0
     if n_line < ei.size:
         A = Am[ei[n_line:] - nl].T  # cx, cy, R, a0, sweep
-        sg = table.cols[:, si[n_line:]]
-        # a segment at least R + reach from the centre is at least reach from the arc
-        dc = _pt_seg_cols(A[0], A[1], sg[0], sg[1], sg[2], sg[3])
-        near = dc < A[2] + reach_m
-        if not near.all():
-            best = min(best, float((dc - A[2])[~near].min()))
-            if not near.any():
-                return best
-            A, sg = A[:, near], sg[:, near]
-        best = min(best, _arc_seg_min(A, sg))
+        best = min(best, _arc_seg_min(A, table.cols[:, si[n_line:]]))
     return best
 
 
