@@ -92,16 +92,33 @@ def triangulate(
 
 
 def constrained_edges(
-    tri: NDArray[np.int64], fixed: NDArray[np.int64], n_vert: int
+    tri: NDArray[np.int64], fixed: NDArray[np.int64], n_vert: int,
+    nb: NDArray[np.int64] | None = None,
 ) -> NDArray[np.int64]:
-    """Row of ``fixed`` that each triangle edge lies on, or -1 (shape of ``tri``)."""
+    """Row of ``fixed`` that each triangle edge lies on, or -1 (shape of ``tri``).
+
+    With the neighbours ``nb`` of a free-space triangulation, only the edges without a
+    neighbour are looked up (the constraints bound free space); if they do not account for
+    every row of ``fixed`` exactly once, every edge is looked up.
+    """
+    out = np.full(tri.shape, -1, np.int64)
     if fixed.shape[0] == 0:
-        return np.full(tri.shape, -1, np.int64)
+        return out
     n = np.int64(n_vert)
     fk = np.minimum(fixed[:, 0], fixed[:, 1]) * n + np.maximum(fixed[:, 0], fixed[:, 1])
     order = np.argsort(fk)
     keys = fk[order]
     b = np.roll(tri, -1, axis=1)
+    if nb is not None:
+        t, j = np.nonzero(nb < 0)
+        u, v = tri[t, j], b[t, j]
+        k = np.minimum(u, v) * n + np.maximum(u, v)
+        pos = np.minimum(np.searchsorted(keys, k), keys.size - 1)
+        row = np.where(keys[pos] == k, order[pos], -1)
+        hit = row[row >= 0]
+        if hit.size == fixed.shape[0] and np.unique(hit).size == hit.size:
+            out[t, j] = row
+            return out
     k = np.minimum(tri, b) * n + np.maximum(tri, b)
     pos = np.minimum(np.searchsorted(keys, k), keys.size - 1)
     return np.where(keys[pos] == k, order[pos], -1)

@@ -75,17 +75,16 @@ def corner_widths_local(
     of the two edge lengths at that corner and, when the opposite edge ``k + 1`` (edge ``i``
     joins vertices ``i`` and ``i + 1``) is constrained, the distance from the corner to it.
     """
-    P = vertices_m[triangles]  # (T, 3, 2)
+    X = vertices_m[:, 0][triangles]  # (T, 3)
+    Y = vertices_m[:, 1][triangles]
     width = np.empty(triangles.shape, dtype=np.float64)
-    edge_len = np.hypot(*(np.roll(P, -1, axis=1) - P).transpose(2, 0, 1))  # edge i: v_i -> v_i+1
+    edge_len = np.hypot(np.roll(X, -1, axis=1) - X, np.roll(Y, -1, axis=1) - Y)  # v_i -> v_i+1
     for k in range(3):
-        c = P[:, k]
-        a = P[:, (k + 1) % 3]
-        b = P[:, (k + 2) % 3]
-        w = np.minimum(edge_len[:, k], edge_len[:, (k + 2) % 3])
-        opp = constrained[:, (k + 1) % 3]
-        if np.any(opp):
-            dcs = point_segment_distance(c[opp], a[opp], b[opp])
+        k1, k2 = (k + 1) % 3, (k + 2) % 3
+        w = np.minimum(edge_len[:, k], edge_len[:, k2])
+        opp = np.nonzero(constrained[:, k1])[0]
+        if opp.size:
+            dcs = _pt_seg_cols(X[opp, k], Y[opp, k], X[opp, k1], Y[opp, k1], X[opp, k2], Y[opp, k2])
             w[opp] = np.minimum(w[opp], dcs)
         width[:, k] = w
     return width
@@ -132,10 +131,17 @@ def box_pairs(
     origin = np.minimum(qlo.min(axis=0), slo.min(axis=0))
     s_owner, s_key = _cells(slo, shi, origin, cell)
     s_key, s_owner = sort_pairs(s_key, s_owner, pa.shape[0])
+    head = np.ones(s_key.size, bool)
+    head[1:] = s_key[1:] != s_key[:-1]
+    first = np.nonzero(head)[0]
+    ukey = s_key[first]
+    ustart = np.append(first, s_key.size)
     q_owner, q_key = _cells(qlo, qhi, origin, cell)
-    lo = np.searchsorted(s_key, q_key, side="left")
-    hi = np.searchsorted(s_key, q_key, side="right")
-    cnt = hi - lo
+    pos = np.searchsorted(ukey, q_key)
+    pos_c = np.minimum(pos, ukey.size - 1)
+    found = ukey[pos_c] == q_key
+    lo = ustart[pos_c]
+    cnt = np.where(found, ustart[pos_c + 1] - lo, 0)
     qi = np.repeat(q_owner, cnt)
     ck = np.repeat(q_key, cnt)
     k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)

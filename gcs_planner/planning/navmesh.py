@@ -254,7 +254,7 @@ class NavMesh:
         rounds = 0
         Vm, tri, nb = triangulate(V, E, rings_simple=simple and not np.any(dup))
         fixed = E
-        eseg = constrained_edges(tri, fixed, Vm.shape[0])
+        eseg = constrained_edges(tri, fixed, Vm.shape[0], nb)
         cons = eseg >= 0
         width = corner_widths_local(Vm, tri, cons)
         todo = None  # triangles to check for disturbances (None: all)
@@ -297,7 +297,7 @@ class NavMesh:
                 Vm = np.concatenate([Vm, new_pts])
                 Vm, tri, nb = triangulate(Vm, new_fixed)
                 fixed = new_fixed
-                eseg = constrained_edges(tri, fixed, Vm.shape[0])
+                eseg = constrained_edges(tri, fixed, Vm.shape[0], nb)
                 cons = eseg >= 0
                 width = corner_widths_local(Vm, tri, cons)
                 todo = None
