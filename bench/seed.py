@@ -13,17 +13,27 @@ Prints one JSON document:
 Times are wall-clock seconds / milliseconds on a shared machine; each figure is reported as
 min / median / max over repeated runs (``runs``), query times as median and p95 over queries.
 
-Usage: ``python bench/seed.py [--quick] [--runs N] [--out FILE]``
+* ``baseline`` (with ``--baseline REV``): the planning package as of git revision ``REV`` is
+  loaded beside the current one and both are timed in the same process, interleaved (Chicago
+  FIRST queries at both radii, 60K-segment mesh build and FIRST queries): medians and the
+  per-round ratios current / baseline, which the machine's load affects far less than the
+  absolute times.
+
+Usage: ``python bench/seed.py [--quick] [--runs N] [--out FILE] [--baseline REV]``
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -164,11 +174,71 @@ def bench_ratios(n_per_group, chicago_per_radius):
             "first_query_ms": query_stats(t_first), "best_query_ms": query_stats(t_best)}
 
 
+def load_baseline(rev: str):
+    """The ``gcs_planner.planning`` package at git revision ``rev``, importable beside the
+    current one (as ``_seed_baseline_planning``)."""
+    repo = Path(__file__).resolve().parent.parent
+    tmp = Path(tempfile.mkdtemp(prefix="seed-baseline-"))
+    tar = subprocess.run(["git", "-C", str(repo), "archive", rev, "gcs_planner/planning"],
+                         check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tmp)], input=tar, check=True)
+    name = "_seed_baseline_planning"
+    dst = tmp / name
+    dst.mkdir()
+    for f in (tmp / "gcs_planner" / "planning").glob("*.py"):
+        (dst / f.name).write_text(f.read_text().replace("gcs_planner.planning", name))
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module(name)
+
+
+def bench_baseline(rev: str, runs: int, n_queries: int) -> dict:
+    """Current vs baseline package, timed interleaved in this process."""
+    import gcs_planner.planning as cur
+
+    old = load_baseline(rev)
+    out: dict = {"revision": rev}
+    om = chicago_paper_obstacles()
+    s, g = CHICAGO_PAPER.start_xy_m, CHICAGO_PAPER.goal_xy_m
+    meshes = {k: m.NavMesh.build(om.area, om.obstacles) for k, m in (("cur", cur), ("old", old))}
+    for r in (PAPER_RADIUS_MAX_SPEED_M, PAPER_RADIUS_MIN_SPEED_M):
+        t = {"cur": [], "old": []}
+        for _ in range(5 * runs):
+            for k, m in (("old", old), ("cur", cur)):
+                t[k].append(np.median([m.plan_seed(meshes[k], s, g, r).query_time_s
+                                       for _ in range(30)]) * 1e3)
+        ratio = np.array(t["cur"]) / np.array(t["old"])
+        out[f"chicago_first_{r:.2f}"] = {"current_ms": spread(t["cur"]),
+                                         "baseline_ms": spread(t["old"]),
+                                         "ratio": spread(ratio)}
+    om = synthetic_city(11, n_segments=60000)
+    tb = {"cur": [], "old": []}
+    for _ in range(runs):
+        for k, m in (("old", old), ("cur", cur)):
+            t0 = time.perf_counter()
+            meshes[k] = m.NavMesh.build(om.area, om.obstacles)
+            tb[k].append(time.perf_counter() - t0)
+    ratio = np.array(tb["cur"]) / np.array(tb["old"])
+    out["build_60k"] = {"current_s": spread(tb["cur"]), "baseline_s": spread(tb["old"]),
+                        "ratio": spread(ratio)}
+    pairs = random_pairs(om, meshes["cur"], 5.0, n_queries, np.random.default_rng(60000))
+    tq = {"cur": [], "old": []}
+    for _ in range(runs):
+        for k, m in (("old", old), ("cur", cur)):
+            tq[k].append(np.median([m.plan_seed(meshes[k], a, b, 5.0).query_time_s
+                                    for a, b in pairs]) * 1e3)
+    ratio = np.array(tq["cur"]) / np.array(tq["old"])
+    out["first_60k"] = {"current_ms": spread(tq["cur"]), "baseline_ms": spread(tq["old"]),
+                        "ratio": spread(ratio), "queries": len(pairs)}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes and few queries")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--out", help="also write the JSON here")
+    ap.add_argument("--baseline", metavar="REV",
+                    help="also time the planning package of this git revision, interleaved")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     runs = 1 if args.quick else args.runs
@@ -184,6 +254,8 @@ def main(argv=None) -> int:
                                      3 if args.quick else 10),
         "ratios": bench_ratios(5 if args.quick else 35, 5 if args.quick else 45),
     }
+    if args.baseline:
+        result["baseline"] = bench_baseline(args.baseline, runs, 10 if args.quick else 40)
     result["total_s"] = time.perf_counter() - t0
     text = json.dumps(result, indent=2)
     print(text)

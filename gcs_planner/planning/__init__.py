@@ -15,7 +15,8 @@ rejected).  Every returned path is verified exactly (segment-segment and arc-seg
 to the boundary segments) before it is returned; a failing channel is rejected and the search
 goes on.  The mesh does not depend on the radius.
 
-Modules: ``navmesh`` (CDT + LCT refinement), ``clearance`` (corner widths, disturbances),
+Modules: ``navmesh`` (CDT + LCT refinement), ``cdt`` (free-space CDT, cavity insertion of the
+split points), ``clearance`` (corner widths, disturbances),
 ``grid`` (numpy spatial index), ``search`` (A* / branch and bound over channels), ``funnel``
 (funnel with circles), ``path`` (result types), ``verify`` (exact clearance), ``seed``
 (``plan_seed``), ``reference`` (tangent visibility graph).

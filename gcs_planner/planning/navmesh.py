@@ -1,11 +1,13 @@
 """Navigation mesh: constrained Delaunay triangulation of free space with local clearance refinement.
 
 Free space is the area of interest minus the obstacles.  Its boundary rings become the
-constraints of a CDT (``pythoncdt``, MPL-2.0); triangles outside the area and inside obstacles are
-erased.  The Local Clearance Triangulation refinement (Kallmann, SCA 2010 / TOG 2014; re-derived
-here, see :mod:`gcs_planner.planning.clearance`) splits constrained segments at the points that
-disturb a traversal, and re-triangulates, until no traversal is disturbed (or a round limit is
-reached, in which case the remaining disturbances are folded into the corner widths).
+constraints of a CDT (``pythoncdt``, MPL-2.0; see :mod:`gcs_planner.planning.cdt`); triangles
+outside the area and inside obstacles are dropped.  The Local Clearance Triangulation refinement
+(Kallmann, SCA 2010 / TOG 2014; re-derived here, see :mod:`gcs_planner.planning.clearance`)
+splits constrained segments at the points that disturb a traversal and inserts them by
+re-triangulating only the cavities they open (one full CDT per build), until no traversal is
+disturbed (or a round limit is reached, in which case the remaining disturbances are folded into
+the corner widths).
 
 The area boundary is treated as a wall: paths keep the clearance radius from it as well as from
 the obstacles.  Everything is ENU metres.
@@ -224,9 +226,10 @@ class NavMesh:
             boundary are handled by a boolean difference).
         max_rounds : int
             Refinement rounds (detect disturbances, split the blocking constrained segments,
-            re-triangulate, re-check the new triangles).  The disturbances left after the last
-            round (a handful per 10K segments after one round) are folded into the corner
-            widths, so the clearance test is exact whatever the number of rounds.
+            insert the split points into their cavities, re-check the new triangles).  The
+            disturbances left after the last round (a handful per 10K segments after one
+            round) are folded into the corner widths, so the clearance test is exact whatever
+            the number of rounds.
         max_edge_m : float, optional
             Boundary edges longer than this are split (Steiner points on the boundary) so that
             no sliver triangle spans a long wall; default 4 x the median boundary edge length.

@@ -38,8 +38,8 @@ Channel = tuple[list[int], list[tuple[int, int]]]
 
 def _flat(arr, code: str) -> array:
     out = array(code)
-    out.frombytes(np.ascontiguousarray(arr, dtype=np.float64 if code == "d" else np.int64)
-                  .reshape(-1).tobytes())
+    flat = np.ascontiguousarray(arr, dtype=np.float64 if code == "d" else np.int64).reshape(-1)
+    out.frombytes(memoryview(flat).cast("B"))  # one copy, straight from the buffer
     return out
 
 
