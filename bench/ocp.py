@@ -2,9 +2,11 @@
 
 For each scenario (heading from the max-speed-radius seed, speed from the min-speed-radius seed,
 and the speed scenario blended over both corridors): ``--runs`` cold solves (every CasADi
-function and solver built afresh: the time a new query pays) and ``--runs`` warm solves of the
-same query (compiled solvers reused from the structure cache), each including ph refinement and
-verification; median/min/max of each, with the NLP build time inside the cold median.  Also
+function and solver built afresh: the first query of a process), ``--runs`` new-structure solves
+(compiled solvers dropped, the per-degree interval functions kept: a new query in a running
+daemon) and ``--runs`` warm solves of the same query (compiled solvers reused from the structure
+cache), each including ph refinement and verification; median/min/max of each, with the NLP build
+time inside the cold median.  Also
 the flat-SX variant (``expand=True``).  Baseline: the same problem by the uniform trapezoidal
 transcription, refined (segments doubled) until its re-integration error is no worse than the
 LGR result's (and, a second time, until its objective also agrees with LGR's to 1e-5) — the
@@ -71,10 +73,15 @@ def main(argv=None) -> int:
     )
     from gcs_planner.trajectory import SolveOptions, VehicleLimits, solve_blended, solve_optimal
     from gcs_planner.trajectory.collocation import _INTERVAL_CACHE, _SOLVER_CACHE
+    from gcs_planner.trajectory.derivatives import _DERIV_CACHE
 
-    def clear_caches() -> None:
+    def clear_caches(all_: bool = True) -> None:
+        """Compiled solvers always; with ``all_`` also the per-degree interval functions and
+        their derivatives (which a long-running process keeps across queries)."""
         _SOLVER_CACHE.clear()
-        _INTERVAL_CACHE.clear()
+        if all_:
+            _INTERVAL_CACHE.clear()
+            _DERIV_CACHE.clear()
 
     om = chicago_paper_obstacles()
     lim = VehicleLimits.paper()
@@ -102,6 +109,13 @@ def main(argv=None) -> int:
             res, blend = run()
             cold.append(time.perf_counter() - t0)
             builds.append(res.build_time_s)
+        new_query = []
+        for _ in range(args.runs):  # a new query in a running process: per-degree functions cached
+            clear_caches(all_=False)
+            t0 = time.perf_counter()
+            run()
+            new_query.append(time.perf_counter() - t0)
+        run()
         warm = []
         for _ in range(args.runs):  # the cache now holds every pass's compiled solver
             t0 = time.perf_counter()
@@ -112,7 +126,8 @@ def main(argv=None) -> int:
         entry = {
             "control": "psi" if kind == "heading" else "a, psi",
             "seed_radius_m": radius, "seed_length_m": None if radius is None else seeds[radius].length_m,
-            "solve_time_cold_s": _stats(cold), "solve_time_warm_s": _stats(warm),
+            "solve_time_cold_s": _stats(cold), "solve_time_new_structure_s": _stats(new_query),
+            "solve_time_warm_s": _stats(warm),
             "nlp_build_time_cold_s": _stats(builds),
             "iterations": res.iterations, "mesh_refinements": res.mesh_refinements,
             "collocation_points": res.collocation_points, "nlp_variables": res.nlp_variables,
