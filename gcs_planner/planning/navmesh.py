@@ -244,9 +244,8 @@ class NavMesh:
         V, lens, simple = _free_space_rings(area, obstacles)
         V, E = _rings_to_constraints(V, lens, max_edge_m)
         # merge duplicate coordinates (rings touching at a vertex, repeated ring points)
-        key = np.ascontiguousarray(V).view(np.complex128).ravel()
-        order = np.argsort(key, kind="stable")
-        dup = key[order][1:] == key[order][:-1]
+        key = np.sort(np.ascontiguousarray(V).view(np.complex128).ravel())
+        dup = key[1:] == key[:-1]
         if np.any(dup):
             V, inv = np.unique(V, axis=0, return_inverse=True)
             E = inv.reshape(-1)[E]
@@ -369,7 +368,8 @@ class NavMesh:
         ext = hi - lo
         cell = float(np.median(np.maximum(ext[:, 0], ext[:, 1]))) if lo.shape[0] else 1.0
         self._cache["tri_grid"] = GridIndex(lo, hi, max(cell, 1e-6))
-        self._cache["tri_pts"] = P
+        P.setflags(write=False)
+        self._cache["tri_vertices"] = P  # the corridor's triangle corners (read-only views)
         S = self.segments_m
         self._cache["seg_grid"] = seg_grid or _segment_grid(S[:, 0], S[:, 1])
         self._cache["seg_cols"] = np.ascontiguousarray(S.reshape(-1, 4).T)  # ax, ay, bx, by
