@@ -118,3 +118,27 @@ def test_states_figure_labels_the_solid_curve(tmp_path, monkeypatch) -> None:
     assert labels[1][:2] == ["seed guess (re-timed)", "optimal"]
     with pytest.raises(ValueError, match="optimal_label"):
         states.plot_states(tmp_path / "c.png", retimed, optimal_label="")
+
+
+def test_reported_verification_is_reintegrated_by_solve_ivp(monkeypatch) -> None:
+    """The verification a result carries comes from scipy's solve_ivp (the independent check),
+    whatever integrator the refinement loop used; and both integrators agree."""
+    import gcs_planner.trajectory.reintegration as reint
+
+    calls = {"n": 0}
+    real = reint.solve_ivp
+
+    def counting(*args, **kwargs):
+        calls["n"] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(reint, "solve_ivp", counting)
+    cor = straight_corridor(200.0, 40.0, 4)
+    guess = samples_line_arc([cor.start_xy_m, cor.goal_xy_m], 10.0)
+    res = solve_corridor(cor, guess, limits=PAPER, scenario="heading")
+    assert calls["n"] > 0
+    assert res.verification.verified
+    exact = solve_corridor(cor, guess, limits=PAPER, scenario="heading",
+                           options=SolveOptions(verify_method="auto"))
+    assert exact.verification.max_reintegration_error_m == pytest.approx(
+        res.verification.max_reintegration_error_m, abs=1e-4)

@@ -228,9 +228,15 @@ def write_all(out_dir: Path, *, plan_json, om, seed, seed_traj, trajectory, traj
                   mission=mission, title=_title(plan_json))
         done("plan.png")
         shown = trajectory if trajectory is not None else trajectory_rejected
+        if shown is None:
+            label = "seed (re-timed)"
+        elif trajectory is None:
+            label = "optimal (NOT verified)"
+        else:
+            label = "optimal"
         plot_states(out_dir / "states.png", optimal=shown if shown is not None else seed_traj,
                     seed=seed_traj if shown is not None else None, limits=limits,
-                    title=_title(plan_json))
+                    title=_title(plan_json), optimal_label=label)
         done("states.png")
     plan_json["files"] = files + ["plan.json"]
     (out_dir / "plan.json").write_text(json.dumps(plan_json, indent=2, default=_json_default))

@@ -65,6 +65,10 @@ class SolveOptions:
     nlp_tolerance: float = 1e-6
     max_iterations: int = 1000
     verify_tolerance_m: float = 1.0
+    #: integrator of the reported (independent) verification: scipy's solve_ivp (DOP853)
+    verify_method: str = "solve_ivp"
+    #: integrator of the checks inside mesh refinement: "auto" = piecewise exact (fast)
+    refine_check_method: str = "auto"
     safety_margin_m: float = 0.0
     inset_m: float = 0.25
     guess_spacing_m: float = 1.0
@@ -120,7 +124,7 @@ def build_problem(corridor: Corridor, timing: SeedTiming, limits: VehicleLimits,
 # ---------------------------------------------------------------------- post-processing
 def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[Polygon],
              options: SolveOptions, *, dense: bool = True,
-             verification: Any = None) -> tuple[dict[str, np.ndarray], Any]:
+             verification: Any = None, method: str = "solve_ivp") -> tuple[dict[str, np.ndarray], Any]:
     """Dense samples, control history and verification of a solution (any transcription).
 
     ``dense=False`` skips the samples (returns ``{}``); a given ``verification`` is returned as it
@@ -181,7 +185,7 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     ver = verify(control=hist, start_state=start_state, duration_s=float(starts[-1]), state_t_s=t_all,
                  state_xy_m=xy_all, limits=lim, scenario=problem.scenario, obstacles=obstacles,
                  tolerance_m=options.verify_tolerance_m, safety_margin_m=options.safety_margin_m,
-                 collocated_controls=np.concatenate(ctrl_coll, axis=1))
+                 collocated_controls=np.concatenate(ctrl_coll, axis=1), method=method)
     return arrays, ver
 
 
@@ -210,7 +214,8 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     def check(phases: list) -> bool:
         """The whole verification passes; ``last_ratio`` = error / tolerance, at least 1.5 when
         only the clearance fails (the re-integrated path strays into an obstacle)."""
-        checked["out"] = assemble(problem, phases, obstacles, options, dense=False)
+        checked["out"] = assemble(problem, phases, obstacles, options, dense=False,
+                                  method=options.refine_check_method)
         checked["phases"] = phases
         ver = checked["out"][1]
         check.last_ratio = ver.max_reintegration_error_m / options.verify_tolerance_m
@@ -223,10 +228,13 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
         phases, outcome, passes = solve_trapezoid(problem, timing, options, progress, label)
     else:
         phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label, check)
-    if checked.get("phases") is phases:
+    # The verification reported (and required before any mission) is always recomputed with
+    # scipy's solve_ivp, independent of the integrator the refinement loop used for speed.
+    reuse = checked.get("phases") is phases and options.refine_check_method == options.verify_method
+    if reuse:
         arrays, ver = assemble(problem, phases, obstacles, options, verification=checked["out"][1])
     else:
-        arrays, ver = assemble(problem, phases, obstacles, options)
+        arrays, ver = assemble(problem, phases, obstacles, options, method=options.verify_method)
     total = time.perf_counter() - t_start
     result = TrajectoryResult(
         scenario=scenario, **arrays, objective_s=outcome.objective_s, seed_objective_s=float(seed_objective_s),

@@ -78,15 +78,18 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
            state_t_s: np.ndarray, state_xy_m: np.ndarray, limits: VehicleLimits,
            scenario: Scenario, obstacles: Sequence[Polygon], tolerance_m: float = 1.0,
            safety_margin_m: float = 0.0, dense_dt_s: float = 0.1,
-           bounds_rel_tol: float = 1e-3, collocated_controls: np.ndarray | None = None) -> Verification:
+           bounds_rel_tol: float = 1e-3, collocated_controls: np.ndarray | None = None,
+           method: str = "solve_ivp") -> Verification:
     """Re-integrate ``control`` and check error, clearance and bounds (see the module docstring).
 
     ``state_t_s`` / ``state_xy_m`` (n,), (n, 2) are the collocated positions to compare with;
     ``collocated_controls`` (nu, m) physical, checked against the limits too when given.
+    ``method``: ``"solve_ivp"`` (default: the independent verification, scipy's DOP853) or
+    ``"auto"`` (the piecewise-exact integrator, used inside mesh refinement for speed).
     """
     dense = np.arange(0.0, duration_s, dense_dt_s) if duration_s > 0 else np.zeros(0)
     t_all = np.unique(np.concatenate([state_t_s, dense, [duration_s]]))
-    traj = reintegrate(control, start_state, duration_s, t_all, scenario, limits)
+    traj = reintegrate(control, start_state, duration_s, t_all, scenario, limits, method=method)
     idx = np.searchsorted(t_all, state_t_s)
     err = np.hypot(traj[0, idx] - state_xy_m[:, 0], traj[1, idx] - state_xy_m[:, 1])
     max_err = float(err.max()) if err.size else 0.0
