@@ -133,3 +133,27 @@ def test_numpy_erase_matches_pythoncdt():
     b = triangulate(V, E, rings_simple=False)
     assert np.array_equal(a[0], b[0])
     assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+
+
+def test_numpy_erase_concave_obstacles():
+    """Pockets of U- and L-shaped obstacles are free space, their insides are not."""
+    from gcs_planner.planning import navmesh
+    from gcs_planner.planning.cdt import triangulate
+
+    area = box(0, 0, 400, 300)
+    u = Polygon([(50, 50), (150, 50), (150, 150), (130, 150), (130, 70), (70, 70), (70, 150),
+                 (50, 150)])
+    ell = Polygon([(200, 200), (300, 200), (300, 220), (220, 220), (220, 280), (200, 280)])
+    tri_ccw = Polygon([(250, 50), (350, 60), (300, 150)])
+    V, lens, simple = navmesh._free_space_rings(area, [u, ell.reverse(), tri_ccw])
+    assert simple
+    V, E = navmesh._rings_to_constraints(V, lens, None)
+    a = triangulate(V, E, rings_simple=True)
+    b = triangulate(V, E, rings_simple=False)
+    assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+    mesh = NavMesh.build(area, [u, ell, tri_ccw])
+    P = mesh.vertices_m[mesh.triangles]
+    area2 = ((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])
+             - (P[:, 1, 1] - P[:, 0, 1]) * (P[:, 2, 0] - P[:, 0, 0]))
+    free = area.difference(shapely.union_all([u, ell, tri_ccw]))
+    assert float(np.sum(area2) / 2) == pytest.approx(free.area, rel=1e-12)
