@@ -120,13 +120,17 @@ def box_pairs(
     cell = float(max(np.median(seg_len), np.median(ext), 1e-6))
     # pieces of at most 2 cells per segment
     n_piece = np.maximum(1, np.ceil(seg_len / (2.0 * cell)).astype(np.int64))
-    sid = np.repeat(np.arange(seg_a.shape[0]), n_piece)
-    j = np.arange(int(n_piece.sum())) - np.repeat(np.cumsum(n_piece) - n_piece, n_piece)
-    f0 = (j / n_piece[sid])[:, None]
-    f1 = ((j + 1) / n_piece[sid])[:, None]
-    d = seg_b[sid] - seg_a[sid]
-    pa = seg_a[sid] + f0 * d
-    pb = seg_a[sid] + f1 * d
+    if int(n_piece.max()) == 1:
+        sid = np.arange(seg_a.shape[0])
+        pa, pb = seg_a, seg_b
+    else:
+        sid = np.repeat(np.arange(seg_a.shape[0]), n_piece)
+        j = np.arange(int(n_piece.sum())) - np.repeat(np.cumsum(n_piece) - n_piece, n_piece)
+        f0 = (j / n_piece[sid])[:, None]
+        f1 = ((j + 1) / n_piece[sid])[:, None]
+        d = seg_b[sid] - seg_a[sid]
+        pa = seg_a[sid] + f0 * d
+        pb = seg_a[sid] + f1 * d
     slo, shi = np.minimum(pa, pb), np.maximum(pa, pb)
     origin = np.minimum(qlo.min(axis=0), slo.min(axis=0))
     s_owner, s_key = _cells(slo, shi, origin, cell)
@@ -147,11 +151,15 @@ def box_pairs(
     k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
     pi = s_owner[np.repeat(lo, cnt) + k]
     # true box overlap, reported once: in the cell holding the overlap's lower corner
-    ov_lo = np.maximum(qlo[qi], slo[pi])
-    ov_hi = np.minimum(qhi[qi], shi[pi])
-    keep = np.all(ov_lo <= ov_hi, axis=1)
-    ref = np.floor((ov_lo - origin) / cell).astype(np.int64)
-    keep &= (ref[:, 0] * np.int64(1 << 31) + ref[:, 1]) == ck
+    # (column form: 1-D gathers are much cheaper than row gathers of (N, 2) arrays)
+    ox, oy = float(origin[0]), float(origin[1])
+    lx = np.maximum(np.ascontiguousarray(qlo[:, 0])[qi], np.ascontiguousarray(slo[:, 0])[pi])
+    ly = np.maximum(np.ascontiguousarray(qlo[:, 1])[qi], np.ascontiguousarray(slo[:, 1])[pi])
+    keep = lx <= np.minimum(np.ascontiguousarray(qhi[:, 0])[qi], np.ascontiguousarray(shi[:, 0])[pi])
+    keep &= ly <= np.minimum(np.ascontiguousarray(qhi[:, 1])[qi], np.ascontiguousarray(shi[:, 1])[pi])
+    ref = (np.floor((lx - ox) / cell).astype(np.int64) * np.int64(1 << 31)
+           + np.floor((ly - oy) / cell).astype(np.int64))
+    keep &= ref == ck
     return qi[keep], sid[pi[keep]]
 
 
@@ -250,41 +258,42 @@ def find_disturbances(
         qi, si = box_pairs(R.min(axis=1), R.max(axis=1), seg_a, seg_b)
     if qi.size == 0:
         return empty
-    cc, bb, aa, mm = c[qi], b[qi], a[qi], m[qi]
-    p0, p1 = seg_a[si], seg_b[si]
-    d = p1 - p0
+    # column form: 1-D gathers and arithmetic (much cheaper than rows of (N, 2) arrays)
+    ccx, ccy = np.ascontiguousarray(c[:, 0])[qi], np.ascontiguousarray(c[:, 1])[qi]
+    bbx, bby = np.ascontiguousarray(b[:, 0])[qi], np.ascontiguousarray(b[:, 1])[qi]
+    aax, aay = np.ascontiguousarray(a[:, 0])[qi], np.ascontiguousarray(a[:, 1])[qi]
+    mm = m[qi]
+    p0x, p0y = np.ascontiguousarray(seg_a[:, 0])[si], np.ascontiguousarray(seg_a[:, 1])[si]
+    p1x, p1y = np.ascontiguousarray(seg_b[:, 0])[si], np.ascontiguousarray(seg_b[:, 1])[si]
+    dx, dy = p1x - p0x, p1y - p0y
     lo = np.zeros(qi.size)
     hi = np.ones(qi.size)
     scale = np.maximum(mm, 1.0)
+    tol = -_REL_EPS * scale * scale
 
     def clip(f0: NDArray[np.float64], f1: NDArray[np.float64]) -> None:
         # keep u in [0, 1] with f0 + u (f1 - f0) >= -eps
-        tol = -_REL_EPS * scale * scale
         df = f1 - f0
         with np.errstate(divide="ignore", invalid="ignore"):
             ucross = (tol - f0) / df
-        inc = df > 0
-        dec = df < 0
-        np.maximum(lo, np.where(inc, ucross, -np.inf), out=lo)
-        np.minimum(hi, np.where(dec, ucross, np.inf), out=hi)
-        bad = (df == 0) & (f0 < tol)
-        hi[bad] = -1.0
+        np.maximum(lo, np.where(df > 0, ucross, -np.inf), out=lo)
+        np.minimum(hi, np.where(df < 0, ucross, np.inf), out=hi)
+        hi[(df == 0) & (f0 < tol)] = -1.0
 
-    def cross(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
-        return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-
-    e1 = bb - cc
-    e2 = aa - cc
-    clip(cross(e1, p0 - cc), cross(e1, p1 - cc))  # CCW of ray c->b
-    clip(cross(p0 - cc, e2), cross(p1 - cc, e2))  # CW of ray c->a
-    sdir = aa - bb
-    clip(-cross(sdir, p0 - bb), -cross(sdir, p1 - bb))  # beyond s (c is left of b->a)
+    w0x, w0y = p0x - ccx, p0y - ccy  # p0 - c
+    w1x, w1y = p1x - ccx, p1y - ccy  # p1 - c
+    e1x, e1y = bbx - ccx, bby - ccy
+    e2x, e2y = aax - ccx, aay - ccy
+    clip(e1x * w0y - e1y * w0x, e1x * w1y - e1y * w1x)  # CCW of ray c->b
+    clip(w0x * e2y - w0y * e2x, w1x * e2y - w1y * e2x)  # CW of ray c->a
+    sx, sy = aax - bbx, aay - bby
+    clip(-(sx * (p0y - bby) - sy * (p0x - bbx)),
+         -(sx * (p1y - bby) - sy * (p1x - bbx)))  # beyond s (c is left of b->a)
     ok = lo <= hi
-    L2 = np.einsum("ij,ij->i", d, d)
-    u = np.einsum("ij,ij->i", cc - p0, d) / np.where(L2 > 0, L2, 1.0)
-    u = np.clip(u, lo, hi)
-    q = p0 + u[:, None] * d
-    dist = np.hypot(*(q - cc).T)
+    L2 = dx * dx + dy * dy
+    u = (-w0x * dx - w0y * dy) / np.where(L2 > 0, L2, 1.0)
+    u = np.minimum(np.maximum(u, lo), hi)
+    dist = np.hypot(p0x + u * dx - ccx, p0y + u * dy - ccy)
     ok &= dist < mm * (1.0 - 1e-7)
     if not np.any(ok):
         return empty
