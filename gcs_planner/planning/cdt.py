@@ -116,7 +116,7 @@ def constrained_edges(
         pos = np.minimum(np.searchsorted(keys, k), keys.size - 1)
         row = np.where(keys[pos] == k, order[pos], -1)
         hit = row[row >= 0]
-        if hit.size == fixed.shape[0] and np.unique(hit).size == hit.size:
+        if hit.size == fixed.shape[0] and np.bincount(hit, minlength=hit.size).max() == 1:
             out[t, j] = row
             return out
     k = np.minimum(tri, b) * n + np.maximum(tri, b)

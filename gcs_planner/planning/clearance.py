@@ -218,9 +218,10 @@ def find_disturbances(
         ti = triangles[tri_idx]
         ci = ti[np.arange(ti.shape[0]), corner_idx]
         bi = ti[np.arange(ti.shape[0]), opp]  # edge s runs b -> a in t
-        ai = ti.sum(axis=1) - ci - bi
+        ai = ti[:, 0] + ti[:, 1] + ti[:, 2] - ci - bi
         # apex of n: the vertex of n that is not on s
-        di = triangles[n].sum(axis=1) - ai - bi
+        tn = triangles[n]
+        di = tn[:, 0] + tn[:, 1] + tn[:, 2] - ai - bi
         VX = np.ascontiguousarray(vertices_m[:, 0])
         VY = np.ascontiguousarray(vertices_m[:, 1])
         cx, cy, dx, dy = VX[ci], VY[ci], VX[di], VY[di]

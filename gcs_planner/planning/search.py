@@ -55,23 +55,22 @@ class MeshTables:
         T = tri.shape[0]
         # local index of the shared edge in the neighbour
         back = np.full((T, 3), -1, dtype=np.int64)
-        for j in range(3):
-            n = nb[:, j]
-            ok = n >= 0
-            rows = np.nonzero(ok)[0]
-            back[rows, j] = np.argmax(nb[n[ok]] == rows[:, None], axis=1)
-        P = mesh.vertices_m[tri]
-        A = P.reshape(-1, 2)
-        B = np.roll(P, -1, axis=1).reshape(-1, 2)
-        L = np.hypot(*(B - A).T)
-        U = (B - A) / np.where(L > 0, L, 1.0)[:, None]
+        rows, cols = np.nonzero(nb >= 0)
+        back[rows, cols] = np.argmax(nb[nb[rows, cols]] == rows[:, None], axis=1)
+        X = mesh.vertices_m[:, 0][tri]
+        Y = mesh.vertices_m[:, 1][tri]
+        AX, AY = X.reshape(-1), Y.reshape(-1)
+        DX = np.roll(X, -1, axis=1).reshape(-1) - AX
+        DY = np.roll(Y, -1, axis=1).reshape(-1) - AY
+        L = np.hypot(DX, DY)
+        Ls = np.where(L > 0, L, 1.0)
         self.tri = _flat(tri, "q")
         self.x = _flat(mesh.vertices_m[:, 0], "d")
         self.y = _flat(mesh.vertices_m[:, 1], "d")
-        self.ax = _flat(A[:, 0], "d")
-        self.ay = _flat(A[:, 1], "d")
-        self.ux = _flat(U[:, 0], "d")
-        self.uy = _flat(U[:, 1], "d")
+        self.ax = _flat(AX, "d")
+        self.ay = _flat(AY, "d")
+        self.ux = _flat(DX / Ls, "d")
+        self.uy = _flat(DY / Ls, "d")
         self.elen = _flat(L, "d")
         self.enb = _flat(nb, "q")
         self.eback = _flat(back, "q")
