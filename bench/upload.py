@@ -5,7 +5,8 @@ Prints one JSON document:
 * ``memory``: the mission protocol client against the in-memory scripted vehicle in this process
   (no network, fake clock) — the in-run baseline: protocol and encoding cost only;
 * ``sitl``: the same client over real UDP on 127.0.0.1 to the built-in SITL (``python -m sim``),
-  mission and fence, on a clean link and at 20 % loss both ways (retries at work).
+  mission and fence on a clean link; the mission alone on a clean link and at 20 % loss both
+  ways (retries at work: every lost packet costs the protocol's 1.5 s timeout).
 
 Each figure is the median (with min and max) of ``--runs`` uploads; ratios are against the
 in-memory baseline of the same run.
@@ -54,7 +55,7 @@ def bench_memory(plan, runs: int) -> dict:
     return _stats(times)
 
 
-def bench_sitl(plan_dir: Path, runs: int, loss: float) -> dict:
+def bench_sitl(plan_dir: Path, runs: int, loss: float, *, fence: bool = True) -> dict:
     times, retries = [], []
     for k in range(runs):
         args = dict(autopilot="ardupilot", vehicle="copter", home=(41.8804, -87.6372, 180.0),
@@ -66,7 +67,7 @@ def bench_sitl(plan_dir: Path, runs: int, loss: float) -> dict:
                                           vehicle=VehicleKind.COPTER) as session:
             plan = load_plan(plan_dir, firmware=Firmware.ARDUPILOT, vehicle=VehicleKind.COPTER)
             t0 = time.perf_counter()
-            results = session.upload(plan, fence=True, verify=True)
+            results = session.upload(plan, fence=fence, verify=True)
             times.append(time.perf_counter() - t0)
             retries.append(sum(int(getattr(r, "retries", 0) or 0) for r in results))
             if not all(getattr(r, "verified", False) for r in results):
@@ -100,9 +101,13 @@ def main() -> int:
             "sitl_clean_over_memory": clean["median"] / memory["median"],
         }
         if not args.quick:
-            lossy = bench_sitl(plan_dir, runs, 0.2)
-            result["sitl_loss20_s"] = lossy
-            result["sitl_loss20_over_clean"] = lossy["median"] / clean["median"]
+            # at 20 % loss each lost packet costs a 1.5 s protocol timeout: the mission alone
+            # (not the 234-item fence) keeps this part to about a minute
+            clean_mission = bench_sitl(plan_dir, runs, 0.0, fence=False)
+            lossy = bench_sitl(plan_dir, runs, 0.2, fence=False)
+            result["sitl_clean_mission_only_s"] = clean_mission
+            result["sitl_loss20_mission_only_s"] = lossy
+            result["sitl_loss20_over_clean_mission_only"] = lossy["median"] / clean_mission["median"]
     json.dump(result, sys.stdout, indent=2)
     print()
     return 0
