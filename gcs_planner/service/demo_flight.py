@@ -151,13 +151,13 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
         "conformance": cj,
     }
     (out_dir / "flight.json").write_text(json.dumps(summary, indent=2))
-    try:
-        from gcs_planner.figures.replay import plot_conformance
+    from gcs_planner.figures.replay import plot_conformance
+    from gcs_planner.mission.conformance import load_planned_route
 
-        plot_conformance(out_dir / "planned_vs_flown.png", conf, plan_dir)
-        summary["figure"] = "flight/planned_vs_flown.png"
-    except (ImportError, TypeError, AttributeError) as exc:
-        log.info("no planned-vs-flown figure: %s", exc)
+    plot_conformance(out_dir / "planned_vs_flown.png", load_planned_route(plan_dir), conf,
+                     report.main_track(),
+                     title=f"SITL flight ({autopilot} {vehicle}, {mode} mode): planned vs flown")
+    summary["figure"] = f"{out_dir.name}/planned_vs_flown.png"
     return summary
 
 
