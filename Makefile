@@ -23,6 +23,7 @@ demo: $(STAMP)
 	$(VENV)/bin/gcs-planner demo --out $(OUT)
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check gcs_planner sim tests bench
 	$(PY) -m pytest -n 2 --timeout 600 $(PYTEST_ARGS)
 
 bench: $(STAMP)
