@@ -31,6 +31,9 @@ def plot_profile(path: Path, traj, *, cruise_alt_m: float, alt_cap_m: float, cut
     a1.grid(alpha=0.3)
     a2.plot(s, traj.speed_m_s, color="#1f3fb4", linewidth=1.8, label="speed")
     a2.set_ylabel("speed (m/s)")
+    # from zero: millimetre-per-second ripples must not look like speed changes
+    a2.set_ylim(0.0, 1.15 * float(np.max(traj.speed_m_s)))
+    a2.ticklabel_format(axis="y", useOffset=False)
     a2.set_xlabel("distance along route (m)")
     a2.grid(alpha=0.3)
     a2.legend(loc="lower right", fontsize=8)
