@@ -14,7 +14,8 @@ integrates every piece so (the reference the exact path is tested against).
 from __future__ import annotations
 
 import bisect
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from math import cos, sin
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -131,15 +132,28 @@ def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple
 
 
 def _compose_affine(c: np.ndarray, d: float, s0: float) -> np.ndarray:
-    """Coefficients (highest first) of p(s0 + d·x) for p = ``c``."""
-    out = np.zeros(1)
+    """Coefficients (highest first) of p(s0 + d·x) for p = ``c`` (Horner on coefficient lists)."""
+    d, s0 = float(d), float(s0)
+    out = [0.0]
     for ci in c:
-        nxt = np.zeros(len(out) + 1)
-        nxt[:-1] += d * out
-        nxt[1:] += s0 * out
-        nxt[-1] += ci
+        nxt = [d * o for o in out] + [0.0]
+        for i in range(1, len(nxt)):
+            nxt[i] += s0 * out[i - 1]
+        nxt[-1] += float(ci)
         out = nxt
-    return out[len(out) - len(c):] if len(out) > len(c) else out
+    return np.array(out[len(out) - len(c):] if len(out) > len(c) else out)
+
+
+def _polyint(p: np.ndarray, k: float = 0.0) -> np.ndarray:
+    """``np.polyint(p, k=k)`` (same arithmetic) without its overhead."""
+    return np.concatenate((p / np.arange(len(p), 0, -1), [k]))
+
+
+def _plus_const(p: np.ndarray, k: float) -> np.ndarray:
+    """``np.polyadd(p, [k])`` for a non-empty ``p``."""
+    out = p.copy()
+    out[-1] += k
+    return out
 
 
 def _clipped_subpieces(control: ControlHistory, k: int) -> list[tuple[float, float, list[np.ndarray]]]:
@@ -197,15 +211,15 @@ def _limited_state_event(u: np.ndarray, width: float, s0: float, x0: float, lo: 
             if held * _horner(u, min(r + 1e-9, 1.0)) < 0:
                 return r, 0
         return 2.0, held
-    prim = np.polyint(u * width)
+    prim = _polyint(u * width)
     base = x0 - _horner(prim, s0)
-    state = np.polyadd(prim, [base])
+    state = _plus_const(prim, base)
     xmin, xmax = _poly_range(state, lo, hi)  # over all of [0, 1] ⊇ [s0, 1]: a cheap sufficient test
     if xmin > lo and xmax < hi:
         return 2.0, 0
     best, which = 2.0, 0
     for bound, sign in ((hi, 1), (lo, -1)):
-        for r in _first_root_after(np.polyadd(prim, [base - bound]), s0, 1.0):
+        for r in _first_root_after(_plus_const(prim, base - bound), s0, 1.0):
             # it crosses (not just touches) the bound there
             if sign * _horner(u, r) > 0 or sign * (_horner(prim, min(r + 1e-7, 1.0)) + base - bound) > 0:
                 if r < best:
@@ -299,10 +313,10 @@ def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_c
         applied = [zero if held[i] else rows[i] for i in range(len(bounds))]
         if d > 0:
             aw = _compose_affine(applied[0], d, s0)
-            omega = np.polyint(aw * (width * d), k=y[3])
-            theta = np.polyint(omega * (width * d), k=y[2])
+            omega = _polyint(aw * (width * d), y[3])
+            theta = _polyint(omega * (width * d), y[2])
             if speed_ctrl:
-                speed = np.polyint(_compose_affine(applied[1], d, s0) * (width * d), k=y[4])
+                speed = _polyint(_compose_affine(applied[1], d, s0) * (width * d), y[4])
             else:
                 speed = np.array([y[4]])
             last = s1 >= 1.0
@@ -327,6 +341,40 @@ def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_c
     return None
 
 
+def _piece_rhs(control: ControlHistory, k: int, speed_ctrl: bool, w_max: float, v_mid: float,
+               v_half: float) -> Callable[[float, np.ndarray], list[float]]:
+    """solve_ivp's right-hand side on piece ``k``: the clipped control (``ControlHistory.eval_in``)
+    and the rate limiter (``_limit``) inlined on Python floats — the same arithmetic, without the
+    per-call list building (this function runs ~10⁴ times per verification)."""
+    a_k, w_k = control.starts[k], control.widths[k]
+    c_psi = tuple(control.coeffs[k][0])
+    lo_psi, hi_psi = control.lower[0], control.upper[0]
+    if speed_ctrl:
+        c_acc = tuple(control.coeffs[k][1])
+        lo_acc, hi_acc = control.lower[1], control.upper[1]
+
+    def rhs(t: float, s: np.ndarray) -> list[float]:
+        _x, _y, th, om, v = s.tolist()
+        sig = (t - a_k) / w_k
+        psi = 0.0
+        for c in c_psi:
+            psi = psi * sig + c
+        psi = lo_psi if psi < lo_psi else hi_psi if psi > hi_psi else psi
+        if (om >= w_max and psi > 0.0) or (om <= -w_max and psi < 0.0):
+            psi = 0.0
+        acc = 0.0
+        if speed_ctrl:
+            for c in c_acc:
+                acc = acc * sig + c
+            acc = lo_acc if acc < lo_acc else hi_acc if acc > hi_acc else acc
+            dv = v - v_mid
+            if (dv >= v_half and acc > 0.0) or (dv <= -v_half and acc < 0.0):
+                acc = 0.0
+        return [v * cos(th), v * sin(th), om, psi, acc]
+
+    return rhs
+
+
 def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_s: float,
                 t_eval: np.ndarray, scenario: Scenario, limits: VehicleLimits, *, rtol: float = 1e-10,
                 atol: float = 1e-9, method: str = "auto") -> np.ndarray:
@@ -341,7 +389,6 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
     if method not in ("auto", "solve_ivp"):
         raise ValueError(f"reintegrate method must be 'auto' or 'solve_ivp', got {method!r}")
     speed_ctrl = scenario is Scenario.SPEED
-    cos, sin = np.cos, np.sin
     w_max = limits.turn_rate_max_rad_s
     v_mid = 0.5 * (limits.speed_max_m_s + limits.speed_min_m_s)
     v_half = 0.5 * (limits.speed_max_m_s - limits.speed_min_m_s)
@@ -357,12 +404,7 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
         width = control.widths[k]
         last = k == n - 1
 
-        def rhs(t: float, s: np.ndarray, k: int = k) -> list[float]:
-            u = control.eval_in(k, t)
-            v = s[4]
-            psi = _limit(u[0], s[3], w_max)
-            acc = _limit(u[1], v - v_mid, v_half) if speed_ctrl else 0.0
-            return [v * cos(s[2]), v * sin(s[2]), s[3], psi, acc]
+        rhs = _piece_rhs(control, k, speed_ctrl, w_max, v_mid, v_half)
 
         exact_ok = method == "auto" and abs(b - (a + width)) <= 1e-12 * max(1.0, abs(b))
         subs = _clipped_subpieces(control, k) if exact_ok else [(0.0, 1.0, [])]
