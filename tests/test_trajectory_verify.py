@@ -104,3 +104,27 @@ def test_exact_pieces_and_solve_ivp_fallbacks_chain_correctly(monkeypatch) -> No
     assert len(calls) >= 6
     assert np.abs(mixed[:2] - ref[:2]).max() < 1e-4
     assert np.abs(mixed[2:] - ref[2:]).max() < 1e-4
+
+
+@pytest.mark.parametrize("scenario", [Scenario.HEADING, Scenario.SPEED])
+def test_solve_ivp_restarted_at_exact_events_agrees_and_is_not_worse(scenario) -> None:
+    """The exact run's kink / jump times as solve_ivp restart points (the final verification
+    after a refinement check): same trajectory, at least as close to the exact one, and a hint
+    that is no event at all (or outside the span) changes nothing beyond the tolerances."""
+    rng = np.random.default_rng(11)
+    hist = _history(rng, scenario, 12, 2.5)
+    t_eval = np.unique(np.concatenate([np.linspace(0.0, hist.t_end, 300), rng.uniform(0, hist.t_end, 30)]))
+    start = [0.0, 0.0, 0.2, 0.9 * PAPER.turn_rate_max_rad_s, 6.0]
+    events: list[float] = []
+    exact = reintegrate(hist, start, hist.t_end, t_eval, scenario, PAPER, events_out=events)
+    assert events and all(0.0 < t < hist.t_end for t in events)
+    plain = reintegrate(hist, start, hist.t_end, t_eval, scenario, PAPER, method="solve_ivp")
+    hinted = reintegrate(hist, start, hist.t_end, t_eval, scenario, PAPER, method="solve_ivp", events_s=events)
+    assert np.all(np.isfinite(hinted))
+    err_plain = np.abs(plain[:2] - exact[:2]).max()
+    err_hinted = np.abs(hinted[:2] - exact[:2]).max()
+    assert err_hinted <= max(err_plain, 1e-6)
+    assert err_hinted < 1e-4  # m
+    bogus = reintegrate(hist, start, hist.t_end, t_eval, scenario, PAPER, method="solve_ivp",
+                        events_s=[-1.0, 0.37 * hist.t_end, hist.t_end + 5.0])
+    assert np.abs(bogus[:2] - plain[:2]).max() < 1e-3

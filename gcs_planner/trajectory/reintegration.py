@@ -97,14 +97,23 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 
 _RANGE_GRID = np.linspace(0.0, 1.0, 17)
 _VANDER: dict[int, np.ndarray] = {}
+_RAMP: dict[int, np.ndarray] = {}
 
 
 def _horner(c: np.ndarray, x: float) -> float:
     """Polynomial ``c`` (highest first) at the scalar ``x`` (np.polyval without its overhead)."""
     acc = 0.0
-    for ci in c:
-        acc = acc * x + float(ci)
-    return acc
+    for ci in (c.tolist() if isinstance(c, np.ndarray) else c):
+        acc = acc * x + ci
+    return float(acc)
+
+
+def _polyval(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``np.polyval(c, x)`` for a coefficient array and an array ``x`` (same arithmetic)."""
+    y = np.zeros_like(x)
+    for ci in c.tolist():
+        y = y * x + ci
+    return y
 
 
 def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
@@ -119,7 +128,10 @@ def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple
         vander = _VANDER[n] = np.vander(_RANGE_GRID, n)
     vals = vander @ c
     vmin, vmax = float(vals.min()), float(vals.max())
-    lip = float(np.sum(np.abs(c[:-1]) * np.arange(n - 1, 0, -1)))
+    ramp = _RAMP.get(n)
+    if ramp is None:
+        ramp = _RAMP[n] = np.arange(n - 1, 0, -1)
+    lip = float(np.sum(np.abs(c[:-1]) * ramp))
     margin = 0.5 * lip * (_RANGE_GRID[1] - _RANGE_GRID[0])
     if vmin - margin > lo and vmax + margin < hi:
         return vmin, vmax
@@ -287,12 +299,14 @@ class _PositionBatch:
 
 def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_ctrl: bool,
                     limits: VehicleLimits, sig: np.ndarray, cols: np.ndarray, out: np.ndarray,
-                    batch: _PositionBatch, max_events: int = 32) -> np.ndarray | None:
+                    batch: _PositionBatch, max_events: int = 32,
+                    event_sig: list[float] | None = None) -> np.ndarray | None:
     """θ, ω, v into ``out[2:5, cols]`` at the sorted σ ``sig`` ⊂ [0, 1] of a sub-piece of
     ``width`` s with the applied (clipped) control ``rows``, from state ``y`` (x, y unused); x, y
     go to ``batch``.  Exact: between limiter events (ω or v reaching its bound, or the rate turning
     back inward while held there) ω, θ, v are polynomials.  Returns the end state (x, y NaN: in
-    the batch), or None after ``max_events`` events (``batch`` then holds part of the piece)."""
+    the batch), or None after ``max_events`` events (``batch`` then holds part of the piece).
+    ``event_sig``, if given, receives the σ of every limiter event."""
     w_max = limits.turn_rate_max_rad_s
     bounds = [(-w_max, w_max)]
     if speed_ctrl:
@@ -325,12 +339,14 @@ def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_c
             batch.add(theta, speed, width * d, loc, cols[sel])
             if sel.any():
                 c_sel = cols[sel]
-                out[2, c_sel] = np.polyval(theta, loc[:-1])
-                out[3, c_sel] = np.polyval(omega, loc[:-1])
-                out[4, c_sel] = np.polyval(speed, loc[:-1])
+                out[2, c_sel] = _polyval(theta, loc[:-1])
+                out[3, c_sel] = _polyval(omega, loc[:-1])
+                out[4, c_sel] = _polyval(speed, loc[:-1])
             y = np.array([np.nan, np.nan, theta.sum(), omega.sum(), speed.sum()])
         if s1 >= 1.0:
             return y
+        if event_sig is not None:
+            event_sig.append(s1)
         for i, (lo, hi) in enumerate(bounds):
             t_ev, new = events[i]
             if t_ev == s1:
@@ -377,7 +393,8 @@ def _piece_rhs(control: ControlHistory, k: int, speed_ctrl: bool, w_max: float, 
 
 def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_s: float,
                 t_eval: np.ndarray, scenario: Scenario, limits: VehicleLimits, *, rtol: float = 1e-10,
-                atol: float = 1e-9, method: str = "auto") -> np.ndarray:
+                atol: float = 1e-9, method: str = "auto", events_out: list[float] | None = None,
+                events_s: Sequence[float] | None = None) -> np.ndarray:
     """Integrate ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, ω̇ = ψ(t), v̇ = a(t); rows x, y, θ, ω, v at ``t_eval``.
 
     The applied control is the history's value, except that (like any autopilot's limiter) a rate
@@ -385,6 +402,12 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
     at that limit.  Integrated piece by piece between control breaks (u may jump there):
     ``method="auto"`` exactly (polynomials between clip and limiter events + quadrature, see the
     module docstring), ``method="solve_ivp"`` by solve_ivp.
+
+    ``events_out`` (a list), if given, receives the times (s) where the exact path cut a piece:
+    clip crossings and limiter events — the points where the right-hand side is not smooth.
+    ``events_s``, if given, are such times from an earlier exact run of the same history: solve_ivp
+    then restarts there instead of stepping across the kink or jump (only where it restarts; the
+    right-hand side and its limiter are unchanged, so wrong hints cost accuracy, never validity).
     """
     if method not in ("auto", "solve_ivp"):
         raise ValueError(f"reintegrate method must be 'auto' or 'solve_ivp', got {method!r}")
@@ -397,6 +420,7 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
     xy_known = y[:2].copy()  # x, y at the start of the batch's pending segments
     batch = _PositionBatch()
     n = len(control.starts)
+    hints = sorted(float(t) for t in events_s) if events_s is not None else None
     t_eval = np.asarray(t_eval, float)
     for k in range(n):
         a = control.starts[k]
@@ -422,8 +446,13 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
                 sig = (ts - ta) / (tb - ta)
                 order = np.argsort(sig, kind="stable")
                 mark = len(batch.segs)
+                ev: list[float] | None = [] if events_out is not None else None
                 y_end = _exact_subpiece(rows, tb - ta, y, speed_ctrl, limits, sig[order], cols[order], out,
-                                        batch)
+                                        batch, event_sig=ev)
+                if events_out is not None:
+                    if i > 0:
+                        events_out.append(ta)
+                    events_out.extend(ta + e * (tb - ta) for e in ev)
                 if y_end is None:
                     del batch.segs[mark:]
             if y_end is None:
@@ -433,10 +462,24 @@ def reintegrate(control: ControlHistory, start_state: Sequence[float], duration_
                 sel = (t_eval >= ta) & ((t_eval <= b) if last else (t_eval < b))
                 if k == 0 and i == 0:
                     sel |= t_eval < ta
-                sol = solve_ivp(rhs, (ta, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
-                if sel.any():
-                    out[:, sel] = sol.sol(np.clip(t_eval[sel], ta, b))
-                y = sol.y[:, -1]
+                cuts = [ta]
+                if hints is not None:
+                    lo_i = bisect.bisect_right(hints, ta + 1e-9)
+                    hi_i = bisect.bisect_left(hints, b - 1e-9)
+                    cuts.extend(hints[lo_i:hi_i])
+                cuts.append(b)
+                for j in range(len(cuts) - 1):
+                    c0, c1 = cuts[j], cuts[j + 1]
+                    sol = solve_ivp(rhs, (c0, c1), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
+                    if len(cuts) == 2:
+                        sub = sel
+                    else:
+                        sub = sel & (t_eval >= c0) if j > 0 else sel.copy()
+                        if j < len(cuts) - 2:
+                            sub &= t_eval < c1
+                    if sub.any():
+                        out[:, sub] = sol.sol(np.clip(t_eval[sub], c0, c1))
+                    y = sol.y[:, -1]
                 xy_known = y[:2].copy()
                 break
             if not np.isnan(y[0]):

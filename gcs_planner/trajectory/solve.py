@@ -124,11 +124,12 @@ def build_problem(corridor: Corridor, timing: SeedTiming, limits: VehicleLimits,
 # ---------------------------------------------------------------------- post-processing
 def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[Polygon],
              options: SolveOptions, *, dense: bool = True,
-             verification: Any = None, method: str = "solve_ivp") -> tuple[dict[str, np.ndarray], Any]:
+             verification: Any = None, method: str = "solve_ivp", events_out: list[float] | None = None,
+             events_s: Sequence[float] | None = None) -> tuple[dict[str, np.ndarray], Any]:
     """Dense samples, control history and verification of a solution (any transcription).
 
     ``dense=False`` skips the samples (returns ``{}``); a given ``verification`` is returned as it
-    is instead of verifying again."""
+    is instead of verifying again.  ``events_out`` / ``events_s``: see :func:`.verify.verify`."""
     lim = problem.limits
     cscale = problem.control_scale()
     nu = problem.n_controls
@@ -185,7 +186,8 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     ver = verify(control=hist, start_state=start_state, duration_s=float(starts[-1]), state_t_s=t_all,
                  state_xy_m=xy_all, limits=lim, scenario=problem.scenario, obstacles=obstacles,
                  tolerance_m=options.verify_tolerance_m, safety_margin_m=options.safety_margin_m,
-                 collocated_controls=np.concatenate(ctrl_coll, axis=1), method=method)
+                 collocated_controls=np.concatenate(ctrl_coll, axis=1), method=method,
+                 events_out=events_out, events_s=events_s)
     return arrays, ver
 
 
@@ -214,8 +216,9 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     def check(phases: list) -> bool:
         """The whole verification passes; ``last_ratio`` = error / tolerance, at least 1.5 when
         only the clearance fails (the re-integrated path strays into an obstacle)."""
+        checked["events"] = []
         checked["out"] = assemble(problem, phases, obstacles, options, dense=False,
-                                  method=options.refine_check_method)
+                                  method=options.refine_check_method, events_out=checked["events"])
         checked["phases"] = phases
         ver = checked["out"][1]
         check.last_ratio = ver.max_reintegration_error_m / options.verify_tolerance_m
@@ -234,7 +237,11 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
     if reuse:
         arrays, ver = assemble(problem, phases, obstacles, options, verification=checked["out"][1])
     else:
-        arrays, ver = assemble(problem, phases, obstacles, options, method=options.verify_method)
+        # the last check's kink / jump times of the same control history (if it was that one)
+        # become solve_ivp's restart points: fewer rejected steps, and no step across a jump
+        hints = checked["events"] if checked.get("phases") is phases else None
+        arrays, ver = assemble(problem, phases, obstacles, options, method=options.verify_method,
+                               events_s=hints)
     total = time.perf_counter() - t_start
     result = TrajectoryResult(
         scenario=scenario, **arrays, objective_s=outcome.objective_s, seed_objective_s=float(seed_objective_s),

@@ -50,11 +50,28 @@ class Verification:
         return out
 
 
+_UNION_CACHE: list[tuple[tuple[Polygon, ...], object]] = []
+
+
+def _obstacle_union(obstacles: Sequence[Polygon]) -> object:
+    """``shapely.union_all`` of ``obstacles``, remembered for the last obstacle set (the refinement
+    checks and the final verification of one solve all use the same polygons).  Keyed by the
+    polygons' identity; the cache holds them, so an id cannot be reused while cached."""
+    key = tuple(obstacles)
+    if _UNION_CACHE:
+        cached, union = _UNION_CACHE[0]
+        if len(cached) == len(key) and all(a is b for a, b in zip(cached, key, strict=True)):
+            return union
+    union = shapely.union_all(list(key))
+    _UNION_CACHE[:] = [(key, union)]
+    return union
+
+
 def signed_clearance_m(xy_m: np.ndarray, obstacles: Sequence[Polygon]) -> float:
     """Min distance of the polyline ``xy_m`` (n, 2) to the obstacles; negative = depth inside."""
     if not len(obstacles):
         return float("inf")
-    union = shapely.union_all(list(obstacles))
+    union = _obstacle_union(obstacles)
     line = LineString(xy_m) if len(xy_m) > 1 else shapely.Point(xy_m[0])
     if not line.intersects(union):
         return float(line.distance(union))
@@ -79,17 +96,21 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
            scenario: Scenario, obstacles: Sequence[Polygon], tolerance_m: float = 1.0,
            safety_margin_m: float = 0.0, dense_dt_s: float = 0.1,
            bounds_rel_tol: float = 1e-3, collocated_controls: np.ndarray | None = None,
-           method: str = "solve_ivp") -> Verification:
+           method: str = "solve_ivp", events_out: list[float] | None = None,
+           events_s: Sequence[float] | None = None) -> Verification:
     """Re-integrate ``control`` and check error, clearance and bounds (see the module docstring).
 
     ``state_t_s`` / ``state_xy_m`` (n,), (n, 2) are the collocated positions to compare with;
     ``collocated_controls`` (nu, m) physical, checked against the limits too when given.
     ``method``: ``"solve_ivp"`` (default: the independent verification, scipy's DOP853) or
     ``"auto"`` (the piecewise-exact integrator, used inside mesh refinement for speed).
+    ``events_out`` / ``events_s``: see :func:`.reintegration.reintegrate` (an exact run's kink and
+    jump times, reused as solve_ivp's restart points when the same history is verified again).
     """
     dense = np.arange(0.0, duration_s, dense_dt_s) if duration_s > 0 else np.zeros(0)
     t_all = np.unique(np.concatenate([state_t_s, dense, [duration_s]]))
-    traj = reintegrate(control, start_state, duration_s, t_all, scenario, limits, method=method)
+    traj = reintegrate(control, start_state, duration_s, t_all, scenario, limits, method=method,
+                       events_out=events_out, events_s=events_s)
     idx = np.searchsorted(t_all, state_t_s)
     err = np.hypot(traj[0, idx] - state_xy_m[:, 0], traj[1, idx] - state_xy_m[:, 1])
     max_err = float(err.max()) if err.size else 0.0
