@@ -67,7 +67,7 @@ def lagrange_matrix(nodes: np.ndarray, points: np.ndarray) -> np.ndarray:
     points = np.atleast_1d(np.asarray(points, float))
     w = barycentric_weights(nodes)
     diff = points[:, None] - nodes[None, :]
-    exact = np.isclose(diff, 0.0, atol=1e-14, rtol=0)
+    exact = np.abs(diff) <= 1e-14  # np.isclose(diff, 0, atol=1e-14, rtol=0) without its overhead
     diff[exact] = 1.0
     terms = w[None, :] / diff
     out = terms / terms.sum(axis=1, keepdims=True)

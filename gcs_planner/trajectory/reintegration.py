@@ -97,7 +97,7 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 
 _RANGE_GRID = np.linspace(0.0, 1.0, 17)
 _VANDER: dict[int, np.ndarray] = {}
-_RAMP: dict[int, np.ndarray] = {}
+_RAMP: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
 def _horner(c: np.ndarray, x: float) -> float:
@@ -130,9 +130,16 @@ def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple
     vmin, vmax = float(vals.min()), float(vals.max())
     ramp = _RAMP.get(n)
     if ramp is None:
-        ramp = _RAMP[n] = np.arange(n - 1, 0, -1)
-    lip = float(np.sum(np.abs(c[:-1]) * ramp))
-    margin = 0.5 * lip * (_RANGE_GRID[1] - _RANGE_GRID[0])
+        k = np.arange(n - 1, 0, -1)
+        ramp = _RAMP[n] = (k, k[:-1] * (k[:-1] - 1))
+    ac = np.abs(c)
+    h = _RANGE_GRID[1] - _RANGE_GRID[0]
+    # between grid points p exceeds the larger end value by at most h/2·max|p'| and (chord error)
+    # by at most h²/8·max|p''|: both bounds are rigorous, the smaller one is used
+    lip = float(np.sum(ac[:-1] * ramp[0]))
+    margin = 0.5 * lip * h
+    if n > 2:
+        margin = min(margin, 0.125 * h * h * float(np.sum(ac[:-2] * ramp[1])))
     if vmin - margin > lo and vmax + margin < hi:
         return vmin, vmax
     pts = [0.0, 1.0]
