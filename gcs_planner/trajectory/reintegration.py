@@ -43,6 +43,7 @@ class ControlHistory:
         self.lower = [float(v) for v in lower]
         self.upper = [float(v) for v in upper]
         self.t_end = float(breaks_s[-1])
+        self._packed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def breaks(self) -> list[float]:
@@ -60,13 +61,17 @@ class ControlHistory:
         nu = len(self.lower)
         if not self.starts:
             return np.zeros((len(t), nu))
-        deg = max(len(row) for rows in self.coeffs for row in rows)
-        c = np.zeros((len(self.starts), nu, deg))
-        for k, rows in enumerate(self.coeffs):
-            for i, row in enumerate(rows):
-                c[k, i, deg - len(row):] = row
-        k = np.clip(np.searchsorted(np.asarray(self.starts), t, side="right") - 1, 0, len(self.starts) - 1)
-        sig = (t - np.asarray(self.starts)[k]) / np.asarray(self.widths)[k]
+        if self._packed is None:  # (coefficients, starts, widths) as arrays, built once
+            deg = max(len(row) for rows in self.coeffs for row in rows)
+            c = np.zeros((len(self.starts), nu, deg))
+            for k, rows in enumerate(self.coeffs):
+                for i, row in enumerate(rows):
+                    c[k, i, deg - len(row):] = row
+            self._packed = (c, np.asarray(self.starts), np.asarray(self.widths))
+        c, starts, widths = self._packed
+        deg = c.shape[2]
+        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.starts) - 1)
+        sig = (t - starts[k]) / widths[k]
         acc = np.zeros((len(t), nu))
         for j in range(deg):
             acc = acc * sig[:, None] + c[k, :, j]
