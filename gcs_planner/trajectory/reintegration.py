@@ -123,11 +123,17 @@ def _polyval(c: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
     """Min and max of the polynomial ``c`` (highest first) over σ ∈ [0, 1] — exact (end points and
-    real critical points) unless a grid with a Lipschitz margin already shows it inside (lo, hi),
-    in which case the grid's values are returned."""
+    real critical points) unless a cheaper rigorous bound already shows it inside (lo, hi), in
+    which case values inside (lo, hi) that enclose the range are returned (callers only compare
+    them with lo, hi): first |p(σ) − p(0)| ≤ Σ|c_i| (i below the constant term), then a grid with
+    a Lipschitz / curvature margin."""
     n = len(c)
     if n == 1:
         return float(c[0]), float(c[0])
+    p0 = float(c[-1])
+    spread = float(np.abs(c[:-1]).sum())
+    if p0 - spread > lo and p0 + spread < hi:
+        return p0 - spread, p0 + spread
     vander = _VANDER.get(n)
     if vander is None:
         vander = _VANDER[n] = np.vander(_RANGE_GRID, n)
