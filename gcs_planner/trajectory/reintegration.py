@@ -164,6 +164,8 @@ def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple
 def _compose_affine(c: np.ndarray, d: float, s0: float) -> np.ndarray:
     """Coefficients (highest first) of p(s0 + d·x) for p = ``c`` (Horner on coefficient lists)."""
     d, s0 = float(d), float(s0)
+    if d == 1.0 and s0 == 0.0:  # the identity (the common case: no event inside the piece)
+        return np.asarray(c, float)
     out = [0.0]
     for ci in c:
         nxt = [d * o for o in out] + [0.0]
