@@ -102,6 +102,7 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 
 _RANGE_GRID = np.linspace(0.0, 1.0, 17)
 _VANDER: dict[int, np.ndarray] = {}
+_INT_DIV: dict[int, np.ndarray] = {}
 _RAMP: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
@@ -131,7 +132,8 @@ def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple
     if n == 1:
         return float(c[0]), float(c[0])
     p0 = float(c[-1])
-    spread = float(np.abs(c[:-1]).sum())
+    ac = np.abs(c)
+    spread = float(ac[:-1].sum())
     if p0 - spread > lo and p0 + spread < hi:
         return p0 - spread, p0 + spread
     vander = _VANDER.get(n)
@@ -143,7 +145,6 @@ def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple
     if ramp is None:
         k = np.arange(n - 1, 0, -1)
         ramp = _RAMP[n] = (k, k[:-1] * (k[:-1] - 1))
-    ac = np.abs(c)
     h = _RANGE_GRID[1] - _RANGE_GRID[0]
     # between grid points p exceeds the larger end value by at most h/2·max|p'| and (chord error)
     # by at most h²/8·max|p''|: both bounds are rigorous, the smaller one is used
@@ -178,7 +179,10 @@ def _compose_affine(c: np.ndarray, d: float, s0: float) -> np.ndarray:
 
 def _polyint(p: np.ndarray, k: float = 0.0) -> np.ndarray:
     """``np.polyint(p, k=k)`` (same arithmetic) without its overhead."""
-    return np.concatenate((p / np.arange(len(p), 0, -1), [k]))
+    div = _INT_DIV.get(len(p))
+    if div is None:
+        div = _INT_DIV[len(p)] = np.arange(len(p), 0, -1)
+    return np.concatenate((p / div, [k]))
 
 
 def _plus_const(p: np.ndarray, k: float) -> np.ndarray:
@@ -354,11 +358,13 @@ def _exact_subpiece(rows: list[np.ndarray], width: float, y: np.ndarray, speed_c
             else:
                 speed = np.array([y[4]])
             last = s1 >= 1.0
-            sel = (sig >= s0) & ((sig <= s1) if last else (sig < s1))
-            loc = np.append((sig[sel] - s0) / d, 1.0)
-            batch.add(theta, speed, width * d, loc, cols[sel])
-            if sel.any():
-                c_sel = cols[sel]
+            # sig is sorted: the output points in [s0, s1) ([s0, s1] on the last stretch)
+            sel = slice(int(np.searchsorted(sig, s0, side="left")),
+                        int(np.searchsorted(sig, s1, side="right" if last else "left")))
+            loc = np.concatenate(((sig[sel] - s0) / d, [1.0]))
+            c_sel = cols[sel]
+            batch.add(theta, speed, width * d, loc, c_sel)
+            if c_sel.size:
                 out[2, c_sel] = _polyval(theta, loc[:-1])
                 out[3, c_sel] = _polyval(omega, loc[:-1])
                 out[4, c_sel] = _polyval(speed, loc[:-1])
