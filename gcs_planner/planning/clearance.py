@@ -28,7 +28,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.planning.grid import sort_pairs
+from gcs_planner.planning.grid import cell_keys, sort_pairs
+from gcs_planner.planning.verify import point_segment_distances
 
 __all__ = [
     "corner_widths_local",
@@ -51,19 +52,6 @@ def point_segment_distance(
     return np.hypot(*(p - q).T)
 
 
-def _pt_seg_cols(px, py, ax, ay, bx, by):
-    """Point-segment distances (m) in column form (1-D arrays)."""
-    dx = bx - ax
-    dy = by - ay
-    L2 = dx * dx + dy * dy
-    wx = px - ax
-    wy = py - ay
-    t = (wx * dx + wy * dy) / np.where(L2 > 0.0, L2, 1.0)
-    np.maximum(t, 0.0, out=t)
-    np.minimum(t, 1.0, out=t)
-    return np.hypot(wx - t * dx, wy - t * dy)
-
-
 def corner_widths_local(
     vertices_m: NDArray[np.float64],
     triangles: NDArray[np.int64],
@@ -84,24 +72,10 @@ def corner_widths_local(
         w = np.minimum(edge_len[:, k], edge_len[:, k2])
         opp = np.nonzero(constrained[:, k1])[0]
         if opp.size:
-            dcs = _pt_seg_cols(X[opp, k], Y[opp, k], X[opp, k1], Y[opp, k1], X[opp, k2], Y[opp, k2])
+            dcs = point_segment_distances(X[opp, k], Y[opp, k], X[opp, k1], Y[opp, k1], X[opp, k2], Y[opp, k2])
             w[opp] = np.minimum(w[opp], dcs)
         width[:, k] = w
     return width
-
-
-def _cells(lo, hi, origin, cell):
-    i0 = np.floor((lo - origin) / cell).astype(np.int64)
-    i1 = np.floor((hi - origin) / cell).astype(np.int64)
-    nx = i1[:, 0] - i0[:, 0] + 1
-    ny = i1[:, 1] - i0[:, 1] + 1
-    cnt = nx * ny
-    owner = np.repeat(np.arange(lo.shape[0]), cnt)
-    k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    nxo = nx[owner]
-    cx = i0[owner, 0] + k % nxo
-    cy = i0[owner, 1] + k // nxo
-    return owner, cx * np.int64(1 << 31) + cy
 
 
 def box_pairs(
@@ -133,14 +107,14 @@ def box_pairs(
         pb = seg_a[sid] + f1 * d
     slo, shi = np.minimum(pa, pb), np.maximum(pa, pb)
     origin = np.minimum(qlo.min(axis=0), slo.min(axis=0))
-    s_owner, s_key = _cells(slo, shi, origin, cell)
+    s_owner, s_key = cell_keys(slo, shi, origin, cell)
     s_key, s_owner = sort_pairs(s_key, s_owner, pa.shape[0])
     head = np.ones(s_key.size, bool)
     head[1:] = s_key[1:] != s_key[:-1]
     first = np.nonzero(head)[0]
     ukey = s_key[first]
     ustart = np.append(first, s_key.size)
-    q_owner, q_key = _cells(qlo, qhi, origin, cell)
+    q_owner, q_key = cell_keys(qlo, qhi, origin, cell)
     pos = np.searchsorted(ukey, q_key)
     pos_c = np.minimum(pos, ukey.size - 1)
     found = ukey[pos_c] == q_key
@@ -226,8 +200,8 @@ def find_disturbances(
         VY = np.ascontiguousarray(vertices_m[:, 1])
         cx, cy, dx, dy = VX[ci], VY[ci], VX[di], VY[di]
         m = width_local[tri_idx, corner_idx]
-        reach = np.minimum(_pt_seg_cols(cx, cy, VX[bi], VY[bi], dx, dy),
-                           _pt_seg_cols(cx, cy, VX[ai], VY[ai], dx, dy))
+        reach = np.minimum(point_segment_distances(cx, cy, VX[bi], VY[bi], dx, dy),
+                           point_segment_distances(cx, cy, VX[ai], VY[ai], dx, dy))
         keep = reach < m * (1.0 - 1e-7)
         tri_idx, corner_idx = tri_idx[keep], corner_idx[keep]
         if tri_idx.size == 0:

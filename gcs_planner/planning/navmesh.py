@@ -34,7 +34,7 @@ from gcs_planner.planning.clearance import (
 )
 from gcs_planner.planning.grid import GridIndex
 from gcs_planner.planning.search import MeshTables
-from gcs_planner.planning.verify import _pt_seg_cols
+from gcs_planner.planning.verify import point_segment_distances
 
 __all__ = ["NavMesh"]
 
@@ -418,7 +418,7 @@ class NavMesh:
             dmin = float("inf")
             if ids.size:
                 ax, ay, bx, by = self._cache["seg_cols"][:, ids]
-                dmin = float(_pt_seg_cols(x, y, ax, ay, bx, by).min())
+                dmin = float(point_segment_distances(x, y, ax, ay, bx, by).min())
             if dmin <= reach or search_m is not None:
                 return dmin if dmin <= reach else float("inf")
             lo, hi = S.reshape(-1, 2).min(axis=0), S.reshape(-1, 2).max(axis=0)

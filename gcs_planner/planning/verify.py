@@ -207,7 +207,7 @@ _ZERO_ONE = np.array([[0.0], [1.0]])
 _MINUS_PLUS = np.array([[-1.0], [1.0]])
 
 
-def _pt_seg_cols(px, py, ax, ay, bx, by):
+def point_segment_distances(px, py, ax, ay, bx, by):
     """Point-segment distances (m), column arrays (any broadcastable shapes)."""
     dx = bx - ax
     dy = by - ay
@@ -268,7 +268,7 @@ def path_clearance_m(elements: Sequence, table: SegmentTable, reach_m: float) ->
         # distances in one call: p0, p1 to the segment; a, b to the line
         M = np.concatenate((Lm[ei[:n_line]].T, table.cols[:, si[:n_line]]))
         X, Y, AX, AY, BX, BY = M[_LINE_ROWS]
-        best = float(_pt_seg_cols(X, Y, AX, AY, BX, BY).min())
+        best = float(point_segment_distances(X, Y, AX, AY, BX, BY).min())
         # proper crossings: the end points of each on opposite sides of the other
         side = ((BX - AX) * (Y - AY) - (BY - AY) * (X - AX))  # rows: p0|s, p1|s, a|line, b|line
         if np.any((side[0] * side[1] < 0) & (side[2] * side[3] < 0)):
@@ -291,7 +291,7 @@ def _arc_seg_min(A: NDArray, sg: NDArray) -> float:
     ang = a0 + _ZERO_ONE * sw
     ex = cx + R * np.cos(ang)  # (2, n) arc end points
     ey = cy + R * np.sin(ang)
-    d = _pt_seg_cols(ex, ey, sg[0], sg[1], sg[2], sg[3]).min(axis=0)
+    d = point_segment_distances(ex, ey, sg[0], sg[1], sg[2], sg[3]).min(axis=0)
     acx, acy = sg[0] - cx, sg[1] - cy
     sx, sy = sg[2] - sg[0], sg[3] - sg[1]
     L2 = sx * sx + sy * sy
