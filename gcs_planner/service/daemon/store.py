@@ -227,16 +227,24 @@ class Store:
             self._event_locked(f"plan.{state.value}", plan_id=plan_id, data=data or None)
         return True
 
-    def set_plan_progress(self, plan_id: str, progress: dict[str, Any]) -> None:
+    def _set_progress(self, table: str, row_id: str, progress: dict[str, Any]) -> None:
+        assert table in ("plans", "uploads")
         with self._lock:
             self._db.execute(
-                "UPDATE plans SET progress_json = ?, updated_s = ? WHERE id = ?",
-                (_dump(progress), self._clock(), plan_id),
+                f"UPDATE {table} SET progress_json = ?, updated_s = ? WHERE id = ?",
+                (_dump(progress), self._clock(), row_id),
             )
 
-    def get_plan(self, plan_id: str) -> PlanRecord | None:
+    def _get_row(self, table: str, row_id: str):
+        assert table in ("plans", "uploads")
         with self._lock:
-            row = self._db.execute("SELECT * FROM plans WHERE id = ?", (plan_id,)).fetchone()
+            return self._db.execute(f"SELECT * FROM {table} WHERE id = ?", (row_id,)).fetchone()
+
+    def set_plan_progress(self, plan_id: str, progress: dict[str, Any]) -> None:
+        self._set_progress("plans", plan_id, progress)
+
+    def get_plan(self, plan_id: str) -> PlanRecord | None:
+        row = self._get_row("plans", plan_id)
         return None if row is None else _plan_from_row(row)
 
     def list_plans(self, *, state: PlanState | None = None, limit: int = 1000) -> list[PlanRecord]:
@@ -300,15 +308,10 @@ class Store:
             )
 
     def set_upload_progress(self, upload_id: str, progress: dict[str, Any]) -> None:
-        with self._lock:
-            self._db.execute(
-                "UPDATE uploads SET progress_json = ?, updated_s = ? WHERE id = ?",
-                (_dump(progress), self._clock(), upload_id),
-            )
+        self._set_progress("uploads", upload_id, progress)
 
     def get_upload(self, upload_id: str) -> UploadRecord | None:
-        with self._lock:
-            row = self._db.execute("SELECT * FROM uploads WHERE id = ?", (upload_id,)).fetchone()
+        row = self._get_row("uploads", upload_id)
         return None if row is None else _upload_from_row(row)
 
     def list_uploads(
