@@ -141,13 +141,10 @@ def plan_summary(*, request, status, om, seed, seed_traj, trajectory, optimal_js
 
 
 def _count_fence_polygons(fence) -> int:
-    n, i = 0, 0
-    items = fence.items
-    while i < len(items):
-        count = int(items[i].param1) if items[i].command in (5001, 5002) else 1
-        n += 1
-        i += max(count, 1)
-    return n
+    from gcs_planner.mission.fence import fence_shapes
+
+    polygons, circles = fence_shapes(fence)
+    return len(polygons) + len(circles)
 
 
 def write_trajectory_csv(path: Path, om, traj) -> None:
