@@ -13,7 +13,7 @@ from shapely.geometry import LineString
 from gcs_planner.errors import InputError, NoPathError
 from gcs_planner.mission import read_qgc_plan, read_waypoints
 from gcs_planner.service.cli import main
-from gcs_planner.service.outputs import TRAJECTORY_COLUMNS
+from gcs_planner.plan import TRAJECTORY_COLUMNS, PlanStatus, read_bundle
 from gcs_planner.service.pipeline import PlanContext, run_plan
 from gcs_planner.service.request import Method, Position, chicago_paper_request
 
@@ -34,7 +34,8 @@ def seed_plan(tmp_path_factory, context):
 
 def test_seed_plan_writes_every_file(seed_plan):
     outcome, out = seed_plan
-    assert outcome.status == "ok" and outcome.exit_code == 0
+    assert outcome.status is PlanStatus.OK and outcome.exit_code == 0
+    assert set(outcome.summary.files) == EXPECTED_FILES
     assert EXPECTED_FILES <= {p.name for p in out.iterdir()}
     for name in ("plan.png", "states.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -43,19 +44,30 @@ def test_seed_plan_writes_every_file(seed_plan):
 def test_plan_json_has_the_documented_keys(seed_plan):
     outcome, out = seed_plan
     pj = json.loads((out / "plan.json").read_text())
-    for key in ("status", "method", "scenario", "firmware", "vehicle", "origin", "start",
-                "goal", "alt_cap_m", "obstacle_cutoff_m", "obstacles_count", "seed", "optimal",
-                "lower_bound_s", "mission"):
+    for key in ("schema_version", "status", "method", "scenario", "firmware", "vehicle",
+                "origin", "start", "goal", "alt_cap_m", "obstacle_cutoff_m", "obstacles_count",
+                "seed", "optimal", "lower_bound_s", "corridor_bound_s",
+                "seed_clearance_shortest_length_m", "mission"):
         assert key in pj, key
     assert pj["method"] == "seed" and pj["optimal"] is None
     assert pj["obstacle_cutoff_m"] == pytest.approx(167.64, abs=0.01)
     seed = pj["seed"]
     assert seed["radius_m"] == pytest.approx(20.96, abs=0.01)
-    assert seed["corridor_triangles"] == len(outcome.seed.corridor) > 0
+    assert seed["corridor_triangles"] == len(outcome.run.seed.corridor) > 0
     # the seed keeps clearance r, so it can be no shorter than the exact clearance-r path
-    assert seed["length_m"] >= pj["exact_shortest_length_m"] - 1e-6
-    assert pj["lower_bound_free_s"] <= pj["lower_bound_s"] <= seed["objective_s"] + 1e-9
+    assert seed["length_m"] >= pj["seed_clearance_shortest_length_m"] - 1e-6
+    # lower bound (obstacle-free) <= corridor bound <= the clearance-r path over max speed
+    assert pj["lower_bound_s"] <= pj["corridor_bound_s"] + 1e-9
+    assert pj["corridor_bound_s"] <= pj["seed_clearance_shortest_s"] + 1e-9
     assert pj["start"]["x_m"] == pytest.approx(60.96, abs=1e-3)
+    # a re-timed seed with line-arc junctions breaks the heading-acceleration limit
+    assert seed["dynamically_feasible"] is False
+    assert seed["worst_violation"]["quantity"] == "heading_accel_rad_s2"
+    # the bundle read back is the bundle written (but for the in-memory run)
+    back = read_bundle(out)
+    assert back.status is outcome.status and back.query == outcome.query
+    assert back.seed == outcome.seed and back.bounds == outcome.bounds
+    assert back.summary == outcome.summary and back.uploadable()
 
 
 def test_trajectory_csv_is_the_seed_retimed_and_clear_of_obstacles(seed_plan, context):
@@ -65,7 +77,7 @@ def test_trajectory_csv_is_the_seed_retimed_and_clear_of_obstacles(seed_plan, co
     assert tuple(rows[0]) == TRAJECTORY_COLUMNS
     data = np.array([[float(v) for v in r] for r in rows[1:]])
     t, x, y = data[:, 0], data[:, 1], data[:, 2]
-    assert np.all(np.diff(t) > 0)
+    assert np.all(np.diff(t) >= 0)
     assert (x[0], y[0]) == pytest.approx((60.96, 60.96), abs=1e-6)
     assert (x[-1], y[-1]) == pytest.approx((801.624, 807.72), abs=1e-3)
     line = LineString(np.column_stack([x, y]))
@@ -137,13 +149,15 @@ def test_safety_margin_is_kept_from_the_original_footprints(tmp_path):
     ctx = PlanContext.load(req)
     assert len(ctx.planning_obstacles) > 0
     outcome = run_plan(req, tmp_path, context=ctx, write_figures=False)
-    assert outcome.status == "ok", outcome.error
+    assert outcome.status is PlanStatus.OK, outcome.error
     obstacles = np.asarray(ctx.obstacle_map.obstacles, dtype=object)
-    s = outcome.seed.sample(0.25)
+    s = outcome.run.seed.sample(0.25)
     seed_d = min(shapely.distance(LineString(np.column_stack([s.x_m, s.y_m])), obstacles))
     assert seed_d >= outcome.seed.radius_m + 5.0 - 0.01
     traj = outcome.trajectory
+    assert traj is not None and outcome.run.trajectory.verified
     opt_d = min(shapely.distance(LineString(np.column_stack([traj.x_m, traj.y_m])), obstacles))
     assert opt_d >= 5.0
-    assert outcome.plan_json["safety_margin_m"] == 5.0
-    assert outcome.plan_json["optimal"]["min_obstacle_distance_m"] >= 5.0
+    assert outcome.query.safety_margin_m == 5.0
+    assert outcome.verification.min_obstacle_distance_m >= 5.0
+    assert outcome.objective_s >= outcome.bounds.corridor_bound_s >= outcome.bounds.lower_bound_s

@@ -1,24 +1,19 @@
 """Planned versus flown: a recorded track compared with a plan directory's trajectory (pure).
 
-The planned trajectory (``trajectory.csv``: ``t_s, x_m, y_m, ...`` in the plan's local ENU frame),
-its origin (``plan.json``) and its obstacles and corridor (``path.geojson`` features of kind
-``obstacle`` and ``corridor``) are compared with a :class:`FlownTrack` (WGS84 samples): the
+The planned trajectory (the plan bundle's samples in its local ENU frame), its origin and its
+obstacles and corridor (the bundle's geometry) are compared with a :class:`FlownTrack` (WGS84 samples): the
 flown positions are projected into the plan's ENU frame, and for the part of the flight that
 runs along the route (see :func:`compare_track`) we report the cross-track error to the planned
 path, the minimum horizontal distance to any obstacle footprint, corridor exits, and time and
 speed against the plan.
 
-Everything here takes its inputs as arguments; :func:`load_planned_route` is the one reader of a
-plan directory (like the mission file readers).
+Everything here takes its inputs as arguments; :func:`load_planned_route` reads a plan directory
+through :func:`gcs_planner.plan.read_bundle`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -26,7 +21,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from shapely.geometry import LineString, Polygon, shape
+from shapely.geometry import LineString, Polygon
 
 from gcs_planner.errors import ConfigError, PlanFileError
 from gcs_planner.frames import LocalFrame
@@ -172,96 +167,39 @@ class PlannedRoute:
         return float(self.t_s[-1] - self.t_s[0])
 
 
-def parse_planned_route(plan_json: Mapping, trajectory_csv: str,
-                        geojson: Mapping | None = None, *, source: str = "plan") -> PlannedRoute:
-    """A :class:`PlannedRoute` from the contents of a plan directory's files.
-
-    Parameters
-    ----------
-    plan_json : mapping
-        ``plan.json`` (needs ``origin.lat_deg``/``origin.lon_deg``; ``seed.radius_m`` is the
-        clearance when present).
-    trajectory_csv : str
-        ``trajectory.csv`` text (needs columns ``t_s, x_m, y_m``).
-    geojson : mapping, optional
-        ``path.geojson`` (features of kind ``obstacle`` and ``corridor``, lon/lat).
-    source : str
-        Name used in error messages (the directory).
+def planned_route_of(bundle, *, source: str = "plan") -> PlannedRoute:
+    """The :class:`PlannedRoute` of a :class:`~gcs_planner.plan.PlanBundle`: its frame, its
+    trajectory samples, its obstacles and corridor (from the bundle's geometry) and its seed's
+    clearance radius.
 
     Raises
     ------
     PlanFileError
-        When a file lacks what is needed; the message names file and field.
+        The bundle has no frame or no trajectory samples (names ``source``).
     """
+    if bundle.frame is None:
+        raise PlanFileError("the plan has no origin (needs origin.lat_deg and origin.lon_deg)",
+                            path=source)
+    traj = bundle.trajectory
+    if traj is None:
+        raise PlanFileError("the plan has no trajectory samples", path=source)
+    g = bundle.geometry
+    obstacles = tuple(g.obstacles) if g is not None else ()
+    corridor = tuple(Polygon(np.asarray(t, float)) for t in g.corridor) if g is not None else ()
+    clearance = bundle.seed.radius_m if bundle.seed is not None else None
     try:
-        origin = plan_json["origin"]
-        lat0, lon0 = float(origin["lat_deg"]), float(origin["lon_deg"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise PlanFileError(f"plan.json: needs origin.lat_deg and origin.lon_deg ({exc!r})",
-                            path=source) from None
-    clearance = None
-    seed = plan_json.get("seed") if isinstance(plan_json, Mapping) else None
-    if isinstance(seed, Mapping) and seed.get("radius_m") is not None:
-        clearance = float(seed["radius_m"])
-    reader = csv.DictReader(io.StringIO(trajectory_csv))
-    cols = reader.fieldnames or []
-    for need in ("t_s", "x_m", "y_m"):
-        if need not in cols:
-            raise PlanFileError(f"trajectory.csv: missing column {need!r} (has {cols})",
-                                path=source)
-    t, x, y = [], [], []
-    for i, row in enumerate(reader):
-        try:
-            t.append(float(row["t_s"]))
-            x.append(float(row["x_m"]))
-            y.append(float(row["y_m"]))
-        except (TypeError, ValueError):
-            raise PlanFileError(f"trajectory.csv: row {i + 2} is not numeric", path=source) \
-                from None
-    frame = LocalFrame(lat0, lon0)
-    obstacles: list[Polygon] = []
-    corridor: list[Polygon] = []
-    for i, feat in enumerate((geojson or {}).get("features", [])):
-        kind = (feat.get("properties") or {}).get("kind")
-        if kind not in ("obstacle", "corridor"):
-            continue
-        try:
-            geom = shape(feat["geometry"])
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise PlanFileError(f"path.geojson: feature {i}: bad geometry ({exc})",
-                                path=source) from None
-        polys = list(getattr(geom, "geoms", [geom]))
-        for poly in polys:
-            if not isinstance(poly, Polygon) or poly.is_empty:
-                continue
-            lon, lat = np.asarray(poly.exterior.coords, float).T[:2]
-            ex, ny, _ = frame.geodetic_to_enu(lat, lon, 0.0)
-            local = shapely.make_valid(Polygon(np.column_stack([ex, ny])))
-            (obstacles if kind == "obstacle" else corridor).append(local)
-    try:
-        return PlannedRoute(lat0, lon0, np.asarray(t), np.asarray(x), np.asarray(y),
-                            tuple(obstacles), tuple(corridor), clearance)
+        return PlannedRoute(bundle.frame.origin_lat_deg, bundle.frame.origin_lon_deg,
+                            traj.t_s, traj.x_m, traj.y_m, obstacles, corridor, clearance)
     except ConfigError as exc:
-        raise PlanFileError(f"trajectory.csv: {exc}", path=source) from None
+        raise PlanFileError(f"trajectory: {exc}", path=source) from None
 
 
 def load_planned_route(plan_dir: str | Path) -> PlannedRoute:
-    """Read ``plan.json``, ``trajectory.csv`` and (if present) ``path.geojson`` from a plan dir."""
-    d = Path(plan_dir)
-    try:
-        plan_json = json.loads((d / "plan.json").read_text())
-        traj = (d / "trajectory.csv").read_text()
-    except OSError as exc:
-        raise PlanFileError(f"cannot read the plan directory: {exc}", path=str(d)) from None
-    except json.JSONDecodeError as exc:
-        raise PlanFileError(f"plan.json is not JSON: {exc}", path=str(d)) from None
-    gj = None
-    if (d / "path.geojson").exists():
-        try:
-            gj = json.loads((d / "path.geojson").read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise PlanFileError(f"path.geojson: {exc}", path=str(d)) from None
-    return parse_planned_route(plan_json, traj, gj, source=str(d))
+    """The :class:`PlannedRoute` of a plan directory (read with
+    :func:`gcs_planner.plan.read_bundle`)."""
+    from gcs_planner.plan import read_bundle
+
+    return planned_route_of(read_bundle(plan_dir, mission=False), source=str(plan_dir))
 
 
 @dataclass(frozen=True)

@@ -29,10 +29,10 @@ def run(args: argparse.Namespace) -> int:
     if result.flight:
         f = result.flight
         if f.get("ok"):
-            fp = result.outcomes["flight_plan"].plan_json
-            print(f"\nSITL flight of scenario 2 re-planned with a {fp['safety_margin_m']:g} m "
-                  f"safety margin (optimal {fp['optimal']['objective_s']:.1f} s, min obstacle "
-                  f"distance {fp['optimal']['min_obstacle_distance_m']:.2f} m) —")
+            fp = result.outcomes["flight_plan"]
+            print(f"\nSITL flight of scenario 2 re-planned with a {fp.query.safety_margin_m:g} m "
+                  f"safety margin (optimal {fp.optimal.objective_s:.1f} s, min obstacle "
+                  f"distance {fp.verification.min_obstacle_distance_m:.2f} m) —")
             print(f"flown by the SITL ({f.get('autopilot')} {f.get('vehicle')}, "
                   f"{f.get('mode')} mode, {f.get('items_total')} items): "
                   f"last item reached: {'yes' if f.get('last_item_reached') else 'NO'}, "

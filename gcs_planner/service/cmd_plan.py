@@ -108,6 +108,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs_planner.plan import plan_document
     from gcs_planner.service.pipeline import run_plan
 
     request = request_from_args(args)
@@ -116,37 +117,58 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet and not args.json:
             print(f"[{fraction * 100:5.1f}%] {stage}: {message}", file=sys.stderr, flush=True)
 
-    outcome = run_plan(request, Path(args.out), progress=progress)
+    bundle = run_plan(request, Path(args.out), progress=progress)
     if args.json:
-        print(json.dumps(outcome.plan_json, indent=2, default=str))
+        print(json.dumps(plan_document(bundle), indent=2))
     else:
-        print(format_summary(outcome.plan_json))
-    if outcome.error:
-        print(f"gcs-planner plan: {outcome.error}", file=sys.stderr)
-    return outcome.exit_code
+        print(format_summary(bundle))
+    if bundle.error:
+        print(f"gcs-planner plan: {bundle.error}", file=sys.stderr)
+    return bundle.exit_code
 
 
-def format_summary(pj: dict) -> str:
-    """A short human summary of a plan.json."""
-    seed = pj["seed"]
+def _gap(value: float | None) -> str:
+    return "" if value is None else f" (objective {value * 100:+.2f} %)"
+
+
+def format_summary(bundle) -> str:
+    """A short human summary of a plan bundle."""
+    seed = bundle.seed
+    s = bundle.summary
     lines = [
-        f"status     {pj['status']}",
-        f"obstacles  {pj['obstacles_count']} above {pj['obstacle_cutoff_m']:.1f} m",
-        f"seed       R = {seed['radius_m']:.2f} m, length {seed['length_m']:.1f} m, "
-        f"{seed['objective_s']:.1f} s, query {seed['query_ms']:.2f} ms, "
-        f"{seed['corridor_triangles']} corridor triangles",
+        f"status     {bundle.status.value}",
+        f"obstacles  {s.obstacles_count} above {bundle.query.obstacle_cutoff_m:.1f} m",
+        f"seed       R = {seed.radius_m:.2f} m, length {seed.length_m:.1f} m, "
+        f"{seed.objective_s:.1f} s, query {seed.query_ms:.2f} ms, "
+        f"{seed.corridor_triangles} corridor triangles",
     ]
-    opt = pj.get("optimal")
-    if opt and "objective_s" in opt:
+    if seed.dynamically_feasible is False and seed.worst_violation is not None:
+        lines.append(f"           not dynamically feasible as timed: "
+                     f"{seed.worst_violation.describe()}")
+    opt, v = bundle.optimal, bundle.verification
+    if opt is not None and opt.objective_s is not None:
+        compute = ""
+        if opt.blend_candidates and opt.compute_time_s is not None:
+            compute = f" ({opt.compute_time_s:.2f} s with every blended candidate)"
         lines.append(
-            f"optimal    {opt['objective_s']:.2f} s in {opt['solve_time_s']:.2f} s, "
-            f"verified {opt['verified']} (re-integration error "
-            f"{opt['max_reintegration_error_m']:.3f} m, min obstacle distance "
-            f"{opt['min_obstacle_distance_m']:.2f} m)"
+            f"optimal    {opt.objective_s:.2f} s in {opt.solve_time_s:.2f} s{compute}, "
+            f"verified {v.verified} (re-integration error "
+            f"{v.max_reintegration_error_m:.3f} m, min obstacle distance "
+            f"{v.min_obstacle_distance_m:.2f} m)"
         )
-    if pj.get("lower_bound_s") is not None:
-        lines.append(f"lower bound {pj['lower_bound_s']:.2f} s")
-    lines.append(f"mission    {pj['mission']['items']} items, "
-                 f"{pj['mission']['fence_polygons']} fence polygons")
-    lines.append(f"files      {', '.join(pj.get('files', []))}")
+    b = bundle.bounds
+    if b.lower_bound_s is not None:
+        lines.append(f"lower bound {b.lower_bound_s:.2f} s (shortest obstacle-free path at max "
+                     f"speed){_gap(bundle.gap_to_lower_bound)}")
+    if b.corridor_bound_s is not None:
+        lines.append(f"corridor bound {b.corridor_bound_s:.2f} s (shortest path inside the "
+                     f"corridor at max speed){_gap(bundle.gap_to_corridor_bound)}")
+    if b.seed_clearance_shortest_length_m is not None:
+        lines.append(f"shortest path at the seed's clearance {b.seed_clearance_shortest_length_m:.1f}"
+                     f" m ({b.seed_clearance_shortest_s:.2f} s at max speed; not a bound)")
+    if bundle.mission is not None:
+        lines.append(f"mission    {s.mission_items} items, {s.fence_polygons} fence polygons")
+    else:
+        lines.append("mission    none")
+    lines.append(f"files      {', '.join(s.files)}")
     return "\n".join(lines)

@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gcs_planner.mission.items import VehicleKind
-from gcs_planner.service.pipeline import PlanContext, PlanOutcome, run_plan
+from gcs_planner.plan import PlanBundle, PlanStatus, plan_document
+from gcs_planner.service.pipeline import PlanContext, run_plan
 from gcs_planner.service.request import Method, ScenarioName, SearchName, chicago_paper_request
 from gcs_planner.units import m_to_ft
 
@@ -47,15 +48,23 @@ class DemoRow:
     compute_time_s: float | None
     paper_objective_s: float
     paper_time: str
-    lower_bound_s: float | None
+    lower_bound_s: float | None = None
+    corridor_bound_s: float | None = None
+    seed_clearance_shortest_s: float | None = None
     verified: bool | None = None
+
+    def gap(self, bound_s: float | None) -> float | None:
+        """``objective / bound - 1`` (fraction), when both are known."""
+        if self.objective_s is None or bound_s is None or bound_s <= 0:
+            return None
+        return self.objective_s / bound_s - 1.0
 
 
 @dataclass
 class DemoResult:
     out_dir: Path
     rows: list[DemoRow]
-    outcomes: dict[str, PlanOutcome]
+    outcomes: dict[str, PlanBundle]
     figures: list[str]
     flight: dict | None
     elapsed_s: float
@@ -67,7 +76,7 @@ class DemoResult:
             "figures": self.figures,
             "flight": self.flight,
             "elapsed_s": self.elapsed_s,
-            "plans": {k: v.plan_json for k, v in self.outcomes.items()},
+            "plans": {k: plan_document(v) for k, v in self.outcomes.items()},
             "notes": self.notes,
         }
 
@@ -107,7 +116,7 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
     def stage_progress(name):
         return lambda stage, frac, msg: progress(name, f"{stage} {frac * 100:3.0f}% {msg}")
 
-    outcomes: dict[str, PlanOutcome] = {}
+    outcomes: dict[str, PlanBundle] = {}
     method = Method.OPTIMAL
     for key, scenario in (("scenario1", ScenarioName.HEADING), ("scenario2", ScenarioName.SPEED)):
         progress(key, f"{scenario.value} scenario: seed and optimal")
@@ -134,7 +143,7 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
         try:
             from gcs_planner.service.demo_flight import fly_in_sitl
 
-            if outcomes["flight_plan"].status != "ok":
+            if outcomes["flight_plan"].status is not PlanStatus.OK:
                 raise RuntimeError("the flight plan did not verify; nothing is flown")
             flight = fly_in_sitl(out_dir / "flight_plan", out_dir / "flight",
                                  speedup=50.0 if not quick else 100.0,
@@ -150,50 +159,80 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
     return result
 
 
-def table_rows(outcomes: dict[str, PlanOutcome]) -> list[DemoRow]:
+def table_rows(outcomes: dict[str, PlanBundle]) -> list[DemoRow]:
     """Table 2 rows, ours beside the paper's."""
     rows = []
     for key, (seed_row, opt_row) in (("scenario1", PAPER_TABLE[0:2]),
                                       ("scenario2", PAPER_TABLE[2:4])):
-        pj = outcomes[key].plan_json
-        seed = pj["seed"]
-        seed_obj = seed["objective_s"]  # flown at the speed its radius allows (paper)
+        b = outcomes[key]
+        seed = b.seed
+        bounds = b.bounds
         rows.append(DemoRow(seed_row[0], f"seed, Triplanner-style (R = "
-                            f"{m_to_ft(seed['radius_m']):.1f} ft)", "—", seed_obj,
-                            f"{seed['query_ms']:.2f} ms", seed["query_ms"] / 1e3, seed_row[3],
-                            seed_row[4], pj.get("lower_bound_s")))
-        opt = pj.get("optimal") or {}
+                            f"{m_to_ft(seed.radius_m):.1f} ft)", "—", seed.objective_s,
+                            f"{seed.query_ms:.2f} ms", seed.query_ms / 1e3, seed_row[3],
+                            seed_row[4], lower_bound_s=bounds.lower_bound_s,
+                            seed_clearance_shortest_s=bounds.seed_clearance_shortest_s))
+        opt = b.optimal
+        has = opt is not None and opt.objective_s is not None
         rows.append(DemoRow(opt_row[0], "optimal (LGR + IPOPT)", "seed",
-                            opt.get("objective_s"),
-                            f"{opt['solve_time_s']:.2f} s" if "solve_time_s" in opt else "failed",
-                            opt.get("solve_time_s"), opt_row[3], opt_row[4],
-                            pj.get("lower_bound_free_s"), opt.get("verified")))
+                            opt.objective_s if has else None,
+                            f"{opt.compute_time_s:.2f} s" if has else "failed",
+                            opt.compute_time_s if has else None, opt_row[3], opt_row[4],
+                            lower_bound_s=bounds.lower_bound_s,
+                            corridor_bound_s=bounds.corridor_bound_s,
+                            verified=None if b.verification is None else b.verification.verified))
     return rows
 
 
+TABLE_HEAD = ("control", "method", "seed", "objective (s)", "compute time",
+              "paper objective (s)", "paper time", "lower bound (s)", "corridor bound (s)",
+              "gap to lower / corridor", "shortest at seed R (s)", "verified")
+
+
+def _s(value: float | None, fmt: str = ".1f") -> str:
+    return "—" if value is None else format(value, fmt)
+
+
+def _pct(value: float | None) -> str:
+    return "—" if value is None else f"{value * 100:.2f} %"
+
+
 def format_table(rows: list[DemoRow]) -> str:
-    """A terminal table (also valid Markdown)."""
-    head = ("control", "method", "seed", "objective (s)", "compute time", "paper objective (s)",
-            "paper time", "lower bound (s)", "verified")
+    """A terminal table (also valid Markdown); :data:`TABLE_NOTES` says what each bound is."""
     body = []
     for r in rows:
+        optimal = r.corridor_bound_s is not None or r.verified is not None
         body.append((
-            r.control, r.method, r.seed,
-            "—" if r.objective_s is None else f"{r.objective_s:.1f}",
-            r.compute_time, f"{r.paper_objective_s:.1f}", r.paper_time,
-            "—" if r.lower_bound_s is None else f"{r.lower_bound_s:.1f}",
+            r.control, r.method, r.seed, _s(r.objective_s), r.compute_time,
+            f"{r.paper_objective_s:.1f}", r.paper_time, _s(r.lower_bound_s),
+            _s(r.corridor_bound_s),
+            f"{_pct(r.gap(r.lower_bound_s))} / {_pct(r.gap(r.corridor_bound_s))}"
+            if optimal else "",
+            _s(r.seed_clearance_shortest_s),
             "" if r.verified is None else ("yes" if r.verified else "NO"),
         ))
-    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
+    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(TABLE_HEAD)]
 
     def line(cells):
         return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
 
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
-    return "\n".join([line(head), sep, *(line(b) for b in body)])
+    return "\n".join([line(TABLE_HEAD), sep, *(line(b) for b in body)])
 
 
-def write_figures(out_dir: Path, om, outcomes: dict[str, PlanOutcome]) -> list[str]:
+TABLE_NOTES = (
+    "Lower bound: the exact shortest obstacle-free path over max speed; no trajectory is "
+    "faster. Corridor bound: the shortest zero-clearance path inside the optimum's corridor "
+    "over max speed; no trajectory confined to that corridor (as the optimum is) is faster. "
+    "Gap: objective / bound - 1. Shortest at seed R: the exact shortest path keeping the "
+    "seed's clearance radius, over max speed; a path keeping R cannot be faster, but the "
+    "optimum keeps only the safety margin, so it is not a bound on it. Compute time: the "
+    "seed's query; for an optimum, every solve it took (in the speed scenario both blended "
+    "candidates) with its verification."
+)
+
+
+def write_figures(out_dir: Path, om, outcomes: dict[str, PlanBundle]) -> list[str]:
     """The paper's figures: 6/9 seeds over corridors, 7/10 optimal over seed, 8/11 states."""
     from gcs_planner.figures.plan import plot_optimal_figure, plot_seed_figure
     from gcs_planner.figures.profile import plot_profile
@@ -206,7 +245,7 @@ def write_figures(out_dir: Path, om, outcomes: dict[str, PlanOutcome]) -> list[s
             ("scenario2", "fig09_seed_R22.9ft.png", "fig10_optimal_speed.png",
              "fig11_states_speed.png", "Scenario 2 (speed and heading-rate control)"))
     for key, f_seed, f_opt, f_states, label in spec:
-        oc = outcomes[key]
+        oc = outcomes[key].run
         seed = oc.seed
         plot_seed_figure(out_dir / f_seed, om, seed,
                          title=f"{label}: seed path, R = {m_to_ft(seed.radius_m):.1f} ft, "
@@ -222,11 +261,11 @@ def write_figures(out_dir: Path, om, outcomes: dict[str, PlanOutcome]) -> list[s
                         title=f"{label}: states and controls (seed guess dashed)")
             names.append(f_states)
     best = outcomes["scenario2"]
-    traj = best.trajectory if best.status == "ok" else best.seed_trajectory
+    traj = best.run.trajectory if best.status is PlanStatus.OK else best.run.seed_trajectory
     plot_profile(out_dir / "profile_altitude_speed.png", traj,
-                 cruise_alt_m=best.plan_json["cruise_alt_rel_home_m"],
-                 alt_cap_m=best.plan_json["alt_cap_m"],
-                 cutoff_m=best.plan_json["obstacle_cutoff_m"],
+                 cruise_alt_m=best.query.cruise_alt_rel_home_m,
+                 alt_cap_m=best.query.alt_cap_m,
+                 cutoff_m=best.query.obstacle_cutoff_m,
                  title="Scenario 2: altitude and speed along the route")
     names.append("profile_altitude_speed.png")
     return names
@@ -253,15 +292,12 @@ def write_report(out_dir: Path, result: DemoResult, context: PlanContext) -> Non
         "",
         format_table(result.rows),
         "",
-        "Lower bound: for a seed row, the exact shortest path keeping the seed's clearance R, "
-        "over max speed (no path keeping R is faster); for an optimal row, the exact shortest "
-        "obstacle-free path over max speed (the optimum keeps only the corridor, so this is its "
-        "true bound).",
+        TABLE_NOTES,
         "",
         "The paper's building polygons are not published, so objective values are not "
         "comparable number for number; compare seed query time, optimal solve time, the "
         "improvement of each optimal objective over its seed, and the distance from the lower "
-        "bound (shortest clearance path / max speed).",
+        "bound and the corridor bound.",
         "",
         "## Figures",
         "",

@@ -92,13 +92,14 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
     from gcs_planner.link.session import VehicleSession
     from gcs_planner.mission.conformance import compare_flight
     from gcs_planner.mission.items import Firmware, VehicleKind
+    from gcs_planner.plan import read_bundle
 
     say = progress or (lambda m: None)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tlog = out_dir / "flight.tlog"
-    plan_json = json.loads((Path(plan_dir) / "plan.json").read_text())
-    home = (plan_json["start"]["lat_deg"], plan_json["start"]["lon_deg"], 180.0)
+    planned = read_bundle(plan_dir, mission=False)
+    home = (planned.query.start.lat_deg, planned.query.start.lon_deg, 180.0)
     firmware = Firmware.parse(autopilot)
     kind = VehicleKind.parse(vehicle)
     t0 = time.perf_counter()
@@ -143,7 +144,7 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
         "min_obstacle_distance_m": cj["min_obstacle_distance_m"],
         "planned_clearance_m": cj["planned_clearance_m"],
         # the flown plan's own clearance: the optimal path's when it verified, else the seed's
-        "planned_path_clearance_m": _path_clearance(plan_json),
+        "planned_path_clearance_m": planned.path_clearance_m,
         "planned_duration_s": cj["planned_duration_s"],
         "flown_duration_s": cj["flown_duration_s"],
         "reached_goal": cj["reached_goal"],
@@ -159,13 +160,6 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
                      title=f"SITL flight ({autopilot} {vehicle}, {mode} mode): planned vs flown")
     summary["figure"] = f"{out_dir.name}/planned_vs_flown.png"
     return summary
-
-
-def _path_clearance(plan_json: dict) -> float | None:
-    opt = plan_json.get("optimal") or {}
-    if plan_json.get("status") == "ok" and opt.get("min_obstacle_distance_m") is not None:
-        return float(opt["min_obstacle_distance_m"])
-    return float(plan_json["seed"]["radius_m"])
 
 
 def _describe(result) -> str:

@@ -1,28 +1,22 @@
-"""The files ``plan --out DIR`` writes (INTERFACES.md), and the ``plan.json`` summary."""
+"""The plan pipeline's outputs: mission and fence from the flown trajectory, the
+:class:`~gcs_planner.plan.PlanBundle` of a run, and its figures (the files themselves are
+written by :func:`gcs_planner.plan.write_bundle`)."""
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
 import math
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 from shapely.geometry import LineString
 
-from gcs_planner.frames import GeoPoint, wrap_angle_rad
+from gcs_planner.frames import GeoPoint
 
 log = logging.getLogger(__name__)
 
 #: How much closer than the planned path the mission's straight legs may come to an obstacle.
 CLEARANCE_SLACK_M = 1.0
 
-TRAJECTORY_COLUMNS = (
-    "t_s", "x_m", "y_m", "lat_deg", "lon_deg", "heading_rad", "heading_rate_rad_s",
-    "speed_m_s", "u_heading_accel_rad_s2", "u_accel_m_s2", "phase",
-)
 
 
 def min_distance_m(xy: np.ndarray, obstacles) -> float:
@@ -69,188 +63,151 @@ def _home(request, om) -> GeoPoint:
     return GeoPoint(float(lat), float(lon), 0.0)
 
 
-def _latlon(om, x, y) -> dict:
+def _point(om, x, y):
+    from gcs_planner.plan import PlanPoint
+
     lat, lon, _ = om.frame.enu_to_geodetic(x, y, 0.0)
-    return {"lat_deg": round(float(lat), 8), "lon_deg": round(float(lon), 8),
-            "x_m": round(float(x), 4), "y_m": round(float(y), 4)}
+    return PlanPoint(float(lat), float(lon), float(x), float(y))
 
 
-def plan_summary(*, request, status, om, seed, seed_traj, trajectory, optimal_json, limits,
-                 start_xy, goal_xy, lower_bound_s, lower_bound_free_s, exact_length_m, mission, fence, error,
-                 seed_other, context) -> dict:
-    """The ``plan.json`` content (INTERFACES.md keys, SI, unit in every key)."""
+#: Chord error (m) of the seed's arcs as drawn in ``path.geojson`` and the KML.
+ARC_CHORD_ERROR_M = 5e-4
+
+
+def seed_polyline_xy(seed) -> np.ndarray:
+    """The seed as a polyline whose chords stay within :data:`ARC_CHORD_ERROR_M` of its arcs
+    (ENU m): for radius R, a chord of angle θ is off the arc by R (1 - cos θ/2)."""
+    r = float(seed.radius_m)
+    theta = 2.0 * math.acos(max(-1.0, 1.0 - ARC_CHORD_ERROR_M / r)) if r > 0 else math.pi
+    spacing = max(1e-3, r * theta * 0.999)
+    s = seed.sample(spacing)
+    return np.column_stack([s.x_m, s.y_m])
+
+
+def seed_summary(seed, limits, request, seed_traj, violation):
+    """The :class:`~gcs_planner.plan.SeedSummary` of a seed path and its re-timed trajectory."""
+    from gcs_planner.plan import SeedSummary
+    from gcs_planner.planning import SearchMode
     from gcs_planner.trajectory import seed_objective_of
 
-    seed_json = {
-        "radius_m": float(seed.radius_m),
-        "length_m": float(seed.length_m),
-        # the paper's Triplanner objective: the seed flown at the one speed its radius allows
-        "objective_s": seed_objective_of(seed, limits),
-        # the seed re-timed by the guess recipe (max speed on straights): trajectory.csv's time
-        "retimed_objective_s": float(seed_traj.t_s[-1]),
-        "query_ms": float(seed.query_time_s * 1e3),
-        "corridor_triangles": len(seed.corridor),
-        "search": request.search.value,
-    }
-    out: dict[str, Any] = {
-        "status": status,
-        "method": request.method.value,
-        "scenario": request.scenario.value,
-        "firmware": request.firmware.value,
-        "vehicle": request.vehicle.value,
-        "preset": request.preset,
-        "map": str(request.map_path),
-        "origin": {"lat_deg": om.frame.origin_lat_deg, "lon_deg": om.frame.origin_lon_deg},
-        "start": _latlon(om, *start_xy),
-        "goal": _latlon(om, *goal_xy),
-        "alt_cap_m": float(request.alt_cap_m),
-        "cruise_alt_rel_home_m": float(request.cruise_alt_rel_home_m),
-        "obstacle_cutoff_m": float(request.alt_cap_m - request.vertical_margin_m),
-        "obstacles_count": len(om.obstacles),
-        "safety_margin_m": float(request.safety_margin_m),
-        "mesh_build_s": float(context.build_time_s),
-        "limits": {
-            "speed_max_m_s": limits.speed_max_m_s,
-            "speed_min_m_s": limits.speed_min_m_s,
-            "turn_rate_max_rad_s": limits.turn_rate_max_rad_s,
-            "heading_accel_max_rad_s2": limits.heading_accel_max_rad_s2,
-            "accel_max_m_s2": limits.accel_max_m_s2,
-        },
-        "seed": seed_json,
-        "optimal": optimal_json,
-        "lower_bound_s": lower_bound_s,
-        "lower_bound_free_s": lower_bound_free_s,
-        "exact_shortest_length_m": exact_length_m,
-        "mission": {
-            "items": len(mission.items),
-            "fence_polygons": _count_fence_polygons(fence),
-            "fence_items": len(fence.items),
-            "source": "optimal" if (trajectory is not None and status == "ok") else "seed",
-        },
-    }
-    if seed_other is not None:
-        out["seed_max_speed_radius"] = {
-            "radius_m": float(seed_other.radius_m),
-            "length_m": float(seed_other.length_m),
-            "query_ms": float(seed_other.query_time_s * 1e3),
-            "corridor_triangles": len(seed_other.corridor),
-        }
-    if error:
-        out["error"] = error
-    return out
+    return SeedSummary(
+        radius_m=float(seed.radius_m), length_m=float(seed.length_m),
+        objective_s=seed_objective_of(seed, limits),
+        retimed_objective_s=None if seed_traj is None else float(seed_traj.t_s[-1]),
+        query_ms=float(seed.query_time_s * 1e3), corridor_triangles=len(seed.corridor),
+        search=SearchMode(request.search.value) if request is not None else None,
+        dynamically_feasible=None if seed_traj is None else violation is None,
+        worst_violation=violation)
 
 
-def _count_fence_polygons(fence) -> int:
-    from gcs_planner.mission.fence import fence_shapes
-
-    polygons, circles = fence_shapes(fence)
-    return len(polygons) + len(circles)
-
-
-def write_trajectory_csv(path: Path, om, traj) -> None:
-    """``trajectory.csv``: one row per sample, INTERFACES.md columns."""
-    lat, lon, _ = om.frame.enu_to_geodetic(traj.x_m, traj.y_m, 0.0)
-    heading = wrap_angle_rad(traj.heading_rad)
-    cols = [traj.t_s, traj.x_m, traj.y_m, lat, lon, heading, traj.heading_rate_rad_s,
-            traj.speed_m_s, traj.u_heading_accel_rad_s2, traj.u_accel_m_s2]
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(TRAJECTORY_COLUMNS)
-        for i in range(len(traj.t_s)):
-            row = [f"{float(c[i]):.9g}" for c in cols[:3]]
-            row += [f"{float(lat[i]):.8f}", f"{float(lon[i]):.8f}"]
-            row += [f"{float(c[i]):.9g}" for c in cols[5:]]
-            row.append(str(int(traj.phase[i])))
-            w.writerow(row)
-
-
-def path_geojson(om, seed, trajectory, mission) -> dict:
-    """``path.geojson``: kinds seed, optimal, corridor, obstacle, waypoint (lon/lat)."""
-    from gcs_planner.mission import path_geojson as build
-
-    s = seed.sample(2.0)
-    opt_xy = opt_props = None
-    if trajectory is not None:
-        opt_xy = np.column_stack([trajectory.x_m, trajectory.y_m])
-        opt_props = {"objective_s": float(trajectory.objective_s),
-                     "verified": bool(trajectory.verification.verified)}
-    heights = list(om.heights_m)
-    return build(
-        om.frame,
-        seed_xy_m=np.column_stack([s.x_m, s.y_m]),
-        optimal_xy_m=opt_xy,
-        corridor=seed.corridor,
-        obstacles=om.obstacles,
-        obstacle_heights_m=heights,
-        mission=mission,
-        seed_properties={"radius_m": float(seed.radius_m), "length_m": float(seed.length_m)},
-        optimal_properties=opt_props,
+def build_bundle(*, request, status, error, om, context, limits, seed, seed_other, seed_traj,
+                 seed_violation, result, optimal_extra, bounds, mission, fence, flown,
+                 start_xy, goal_xy):
+    """The :class:`~gcs_planner.plan.PlanBundle` of one pipeline run (nothing written yet)."""
+    from gcs_planner.plan import (
+        BlendCandidate,
+        Method,
+        MissionSource,
+        OptimalSummary,
+        PlanBundle,
+        PlanGeometry,
+        PlanQuery,
+        PlanRun,
+        PlanStatus,
+        PlanSummary,
+        PlanVerification,
+        TrajectorySamples,
     )
+    from gcs_planner.plan.files import summary_with_mission
+    from gcs_planner.planning import SearchMode
+    from gcs_planner.trajectory import Scenario
+
+    status = PlanStatus.parse(status)
+    query = PlanQuery(
+        method=Method.parse(request.method.value), scenario=Scenario.parse(request.scenario.value),
+        search=SearchMode(request.search.value), firmware=request.firmware,
+        vehicle=request.vehicle, preset=request.preset, map_path=str(request.map_path),
+        start=_point(om, *start_xy), goal=_point(om, *goal_xy),
+        alt_cap_m=float(request.alt_cap_m),
+        cruise_alt_rel_home_m=float(request.cruise_alt_rel_home_m),
+        obstacle_cutoff_m=float(request.alt_cap_m - request.vertical_margin_m),
+        safety_margin_m=float(request.safety_margin_m))
+    optimal = verification = None
+    extra = optimal_extra or {}
+    if request.method.value == "optimal":
+        if result is not None:
+            v = result.verification
+            candidates = tuple(BlendCandidate(**c) for c in extra.get("candidates", ()))
+            optimal = OptimalSummary(
+                objective_s=float(result.objective_s), solve_time_s=float(result.solve_time_s),
+                compute_time_s=extra.get("compute_time_s", float(result.solve_time_s)),
+                iterations=int(result.iterations), mesh_refinements=int(result.mesh_refinements),
+                solver_status=str(result.solver_status), blend_chosen=extra.get("chosen"),
+                blend_candidates=candidates)
+            verification = PlanVerification(
+                verified=bool(v.verified), max_reintegration_error_m=float(v.max_reintegration_error_m),
+                min_obstacle_distance_m=float(v.min_obstacle_distance_m), bounds_ok=bool(v.bounds_ok),
+                error=error if status is not PlanStatus.OK else None)
+        else:
+            optimal = OptimalSummary(solver_status=extra.get("solver_status"),
+                                     compute_time_s=extra.get("compute_time_s"))
+            verification = PlanVerification(verified=False, error=error)
+    kept = result if (result is not None and status is PlanStatus.OK) else None
+    shown = kept if kept is not None else (result if status is PlanStatus.SEED_ONLY else None)
+    geometry = PlanGeometry(
+        seed_xy_m=seed_polyline_xy(seed),
+        optimal_xy_m=None if shown is None else np.column_stack([shown.x_m, shown.y_m]),
+        corridor=tuple(np.asarray(t.vertices_m, float) for t in seed.corridor),
+        obstacles=tuple(om.obstacles), obstacle_heights_m=tuple(om.heights_m))
+    summary = summary_with_mission(
+        PlanSummary(obstacles_count=len(om.obstacles), mesh_build_s=float(context.build_time_s),
+                    mission_source=MissionSource.OPTIMAL if kept is not None
+                    else MissionSource.SEED),
+        mission, fence)
+    if mission is None:
+        summary = PlanSummary(obstacles_count=summary.obstacles_count,
+                              mesh_build_s=summary.mesh_build_s)
+    return PlanBundle(
+        status=status, query=query, profile=limits, frame=om.frame,
+        seed=seed_summary(seed, limits, request, seed_traj, seed_violation),
+        optimal=optimal, verification=verification, bounds=bounds,
+        trajectory=None if flown is None else TrajectorySamples.of(flown),
+        mission=mission, fence=fence, geometry=geometry, summary=summary,
+        other_seed=None if seed_other is None else seed_summary(seed_other, limits, None, None,
+                                                                None),
+        error=error,
+        run=PlanRun(seed=seed, seed_other=seed_other, trajectory=result,
+                    seed_trajectory=seed_traj, obstacle_map=om))
 
 
-def write_all(out_dir: Path, *, plan_json, om, seed, seed_traj, trajectory, trajectory_rejected,
-              flown, mission, fence, limits=None,
-              write_figures: bool = True) -> list[str]:
-    """Write every output file; returns their names."""
-    from gcs_planner.mission import write_kml, write_qgc_plan, write_waypoints
+def _title(bundle) -> str:
+    q = bundle.query
+    return (f"{q.method.value} · {q.scenario.value} scenario · "
+            f"seed R = {bundle.seed.radius_m:.2f} m · status {bundle.status.value}")
 
-    out_dir = Path(out_dir)
-    files: list[str] = []
 
-    def done(name: str) -> None:
-        files.append(name)
+def figure_writer(limits):
+    """A ``write_bundle`` figure writer: ``plan.png`` and ``states.png`` from the bundle's run."""
 
-    write_trajectory_csv(out_dir / "trajectory.csv", om, flown)
-    done("trajectory.csv")
-    gj = path_geojson(om, seed, trajectory, mission)
-    (out_dir / "path.geojson").write_text(json.dumps(gj))
-    done("path.geojson")
-    write_qgc_plan(out_dir / "mission.plan", mission, fence)
-    done("mission.plan")
-    write_waypoints(out_dir / "mission.waypoints", mission)
-    done("mission.waypoints")
-    s = seed.sample(2.0)
-    write_kml(out_dir / "mission.kml", mission, frame=om.frame,
-              path_xy_m=np.column_stack([flown.x_m, flown.y_m]),
-              seed_xy_m=np.column_stack([s.x_m, s.y_m]),
-              alt_rel_home_m=plan_json["cruise_alt_rel_home_m"],
-              name=f"gcs-planner {plan_json['method']} {plan_json['scenario']}")
-    done("mission.kml")
-    if write_figures:
+    def write(layout, bundle) -> list[str]:
         from gcs_planner.figures.plan import plot_plan
         from gcs_planner.figures.states import plot_states
+        from gcs_planner.plan import PlanStatus
 
-        plot_plan(out_dir / "plan.png", om, seed=seed,
-                  trajectory=trajectory if trajectory is not None else trajectory_rejected,
-                  mission=mission, title=_title(plan_json))
-        done("plan.png")
-        shown = trajectory if trajectory is not None else trajectory_rejected
+        run = bundle.run
+        ok = bundle.status is PlanStatus.OK
+        shown = run.trajectory
+        plot_plan(layout.plan_png, run.obstacle_map, seed=run.seed, trajectory=shown,
+                  mission=bundle.mission, title=_title(bundle))
         if shown is None:
             label = "seed (re-timed)"
-        elif trajectory is None:
+        elif not ok:
             label = "optimal (NOT verified)"
         else:
             label = "optimal"
-        plot_states(out_dir / "states.png", optimal=shown if shown is not None else seed_traj,
-                    seed=seed_traj if shown is not None else None, limits=limits,
-                    title=_title(plan_json), optimal_label=label)
-        done("states.png")
-    plan_json["files"] = files + ["plan.json"]
-    (out_dir / "plan.json").write_text(json.dumps(plan_json, indent=2, default=_json_default))
-    files.append("plan.json")
-    return files
+        plot_states(layout.states_png, optimal=shown if shown is not None else run.seed_trajectory,
+                    seed=run.seed_trajectory if shown is not None else None, limits=limits,
+                    title=_title(bundle), optimal_label=label)
+        return [layout.plan_png.name, layout.states_png.name]
 
-
-def _title(plan_json: dict) -> str:
-    return (f"{plan_json['method']} · {plan_json['scenario']} scenario · "
-            f"seed R = {plan_json['seed']['radius_m']:.2f} m · status {plan_json['status']}")
-
-
-def _json_default(obj):
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return str(obj)
+    return write

@@ -4,8 +4,10 @@ One function, :func:`run_plan`, serves ``gcs-planner plan``, the demo and the da
 expensive, request-independent part (map ingestion and the navigation mesh) lives in a
 :class:`PlanContext` that callers keep and reuse: the daemon builds it once per worker.
 
-A trajectory that fails verification is never turned into a mission: the outcome is then
+A trajectory that fails verification is never turned into a mission: the bundle is then
 ``seed-only`` and the mission files are written from the (always clearance-safe) seed path.
+:func:`run_plan` returns a :class:`~gcs_planner.plan.PlanBundle` and writes it with
+:func:`~gcs_planner.plan.write_bundle`.
 """
 
 from __future__ import annotations
@@ -15,13 +17,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from shapely.geometry import box
 
 from gcs_planner.errors import ConfigError, PlannerError, TrajectoryInfeasible
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.service.request import Method, PlanRequest, ScenarioName, SearchName
+
+if TYPE_CHECKING:
+    from gcs_planner.plan import PlanBundle
 
 log = logging.getLogger(__name__)
 
@@ -136,24 +141,6 @@ def _map_south_west(city: Any) -> GeoPoint:
     return GeoPoint(south, west)
 
 
-@dataclass
-class PlanOutcome:
-    """What :func:`run_plan` produced.  ``plan_json`` is what ``plan.json`` holds."""
-
-    status: str
-    exit_code: int
-    plan_json: dict
-    out_dir: Path
-    files: list[str] = field(default_factory=list)
-    seed: Any = None
-    seed_other: Any = None
-    trajectory: Any = None
-    seed_trajectory: Any = None
-    mission: Any = None
-    fence: Any = None
-    error: str | None = None
-
-
 def resolve_limits(request: PlanRequest):
     """Vehicle limits for the request (paper's group-1 profile unless overridden in extra)."""
     from gcs_planner.trajectory import VehicleLimits
@@ -178,16 +165,21 @@ def run_plan(
     progress: ProgressFn | None = None,
     context: PlanContext | None = None,
     write_figures: bool = True,
-) -> PlanOutcome:
-    """Plan one request and write every file ``plan --out`` writes into ``out_dir``.
+) -> PlanBundle:
+    """Plan one request, write its plan directory into ``out_dir``, return its bundle.
 
     Raises
     ------
     PlannerError
         Bad input (map, positions), no path.  An optimal solve that fails or does not verify
-        does not raise: the outcome is ``seed-only`` with exit code 5 and the files are written.
+        does not raise: the bundle is ``seed-only`` (exit code 5) and the files are written.
+        A seed that no mission can fly (fly-by turns at the profile's radius would leave the
+        clearance) gives a ``failed`` bundle with the reason, and no mission files.
     """
+    from gcs_planner.plan import PlanStatus, write_bundle
+    from gcs_planner.plan.feasibility import dynamic_violation
     from gcs_planner.planning import SearchMode, plan_seed
+    from gcs_planner.service import outputs
     from gcs_planner.trajectory import Scenario, seed_trajectory
 
     report = progress or _noop_progress
@@ -216,83 +208,101 @@ def run_plan(
             except PlannerError as exc:
                 log.info("no max-speed-radius seed for blending: %s", exc)
     seed_traj = seed_trajectory(seed, limits, scenario)
-    exact_len, lower_bound_s, lower_bound_free_s = _lower_bounds(
-        context, start_xy, goal_xy, radius, limits.speed_max_m_s)
+    seed_violation = dynamic_violation(seed_traj, limits)
     trajectory = None
-    status, exit_code, error = "ok", 0, None
-    optimal_json: dict | None = None
+    status, error = PlanStatus.OK, None
+    optimal_extra: dict = {}
     if request.method is Method.OPTIMAL:
         report("optimal", 0.3, f"optimal control, {scenario.value} scenario")
+        t0 = time.perf_counter()
         try:
-            trajectory, optimal_json = _solve(seed, seed_other, limits, scenario, om, report,
-                                              request.safety_margin_m)
+            trajectory, optimal_extra = _solve(seed, seed_other, limits, scenario, om, report,
+                                               request.safety_margin_m)
         except TrajectoryInfeasible as exc:
-            status, exit_code, error = "seed-only", exc.exit_code, str(exc)
-            optimal_json = {"verified": False, "error": str(exc),
-                            "solver_status": getattr(exc, "solver_status", None)}
+            status, error = PlanStatus.SEED_ONLY, str(exc)
+            optimal_extra = {"solver_status": getattr(exc, "solver_status", None)}
             log.warning("optimal solve failed, keeping the seed: %s", exc)
         else:
-            if not optimal_json["verified"]:
-                status, exit_code = "seed-only", 5
+            if not trajectory.verification.verified:
+                status = PlanStatus.SEED_ONLY
                 error = ("optimal trajectory failed independent verification: "
                          + describe_verification(trajectory.verification))
-                optimal_json["error"] = error
                 log.warning("%s; keeping the seed", error)
-    flown = trajectory if (trajectory is not None and status == "ok") else seed_traj
+        optimal_extra["compute_time_s"] = time.perf_counter() - t0
+    flown = trajectory if (trajectory is not None and status is PlanStatus.OK) else seed_traj
+    kept_seed = _seed_of(trajectory, seed, seed_other) if flown is trajectory else seed
+    bounds = _bounds(context, start_xy, goal_xy, radius, limits.speed_max_m_s, kept_seed)
 
     report("mission", 0.85, "mission, fence and files")
-    from gcs_planner.service import outputs
-
-    mission, fence = outputs.build_mission_and_fence(request, om, flown, seed, limits, radius)
-    plan_json = outputs.plan_summary(
-        request=request, status=status, om=om, seed=seed, seed_traj=seed_traj,
-        trajectory=trajectory, optimal_json=optimal_json, limits=limits,
-        start_xy=start_xy, goal_xy=goal_xy, lower_bound_s=lower_bound_s,
-        lower_bound_free_s=lower_bound_free_s,
-        exact_length_m=exact_len, mission=mission, fence=fence, error=error,
-        seed_other=seed_other, context=context,
-    )
-    files = outputs.write_all(
-        out_dir, plan_json=plan_json, om=om, seed=seed, seed_traj=seed_traj,
-        trajectory=trajectory if status == "ok" else None, trajectory_rejected=trajectory
-        if status != "ok" else None, flown=flown, mission=mission, fence=fence, limits=limits,
-        write_figures=write_figures,
-    )
-    report("done", 1.0, f"{status}: files in {out_dir}")
-    return PlanOutcome(
-        status=status, exit_code=exit_code, plan_json=plan_json, out_dir=out_dir, files=files,
-        seed=seed, seed_other=seed_other, trajectory=trajectory, seed_trajectory=seed_traj,
-        mission=mission, fence=fence, error=error,
-    )
+    mission = fence = None
+    try:
+        mission, fence = outputs.build_mission_and_fence(request, om, flown, seed, limits, radius)
+    except PlannerError as exc:
+        if flown is not seed_traj:
+            raise
+        why = (f"the seed is not dynamically feasible ({seed_violation.describe()}) and "
+               if seed_violation is not None else "")
+        error = (f"{why}no mission with fly-by turns at the profile's turn radius keeps its "
+                 f"clearance: {exc}") + (f" (after: {error})" if error else "")
+        status = PlanStatus.FAILED
+        log.warning("plan refused: %s", error)
+    bundle = outputs.build_bundle(
+        request=request, status=status, error=error, om=om, context=context, limits=limits,
+        seed=seed, seed_other=seed_other, seed_traj=seed_traj, seed_violation=seed_violation,
+        result=trajectory, optimal_extra=optimal_extra, bounds=bounds, mission=mission,
+        fence=fence, flown=flown, start_xy=start_xy, goal_xy=goal_xy)
+    bundle = write_bundle(bundle, out_dir,
+                          figures=outputs.figure_writer(limits) if write_figures else None)
+    report("done", 1.0, f"{bundle.status.value}: files in {out_dir}")
+    return bundle
 
 
-#: Clearance used for the true lower bound: the shortest path that merely avoids the obstacles.
-FREE_CLEARANCE_M = 1e-3
+def _seed_of(trajectory, seed, seed_other):
+    """The seed whose corridor the kept trajectory was solved in (blending picks one)."""
+    label_radius = getattr(trajectory, "seed_radius_m", None)
+    if seed_other is not None and trajectory is not None:
+        if getattr(trajectory, "label", "") == "max-speed-radius":
+            return seed_other
+        if label_radius is not None and abs(label_radius - seed_other.radius_m) < 1e-9:
+            return seed_other
+    return seed
 
 
-def _lower_bounds(context: PlanContext, start_xy, goal_xy, radius_m: float,
-                  speed_max_m_s: float):
-    """Exact shortest path at the seed's clearance, and two bounds on the flight time.
+#: Clearance used for the lower bound: the shortest path that merely avoids the obstacles
+#: (the exact reference needs r > 0; 1 mm changes a length by micrometres per corner).
+FREE_CLEARANCE_M = 1e-6
 
-    ``lower_bound_s`` (INTERFACES.md) is the shortest clearance-r path over max speed: no path
-    keeping the seed's clearance can be faster.  The optimal trajectory keeps only the corridor
-    (clearance >= the safety margin), so its true bound is ``lower_bound_free_s``, the shortest
-    obstacle-free path over max speed.
-    """
-    out: list[float | None] = []
+
+def _bounds(context: PlanContext, start_xy, goal_xy, radius_m: float, speed_max_m_s: float,
+            kept_seed):
+    """The plan's bounds (see :class:`gcs_planner.plan.PlanBounds`); never fatal."""
+    from gcs_planner.plan import PlanBounds
+    from gcs_planner.planning.corridor_bound import corridor_shortest_length_m
+
+    lengths: list[float | None] = []
     for r in (radius_m, FREE_CLEARANCE_M):
         try:
-            out.append(float(context.reference(r).shortest_length_m(start_xy, goal_xy)))
+            lengths.append(float(context.reference(r).shortest_length_m(start_xy, goal_xy)))
         except PlannerError as exc:  # the reference is reported, never fatal
-            log.warning("exact reference at r = %.3f m not computed: %s", r, exc)
-            out.append(None)
-    exact_r, exact_free = out
-    return (exact_r, None if exact_r is None else exact_r / speed_max_m_s,
-            None if exact_free is None else exact_free / speed_max_m_s)
+            log.warning("exact reference at r = %.3g m not computed: %s", r, exc)
+            lengths.append(None)
+    exact_r, exact_free = lengths
+    try:
+        corridor_len = corridor_shortest_length_m(kept_seed.corridor, start_xy, goal_xy)
+    except (PlannerError, ValueError) as exc:
+        log.warning("corridor bound not computed: %s", exc)
+        corridor_len = None
+    return PlanBounds(
+        lower_bound_s=None if exact_free is None else exact_free / speed_max_m_s,
+        corridor_bound_s=None if corridor_len is None else corridor_len / speed_max_m_s,
+        seed_clearance_shortest_length_m=exact_r,
+        seed_clearance_shortest_s=None if exact_r is None else exact_r / speed_max_m_s)
 
 
 def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: float = 0.0):
-    """Solve the optimal-control problem (blended over two seeds in the speed scenario)."""
+    """Solve the optimal-control problem (blended over two seeds in the speed scenario).
+
+    Returns the kept result and the blend's description (``chosen``, ``candidates``)."""
     from gcs_planner import trajectory as traj
 
     def on_progress(p) -> None:
@@ -302,44 +312,27 @@ def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: floa
                f"{float(p.objective_s):.2f} s, infeasibility {float(p.infeasibility):.1e}")
 
     options = traj.SolveOptions(safety_margin_m=safety_margin_m)
-    if seed_other is not None:
-        blended = traj.solve_blended(
-            seed_other, seed, limits=limits, obstacles=om.obstacles, progress=on_progress,
-            options=options,
-        )
-        result = blended.best
-        extra = {"blend": {
-            "chosen": blended.best_label,
-            "candidates": [
-                {"label": c.label, "seed_radius_m": c.seed_radius_m, "error": c.error}
-                if c.result is None else
-                {"label": c.label, "seed_radius_m": c.seed_radius_m,
-                 "objective_s": float(c.result.objective_s),
-                 "verified": bool(c.result.verification.verified),
-                 "solve_time_s": float(c.result.solve_time_s)}
-                for c in blended.candidates
-            ],
-        }}
-    else:
+    if seed_other is None:
         result = traj.solve_optimal(
             seed, limits=limits, scenario=scenario, obstacles=om.obstacles, progress=on_progress,
             options=options,
         )
-        extra = {}
-    v = result.verification
-    optimal_json = {
-        "objective_s": float(result.objective_s),
-        "solve_time_s": float(result.solve_time_s),
-        "iterations": int(result.iterations),
-        "mesh_refinements": int(result.mesh_refinements),
-        "max_reintegration_error_m": float(v.max_reintegration_error_m),
-        "min_obstacle_distance_m": float(v.min_obstacle_distance_m),
-        "bounds_ok": bool(v.bounds_ok),
-        "verified": bool(v.verified),
-        "solver_status": str(result.solver_status),
-    }
-    optimal_json.update(extra)
-    return result, optimal_json
+        return result, {}
+    blended = traj.solve_blended(
+        seed_other, seed, limits=limits, obstacles=om.obstacles, progress=on_progress,
+        options=options,
+    )
+    candidates = []
+    for c in blended.candidates:
+        if c.result is None:
+            candidates.append({"label": c.label, "seed_radius_m": float(c.seed_radius_m),
+                               "error": c.error})
+        else:
+            candidates.append({"label": c.label, "seed_radius_m": float(c.seed_radius_m),
+                               "objective_s": float(c.result.objective_s),
+                               "verified": bool(c.result.verification.verified),
+                               "solve_time_s": float(c.result.solve_time_s)})
+    return blended.best, {"chosen": blended.best_label, "candidates": candidates}
 
 
 def describe_verification(v) -> str:

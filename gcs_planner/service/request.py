@@ -15,25 +15,10 @@ from pathlib import Path
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
+from gcs_planner.plan.bundle import Method
 from gcs_planner.units import parse_length_m
 
 REPO_GEODATA_DIR = Path(__file__).resolve().parents[2] / "geodata"
-
-
-class Method(Enum):
-    """``seed``: the geometric planner only; ``optimal``: seed plus the optimal-control solve."""
-
-    SEED = "seed"
-    OPTIMAL = "optimal"
-
-    @classmethod
-    def parse(cls, text: str) -> Method:
-        try:
-            return cls(str(text).lower())
-        except ValueError:
-            raise ConfigError(
-                f"method: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
-            ) from None
 
 
 class ScenarioName(Enum):

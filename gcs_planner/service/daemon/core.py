@@ -9,7 +9,6 @@ vehicle ids).
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
 import logging
 import secrets
 import threading
@@ -275,9 +274,10 @@ class Daemon:
                                      only_if=frozenset({PlanState.QUEUED})):
             self._log("plan.planning", plan_id=plan_id)
         status = str(result.get("status", "failed"))
-        plan_json = self._read_plan_json(plan_id, result.get("plan_json"))
+        plan_json, bundle = self._read_plan(plan_id, result.get("plan_json"))
         files = [str(f) for f in result.get("files") or []]
-        verified = bool(result.get("verified"))
+        # the one rule, from what is on disk (what an upload will send)
+        verified = bundle is not None and bundle.uploadable()
         if status == "failed" or result.get("error_type"):
             state = PlanState.FAILED
         else:
@@ -301,12 +301,17 @@ class Daemon:
                        data={"reason": f"plan not verified (status {status})"})
         self._notify(plan_id)
 
-    def _read_plan_json(self, plan_id: str, fallback: Any) -> dict[str, Any] | None:
-        path = self.plan_dir(plan_id) / "plan.json"
+    def _read_plan(self, plan_id: str, fallback: Any):
+        """``(plan.json document, bundle)`` of a finished plan (None, None when unreadable)."""
+        from gcs_planner.plan import read_bundle, read_plan_document
+
         try:
-            return json.loads(path.read_text())
-        except (OSError, ValueError):
-            return None if fallback is None else _jsonable(fallback)
+            doc = read_plan_document(self.plan_dir(plan_id))
+            bundle = read_bundle(self.plan_dir(plan_id), summary_only=True)
+        except PlanFileError as exc:
+            log.warning("plan %s: %s", plan_id, exc)
+            return (None if fallback is None else _jsonable(fallback)), None
+        return doc, bundle
 
     def add_plan_listener(self, fn: Callable[[PlanRecord], None]) -> None:
         self._plan_listeners.append(fn)
@@ -397,10 +402,9 @@ class Daemon:
 
     def _upload(self, up: UploadRecord, sysid: int) -> dict[str, Any]:
         from gcs_planner.mission.items import MissionType
+        from gcs_planner.plan import mission_file_of
 
-        plan_path = self.plan_dir(up.plan_id) / "mission.plan"
-        if not plan_path.is_file():
-            raise PlanFileError("plan folder has no mission.plan", path=str(plan_path))
+        plan_path, _ = mission_file_of(self.plan_dir(up.plan_id))
         tel = self.vehicles.wait_for_vehicle(sysid, self.settings.vehicle_wait_s)
         firmware, _ = firmware_of(tel)
         mission, fence = self._plan_reader(plan_path, firmware)

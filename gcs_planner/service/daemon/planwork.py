@@ -101,20 +101,12 @@ def to_plan_request(map_path: str, default_preset: str | None, req: dict[str, An
     return base.with_(**changes)
 
 
-def is_verified(status: str, plan_json: dict[str, Any] | None) -> bool:
-    """A plan safe to upload: status ``ok`` and, for an optimal plan, independently verified."""
-    if status != "ok" or not plan_json:
-        return False
-    optimal = plan_json.get("optimal")
-    if plan_json.get("method") == "optimal" or optimal:
-        return bool(optimal and optimal.get("verified") is True)
-    return True
-
-
 def run_request(
     contexts: WorkerContexts, req: dict[str, Any], out_dir: Path, progress
 ) -> dict[str, Any]:
-    """Plan one stored request into ``out_dir``; returns ``{status, verified, plan_json, files}``."""
+    """Plan one stored request into ``out_dir``; returns ``{status, verified, plan_json, files}``
+    (``verified`` is the bundle's :meth:`~gcs_planner.plan.PlanBundle.uploadable`)."""
+    from gcs_planner.plan import plan_document
     from gcs_planner.service.pipeline import run_plan
 
     request = to_plan_request(contexts.map_path, contexts.preset, req)
@@ -124,13 +116,12 @@ def run_request(
     def report(stage: str, fraction: float, message: str) -> None:
         progress({"stage": stage, "fraction": round(float(fraction), 3), "message": message})
 
-    outcome = run_plan(request, out_dir, progress=report, context=context, write_figures=figures)
-    files = sorted({Path(f).name for f in outcome.files})
+    bundle = run_plan(request, out_dir, progress=report, context=context, write_figures=figures)
     return {
-        "status": outcome.status,
-        "verified": is_verified(outcome.status, outcome.plan_json),
-        "plan_json": outcome.plan_json,
-        "files": files,
-        "error": outcome.error,
-        "exit_code": outcome.exit_code,
+        "status": bundle.status.value,
+        "verified": bundle.uploadable(),
+        "plan_json": plan_document(bundle),
+        "files": sorted(bundle.summary.files),
+        "error": bundle.error,
+        "exit_code": bundle.exit_code,
     }
