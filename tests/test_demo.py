@@ -7,6 +7,7 @@ import re
 
 import pytest
 
+from gcs_planner.plan import PlanStatus, read_bundle
 from gcs_planner.service.cli import main
 
 pytestmark = [pytest.mark.slow, pytest.mark.sim]
@@ -46,17 +47,21 @@ def test_table_rows_match_plan_json(demo_run):
     rows = [line for line in stdout.splitlines() if line.startswith("| ") and "control" not in line]
     assert len(rows) == 4, stdout
     objectives = [float(re.split(r"\s*\|\s*", r)[4]) for r in rows]
-    p1 = json.loads((out / "scenario1" / "plan.json").read_text())
-    p2 = json.loads((out / "scenario2" / "plan.json").read_text())
-    assert objectives[0] == pytest.approx(p1["seed"]["objective_s"], abs=0.05)
-    assert objectives[1] == pytest.approx(p1["optimal"]["objective_s"], abs=0.05)
-    assert objectives[2] == pytest.approx(p2["seed"]["objective_s"], abs=0.05)
-    assert objectives[3] == pytest.approx(p2["optimal"]["objective_s"], abs=0.05)
-    # the optimal trajectories improve on their seeds and respect the true lower bound
-    for pj in (p1, p2):
-        assert pj["status"] == "ok" and pj["optimal"]["verified"] is True
-        assert pj["optimal"]["objective_s"] < pj["seed"]["objective_s"]
-        assert pj["optimal"]["objective_s"] >= pj["lower_bound_free_s"] - 1e-6
+    p1 = read_bundle(out / "scenario1")
+    p2 = read_bundle(out / "scenario2")
+    assert objectives[0] == pytest.approx(p1.seed.objective_s, abs=0.05)
+    assert objectives[1] == pytest.approx(p1.objective_s, abs=0.05)
+    assert objectives[2] == pytest.approx(p2.seed.objective_s, abs=0.05)
+    assert objectives[3] == pytest.approx(p2.objective_s, abs=0.05)
+    # the optimal trajectories improve on their seeds and respect both bounds
+    lower = [float(re.split(r"\s*\|\s*", r)[8]) for r in rows[1::2]]
+    corridor = [float(re.split(r"\s*\|\s*", r)[9]) for r in rows[1::2]]
+    for b, lb, cb in zip((p1, p2), lower, corridor, strict=True):
+        assert b.status is PlanStatus.OK and b.verification.verified and b.uploadable()
+        assert b.objective_s < b.seed.objective_s
+        assert b.objective_s >= b.bounds.corridor_bound_s >= b.bounds.lower_bound_s
+        assert lb == pytest.approx(b.bounds.lower_bound_s, abs=0.05)
+        assert cb == pytest.approx(b.bounds.corridor_bound_s, abs=0.05)
     # paper's numbers are printed beside ours
     assert "129.9" in stdout and "120.4" in stdout and "364.0" in stdout
 

@@ -4,13 +4,13 @@ flown track (the sim's own tlog) keeps clear of the buildings above the cap."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import shapely
 
+from gcs_planner.plan import read_bundle
 from gcs_planner.service.cli import main
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
@@ -50,8 +50,9 @@ def _min_obstacle_distance_m(pts: np.ndarray) -> float:
 @pytest.mark.parametrize("mode", ["mission", "offboard"])
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot, mode):
-    pj = json.loads((chicago_plan / "plan.json").read_text())
-    home = (pj["start"]["lat_deg"], pj["start"]["lon_deg"], 180.0)
+    plan = read_bundle(chicago_plan, summary_only=True)
+    start = plan.query.start
+    home = (start.lat_deg, start.lon_deg, 180.0)
     speedup = MISSION_SPEEDUP if mode == "mission" else OFFBOARD_SPEEDUP
     tlog = tmp_path / "sim.tlog"
     sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog)
@@ -68,15 +69,15 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
     assert ("mission complete" if mode == "mission" else "offboard trajectory complete") in out.out
     state = sim.state()
     sim.stop()
-    assert state["fence_count"] == pj["mission"]["fence_items"]
+    assert state["fence_count"] == plan.summary.fence_items
     assert state["offboard_failsafes"] == 0
     # once at cruise altitude, the flown track stays clear of every building above the cap
-    pts = _flown_track(tlog, after_alt_m=0.95 * pj["cruise_alt_rel_home_m"])
+    pts = _flown_track(tlog, after_alt_m=0.95 * plan.query.cruise_alt_rel_home_m)
     assert len(pts) > 50
     d_min = _min_obstacle_distance_m(pts)
     print(f"{autopilot} {mode}: min distance to obstacles {d_min:.1f} m, "
           f"fence breaches {state['fence_breaches']}")
     # offboard follows the trajectory itself (planned clearance: the seed radius, 68 ft); the
     # mission's legs are flown by the autopilot's own guidance, which cuts corners
-    radius_m = pj["seed"]["radius_m"]
+    radius_m = plan.seed.radius_m
     assert d_min > (radius_m / 2 if mode == "offboard" else 0.0)

@@ -12,8 +12,8 @@ from shapely.geometry import LineString
 
 from gcs_planner.errors import InputError, NoPathError
 from gcs_planner.mission import read_qgc_plan, read_waypoints
-from gcs_planner.service.cli import main
 from gcs_planner.plan import TRAJECTORY_COLUMNS, PlanStatus, read_bundle
+from gcs_planner.service.cli import main
 from gcs_planner.service.pipeline import PlanContext, run_plan
 from gcs_planner.service.request import Method, Position, chicago_paper_request
 

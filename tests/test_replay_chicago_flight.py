@@ -9,6 +9,7 @@ import json
 
 import pytest
 
+from gcs_planner.plan import read_bundle
 from gcs_planner.service.cli import main
 from gcs_planner.service.demo_flight import fly_in_sitl
 
@@ -27,8 +28,8 @@ def test_chicago_flight_replayed_with_plan_keeps_clearance(tmp_path):
     assert code == 0
     report = json.loads(buf.getvalue())
     conf = report["conformance"]
-    planned = json.loads((plan_dir / "plan.json").read_text())
-    assert conf["planned_clearance_m"] == pytest.approx(planned["seed"]["radius_m"], abs=1e-3)
+    planned = read_bundle(plan_dir, summary_only=True)
+    assert conf["planned_clearance_m"] == pytest.approx(planned.seed.radius_m, abs=1e-3)
     assert conf["reached_goal"] is True
     assert conf["samples_inside_obstacles"] == 0
     assert conf["min_obstacle_distance_m"] >= conf["planned_clearance_m"] - 1.0

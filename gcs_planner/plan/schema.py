@@ -286,7 +286,9 @@ def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
                             f"gcs-planner reads ({SCHEMA_VERSION})", path=where)
     status = _enum(PlanStatus, doc.get("status"), "status", where)
     if status is None:
-        raise PlanFileError("plan.json: missing 'status'", path=where)
+        if version >= 2:
+            raise PlanFileError("plan.json: missing 'status'", path=where)
+        status = PlanStatus.FAILED  # an old file without a status is never uploadable
     origin = _get(doc, "origin", where)
     frame = None
     if origin is not None:
@@ -320,6 +322,9 @@ def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
         except (ConfigError, TypeError, ValueError) as exc:
             raise PlanFileError(f"plan.json: limits: {exc}", path=where) from None
     optimal, verification = _read_optimal(_get(doc, "optimal", where), status, version, where)
+    if (version < 2 and verification is None and query.method is Method.OPTIMAL
+            and status is PlanStatus.OK):
+        verification = PlanVerification(verified=True)  # version 1: "ok" meant verified
     if version >= 2:
         bounds = PlanBounds(lower_bound_s=_num(doc.get("lower_bound_s")),
                             corridor_bound_s=_num(doc.get("corridor_bound_s")),

@@ -277,7 +277,7 @@ class Daemon:
         plan_json, bundle = self._read_plan(plan_id, result.get("plan_json"))
         files = [str(f) for f in result.get("files") or []]
         # the one rule, from what is on disk (what an upload will send)
-        verified = bundle is not None and bundle.uploadable()
+        verified = bool(result.get("verified")) and bundle is not None and bundle.uploadable()
         if status == "failed" or result.get("error_type"):
             state = PlanState.FAILED
         else:
