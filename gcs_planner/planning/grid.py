@@ -63,6 +63,14 @@ class GridIndex:
         self._ukeys = self._keys[start]
         self._ustart = np.append(start, self._keys.size)
         self._cells: dict[int, NDArray[np.int64]] = {}
+        # the populated cell range: queries are clamped to it, so a huge query box (a radius of
+        # 1e10 m, a far point) costs no more than one over the whole index
+        if self._ukeys.size:
+            cx = self._ukeys // _SHIFT
+            cy = self._ukeys - cx * _SHIFT
+            self._range = (int(cx.min()), int(cy.min()), int(cx.max()), int(cy.max()))
+        else:
+            self._range = (0, 0, -1, -1)
 
     def cell(self, ix: int, iy: int) -> NDArray[np.int64]:
         """Items registered in cell (ix, iy) (memoised; do not modify the result)."""
@@ -82,6 +90,11 @@ class GridIndex:
 
     def query_cells(self, i0x: int, i0y: int, i1x: int, i1y: int) -> NDArray[np.int64]:
         """Items registered in cells [i0x, i1x] x [i0y, i1y] (may repeat)."""
+        rx0, ry0, rx1, ry1 = self._range
+        i0x, i0y = max(int(i0x), rx0), max(int(i0y), ry0)
+        i1x, i1y = min(int(i1x), rx1), min(int(i1y), ry1)
+        if i1x < i0x or i1y < i0y:
+            return np.zeros(0, np.int64)
         if (i1x - i0x + 1) * (i1y - i0y + 1) <= 9:
             cells = [self.cell(cx, cy) for cx in range(i0x, i1x + 1) for cy in range(i0y, i1y + 1)]
             cells = [c for c in cells if c.size]

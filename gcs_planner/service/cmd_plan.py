@@ -34,17 +34,78 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--radius", help="seed clearance radius, e.g. 68ft (default: turn radius)")
     p.add_argument("--alt-cap", default=None, help="altitude cap (default 600ft)")
     p.add_argument("--vertical-margin", default=None, help="margin below the cap (default 50ft)")
-    p.add_argument("--cruise-alt", default=None, help="cruise altitude above home (default: cap)")
+    p.add_argument("--cruise-alt", default=None,
+                   help="cruise altitude, above home ('120m', '120m:home') or above mean sea "
+                   "level ('350m:amsl', needs --home-elevation) (default: the profile's, else "
+                   "the cap)")
+    p.add_argument("--home-elevation", default=None,
+                   help="ground elevation of home AMSL, to convert an AMSL cruise altitude")
     p.add_argument("--level-height", default=None, help="storey height for levels (default 4m)")
     p.add_argument("--origin", help="ENU origin 'LAT,LON' (default: preset's or map SW corner)")
     p.add_argument("--area", help="area size 'WIDTH,HEIGHT' east/north of the origin ('5600ft,2800ft')")
     p.add_argument("--firmware", default="ardupilot", help="px4 | ardupilot (default ardupilot)")
-    p.add_argument("--vehicle", default="plane", help="plane | copter (default plane)")
+    p.add_argument("--vehicle", default=None,
+                   help="plane | copter: mission conventions (default: the profile's kind)")
+    add_profile_options(p)
     p.add_argument("--safety-margin", default=None,
                    help="distance kept from every building on top of the clearance radius, "
                    "e.g. 5m (default 0, as the paper)")
     p.add_argument("--no-blend", action="store_true",
                    help="speed scenario: do not also solve from the max-speed-radius corridor")
+
+
+#: CLI flag → (profile field, help).  Values take units ("12m/s", "25deg/s").
+PROFILE_FLAGS = {
+    "max_speed": ("speed_max_m_s", "max speed, e.g. 12m/s or 30ft/s"),
+    "min_speed": ("speed_min_m_s", "min speed, e.g. 3m/s"),
+    "turn_rate": ("turn_rate_max_rad_s", "max heading rate, e.g. 25deg/s"),
+    "heading_accel": ("heading_accel_max_rad_s2", "max heading acceleration, e.g. 1deg/s2"),
+    "accel": ("accel_max_m_s2", "max speed rate, e.g. 2ft/s2"),
+    "climb_rate": ("climb_rate_max_m_s", "max climb rate, e.g. 2.5m/s"),
+    "descent_rate": ("descent_rate_max_m_s", "max descent rate, e.g. 1.5m/s"),
+    "tracking_error": ("tracking_error_m", "path-tracking error to assume, e.g. 3m"),
+    "fence_capacity": ("fence_capacity_items", "fence items the autopilot stores, e.g. 256"),
+}
+
+
+def add_profile_options(p: argparse.ArgumentParser) -> None:
+    """The vehicle profile and per-field overrides (gcs_planner.vehicle)."""
+    from gcs_planner.vehicle import BUILTIN_PROFILES
+
+    p.add_argument("--vehicle-profile", default=None,
+                   help=f"aircraft limits: {' | '.join(BUILTIN_PROFILES)} or FILE.toml:NAME "
+                   "(default paper-group1, the paper's aircraft)")
+    for flag, (_, text) in PROFILE_FLAGS.items():
+        p.add_argument("--" + flag.replace("_", "-"), default=None, help=text)
+
+
+def profile_from_args(args: argparse.Namespace):
+    """The vehicle profile: ``--vehicle-profile`` (or the default) with the flags' overrides."""
+    from gcs_planner.vehicle import load_vehicle_profile, parse_altitude, parse_profile_field
+
+    profile = load_vehicle_profile(getattr(args, "vehicle_profile", None))
+    changes: dict = {}
+    for flag, (name, _) in PROFILE_FLAGS.items():
+        text = getattr(args, flag, None)
+        if text is None:
+            continue
+        what = "--" + flag.replace("_", "-")
+        if name == "fence_capacity_items":
+            try:
+                changes[name] = int(str(text).strip())
+            except ValueError:
+                raise ConfigError(f"{what}: expected a whole number of items, "
+                                  f"got {text!r}") from None
+        else:
+            changes[name] = parse_profile_field(name, text, what)
+    if getattr(args, "cruise_alt", None):
+        alt, datum = parse_altitude(args.cruise_alt, "--cruise-alt")
+        changes["cruise_alt_m"] = alt
+        changes["cruise_alt_datum"] = datum
+    if changes:
+        changes.setdefault("name", profile.name + "+flags")
+        profile = profile.with_(**changes)
+    return profile
 
 
 def request_from_args(args: argparse.Namespace) -> PlanRequest:
@@ -65,8 +126,10 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
         changes["alt_cap_m"] = parse_length_m(args.alt_cap, "--alt-cap")
     if args.vertical_margin:
         changes["vertical_margin_m"] = parse_length_m(args.vertical_margin, "--vertical-margin")
-    if args.cruise_alt:
-        changes["cruise_alt_m"] = parse_length_m(args.cruise_alt, "--cruise-alt")
+    profile = profile_from_args(args)
+    changes["profile"] = profile
+    if getattr(args, "home_elevation", None):
+        changes["home_elevation_m"] = parse_length_m(args.home_elevation, "--home-elevation")
     if args.level_height:
         changes["level_height_m"] = parse_length_m(args.level_height, "--level-height")
     if args.origin:
@@ -81,7 +144,8 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
         changes["area_size_m"] = (parse_length_m(parts[0], "--area width"),
                                   parse_length_m(parts[1], "--area height"))
     changes["firmware"] = Firmware.parse(args.firmware)
-    changes["vehicle"] = VehicleKind.parse(args.vehicle)
+    changes["vehicle"] = (profile.vehicle_kind if args.vehicle is None
+                          else VehicleKind.parse(args.vehicle))
     changes["blend"] = not args.no_blend
     if args.safety_margin:
         changes["safety_margin_m"] = parse_length_m(args.safety_margin, "--safety-margin")
@@ -136,6 +200,10 @@ def format_summary(pj: dict) -> str:
         f"{seed['objective_s']:.1f} s, query {seed['query_ms']:.2f} ms, "
         f"{seed['corridor_triangles']} corridor triangles",
     ]
+    vp = pj.get("vehicle_profile")
+    if vp:
+        lines.append(f"vehicle    {vp['name']}: {vp['speed_min_m_s']:.2f}-{vp['speed_max_m_s']:.2f} "
+                     f"m/s, turn radius {vp['turn_radius_m']:.2f} m at max speed")
     opt = pj.get("optimal")
     if opt and "objective_s" in opt:
         lines.append(

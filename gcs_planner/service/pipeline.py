@@ -65,7 +65,7 @@ class PlanContext:
     def key_for(request: PlanRequest) -> tuple:
         return (
             str(Path(request.map_path).resolve()),
-            round(request.alt_cap_m, 6),
+            round(request.obstacle_cap_m, 6),
             round(request.vertical_margin_m, 6),
             round(request.level_height_m, 6),
             None if request.origin is None else (request.origin.lat_deg, request.origin.lon_deg),
@@ -92,7 +92,7 @@ class PlanContext:
             city,
             frame=frame,
             area_m=area,
-            alt_cap_m=request.alt_cap_m,
+            alt_cap_m=request.obstacle_cap_m,
             vertical_margin_m=request.vertical_margin_m,
             level_height_m=request.level_height_m,
         )
@@ -155,11 +155,10 @@ class PlanOutcome:
 
 
 def resolve_limits(request: PlanRequest):
-    """Vehicle limits for the request (paper's group-1 profile unless overridden in extra)."""
-    from gcs_planner.trajectory import VehicleLimits
-
+    """The optimal-control bounds: from the request's vehicle profile (``extra["limits"]``, a
+    ``VehicleLimits``, still overrides it for callers that built one)."""
     limits = request.extra.get("limits")
-    return limits if limits is not None else VehicleLimits.paper()
+    return limits if limits is not None else request.profile.limits()
 
 
 def seed_radius_m(request: PlanRequest, limits) -> float:

@@ -16,6 +16,7 @@ from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.units import parse_length_m
+from gcs_planner.vehicle import DEFAULT_PROFILE, AltitudeDatum, VehicleProfile
 
 REPO_GEODATA_DIR = Path(__file__).resolve().parents[2] / "geodata"
 
@@ -156,6 +157,12 @@ class PlanRequest:
         Horizontal distance every part of the plan keeps from the buildings, on top of the
         seed's clearance radius: planning uses the footprints grown by this margin, and
         verification requires it against the original footprints (default 0, as the paper).
+    profile : VehicleProfile
+        The aircraft: speed/turn/acceleration limits (the seed radius and the OCP bounds follow
+        from them), cruise altitude and its datum, tracking error, storage capacities.
+    home_elevation_m : float or None
+        Ground elevation of home above mean sea level; needed only when the profile's cruise
+        altitude is AMSL (it is converted to the relative-to-home altitude the plan uses).
     """
 
     map_path: Path
@@ -171,11 +178,13 @@ class PlanRequest:
     origin: GeoPoint | None = None
     area_size_m: tuple[float, float] | None = None
     firmware: Firmware = Firmware.ARDUPILOT
-    vehicle: VehicleKind = VehicleKind.PLANE
+    vehicle: VehicleKind | None = None  #: None → the profile's vehicle kind
     preset: str | None = None
     blend: bool = True
     level_height_m: float = 4.0
     safety_margin_m: float = 0.0
+    profile: VehicleProfile = DEFAULT_PROFILE
+    home_elevation_m: float | None = None
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -191,16 +200,56 @@ class PlanRequest:
                 f"PlanRequest.vertical_margin_m ({self.vertical_margin_m:.1f} m) exceeds the "
                 f"altitude cap ({self.alt_cap_m:.1f} m)"
             )
-        if self.cruise_alt_m is not None and not (0 < self.cruise_alt_m <= self.alt_cap_m + 1e-9):
+        if not isinstance(self.profile, VehicleProfile):
+            raise ConfigError(f"PlanRequest.profile: expected a VehicleProfile, got "
+                              f"{type(self.profile).__name__}")
+        if self.vehicle is None:
+            object.__setattr__(self, "vehicle", self.profile.vehicle_kind)
+        if self.home_elevation_m is not None and not (
+                isinstance(self.home_elevation_m, (int, float))
+                and math.isfinite(self.home_elevation_m)
+                and -500.0 <= self.home_elevation_m <= 9000.0):
+            raise ConfigError(f"PlanRequest.home_elevation_m: expected within [-500, 9000] m "
+                              f"AMSL, got {self.home_elevation_m!r}")
+        p = self.profile
+        if (self.cruise_alt_m is None and p.cruise_alt_m is not None
+                and p.cruise_alt_datum is AltitudeDatum.AMSL and self.home_elevation_m is None):
             raise ConfigError(
-                f"PlanRequest.cruise_alt_m: expected within (0, alt cap {self.alt_cap_m:.1f} m], "
-                f"got {self.cruise_alt_m!r}"
+                f"cruise altitude {p.cruise_alt_m:.1f} m is AMSL (profile {p.name!r}): give the "
+                f"home's ground elevation AMSL (--home-elevation) to convert it, or use a cruise "
+                f"altitude relative to home")
+        alt = self.cruise_alt_rel_home_m
+        if not (0 < alt <= self.alt_cap_m + 1e-9):
+            field_name = "cruise_alt_m" if self.cruise_alt_m is not None \
+                else f"profile {p.name!r} cruise_alt_m"
+            raise ConfigError(
+                f"PlanRequest.{field_name}: the cruise altitude above home ({alt:.1f} m) must be "
+                f"within (0, alt cap {self.alt_cap_m:.1f} m]"
             )
 
     @property
     def cruise_alt_rel_home_m(self) -> float:
-        """Cruise altitude (default: the altitude cap)."""
-        return self.alt_cap_m if self.cruise_alt_m is None else self.cruise_alt_m
+        """Cruise altitude above home: the request's, else the profile's (converted from AMSL
+        with ``home_elevation_m``), else the altitude cap."""
+        if self.cruise_alt_m is not None:
+            return float(self.cruise_alt_m)
+        p = self.profile
+        if p.cruise_alt_m is None:
+            return float(self.alt_cap_m)
+        if p.cruise_alt_datum is AltitudeDatum.AMSL:
+            return float(p.cruise_alt_m - (self.home_elevation_m or 0.0))
+        return float(p.cruise_alt_m)
+
+    @property
+    def obstacle_cap_m(self) -> float:
+        """The altitude obstacles are judged against: the cap, or the cruise altitude when lower
+        (a building the aircraft cannot overfly at cruise altitude is an obstacle)."""
+        return min(float(self.alt_cap_m), self.cruise_alt_rel_home_m)
+
+    @property
+    def obstacle_cutoff_m(self) -> float:
+        """Buildings taller than this are obstacles (cap or cruise altitude, less the margin)."""
+        return self.obstacle_cap_m - float(self.vertical_margin_m)
 
     def with_(self, **changes) -> PlanRequest:
         return replace(self, **changes)

@@ -56,7 +56,7 @@ class EndpointChecker:
         area = None if base.area_size_m is None else box(0.0, 0.0, *base.area_size_m)
         self.obstacle_map = build_obstacles(
             city, frame=LocalFrame(origin.lat_deg, origin.lon_deg), area_m=area,
-            alt_cap_m=base.alt_cap_m, vertical_margin_m=base.vertical_margin_m,
+            alt_cap_m=base.obstacle_cap_m, vertical_margin_m=base.vertical_margin_m,
             level_height_m=base.level_height_m)
 
     def problems(self, req: dict[str, Any]) -> list[EndpointProblem]:

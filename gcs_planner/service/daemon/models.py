@@ -70,6 +70,27 @@ def normalize_position(value: Any) -> dict[str, float]:
     raise ValueError(f"expected a string 'LAT,LON' / 'X,Y' or an object, got {type(value).__name__}")
 
 
+#: API option → VehicleProfile field (the same names as the ``plan`` flags).
+PROFILE_OPTIONS = {
+    "max_speed": "speed_max_m_s", "min_speed": "speed_min_m_s",
+    "turn_rate": "turn_rate_max_rad_s", "heading_accel": "heading_accel_max_rad_s2",
+    "accel": "accel_max_m_s2", "climb_rate": "climb_rate_max_m_s",
+    "descent_rate": "descent_rate_max_m_s", "tracking_error": "tracking_error_m",
+    "fence_capacity": "fence_capacity_items",
+}
+
+
+def _profile_quantity(option: str, value: Any) -> float:
+    from gcs_planner.vehicle import parse_profile_field
+
+    if isinstance(value, bool):
+        raise ValueError(f"{option}: expected a number or a unit string, got {value!r}")
+    try:
+        return _finite(parse_profile_field(PROFILE_OPTIONS[option], value, option), option)
+    except ConfigError as exc:
+        raise ValueError(str(exc)) from None
+
+
 class PlanOptions(BaseModel):
     """Optional planning parameters (unit strings or SI numbers)."""
 
@@ -85,6 +106,18 @@ class PlanOptions(BaseModel):
     firmware: Literal["px4", "ardupilot"] | None = None
     vehicle: Literal["plane", "copter"] | None = None
     figures: bool = Field(default=True, description="write plan.png and states.png")
+    vehicle_profile: Literal["paper-group1", "multirotor-small", "fixedwing-small"] | None = \
+        Field(default=None, description="builtin vehicle profile (default paper-group1)")
+    max_speed: str | float | None = Field(default=None, description="e.g. '12m/s', '30ft/s'")
+    min_speed: str | float | None = Field(default=None, description="e.g. '3m/s'")
+    turn_rate: str | float | None = Field(default=None, description="e.g. '25deg/s'")
+    heading_accel: str | float | None = Field(default=None, description="e.g. '1deg/s2'")
+    accel: str | float | None = Field(default=None, description="e.g. '2ft/s2'")
+    climb_rate: str | float | None = Field(default=None, description="e.g. '2.5m/s'")
+    descent_rate: str | float | None = Field(default=None, description="e.g. '1.5m/s'")
+    tracking_error: str | float | None = Field(default=None, description="e.g. '3m'")
+    fence_capacity: int | None = Field(default=None, ge=1, le=65535, strict=True,
+                                       description="fence items the autopilot stores")
 
     @field_validator("radius", "alt_cap", "vertical_margin", "cruise_alt", "safety_margin")
     @classmethod
@@ -95,6 +128,43 @@ class PlanOptions(BaseModel):
         if metres < 0 or (info.field_name == "radius" and metres <= 0):
             raise ValueError(f"{info.field_name} must be positive, got {value!r}")
         return value
+
+    @field_validator("max_speed", "min_speed", "turn_rate", "heading_accel", "accel",
+                     "climb_rate", "descent_rate", "tracking_error")
+    @classmethod
+    def _check_profile_quantity(cls, value: Any, info) -> Any:
+        if value is None:
+            return None
+        _profile_quantity(info.field_name, value)
+        return value
+
+    @model_validator(mode="after")
+    def _check_profile(self) -> PlanOptions:
+        self.profile()
+        return self
+
+    def profile_changes(self) -> dict[str, Any]:
+        """The profile fields this body sets, SI, by profile field name."""
+        out: dict[str, Any] = {}
+        for option, name in PROFILE_OPTIONS.items():
+            value = getattr(self, option)
+            if value is not None:
+                out[name] = (int(value) if name == "fence_capacity_items"
+                             else _profile_quantity(option, value))
+        return out
+
+    def profile(self):
+        """The vehicle profile these options describe (validated; errors name the field)."""
+        from gcs_planner.vehicle import load_vehicle_profile
+
+        try:
+            profile = load_vehicle_profile(self.vehicle_profile)
+            changes = self.profile_changes()
+            if changes:
+                profile = profile.with_(name=profile.name + "+options", **changes)
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        return profile
 
     @field_validator("origin")
     @classmethod
@@ -121,6 +191,11 @@ class PlanOptions(BaseModel):
             out["vehicle"] = self.vehicle
         if not self.figures:
             out["figures"] = False
+        if self.vehicle_profile is not None:
+            out["vehicle_profile"] = self.vehicle_profile
+        changes = self.profile_changes()
+        if changes:
+            out["profile"] = changes
         return out
 
 

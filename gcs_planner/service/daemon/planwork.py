@@ -96,6 +96,15 @@ def to_plan_request(map_path: str, default_preset: str | None, req: dict[str, An
         changes["origin"] = GeoPoint(opts["origin"]["lat_deg"], opts["origin"]["lon_deg"])
     if "firmware" in opts:
         changes["firmware"] = Firmware.parse(opts["firmware"])
+    if "vehicle_profile" in opts or "profile" in opts:
+        from gcs_planner.vehicle import load_vehicle_profile
+
+        profile = load_vehicle_profile(opts.get("vehicle_profile") or base.profile)
+        if opts.get("profile"):
+            profile = profile.with_(name=profile.name + "+options", **opts["profile"])
+        changes["profile"] = profile
+        if "vehicle" not in opts:
+            changes["vehicle"] = profile.vehicle_kind
     if "vehicle" in opts:
         changes["vehicle"] = VehicleKind.parse(opts["vehicle"])
     return base.with_(**changes)
