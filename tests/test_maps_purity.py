@@ -21,7 +21,7 @@ import gcs_planner
 
 CORE_PACKAGES = ("gcs_planner.units", "gcs_planner.frames", "gcs_planner.maps",
                  "gcs_planner.planning", "gcs_planner.trajectory", "gcs_planner.mission",
-                 "gcs_planner.presets")
+                 "gcs_planner.presets", "gcs_planner.vehicle")
 #: never imported by core code
 FORBIDDEN_ROOTS = ("pymavlink", "mavsdk", "socket", "asyncio")
 FORBIDDEN_PACKAGES = ("gcs_planner.link", "gcs_planner.service", "sim")
