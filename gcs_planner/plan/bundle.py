@@ -24,7 +24,8 @@ from gcs_planner.errors import InputError, VerificationFailed
 from gcs_planner.frames import LocalFrame
 from gcs_planner.mission.items import Firmware, MissionPlan, VehicleKind
 from gcs_planner.planning.path import SearchMode
-from gcs_planner.trajectory.limits import Scenario
+from gcs_planner.trajectory.limits import Scenario, VehicleLimits
+from gcs_planner.vehicle import VehicleProfile
 
 #: plan.json schema version this package writes (1 = files without ``schema_version``).
 SCHEMA_VERSION = 2
@@ -344,8 +345,10 @@ class PlanBundle:
     status : PlanStatus
     query : PlanQuery
         The resolved request.
-    profile : object
-        The vehicle profile the plan was made for (a ``VehicleLimits``: speeds, rates, accels).
+    profile : VehicleProfile or None
+        The vehicle profile the plan was made for (:mod:`gcs_planner.vehicle`).
+    limits : VehicleLimits or None
+        The optimal-control bounds the plan used (the profile's, unless a caller overrode them).
     frame : LocalFrame or None
         The ENU frame of every position.
     seed : SeedSummary or None
@@ -371,7 +374,8 @@ class PlanBundle:
 
     status: PlanStatus
     query: PlanQuery = field(default_factory=PlanQuery)
-    profile: Any = None
+    profile: VehicleProfile | None = None
+    limits: VehicleLimits | None = None
     frame: LocalFrame | None = None
     seed: SeedSummary | None = None
     optimal: OptimalSummary | None = None
@@ -390,6 +394,12 @@ class PlanBundle:
     def __post_init__(self) -> None:
         if not isinstance(self.status, PlanStatus):
             raise InputError(f"PlanBundle.status: expected a PlanStatus, got {self.status!r}")
+        if self.profile is not None and not isinstance(self.profile, VehicleProfile):
+            raise InputError(f"PlanBundle.profile: expected a VehicleProfile, got "
+                             f"{type(self.profile).__name__}")
+        if self.limits is not None and not isinstance(self.limits, VehicleLimits):
+            raise InputError(f"PlanBundle.limits: expected a VehicleLimits, got "
+                             f"{type(self.limits).__name__}")
 
     # ------------------------------------------------------------------ the rule
     def upload_refusal(self) -> str | None:

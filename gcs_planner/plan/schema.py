@@ -7,7 +7,8 @@ Every key is SI with the unit in its name.  Top level:
   ``preset``, ``map``, ``origin`` / ``start`` / ``goal`` (``lat_deg``, ``lon_deg``, and ``x_m``,
   ``y_m`` in the ENU frame at ``origin``), ``alt_cap_m``, ``cruise_alt_rel_home_m``,
   ``obstacle_cutoff_m``, ``safety_margin_m``;
-- ``limits``: the vehicle profile (``speed_max_m_s``, ``speed_min_m_s``, ``turn_rate_max_rad_s``,
+- ``vehicle_profile``: the :class:`~gcs_planner.vehicle.VehicleProfile` (its ``to_json``);
+- ``limits``: the optimal-control bounds used (``speed_max_m_s``, ``speed_min_m_s``, ``turn_rate_max_rad_s``,
   ``heading_accel_max_rad_s2``, ``accel_max_m_s2``);
 - ``seed``: ``radius_m``, ``length_m``, ``objective_s`` (flown at the speed its radius allows),
   ``retimed_objective_s``, ``query_ms``, ``corridor_triangles``, ``search``,
@@ -146,7 +147,8 @@ def bundle_to_json(b: PlanBundle) -> dict[str, Any]:
         "obstacles_count": b.summary.obstacles_count,
         "safety_margin_m": q.safety_margin_m,
         "mesh_build_s": b.summary.mesh_build_s,
-        "limits": _profile_json(b.profile),
+        "limits": _profile_json(b.limits),
+        "vehicle_profile": None if b.profile is None else b.profile.to_json(),
         "seed": None if b.seed is None else _seed_json(b.seed),
         "optimal": None if b.optimal is None else _optimal_json(b.optimal, b.verification),
         "lower_bound_s": b.bounds.lower_bound_s,
@@ -269,6 +271,22 @@ def _read_optimal(o: Mapping | None, status: PlanStatus, version: int, where: st
     return opt, verification
 
 
+def _read_profile(p: Mapping | None, where: str):
+    if not p:
+        return None
+    from dataclasses import fields
+
+    from gcs_planner.vehicle import VehicleProfile, parse_profile_field
+
+    names = {f.name for f in fields(VehicleProfile)}
+    try:
+        values = {k: parse_profile_field(k, v, f"plan.json: vehicle_profile.{k}")
+                  for k, v in p.items() if k in names and k != "name" and v is not None}
+        return VehicleProfile(name=str(p.get("name", "plan")), **values)
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise PlanFileError(f"plan.json: vehicle_profile: {exc}", path=where) from None
+
+
 def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
     """The bundle a ``plan.json`` document describes (without the samples, mission and
     geometry, which live in the directory's other files).
@@ -314,13 +332,14 @@ def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
         obstacle_cutoff_m=_num(doc.get("obstacle_cutoff_m")),
         safety_margin_m=float(doc.get("safety_margin_m") or 0.0),
     )
-    limits = _get(doc, "limits", where)
-    profile = None
-    if limits and all(k in limits for k in LIMIT_FIELDS):
+    limits_doc = _get(doc, "limits", where)
+    limits = None
+    if limits_doc and all(k in limits_doc for k in LIMIT_FIELDS):
         try:
-            profile = VehicleLimits(**{k: float(limits[k]) for k in LIMIT_FIELDS})
+            limits = VehicleLimits(**{k: float(limits_doc[k]) for k in LIMIT_FIELDS})
         except (ConfigError, TypeError, ValueError) as exc:
             raise PlanFileError(f"plan.json: limits: {exc}", path=where) from None
+    profile = _read_profile(_get(doc, "vehicle_profile", where), where)
     optimal, verification = _read_optimal(_get(doc, "optimal", where), status, version, where)
     if (version < 2 and verification is None and query.method is Method.OPTIMAL
             and status is PlanStatus.OK):
@@ -347,7 +366,7 @@ def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
         files=tuple(str(f) for f in doc.get("files") or ()),
     )
     return PlanBundle(
-        status=status, query=query, profile=profile, frame=frame, seed=seed, optimal=optimal,
+        status=status, query=query, profile=profile, limits=limits, frame=frame, seed=seed, optimal=optimal,
         verification=verification, bounds=bounds, summary=summary,
         other_seed=_read_seed(_get(doc, "seed_max_speed_radius", where), where,
                               "seed_max_speed_radius"),

@@ -130,7 +130,7 @@ def build_bundle(*, request, status, error, om, context, limits, seed, seed_othe
         start=_point(om, *start_xy), goal=_point(om, *goal_xy),
         alt_cap_m=float(request.alt_cap_m),
         cruise_alt_rel_home_m=float(request.cruise_alt_rel_home_m),
-        obstacle_cutoff_m=float(request.alt_cap_m - request.vertical_margin_m),
+        obstacle_cutoff_m=float(request.obstacle_cutoff_m),
         safety_margin_m=float(request.safety_margin_m))
     optimal = verification = None
     extra = optimal_extra or {}
@@ -168,7 +168,7 @@ def build_bundle(*, request, status, error, om, context, limits, seed, seed_othe
         summary = PlanSummary(obstacles_count=summary.obstacles_count,
                               mesh_build_s=summary.mesh_build_s)
     return PlanBundle(
-        status=status, query=query, profile=limits, frame=om.frame,
+        status=status, query=query, profile=request.profile, limits=limits, frame=om.frame,
         seed=seed_summary(seed, limits, request, seed_traj, seed_violation),
         optimal=optimal, verification=verification, bounds=bounds,
         trajectory=None if flown is None else TrajectorySamples.of(flown),
