@@ -10,6 +10,7 @@ import pytest
 
 from gcs_planner.errors import ConfigError
 from gcs_planner.mission.items import VehicleKind
+from gcs_planner.plan import PlanStatus, plan_document
 from gcs_planner.units import deg_to_rad, ft_to_m
 from gcs_planner.vehicle import (
     BUILTIN_PROFILES,
@@ -202,8 +203,8 @@ def test_each_builtin_profile_plans_as_it_says(profile_plans, name, scenario):
         assert isinstance(o, Exception) and f"{radius:.2f}" in str(o)
         return
     assert not isinstance(o, Exception), o
-    pj = json.loads((o.out_dir / "plan.json").read_text())
-    assert o.status == "ok"
+    pj = plan_document(o)
+    assert o.status is PlanStatus.OK, o.error
     assert pj["vehicle_profile"]["name"] == name
     assert pj["vehicle_profile"]["speed_max_m_s"] == p.speed_max_m_s
     assert pj["vehicle"] == p.vehicle_kind.value
@@ -213,13 +214,13 @@ def test_each_builtin_profile_plans_as_it_says(profile_plans, name, scenario):
     assert pj["seed"]["objective_s"] == pytest.approx(pj["seed"]["length_m"] / speed, rel=1e-6)
     assert pj["limits"]["turn_rate_max_rad_s"] == p.turn_rate_max_rad_s
     # the free lower bound is one distance over each profile's max speed
-    ref = profile_plans["paper-group1", "heading"].plan_json
-    assert pj["lower_bound_free_s"] * p.speed_max_m_s == pytest.approx(
-        ref["lower_bound_free_s"] * PAPER_GROUP1.speed_max_m_s, rel=1e-6)
+    ref = profile_plans["paper-group1", "heading"]
+    assert o.bounds.lower_bound_s * p.speed_max_m_s == pytest.approx(
+        ref.bounds.lower_bound_s * PAPER_GROUP1.speed_max_m_s, rel=1e-6)
 
 
 def test_profiles_change_objective_and_radius_in_order(profile_plans):
-    pj = {k: o.plan_json for k, o in profile_plans.items() if not isinstance(o, Exception)}
+    pj = {k: plan_document(o) for k, o in profile_plans.items() if not isinstance(o, Exception)}
     paper_h, paper_s = pj["paper-group1", "heading"], pj["paper-group1", "speed"]
     # multirotor: 10 m/s against 9.144 m/s and a tighter turn: shorter and faster
     quad = pj["multirotor-small", "heading"]
@@ -244,13 +245,14 @@ def test_optimal_follows_the_profile_bounds(tmp_path):
     fast = PAPER_GROUP1.with_(name="fast", speed_max_m_s=12.0, turn_rate_max_rad_s=deg_to_rad(35))
     o = run_plan(chicago_paper_request(method=Method.OPTIMAL, profile=fast), tmp_path,
                  write_figures=False)
-    assert o.status == "ok", o.error
+    assert o.status is PlanStatus.OK, o.error
     t = o.trajectory
     assert float(np.max(t.speed_m_s)) <= 12.0 + 1e-6
     assert float(np.max(np.abs(t.heading_rate_rad_s))) <= deg_to_rad(35) + 1e-6
     # the paper's aircraft needs at least 116 s here (lower bound at 9.144 m/s); 12 m/s beats it
-    assert o.plan_json["optimal"]["objective_s"] < 116.28 * ft_to_m(30) / 12.0 * 1.06
-    assert o.plan_json["seed"]["radius_m"] == pytest.approx(fast.turn_radius_m)
+    assert o.objective_s < 116.28 * ft_to_m(30) / 12.0 * 1.06
+    assert o.seed.radius_m == pytest.approx(fast.turn_radius_m)
+    assert o.profile == fast
 
 
 def test_vehicle_profile_is_a_frozen_value():
