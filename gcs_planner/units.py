@@ -150,12 +150,17 @@ def parse_quantity(text: str | float | int, units: dict[str, float], what: str) 
     if isinstance(text, bool):
         raise ConfigError(f"{what}: expected a number with a unit, got {text!r}")
     if isinstance(text, (int, float)):
-        value = float(text)
+        try:
+            value = float(text)
+        except OverflowError:  # an integer of hundreds of digits
+            raise ConfigError(f"{what}: value {str(text)[:20]}... is out of range") from None
         if not math.isfinite(value):
             raise ConfigError(f"{what}: value must be finite, got {text!r}")
         return value
     if not isinstance(text, str):
         raise ConfigError(f"{what}: expected a number with a unit, got {type(text).__name__}")
+    if len(text) > 100:
+        raise ConfigError(f"{what}: cannot read {text[:20]!r}...: longer than 100 characters")
     match = _QUANTITY_RE.match(text)
     if not match:
         raise ConfigError(

@@ -27,6 +27,7 @@ Protocol timers run on the wall clock because the peer's timers do.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -75,10 +76,27 @@ def _scale(frame: int) -> float:
     return 1e4 if frame in LOCAL_FRAMES else 1.0
 
 
+class BadItem(ValueError):
+    """An item whose fields cannot be stored; ``result`` is the MAV_MISSION_RESULT to NACK."""
+
+    def __init__(self, result: int, message: str) -> None:
+        super().__init__(message)
+        self.result = result
+
+
 def item_from_msg(msg) -> StoredItem:
-    """MISSION_ITEM_INT or legacy MISSION_ITEM → :class:`StoredItem`."""
+    """MISSION_ITEM_INT or legacy MISSION_ITEM → :class:`StoredItem`.
+
+    Raises :class:`BadItem` (MAV_MISSION_INVALID_PARAM5_X / PARAM6_Y) for a legacy item whose
+    float x/y is NaN, infinite or beyond int32 once scaled.
+    """
     if msg.get_type() == "MISSION_ITEM":
         s = _scale(msg.frame)
+        for name, code in (("x", mav.MAV_MISSION_INVALID_PARAM5_X),
+                           ("y", mav.MAV_MISSION_INVALID_PARAM6_Y)):
+            v = float(getattr(msg, name)) * s
+            if not (math.isfinite(v) and abs(v) < 2**31):
+                raise BadItem(code, f"MISSION_ITEM {name} = {getattr(msg, name)!r} is invalid")
         x, y = int(round(msg.x * s)), int(round(msg.y * s))
     else:
         x, y = int(msg.x), int(msg.y)
@@ -236,7 +254,15 @@ class MissionServer:
     def _on_item(self, msg, peer) -> None:
         if msg.get_type() == "MISSION_ITEM":
             self.legacy_peers.add(peer)
-        item = item_from_msg(msg)
+        try:
+            item = item_from_msg(msg)
+        except BadItem as exc:
+            mtype = int(getattr(msg, "mission_type", 0))
+            log.info("item %d rejected: %s", msg.seq, exc)
+            self._ack(peer, mtype, exc.result)
+            if self._up is not None and self._up["peer"] == peer:
+                self._up = None
+            return
         up = self._up
         if up is None or up["peer"] != peer or item.mission_type != up["type"]:
             last = self._last_up

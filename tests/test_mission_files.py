@@ -200,7 +200,7 @@ _lat = st.integers(-900_000_000, 900_000_000)
 _lon = st.integers(-1_800_000_000, 1_800_000_000)
 _param = st.one_of(st.floats(-1e6, 1e6, allow_nan=False, width=32), st.just(float("nan")),
                    st.integers(-100, 100).map(float))
-_alt = st.floats(-500, 10_000, allow_nan=False, width=32)
+_alt = st.floats(-450, 10_000, allow_nan=False, width=32)
 
 
 @st.composite

@@ -47,7 +47,9 @@ class TlogWriter:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.path, "ab")  # noqa: SIM115 - closed by close()
+        # mode 600: a tlog holds the whole session (positions, missions, parameters)
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+        self._fh = os.fdopen(fd, "ab")
         self._lock = threading.Lock()
 
     def write(self, raw: bytes) -> None:

@@ -30,6 +30,7 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
 from gcs_planner.errors import GeodataError
+from gcs_planner.inputfiles import read_input_bytes
 from gcs_planner.maps.heights import HeightInfo, read_height
 
 log = logging.getLogger(__name__)
@@ -103,7 +104,7 @@ def load_map(path: str | Path) -> CityMap:
     """
     name = str(path)
     try:
-        raw = Path(path).read_bytes()
+        raw = read_input_bytes(path)
     except FileNotFoundError:
         raise GeodataError("file not found", path=name) from None
     except OSError as exc:
@@ -236,7 +237,12 @@ def _ring(ring: Any, *, where: dict, what: str) -> tuple[list[tuple[float, float
                 or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in pos)):
             raise GeodataError(f"{what}: bad position {pos!r} (expected [lon, lat])",
                                field=field_name, **where)
-        lon, lat = float(pos[0]), float(pos[1])
+        try:
+            lon, lat = float(pos[0]), float(pos[1])
+        except OverflowError:  # an integer of hundreds of digits
+            raise GeodataError(f"{what}: coordinate out of range (an integer of "
+                               f"{max(len(str(v)) for v in pos)} digits)", field=field_name,
+                               **where) from None
         if not (math.isfinite(lon) and math.isfinite(lat)):
             raise GeodataError(f"{what}: non-finite coordinate {pos!r}", field=field_name, **where)
         if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):

@@ -87,7 +87,11 @@ def _number(value: Any, *, field: str, index: int | None, path: str | None) -> f
         raise GeodataError(f"expected a number, got {value!r}", path=path,
                            feature_index=index, field=field)
     if isinstance(value, (int, float)):
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer of hundreds of digits
+            raise GeodataError(f"number {str(value)[:20]}... is out of range", path=path,
+                               feature_index=index, field=field) from None
     elif isinstance(value, str):
         try:
             number = float(value.strip())

@@ -101,6 +101,8 @@ GLOBAL_FRAMES = frozenset(
 )
 
 _INT32 = 2**31
+#: Largest finite float32 (MAVLink params and z are float32 on the wire).
+FLOAT32_MAX = 3.4028234663852886e38
 
 
 @dataclass(frozen=True)
@@ -151,6 +153,11 @@ class MissionItem:
                 )
         if not 0 <= self.seq < 65536:
             raise ConfigError(f"MissionItem.seq: expected 0..65535, got {self.seq}")
+        if not 0 <= self.frame < 256:
+            raise ConfigError(f"MissionItem.frame: expected a MAV_FRAME 0..255, got {self.frame}")
+        if not 0 <= self.command < 65536:
+            raise ConfigError(f"MissionItem.command: expected a MAV_CMD 0..65535, got "
+                              f"{self.command}")
         if self.current not in (0, 1):
             raise ConfigError(f"MissionItem.current: expected 0 or 1, got {self.current}")
         if self.autocontinue not in (0, 1):
@@ -163,11 +170,23 @@ class MissionItem:
                 raise ConfigError(f"MissionItem.x: latitude degE7 out of range: {self.x}")
             if not -1_800_000_000 <= self.y <= 1_800_000_000:
                 raise ConfigError(f"MissionItem.y: longitude degE7 out of range: {self.y}")
-        if not math.isfinite(self.z):
-            raise ConfigError(f"MissionItem.z: must be finite, got {self.z!r}")
         object.__setattr__(self, "mission_type", MissionType(int(self.mission_type)))
         for name in ("param1", "param2", "param3", "param4", "z"):
-            object.__setattr__(self, name, float(getattr(self, name)))
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"MissionItem.{name}: expected a number, got "
+                                  f"{type(value).__name__}")
+            try:
+                value = float(value)
+            except OverflowError:
+                raise ConfigError(f"MissionItem.{name}: outside float32") from None
+            if name == "z" and not math.isfinite(value):
+                raise ConfigError(f"MissionItem.z: must be finite, got {value!r}")
+            # NaN is MAVLink's "unchanged/default" for params; infinities and values beyond
+            # float32 cannot be sent
+            if not math.isnan(value) and not abs(value) <= FLOAT32_MAX:
+                raise ConfigError(f"MissionItem.{name}: {value!r} is outside float32")
+            object.__setattr__(self, name, value)
 
     @property
     def is_global(self) -> bool:

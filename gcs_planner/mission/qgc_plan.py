@@ -34,8 +34,11 @@ from typing import Any
 
 from gcs_planner.errors import ConfigError, PlanFileError
 from gcs_planner.frames import GeoPoint
+from gcs_planner.inputfiles import read_input_bytes
+from gcs_planner.limits import check_range
 from gcs_planner.mission.fence import FenceCircle, FencePolygon, fence_plan, fence_shapes
 from gcs_planner.mission.items import (
+    FLOAT32_MAX,
     GLOBAL_FRAMES,
     Firmware,
     MavCmd,
@@ -45,7 +48,7 @@ from gcs_planner.mission.items import (
     MissionType,
     VehicleKind,
 )
-from gcs_planner.mission.waypoints_file import LOCAL_XY_SCALE, home_item
+from gcs_planner.mission.waypoints_file import LOCAL_XY_SCALE, MAX_PLAN_FILE_BYTES, home_item
 from gcs_planner.units import deg_to_dege7
 
 log = logging.getLogger(__name__)
@@ -193,21 +196,46 @@ def _get(obj: Any, key: str, kind: type | tuple[type, ...], where: str, path, it
     return value
 
 
-def _param(v: Any, where: str, path, item: int) -> float:
+def _short(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _param(v: Any, where: str, path, item: int | None) -> float:
+    """A JSON number as a float (``null`` → NaN); a number beyond float range is refused."""
     if v is None:
         return float("nan")
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise PlanFileError(f"{where}: expected a number or null, got {v!r}", path=path, item=item)
-    return float(v)
+        raise PlanFileError(f"{where}: expected a number or null, got {_short(v)}",
+                            path=path, item=item)
+    try:
+        return float(v)
+    except OverflowError:
+        raise PlanFileError(f"{where}: number {_short(v)} is out of range", path=path,
+                            item=item) from None
+
+
+def _altitude(v: Any, where: str, path, item: int | None) -> float:
+    """A required, finite altitude within the sane range (``null``/NaN are refused)."""
+    z = _param(v, where, path, item)
+    if math.isnan(z):
+        raise PlanFileError(f"{where}: altitude is null/NaN; an altitude is required",
+                            path=path, item=item)
+    try:
+        return check_range("mission_alt", z, f"{where}: altitude", error=PlanFileError)
+    except PlanFileError as exc:
+        raise PlanFileError(str(exc), path=path, item=item) from None
 
 
 def _latlon_dege7(pair: Any, where: str, path, item=None) -> tuple[int, int]:
     if (not isinstance(pair, list) or len(pair) < 2
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair[:2])):
-        raise PlanFileError(f"{where}: expected [lat, lon], got {pair!r}", path=path, item=item)
-    lat, lon = float(pair[0]), float(pair[1])
+        raise PlanFileError(f"{where}: expected [lat, lon], got {_short(pair)}", path=path,
+                            item=item)
+    lat, lon = _param(pair[0], where, path, item), _param(pair[1], where, path, item)
     if not (math.isfinite(lat) and -90 <= lat <= 90 and math.isfinite(lon) and -180 <= lon <= 180):
-        raise PlanFileError(f"{where}: lat/lon out of range: {pair!r}", path=path, item=item)
+        raise PlanFileError(f"{where}: lat/lon out of range: {_short(pair)}", path=path,
+                            item=item)
     return deg_to_dege7(lat), deg_to_dege7(lon)
 
 
@@ -243,11 +271,12 @@ def parse_plan_document(
     firmware, vehicle = Firmware(firmware), VehicleKind(vehicle)
     hp = _get(mission, "plannedHomePosition", list, "mission", path)
     lat7, lon7 = _latlon_dege7(hp, "mission.plannedHomePosition", path)
-    alt = hp[2] if len(hp) > 2 else 0.0
-    if isinstance(alt, bool) or not isinstance(alt, (int, float)) or not math.isfinite(alt):
-        raise PlanFileError(f"mission.plannedHomePosition: bad altitude {alt!r}", path=path)
-    home = GeoPoint(lat7 / 1e7, lon7 / 1e7, float(alt))
+    alt = _altitude(hp[2] if len(hp) > 2 else 0.0, "mission.plannedHomePosition", path, None)
+    home = GeoPoint(lat7 / 1e7, lon7 / 1e7, alt)
     raw_items = _get(mission, "items", list, "mission", path)
+    if not raw_items:
+        raise PlanFileError("mission.items is empty: uploading it would wipe the vehicle's "
+                            "mission; refusing a plan without items", path=path)
     items: list[MissionItem] = []
     offset = 1 if firmware is Firmware.ARDUPILOT else 0
     if offset:
@@ -278,12 +307,19 @@ def _parse_item(raw: Any, k: int, seq: int, path) -> MissionItem:
     p = [_param(v, f"{where}.params[{i}]", path, k) for i, v in enumerate(params)]
     g = frame in GLOBAL_FRAMES
     scale = 1e7 if g else LOCAL_XY_SCALE
-    x = 0 if math.isnan(p[4]) else int(round(p[4] * scale))
-    y = 0 if math.isnan(p[5]) else int(round(p[5] * scale))
-    z = 0.0 if math.isnan(p[6]) else p[6]
     if g and (math.isnan(p[4]) or math.isnan(p[5])):
         raise PlanFileError(f"{where}.params: null latitude/longitude in a global frame",
                             path=path, item=k)
+    for i in (4, 5):
+        if not math.isnan(p[i]) and not (math.isfinite(p[i]) and abs(p[i] * scale) < 2**31):
+            raise PlanFileError(f"{where}.params[{i}]: {p[i]!r} is out of range", path=path,
+                                item=k)
+    x = 0 if math.isnan(p[4]) else int(round(p[4] * scale))
+    y = 0 if math.isnan(p[5]) else int(round(p[5] * scale))
+    if g:  # a positioned item: its altitude is required and must be sane
+        z = _altitude(params[6], f"{where}.params[6]", path, k)
+    else:
+        z = 0.0 if math.isnan(p[6]) else p[6]
     try:
         return MissionItem(seq=seq, frame=frame, command=command, autocontinue=int(auto),
                            param1=p[0], param2=p[1], param3=p[2], param4=p[3], x=x, y=y, z=z)
@@ -313,11 +349,16 @@ def _parse_fence(raw: Any, path, firmware, vehicle) -> MissionPlan:
         circ = _get(entry, "circle", dict, where, path)
         center = _latlon_dege7(_get(circ, "center", list, where + ".circle", path),
                                where + ".circle.center", path)
-        radius = _get(circ, "radius", (int, float), where + ".circle", path)
-        if not (math.isfinite(radius) and radius > 0):
-            raise PlanFileError(f"{where}.circle.radius: expected > 0, got {radius!r}", path=path)
-        circles.append(FenceCircle(inclusion, center, float(radius)))
-    return fence_plan(polygons, circles, firmware=firmware, vehicle=vehicle)
+        radius = _param(_get(circ, "radius", (int, float), where + ".circle", path),
+                        where + ".circle.radius", path, None)
+        if not (math.isfinite(radius) and 0 < radius <= FLOAT32_MAX):
+            raise PlanFileError(f"{where}.circle.radius: expected > 0, got {_short(radius)}",
+                                path=path)
+        circles.append(FenceCircle(inclusion, center, radius))
+    try:
+        return fence_plan(polygons, circles, firmware=firmware, vehicle=vehicle)
+    except ConfigError as exc:
+        raise PlanFileError(f"geoFence: {exc}", path=path) from None
 
 
 def read_qgc_plan(
@@ -340,14 +381,24 @@ def read_qgc_plan(
     """
     p = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")
+        text = read_input_bytes(path, max_bytes=MAX_PLAN_FILE_BYTES).decode("utf-8-sig")
     except OSError as exc:
         raise PlanFileError(f"cannot read: {exc.strerror or exc}", path=p) from None
     except UnicodeDecodeError as exc:
         raise PlanFileError(f"not UTF-8 text (byte {exc.start})", path=p) from None
+    return parse_plan_text(text, path=p, firmware=firmware, vehicle=vehicle)
+
+
+def parse_plan_text(
+    text: str, *, path: str | None = None, firmware: Firmware | None = None,
+    vehicle: VehicleKind | None = None,
+) -> tuple[MissionPlan, MissionPlan]:
+    """(mission, fence) from the text of a ``.plan`` file (see :func:`read_qgc_plan`)."""
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise PlanFileError(f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}",
-                            path=p) from None
-    return parse_plan_document(doc, path=p, firmware=firmware, vehicle=vehicle)
+                            path=path) from None
+    except (ValueError, RecursionError) as exc:  # over-long integers, absurd nesting
+        raise PlanFileError(f"invalid JSON: {str(exc)[:80]}", path=path) from None
+    return parse_plan_document(doc, path=path, firmware=firmware, vehicle=vehicle)

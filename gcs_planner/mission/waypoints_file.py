@@ -24,6 +24,8 @@ from pathlib import Path
 
 from gcs_planner.errors import ConfigError, PlanFileError
 from gcs_planner.frames import GeoPoint
+from gcs_planner.inputfiles import read_input_bytes
+from gcs_planner.limits import check_range
 from gcs_planner.mission.items import (
     GLOBAL_FRAMES,
     Firmware,
@@ -39,6 +41,8 @@ from gcs_planner.units import deg_to_dege7
 log = logging.getLogger(__name__)
 
 HEADER = "QGC WPL 110"
+#: Largest mission file read (a 65535-item mission is about 6 MB of text).
+MAX_PLAN_FILE_BYTES = 32 * 1024 * 1024
 LOCAL_XY_SCALE = 1e4  # MISSION_ITEM_INT x/y for non-global frames: value * 1e4
 
 
@@ -162,9 +166,13 @@ def parse_waypoints(
         yf = _float(cols[9], names[9], path, line_no)
         z = _float(cols[10], names[10], path, line_no)
         autocontinue = _int(cols[11], names[11], path, line_no)
-        if not (math.isfinite(xf) and math.isfinite(yf)):
-            raise PlanFileError(f"line {line_no}: lat/lon must be finite", path=path, item=seq)
         scale = 1e7 if frame in GLOBAL_FRAMES else LOCAL_XY_SCALE
+        if not (math.isfinite(xf) and math.isfinite(yf)
+                and abs(xf * scale) < 2**31 and abs(yf * scale) < 2**31):
+            raise PlanFileError(f"line {line_no}: lat/lon must be finite and in range",
+                                path=path, item=seq)
+        if frame in GLOBAL_FRAMES:  # a positioned item: its altitude must be sane
+            z = check_range("mission_alt", z, f"line {line_no}: altitude", error=PlanFileError)
         try:
             items.append(MissionItem(
                 seq=seq, frame=frame, command=command, current=current, autocontinue=autocontinue,
@@ -182,6 +190,9 @@ def parse_waypoints(
                             f"{home_row.frame}", path=path, item=0)
     home = GeoPoint(home_row.lat_deg, home_row.lon_deg, home_row.z)
     firmware = Firmware(firmware)
+    if len(items) < 2:
+        raise PlanFileError("only a home row: uploading it would wipe the vehicle's mission; "
+                            "refusing a plan without items", path=path)
     if firmware is Firmware.PX4:
         rest = items[1:]
         items = [it.with_seq(i, current=1 if i == 0 else 0) for i, it in enumerate(rest)]
@@ -212,7 +223,7 @@ def read_waypoints(
     """
     p = str(path)
     try:
-        raw = Path(path).read_bytes()
+        raw = read_input_bytes(path, max_bytes=MAX_PLAN_FILE_BYTES)
     except OSError as exc:
         raise PlanFileError(f"cannot read: {exc.strerror or exc}", path=p) from None
     try:

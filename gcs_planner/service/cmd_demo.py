@@ -20,9 +20,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs_planner.service.cmd_plan import check_out_dir
     from gcs_planner.service.demo import Progress, format_table, run_demo
 
-    result = run_demo(Path(args.out), quick=args.quick, fly=not args.no_fly, progress=Progress())
+    result = run_demo(check_out_dir(Path(args.out)), quick=args.quick, fly=not args.no_fly, progress=Progress())
     print()
     print("Table 2 — ours beside the paper's (Chicago, embedded map)")
     print(format_table(result.rows))

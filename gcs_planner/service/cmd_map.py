@@ -22,6 +22,7 @@ from typing import Any
 
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint, LocalFrame
+from gcs_planner.limits import check_range
 from gcs_planner.units import m_to_ft, parse_length_m
 
 PRESET_CHOICES = ("auto", "chicago-paper", "none")
@@ -107,9 +108,12 @@ def _load(args: argparse.Namespace) -> _Loaded:
     from gcs_planner.maps import UnknownHeight, build_obstacles, load_map, paper_area_m
     from gcs_planner.presets import CHICAGO_PAPER
 
-    alt_cap_m = parse_length_m(args.alt_cap, "--alt-cap")
-    margin_m = parse_length_m(args.vertical_margin, "--vertical-margin")
-    level_m = parse_length_m(args.level_height, "--level-height")
+    alt_cap_m = check_range("alt_cap", parse_length_m(args.alt_cap, "--alt-cap"), "--alt-cap")
+    margin_m = check_range("vertical_margin",
+                           parse_length_m(args.vertical_margin, "--vertical-margin"),
+                           "--vertical-margin")
+    level_m = check_range("level_height", parse_length_m(args.level_height, "--level-height"),
+                          "--level-height")
     if level_m <= 0:
         raise ConfigError(f"--level-height must be > 0, got {args.level_height!r}")
     if alt_cap_m - margin_m <= 0:

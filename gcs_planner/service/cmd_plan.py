@@ -9,6 +9,7 @@ from pathlib import Path
 
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint
+from gcs_planner.limits import check_range
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.service.request import (
     PRESETS,
@@ -47,6 +48,30 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
                    help="speed scenario: do not also solve from the max-speed-radius corridor")
 
 
+def _length(text: str, flag: str, range_name: str) -> float:
+    """A length flag in SI, within its sane range (:mod:`gcs_planner.limits`)."""
+    return check_range(range_name, parse_length_m(text, flag), flag)
+
+
+def check_out_dir(path: Path, flag: str = "--out") -> Path:
+    """``path`` as an output directory: absent (created later) or an existing directory.
+
+    Raises
+    ------
+    ConfigError
+        ``path`` exists and is not a directory (``/dev/null``, a file), or cannot be created.
+    """
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{flag}: {path} exists and is not a directory; give a directory "
+                          "(it is created if absent)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{flag}: cannot create directory {path}: {exc.strerror or exc}") \
+            from None
+    return path
+
+
 def request_from_args(args: argparse.Namespace) -> PlanRequest:
     """Build a validated :class:`PlanRequest` from CLI arguments."""
     changes: dict = {}
@@ -60,15 +85,16 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
     changes["scenario"] = ScenarioName.parse(args.scenario)
     changes["search"] = SearchName.parse(args.search)
     if args.radius:
-        changes["radius_m"] = parse_length_m(args.radius, "--radius")
+        changes["radius_m"] = _length(args.radius, "--radius", "radius")
     if args.alt_cap:
-        changes["alt_cap_m"] = parse_length_m(args.alt_cap, "--alt-cap")
+        changes["alt_cap_m"] = _length(args.alt_cap, "--alt-cap", "alt_cap")
     if args.vertical_margin:
-        changes["vertical_margin_m"] = parse_length_m(args.vertical_margin, "--vertical-margin")
+        changes["vertical_margin_m"] = _length(args.vertical_margin, "--vertical-margin",
+                                              "vertical_margin")
     if args.cruise_alt:
-        changes["cruise_alt_m"] = parse_length_m(args.cruise_alt, "--cruise-alt")
+        changes["cruise_alt_m"] = _length(args.cruise_alt, "--cruise-alt", "cruise_alt")
     if args.level_height:
-        changes["level_height_m"] = parse_length_m(args.level_height, "--level-height")
+        changes["level_height_m"] = _length(args.level_height, "--level-height", "level_height")
     if args.origin:
         pos = parse_position(args.origin, "--origin")
         if pos.geo is None:
@@ -78,13 +104,13 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
         parts = args.area.split(",")
         if len(parts) != 2:
             raise ConfigError(f"--area: expected 'WIDTH,HEIGHT', got {args.area!r}")
-        changes["area_size_m"] = (parse_length_m(parts[0], "--area width"),
-                                  parse_length_m(parts[1], "--area height"))
+        changes["area_size_m"] = (_length(parts[0], "--area width", "area_side"),
+                                  _length(parts[1], "--area height", "area_side"))
     changes["firmware"] = Firmware.parse(args.firmware)
     changes["vehicle"] = VehicleKind.parse(args.vehicle)
     changes["blend"] = not args.no_blend
     if args.safety_margin:
-        changes["safety_margin_m"] = parse_length_m(args.safety_margin, "--safety-margin")
+        changes["safety_margin_m"] = _length(args.safety_margin, "--safety-margin", "safety_margin")
     if args.preset:
         return PRESETS[args.preset](**changes)
     missing = [n for n in ("map_path", "start", "goal") if n not in changes]
@@ -116,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet and not args.json:
             print(f"[{fraction * 100:5.1f}%] {stage}: {message}", file=sys.stderr, flush=True)
 
-    outcome = run_plan(request, Path(args.out), progress=progress)
+    outcome = run_plan(request, check_out_dir(Path(args.out)), progress=progress)
     if args.json:
         print(json.dumps(outcome.plan_json, indent=2, default=str))
     else:

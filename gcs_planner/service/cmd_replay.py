@@ -196,9 +196,9 @@ def run(args: argparse.Namespace) -> int:
               "(all in --json)", file=sys.stderr)
     if args.out:
         from gcs_planner.figures.replay import plot_conformance, plot_track
+        from gcs_planner.service.cmd_plan import check_out_dir
 
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+        out = check_out_dir(Path(args.out))
         (out / "replay.json").write_text(json.dumps(
             report_to_json(report, conformance, include_samples=True), indent=1))
         _write_track_csv(out / "track.csv", report)

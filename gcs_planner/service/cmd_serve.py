@@ -82,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from gcs_planner.service.daemon.app import create_app
     from gcs_planner.service.daemon.auth import TOKEN_FILE_NAME, load_or_create_token
     from gcs_planner.service.daemon.core import Daemon
+    from gcs_planner.service.daemon.datadir import PRIVATE_UMASK, private_dir, write_private_text
     from gcs_planner.service.daemon.jsonlog import configure_json_logging
 
     if not args.map.is_file():
@@ -105,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
         link_timeout_s=args.link_timeout,
     )
     configure_json_logging(logging.DEBUG if args.verbose >= 2 else logging.INFO)
-    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    os.umask(PRIVATE_UMASK)  # plan folders and anything else the daemon writes: owner only
+    private_dir(settings.data_dir)
     token, created = load_or_create_token(settings.data_dir)
     if created:
         print(f"API token (saved in {settings.data_dir / TOKEN_FILE_NAME}, mode 0600): {token}",
@@ -139,9 +141,7 @@ def run(args: argparse.Namespace) -> int:
     def _announce() -> None:  # after the lifespan started the daemon
         info = {"pid": os.getpid(), "host": host, "port": bound_port,
                 "url": f"http://{host}:{bound_port}"}
-        tmp = info_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(info))
-        tmp.replace(info_path)
+        write_private_text(info_path, json.dumps(info))
         logging.getLogger("gcs_planner.service.daemon.events").info(
             "daemon.listening", extra={"fields": {"event": "daemon.listening", "data": info}})
 

@@ -1,9 +1,12 @@
 """The daemon's HTTP API (FastAPI): thin handlers over :class:`~.core.Daemon`.
 
-Every route needs ``Authorization: Bearer <token>`` (401 otherwise).  Bodies are validated by
-pydantic: a malformed JSON document or a bad field gives 422 whose ``detail`` lists each error
-with its ``loc`` (e.g. ``["body", "start"]``) and a message.  Unknown plans, uploads and files —
-including any file name that would leave the plan's folder — give 404.
+Every route needs ``Authorization: Bearer <token>`` (401 otherwise), checked by
+:class:`~.guard.RequestGuard` before the body is read; bodies over 64 KiB get 413 unread, and
+JSON with NaN/Infinity, overflowing numbers or over-long integers 422.  Bodies are validated by
+pydantic (strict types): a malformed JSON document or a bad field gives 422 whose ``detail``
+lists each error with its ``loc`` (e.g. ``["body", "start"]``), a bounded message and its type,
+never the input itself.  Unknown plans, uploads and files — including any file name that would
+leave the plan's folder, or is longer than a file name can be — give 404.
 """
 
 from __future__ import annotations
@@ -13,11 +16,13 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import Depends, FastAPI, HTTPException, Request, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 
 from gcs_planner import __version__ as _version
 from gcs_planner.service.daemon.auth import token_matches
 from gcs_planner.service.daemon.core import Conflict, Daemon, NotFound, RequestRejected
+from gcs_planner.service.daemon.guard import MAX_BODY_BYTES, RequestGuard, bounded_validation_errors
 from gcs_planner.service.daemon.models import PlanRequestBody, UploadRequestBody
 from gcs_planner.service.daemon.store import PlanState
 
@@ -32,6 +37,7 @@ def create_app(
     *,
     manage_lifecycle: bool = True,
     on_started: Callable[[], None] | None = None,
+    max_body_bytes: int = MAX_BODY_BYTES,
 ) -> FastAPI:
     """The ASGI app.  With ``manage_lifecycle`` the app starts and stops the daemon;
     ``on_started`` runs once the daemon is up (the CLI announces the address then)."""
@@ -68,14 +74,22 @@ def create_app(
         redoc_url=None,
     )
 
+    app.add_middleware(RequestGuard, token=token, max_body_bytes=max_body_bytes)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse(status_code=422,
+                            content={"detail": bounded_validation_errors(exc.errors())})
+
     @app.exception_handler(NotFound)
     async def _not_found(request: Request, exc: NotFound) -> JSONResponse:
         return JSONResponse(status_code=404, content={"detail": str(exc)})
 
     @app.exception_handler(RequestRejected)
     async def _rejected(request: Request, exc: RequestRejected) -> JSONResponse:
-        detail = [{"loc": ["body", field], "msg": msg, "type": "value_error"}
-                  for field, msg in exc.problems]
+        detail = bounded_validation_errors(
+            {"loc": ["body", field], "msg": msg, "type": "value_error"}
+            for field, msg in exc.problems)
         return JSONResponse(status_code=422, content={"detail": detail})
 
     @app.exception_handler(Conflict)

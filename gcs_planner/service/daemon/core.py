@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs_planner.errors import LinkError, PlanFileError, PlannerError
+from gcs_planner.service.daemon.datadir import private_dir
 from gcs_planner.service.daemon.jobs import PlanRunner, _jsonable
 from gcs_planner.service.daemon.settings import DaemonSettings
 from gcs_planner.service.daemon.store import (
@@ -110,8 +111,8 @@ class Daemon:
         check_endpoints: bool = True,
     ) -> None:
         self.settings = settings
-        settings.data_dir.mkdir(parents=True, exist_ok=True)
-        settings.plans_dir.mkdir(parents=True, exist_ok=True)
+        private_dir(settings.data_dir)
+        private_dir(settings.plans_dir)
         self.store = Store(settings.data_dir / DB_FILE_NAME)
         self.runner = PlanRunner(
             map_path=settings.map_path, workers=settings.workers, sink=self._on_worker_report,
@@ -345,11 +346,17 @@ class Daemon:
         if rec is None:
             raise NotFound(f"plan {plan_id}: no such plan")
         base = self.plan_dir(plan_id).resolve()
-        if not name or name in (".", "..") or "/" in name or "\\" in name or "\x00" in name:
-            raise NotFound(f"plan {plan_id}: no file {name!r}")
+        shown = name if len(name) <= 64 else name[:61] + "..."
+        if (not name or len(name.encode("utf-8", "replace")) > 255 or name in (".", "..")
+                or "/" in name or "\\" in name or "\x00" in name):
+            raise NotFound(f"plan {plan_id}: no file {shown!r}")
         path = (base / name).resolve()
-        if path.parent != base or not path.is_file():
-            raise NotFound(f"plan {plan_id}: no file {name!r}")
+        try:
+            is_file = path.is_file()
+        except OSError:
+            is_file = False
+        if path.parent != base or not is_file:
+            raise NotFound(f"plan {plan_id}: no file {shown!r}")
         return path
 
     # ----------------------------------------------------------------- uploads

@@ -4,18 +4,37 @@ Positions are accepted as ``"LAT,LON"`` in degrees, ``"X,Y"`` in the local ENU f
 units (``"200ft,200ft"``, ``"61m,61m"``), ``{"lat_deg", "lon_deg"}`` or ``{"x_m", "y_m"}``;
 they are normalised to one of the two objects.  Quantities in ``options`` accept unit strings
 (``"68ft"``) or plain numbers (SI).
+
+Every model is **strict** (the style other API fields follow): no coercion between types
+(``true`` is not the integer 1, ``"no"`` is not a boolean, ``"1"`` is not a number), unknown
+fields are refused, strings are bounded (:data:`MAX_TEXT_CHARS`), numbers must be finite, and
+quantities must lie within the sane ranges of :mod:`gcs_planner.limits`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    field_validator,
+    model_validator,
+)
 
 from gcs_planner.errors import ConfigError
+from gcs_planner.limits import RANGES
 from gcs_planner.units import parse_length_m
 
+#: Longest string accepted in any field (positions, quantities).
+MAX_TEXT_CHARS = 100
+_STRICT = ConfigDict(extra="forbid", strict=True)
+
+Text = Annotated[str, StringConstraints(max_length=MAX_TEXT_CHARS)]
+Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 PRESETS = ("chicago-paper",)
 
 
@@ -34,18 +53,24 @@ def _lat_lon(lat: float, lon: float) -> dict[str, float]:
     return {"lat_deg": lat, "lon_deg": lon}
 
 
-def _length(text: Any, what: str) -> float:
-    if isinstance(text, bool):
-        raise ValueError(f"{what}: expected a length such as '61m' or '200ft', got {text!r}")
+def _length(text: Any, what: str, range_name: str = "local_xy") -> float:
+    if isinstance(text, bool) or not isinstance(text, (str, int, float)):
+        raise ValueError(f"{what}: expected a length such as '61m' or '200ft', got "
+                         f"{type(text).__name__}")
+    if isinstance(text, str) and len(text) > MAX_TEXT_CHARS:
+        raise ValueError(f"{what}: longer than {MAX_TEXT_CHARS} characters")
     try:
-        return _finite(parse_length_m(text, what), what)
-    except ConfigError as exc:
+        metres = _finite(parse_length_m(text, what), what)
+        return RANGES[range_name].check(metres, what)
+    except (ConfigError, OverflowError) as exc:
         raise ValueError(str(exc)) from None
 
 
 def normalize_position(value: Any) -> dict[str, float]:
     """A position in any accepted spelling → ``{"lat_deg", "lon_deg"}`` or ``{"x_m", "y_m"}``."""
     if isinstance(value, str):
+        if len(value) > MAX_TEXT_CHARS:
+            raise ValueError(f"longer than {MAX_TEXT_CHARS} characters")
         parts = [p.strip() for p in value.split(",")]
         if len(parts) != 2 or not all(parts):
             raise ValueError(f"expected 'LAT,LON' or 'X,Y' with units, got {value!r}")
@@ -53,19 +78,22 @@ def normalize_position(value: Any) -> dict[str, float]:
             return {"x_m": _length(parts[0], "x"), "y_m": _length(parts[1], "y")}
         try:
             return _lat_lon(float(parts[0]), float(parts[1]))
-        except ValueError as exc:
+        except (ValueError, OverflowError) as exc:
             raise ValueError(f"{value!r}: {exc}") from None
     if isinstance(value, dict):
         keys = set(value)
         if keys == {"lat_deg", "lon_deg"}:
             for k in ("lat_deg", "lon_deg"):
                 if isinstance(value[k], bool) or not isinstance(value[k], int | float):
-                    raise ValueError(f"{k}: expected a number, got {value[k]!r}")
+                    raise ValueError(f"{k}: expected a number, got {type(value[k]).__name__}")
+                if isinstance(value[k], int) and abs(value[k]) > 180:
+                    raise ValueError(f"{k}: {str(value[k])[:20]} is out of range")
             return _lat_lon(value["lat_deg"], value["lon_deg"])
         if keys == {"x_m", "y_m"}:
             return {"x_m": _length(value["x_m"], "x_m"), "y_m": _length(value["y_m"], "y_m")}
         raise ValueError(
-            f"expected keys {{lat_deg, lon_deg}} or {{x_m, y_m}}, got {sorted(keys)}"
+            f"expected keys {{lat_deg, lon_deg}} or {{x_m, y_m}}, got "
+            f"{sorted(str(k)[:20] for k in keys)[:4]}"
         )
     raise ValueError(f"expected a string 'LAT,LON' / 'X,Y' or an object, got {type(value).__name__}")
 
@@ -73,15 +101,18 @@ def normalize_position(value: Any) -> dict[str, float]:
 class PlanOptions(BaseModel):
     """Optional planning parameters (unit strings or SI numbers)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = _STRICT
 
-    radius: str | float | None = Field(default=None, description="seed clearance radius, e.g. '68ft'")
-    alt_cap: str | float | None = Field(default=None, description="altitude cap, e.g. '600ft'")
-    vertical_margin: str | float | None = Field(default=None, description="e.g. '50ft'")
-    cruise_alt: str | float | None = Field(default=None, description="cruise altitude rel. home")
-    safety_margin: str | float | None = Field(
+    radius: Text | Number | None = Field(default=None,
+                                         description="seed clearance radius, e.g. '68ft'")
+    alt_cap: Text | Number | None = Field(default=None, description="altitude cap, e.g. '600ft'")
+    vertical_margin: Text | Number | None = Field(default=None, description="e.g. '50ft'")
+    cruise_alt: Text | Number | None = Field(default=None,
+                                             description="cruise altitude rel. home")
+    safety_margin: Text | Number | None = Field(
         default=None, description="distance kept from every building, e.g. '5m' (default 0)")
-    origin: str | dict[str, float] | None = Field(default=None, description="ENU origin 'LAT,LON'")
+    origin: Text | dict[Text, Number] | None = Field(default=None,
+                                                     description="ENU origin 'LAT,LON'")
     firmware: Literal["px4", "ardupilot"] | None = None
     vehicle: Literal["plane", "copter"] | None = None
     figures: bool = Field(default=True, description="write plan.png and states.png")
@@ -91,9 +122,7 @@ class PlanOptions(BaseModel):
     def _check_length(cls, value: Any, info) -> Any:
         if value is None:
             return None
-        metres = _length(value, info.field_name)
-        if metres < 0 or (info.field_name == "radius" and metres <= 0):
-            raise ValueError(f"{info.field_name} must be positive, got {value!r}")
+        _length(value, info.field_name, info.field_name)
         return value
 
     @field_validator("origin")
@@ -112,7 +141,7 @@ class PlanOptions(BaseModel):
         for name in ("radius", "alt_cap", "vertical_margin", "cruise_alt", "safety_margin"):
             value = getattr(self, name)
             if value is not None:
-                out[f"{name}_m"] = _length(value, name)
+                out[f"{name}_m"] = _length(value, name, name)
         if self.origin is not None:
             out["origin"] = normalize_position(self.origin)
         if self.firmware is not None:
@@ -127,12 +156,12 @@ class PlanOptions(BaseModel):
 class PlanRequestBody(BaseModel):
     """``POST /v1/plans``: what to plan.  start/goal may be left out when a preset gives them."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = _STRICT
 
-    start: str | dict[str, Any] | None = Field(
+    start: Text | dict[Text, Text | Number] | None = Field(
         default=None, description="'LAT,LON', 'X,Y' with units, {lat_deg, lon_deg} or {x_m, y_m}"
     )
-    goal: str | dict[str, Any] | None = Field(default=None, description="as start")
+    goal: Text | dict[Text, Text | Number] | None = Field(default=None, description="as start")
     method: Literal["seed", "optimal"] = "optimal"
     scenario: Literal["heading", "speed"] = "heading"
     preset: Literal["chicago-paper"] | None = None
@@ -169,14 +198,14 @@ class PlanRequestBody(BaseModel):
 class UploadRequestBody(BaseModel):
     """``POST /v1/plans/{id}/upload``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = _STRICT
 
     system_id: int = Field(ge=1, le=255, description="MAVLink system id of the vehicle")
     mode: Literal["mission", "offboard"] = "mission"
     fence: bool = Field(default=False, description="also upload the obstacle fence")
     start: bool = Field(default=False, description="arm and start the mission after upload")
-    time_scale: float = Field(
-        default=1.0, gt=0, le=1000,
+    time_scale: Number = Field(
+        default=1.0, gt=RANGES["time_scale"].lo, le=RANGES["time_scale"].hi,
         description="offboard only: schedule seconds per wall second (a SITL's --speedup)",
     )
 

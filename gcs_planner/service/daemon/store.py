@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs_planner.errors import ConfigError
+from gcs_planner.service.daemon.datadir import private_file, tighten
 
 DB_FILE_NAME = "gcs-planner.db"
 
@@ -149,10 +150,12 @@ class Store:
         self._clock = clock
         self._lock = threading.RLock()
         try:
+            # mode 600 before SQLite opens it: its -wal and -shm files take the database's mode
+            private_file(self.path)
             self._db = sqlite3.connect(
                 str(self.path), check_same_thread=False, isolation_level=None, timeout=10.0
             )
-        except sqlite3.Error as exc:
+        except (sqlite3.Error, OSError) as exc:
             raise ConfigError(f"data dir: cannot open database {self.path}: {exc}") from exc
         self._db.row_factory = sqlite3.Row
         with self._lock:
@@ -160,6 +163,8 @@ class Store:
             self._db.execute("PRAGMA synchronous=NORMAL")
             self._db.execute("PRAGMA foreign_keys=ON")
             self._db.executescript(_SCHEMA)
+        for suffix in ("-wal", "-shm"):
+            tighten(self.path.with_name(self.path.name + suffix))
 
     def close(self) -> None:
         with self._lock:

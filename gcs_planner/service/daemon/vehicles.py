@@ -25,6 +25,7 @@ from typing import Any
 
 from gcs_planner.errors import LinkError
 from gcs_planner.link.transport import GCS_COMPONENT_ID, GCS_SYSTEM_ID, SystemClock, Transport
+from gcs_planner.service.daemon.datadir import private_dir
 from gcs_planner.units import dege7_to_deg, mm_to_m
 
 log = logging.getLogger(__name__)
@@ -454,7 +455,7 @@ class VehicleManager:
         self._link_timeout_s = link_timeout_s
         self._job_locks: dict[int, threading.Lock] = {}
         if tlog_dir is not None:
-            tlog_dir.mkdir(parents=True, exist_ok=True)
+            private_dir(tlog_dir)
         self.links = [
             VehicleLink(
                 conn, index=i, registry=self._registry, registry_lock=self._lock,
