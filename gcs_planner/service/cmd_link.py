@@ -128,13 +128,14 @@ class _Bar:
 
 def _open(args: argparse.Namespace):
     from gcs_planner.link.connection import parse_connection
-    from gcs_planner.link.plan_source import resolve_plan
+    from gcs_planner.link.plan_source import load_plan
     from gcs_planner.link.session import VehicleSession
 
     parse_connection(args.connect)  # a bad string is a usage error before anything opens
-    resolve_plan(args.plan)  # refuse an unverified plan before touching the link
     firmware = Firmware(args.firmware) if args.firmware else None
     vehicle = VehicleKind(args.vehicle) if args.vehicle else None
+    # refuse an unverified plan, or a plan file with bad values, before touching the link
+    load_plan(args.plan, firmware=firmware, vehicle=vehicle)
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         raise ConfigError(f"--system-id: expected 1..255, got {args.system_id}")
     return VehicleSession.connect(args.connect, firmware=firmware, vehicle=vehicle,
