@@ -4,6 +4,13 @@ Clock: the vehicle advances in fixed steps of ``dt_s`` (default 0.02 s) of simul
 *k* is due at wall time ``start + k·dt_s / speedup``.  Incoming packets are handled between
 steps, so flight is deterministic for a given seed and speedup up to when commands arrive.
 If the machine falls behind by more than a second the schedule slips instead of bursting.
+
+Lockstep (``lockstep_lead_s`` > 0, ``--lockstep-lead SIM_S``): the vehicle advances at most that
+many simulated seconds past the sim time at which the last datagram from a ground station
+arrived; then it holds (sending only its once-per-wall-second HEARTBEAT) until the GCS speaks
+again, and the schedule restarts from there without a burst.  A GCS that streams (offboard
+setpoints) thus cannot fall behind the vehicle however loaded the machine is: a starved GCS
+process pauses the vehicle instead of letting it fly on stale setpoints or fail safe.
 """
 
 from __future__ import annotations
@@ -62,12 +69,15 @@ class SimConfig:
     max_items: int = 1000
     profile: VehicleProfile | None = None
     signing_key: bytes | None = None           # MAVLink 2 signing: sign all, drop unsigned
+    lockstep_lead_s: float = 0.0               # > 0: hold this far past the last GCS packet
 
     def __post_init__(self) -> None:
         if not self.speedup > 0:
             raise ValueError(f"speedup must be > 0, got {self.speedup!r}")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"sysid must be 1..255, got {self.sysid!r}")
+        if not (self.lockstep_lead_s >= 0.0 and math.isfinite(self.lockstep_lead_s)):
+            raise ValueError(f"lockstep_lead_s must be >= 0, got {self.lockstep_lead_s!r}")
         if self.fence_action not in ("report", "hold", "rtl", "land"):
             raise ValueError(f"fence_action must be report, hold, rtl or land, got "
                              f"{self.fence_action!r}")
@@ -120,6 +130,11 @@ class Autopilot:
         self.stopping = False
         self.packets_in = 0
         self._parent = os.getppid()
+        self.last_rx_t_s = 0.0          # sim time at which the last GCS datagram arrived
+        self.lockstep_holds = 0         # times the vehicle waited for the GCS (lockstep)
+        self.lockstep_held_wall_s = 0.0
+        self._wall0 = time.monotonic()
+        self._last_parent_check = self._wall0
 
     # --- construction helpers -----------------------------------------------------------------
     def _new_vehicle(self) -> FlightController:
@@ -350,6 +365,8 @@ class Autopilot:
         datagrams = self.link.receive()
         if self.rebooting_until is not None:
             return
+        if datagrams:
+            self.last_rx_t_s = self.t_s
         for data in datagrams:
             try:
                 msgs = self.parser.parse_buffer(data) or []
@@ -412,39 +429,67 @@ class Autopilot:
         for msg in self.telemetry.due(time.monotonic()):
             self.emit(msg)
 
+    def lockstep_held(self) -> bool:
+        """True while lockstep holds the vehicle for the GCS (see the module docstring)."""
+        lead = self.cfg.lockstep_lead_s
+        return lead > 0.0 and self.t_s - self.last_rx_t_s >= lead - 1e-9 \
+            and self.rebooting_until is None
+
+    def _housekeeping(self, now: float) -> bool:
+        """Once per wall second: parent, wall limit, tlog flush.  True when the loop must end."""
+        if now - self._last_parent_check <= 1.0:
+            return False
+        self._last_parent_check = now
+        cfg = self.cfg
+        if cfg.exit_with_parent and os.getppid() != self._parent:
+            log.info("parent process gone; exiting")
+            return True
+        if cfg.max_wall_s and now - self._wall0 > cfg.max_wall_s:
+            log.info("max wall time reached; exiting")
+            return True
+        if self.tlog is not None:
+            self.tlog.flush()
+        return False
+
     def run(self) -> int:
         """Run until stopped (control ``stop``, SIGTERM/SIGINT, max_wall_s, parent gone)."""
         cfg = self.cfg
-        wall0 = time.monotonic()
-        start = wall0
+        self._wall0 = start = time.monotonic()
+        self._last_parent_check = self._wall0
         k = 0
-        last_parent_check = wall0
         try:
             while not self.stopping:
                 k += 1
                 due = start + k * cfg.dt_s / cfg.speedup
+                held_since = None
                 while True:
                     now = time.monotonic()
                     wait = due - now
-                    self._poll(min(wait, 0.01) if wait > 0 else 0.0)
+                    if self.lockstep_held():
+                        if held_since is None:
+                            held_since = now
+                            self.lockstep_holds += 1
+                        for msg in self.telemetry.due_heartbeat(now):
+                            self.emit(msg)
+                        self._poll(0.01)
+                    else:
+                        self._poll(min(wait, 0.01) if wait > 0 else 0.0)
                     self._flush()
-                    if time.monotonic() >= due or self.stopping:
+                    if self.stopping or self._housekeeping(time.monotonic()):
+                        self.stopping = True
                         break
+                    if time.monotonic() >= due and not self.lockstep_held():
+                        break
+                if self.stopping:
+                    break
                 now = time.monotonic()
-                if now - due > 1.0:  # fell behind: slip the schedule instead of bursting
+                if held_since is not None:  # waited for the GCS: restart the schedule here
+                    self.lockstep_held_wall_s += now - held_since
+                    start += max(now - due, 0.0)
+                elif now - due > 1.0:  # fell behind: slip the schedule instead of bursting
                     start += now - due
                 self.step()
                 self._flush()
-                if now - last_parent_check > 1.0:
-                    last_parent_check = now
-                    if cfg.exit_with_parent and os.getppid() != self._parent:
-                        log.info("parent process gone; exiting")
-                        break
-                    if cfg.max_wall_s and now - wall0 > cfg.max_wall_s:
-                        log.info("max wall time reached; exiting")
-                        break
-                    if self.tlog is not None:
-                        self.tlog.flush()
         finally:
             self.close()
         return 0

@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heading-accel", default=None, help="heading-acceleration limit (1deg/s2)")
     p.add_argument("--signing-key", default=None, metavar="HEX",
                    help="MAVLink 2 signing key (64 hex digits): sign everything, drop unsigned")
+    p.add_argument("--lockstep-lead", type=float, default=0.0, metavar="SIM_S",
+                   help="lockstep: advance at most SIM_S simulated seconds past the last packet "
+                        "from the GCS, then wait for it (0 = free-running)")
     p.add_argument("--dt", type=float, default=0.02, help="simulation step, s")
     p.add_argument("--log-level", default="WARNING")
     return p
@@ -143,7 +146,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         reboot_at_s=args.reboot_at, reboot_duration_s=args.reboot_duration,
         control_port=args.control_port, max_wall_s=args.max_wall_s,
         exit_with_parent=args.exit_with_parent, max_items=args.max_items, profile=profile,
-        signing_key=key)
+        signing_key=key, lockstep_lead_s=args.lockstep_lead)
 
 
 def main(argv: list[str] | None = None) -> int:

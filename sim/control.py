@@ -9,6 +9,9 @@ Each request is one JSON object; the reply (to the sender) is one JSON object wi
 - ``{"op": "fault", "kind": "link", "direction": "in"|"out"|"both", "loss": p, "dup": p,
   "reorder": p, "latency_ms": n}`` (fields optional; they replace the current settings)
 - ``{"op": "stop"}`` → the process exits cleanly.
+
+A request may carry an ``"id"``; the reply echoes it, and a repeated id is answered from a small
+cache without running the request again (the fixture resends unanswered requests).
 """
 
 from __future__ import annotations
@@ -69,7 +72,13 @@ def snapshot(self: Autopilot) -> dict:
         "dropped_in": self.link.inbound.dropped, "dropped_out": self.link.outbound.dropped,
         "gcs_connection": self.link.gcs_connection, "cruise_m_s": fc.cruise_m_s,
         "signing_rejected": self.parser.signing.reject_count,
+        "lockstep_lead_s": self.cfg.lockstep_lead_s, "lockstep_holds": self.lockstep_holds,
+        "lockstep_held_wall_s": self.lockstep_held_wall_s,
     }
+
+
+_ANSWERED: dict[str, bytes] = {}   # request id -> reply, so a resent request runs once
+_ANSWERED_MAX = 64
 
 
 def serve_control(self: Autopilot) -> None:
@@ -79,8 +88,21 @@ def serve_control(self: Autopilot) -> None:
             data, addr = self.control.recvfrom(65535)
         except (BlockingIOError, InterruptedError):
             return
+        rid = None
         try:
-            reply = control_request(self, json.loads(data.decode()))
-        except (ValueError, TypeError, KeyError) as exc:
+            req = json.loads(data.decode())
+            rid = req.pop("id", None) if isinstance(req, dict) else None
+            if rid is not None and str(rid) in _ANSWERED:
+                self.control.sendto(_ANSWERED[str(rid)], addr)
+                continue
+            reply = control_request(self, req)
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
             reply = {"ok": False, "error": str(exc)}
-        self.control.sendto(json.dumps(reply).encode(), addr)
+        if rid is not None:
+            reply["id"] = rid
+        out = json.dumps(reply).encode()
+        if rid is not None:
+            _ANSWERED[str(rid)] = out
+            while len(_ANSWERED) > _ANSWERED_MAX:
+                _ANSWERED.pop(next(iter(_ANSWERED)))
+        self.control.sendto(out, addr)

@@ -84,6 +84,13 @@ class Telemetry:
         return out
 
     # --- encoders --------------------------------------------------------------------------
+    def due_heartbeat(self, wall_s: float) -> list[object]:
+        """The once-per-wall-second HEARTBEAT alone (while lockstep holds the vehicle)."""
+        if wall_s - self._last_heartbeat_wall < 1.0:
+            return []
+        self._last_heartbeat_wall = wall_s
+        return [self.heartbeat()]
+
     def time_boot_ms(self) -> int:
         return int((self.fc.t_s - self.fc.boot_t_s) * 1000) & 0xFFFFFFFF
 

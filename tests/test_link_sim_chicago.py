@@ -16,7 +16,12 @@ from gcs_planner.service.cli import main
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 MISSION_SPEEDUP = 40.0
-OFFBOARD_SPEEDUP = 10.0  # PX4's 0.5 s setpoint-loss timeout is 50 ms of wall time at 10x
+OFFBOARD_SPEEDUP = 10.0
+#: Offboard flights run the sim in lockstep: it never gets more than this many simulated seconds
+#: ahead of the last packet from ``fly`` (setpoints every 0.1 s of schedule time), below PX4's
+#: 0.5 s setpoint-loss timeout, so a GCS process starved of CPU pauses the vehicle instead of
+#: losing it: the outcome does not depend on the machine's speed or load.
+OFFBOARD_LOCKSTEP_S = 0.3
 
 
 @pytest.fixture(scope="module")
@@ -54,14 +59,11 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
     home = (pj["start"]["lat_deg"], pj["start"]["lon_deg"], 180.0)
     speedup = MISSION_SPEEDUP if mode == "mission" else OFFBOARD_SPEEDUP
     tlog = tmp_path / "sim.tlog"
-    sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog)
+    sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog,
+                      lockstep_lead_s=OFFBOARD_LOCKSTEP_S if mode == "offboard" else None)
     argv = ["fly", "--connect", sim.gcs_connection, "--mode", mode, "--fence", str(chicago_plan)]
     if mode == "offboard":
         argv += ["--time-scale", str(speedup)]
-        if autopilot == "px4":
-            # PX4's stock setpoint-loss timeout (the sim defaults to a stricter 0.5 s): 100 ms of
-            # wall time at 10x, a margin a loaded 2-core CI machine still keeps
-            argv += ["--param", "COM_OF_LOSS_T=1.0"]
     code = main(argv)
     out = capsys.readouterr()
     assert code == 0, out.err

@@ -10,12 +10,12 @@ from __future__ import annotations
 import concurrent.futures as cf
 import http.client
 import json
-import time
 from pathlib import Path
 
 import pytest
 
-from gcs_planner.service.daemon.testing import DaemonProcess, wait_state
+from gcs_planner.service.daemon.testing import CLIENT_TIMEOUT_S, DaemonProcess, wait_state
+from sim.testing import wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -35,7 +35,7 @@ def daemon(repo_dir: Path, tmp_path_factory):
 def raw_get(d: DaemonProcess, path: str, token: str | None) -> tuple[int, bytes]:
     """A GET with the path sent byte for byte (no client-side normalisation of ``..``)."""
     host, port = d.url.removeprefix("http://").split(":")
-    conn = http.client.HTTPConnection(host, int(port), timeout=10)
+    conn = http.client.HTTPConnection(host, int(port), timeout=CLIENT_TIMEOUT_S)
     try:
         conn.putrequest("GET", path, skip_accept_encoding=True)
         if token is not None:
@@ -116,7 +116,7 @@ def test_auth_validation_and_traversal(daemon: DaemonProcess) -> None:
 
 
 def test_fifty_requests_at_once_all_complete(daemon: DaemonProcess) -> None:
-    c = daemon.client(timeout_s=30)
+    c = daemon.client()
     req = {"preset": "chicago-paper", "method": "seed", "options": {"figures": False}}
     with cf.ThreadPoolExecutor(max_workers=10) as pool:
         responses = list(pool.map(lambda i: c.post("/v1/plans", json={
@@ -124,13 +124,15 @@ def test_fifty_requests_at_once_all_complete(daemon: DaemonProcess) -> None:
     assert all(r.status_code == 202 for r in responses)
     ids = {r.json()["id"] for r in responses}
     assert len(ids) == 50
-    deadline = time.monotonic() + 120
     states: dict[str, str] = {}
-    while time.monotonic() < deadline:
-        states = {p["id"]: p["state"] for p in c.get("/v1/plans").json()["plans"] if p["id"] in ids}
-        if all(s in FINAL for s in states.values()):
-            break
-        time.sleep(0.2)
+
+    def all_final() -> bool:
+        states.clear()
+        states.update({p["id"]: p["state"] for p in c.get("/v1/plans").json()["plans"]
+                       if p["id"] in ids})
+        return all(s in FINAL for s in states.values())
+
+    wait_until(all_final, wall_s=300, poll_s=0.2, what="all 50 plans in a final state")
     assert sorted(set(states.values())) == ["done"], states
     statuses = {json.loads((daemon.data_dir / "plans" / i / "plan.json").read_text())["status"]
                 for i in ids}

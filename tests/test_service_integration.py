@@ -10,17 +10,13 @@
 
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 from gcs_planner.service.daemon.testing import DaemonProcess, wait_state
+from sim.testing import SimProcess, wait_until
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
@@ -28,35 +24,21 @@ FINAL = ("done", "failed", "interrupted")
 UP_FINAL = ("done", "failed", "interrupted")
 
 
-class Sim:
-    """``python -m sim`` on a free UDP port of 127.0.0.1 (its READY line gives the address)."""
+class Sim(SimProcess):
+    """``python -m sim`` (ArduPilot plane) on a free UDP port of 127.0.0.1, or on ``port``, with
+    a tlog; sim-time waits from :class:`sim.testing.SimProcess`."""
 
     def __init__(self, tmp: Path, *, sysid: int, speedup: float, home: tuple[float, float],
                  extra: tuple[str, ...] = (), port: int = 0) -> None:
-        self.tlog = tmp / f"sim-{sysid}-{time.monotonic_ns()}.tlog"
-        cmd = [sys.executable, "-m", "sim", "--connect", f"udpin:127.0.0.1:{port}", "--autopilot",
-               "ardupilot", "--vehicle", "plane", "--sysid", str(sysid), "--speedup",
-               str(speedup), "--home", f"{home[0]:.7f},{home[1]:.7f},180", "--tlog",
-               str(self.tlog), "--exit-with-parent", *extra]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                     text=True, start_new_session=True)
-        line = self.proc.stdout.readline()
-        if "SIM READY" not in line:
-            self.close()
-            raise RuntimeError(f"sim did not start: {line!r}")
-        self.info = json.loads(line.split("SIM READY", 1)[1])
-        self.gcs_connection = self.info["gcs_connection"]
+        tlog = tmp / f"sim-{sysid}-{time.monotonic_ns()}.tlog"
+        super().__init__("ardupilot", "plane", home=(home[0], home[1], 180.0), speedup=speedup,
+                         sysid=sysid, tlog=tlog,
+                         extra_args=(*extra, "--connect", f"udpin:127.0.0.1:{port}"))
+        self.start()
+        self.info = self.ready
 
     def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(timeout=5)
-        if self.proc.stdout:
-            self.proc.stdout.close()
+        self.stop()
 
 
 @pytest.fixture()
@@ -94,14 +76,13 @@ def vehicle(c, sysid: int) -> dict | None:
                  if v["system_id"] == sysid), None)
 
 
-def wait_vehicle(c, sysid: int, timeout_s: float = 20.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+def wait_vehicle(c, sysid: int, timeout_s: float = 60.0) -> dict:
+    def seen():
         v = vehicle(c, sysid)
-        if v and v["connected"] and v["position"]:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"vehicle {sysid} not seen: {c.get('/v1/vehicles').json()}")
+        return v if v and v["connected"] and v["position"] else None
+
+    return wait_until(seen, wall_s=timeout_s, poll_s=0.1,
+                      what=f"vehicle {sysid} connected with a position in GET /v1/vehicles")
 
 
 PLAN = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
@@ -131,12 +112,10 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
         assert up["result"]["mission"]["verified"] and up["result"]["fence"]["verified"]
         assert up["result"]["mission"]["count"] == n_items
         assert up["result"]["start"][-1].startswith("mission_start")
-        deadline = time.monotonic() + 120
-        v = vehicle(c, 1)
-        while time.monotonic() < deadline and not v["mission"]["complete"]:
-            time.sleep(0.25)
-            v = vehicle(c, 1)
-        assert v["mission"]["complete"], v
+        # the flight takes ~130 s of sim time: the deadline is on the sim's clock
+        v = wait_until(lambda: (lambda v: v if v["mission"]["complete"] else None)(
+            vehicle(c, 1)), sim=sim, sim_s=900, poll_s=0.25,
+            what="GET /v1/vehicles reporting the Chicago mission complete")
         assert v["mission"]["last_reached_seq"] == n_items - 1
         assert v["mission"]["plan_id"] == plan_id and v["armed"] and v["mode"] == "AUTO"
         assert v["last_heartbeat_age_s"] < 3
@@ -260,10 +239,8 @@ def test_link_comes_back_after_the_vehicle_restarts(tmp_path: Path, chicago: Pat
         c = d.client()
         wait_vehicle(c, 21)
         first.close()  # the vehicle (its radio) goes away
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and vehicle(c, 21)["connected"]:
-            time.sleep(0.2)
-        assert not vehicle(c, 21)["connected"]
+        wait_until(lambda: not vehicle(c, 21)["connected"], wall_s=60, poll_s=0.2,
+                   what="vehicle 21 reported disconnected after its sim stopped")
         assert vehicle(c, 21)["last_heartbeat_age_s"] > 1.5
         sims(21, speedup=5.0, port=port)  # and comes back on the same address
         v = wait_vehicle(c, 21, timeout_s=20)

@@ -26,6 +26,7 @@ from gcs_planner.service.daemon.auth import load_or_create_token
 from gcs_planner.service.daemon.core import Daemon
 from gcs_planner.service.daemon.settings import DaemonSettings
 from gcs_planner.service.daemon.vehicles import VehicleManager
+from sim.testing import wait_until as sim_wait_until
 
 KEY = bytes(range(32))
 
@@ -120,20 +121,15 @@ def fleet():
         v.stop()
 
 
-def wait_until(fn, timeout_s: float = 10.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = fn()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
+def wait_until(fn, timeout_s: float = 60.0, what: str = "condition"):
+    """A generous wall deadline (the scripted vehicles run on the wall clock) naming ``what``."""
+    return sim_wait_until(fn, wall_s=max(timeout_s, 60.0), what=what)
 
 
 def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
     (tmp_path / "map.geojson").write_text("{}")
     settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
-                              connections=tuple(fleet), workers=1, link_timeout_s=2.0,
+                              connections=tuple(fleet), workers=1, link_timeout_s=10.0,
                               vehicle_wait_s=1.5)
     daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run,
                     transport_factory=lambda conn: fleet[conn].open(),

@@ -5,6 +5,10 @@ Starts ``python -m gcs_planner serve`` in its own process group on a free port
 client carrying the token.  ``kill9()`` simulates a crash (SIGKILL to the daemon only: its
 planning workers notice and exit on their own); ``stop()`` is the graceful SIGTERM; leaving the
 context kills whatever is left of the process group, so nothing outlives a test.
+
+Deadlines here are generous wall times that fit a loaded machine (the daemon shares 2 cores
+with planning workers and simulators): HTTP clients wait 60 s for an answer, and every wall
+deadline is multiplied by ``GCS_PLANNER_TEST_TIME_FACTOR`` (default 1) when it is set.
 """
 
 from __future__ import annotations
@@ -20,6 +24,17 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+
+#: HTTP client timeout (s): generous, since a loaded 2-core machine may starve the daemon.
+CLIENT_TIMEOUT_S = 60.0
+
+
+def time_factor() -> float:
+    """``GCS_PLANNER_TEST_TIME_FACTOR`` (>= 1, default 1): scales every wall deadline here."""
+    try:
+        return max(1.0, float(os.environ.get("GCS_PLANNER_TEST_TIME_FACTOR", "1")))
+    except ValueError:
+        return 1.0
 
 
 class DaemonProcess:
@@ -55,7 +70,7 @@ class DaemonProcess:
         self.worker_pids: set[int] = set()
 
     # ----------------------------------------------------------------- process
-    def start(self, timeout_s: float = 60.0) -> DaemonProcess:
+    def start(self, timeout_s: float = 120.0) -> DaemonProcess:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         info = self.data_dir / "daemon.json"
         info.unlink(missing_ok=True)
@@ -70,6 +85,7 @@ class DaemonProcess:
             self.proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT,
                                          stdin=subprocess.DEVNULL, start_new_session=True,
                                          env=self.env)
+        timeout_s *= time_factor()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -103,7 +119,8 @@ class DaemonProcess:
                     pass
         return out
 
-    def client(self, *, token: str | None = "default", timeout_s: float = 10.0) -> httpx.Client:
+    def client(self, *, token: str | None = "default",
+               timeout_s: float = CLIENT_TIMEOUT_S) -> httpx.Client:
         headers = {}
         if token is not None:
             headers["Authorization"] = f"Bearer {self.token if token == 'default' else token}"
@@ -132,10 +149,10 @@ class DaemonProcess:
         assert self.proc is not None
         self.worker_pids = {p for p in self.children() if p != self.proc.pid}
         os.kill(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(timeout=10)
+        self.proc.wait(timeout=30)
 
-    def wait_group_gone(self, timeout_s: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout_s
+    def wait_group_gone(self, timeout_s: float = 30.0) -> bool:
+        deadline = time.monotonic() + timeout_s * time_factor()
         while time.monotonic() < deadline:
             if not self.children():
                 return True
@@ -180,7 +197,11 @@ class DaemonProcess:
 
 def wait_state(client: httpx.Client, url: str, states: Sequence[str], timeout_s: float,
                *, key: str = "state") -> dict[str, Any]:
-    """Poll ``url`` until its ``key`` is one of ``states``; returns the last body."""
+    """Poll ``url`` until its ``key`` is one of ``states``; returns the last body.
+
+    ``timeout_s`` is a generous wall deadline (× ``GCS_PLANNER_TEST_TIME_FACTOR``); the error
+    names the URL, the states waited for and the last body."""
+    timeout_s *= time_factor()
     deadline = time.monotonic() + timeout_s
     body: dict[str, Any] = {}
     while time.monotonic() < deadline:
