@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 PYTEST_ARGS ?=
 
-.PHONY: demo test bench lint clean venv
+.PHONY: demo test test-stress bench lint clean venv
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check gcs_planner sim tests bench
 	$(PY) -m pytest -n 2 --timeout 600 $(PYTEST_ARGS)
+
+# The integration and simulator tests while 4 busy processes of the run's own load the machine
+# (tests/stress.py); they must pass as they do on a quiet machine.
+test-stress: $(STAMP)
+	$(PY) -m pytest -n 2 --timeout 900 --stress $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(PY) bench/run_all.py

@@ -23,6 +23,8 @@ from gcs_planner.mission.items import (
 from gcs_planner.mission.qgc_plan import write_qgc_plan
 from gcs_planner.service.cli import main
 
+pytestmark = pytest.mark.integration
+
 HOME = GeoPoint(41.8790, -87.6330, 180.0)
 
 

@@ -22,6 +22,8 @@ from gcs_planner.link.vehicle import (
 )
 from gcs_planner.mission.items import Firmware, VehicleKind
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.mark.parametrize(
     ("text", "kind", "host", "port"),

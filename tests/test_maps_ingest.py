@@ -344,3 +344,35 @@ def test_default_area_is_bbox_and_enu_scale():
     assert geo["features"][0]["properties"]["height_m"] == 300.0
     lon, lat = geo["features"][0]["geometry"]["coordinates"][0][0]
     assert -87.64 < lon < -87.62 and 41.87 < lat < 41.89
+
+
+@pytest.mark.parametrize("far_lon", [10.680257009931495, -20.0, 0.0, -150.0])
+def test_footprint_that_folds_when_projected_gives_valid_obstacles(far_lon):
+    """A vertex with a mistyped longitude: the ring is valid in lon/lat but folds in metres;
+    the obstacles must still be valid polygons (found by the GeoJSON fuzz test, which failed
+    with a GEOS TopologyException in the clip to the area)."""
+    from gcs_planner.maps import build_obstacles, parse_feature_collection
+
+    ring = [[far_lon, 41.88], [-87.63902292269606, 41.883584655606434],
+            [-87.63902292269606, 41.885285634328156], [-87.64, 41.885285634328156],
+            [-87.64, 41.883584655606434]]
+    doc = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"height_m": 290.7},
+         "geometry": {"type": "Polygon", "coordinates": [ring]}},
+        {"type": "Feature", "properties": {"height_m": 250.0},
+         "geometry": {"type": "Polygon", "coordinates": [[
+             [-87.630, 41.880], [-87.629, 41.880], [-87.629, 41.881], [-87.630, 41.881],
+             [-87.630, 41.880]]]}}]}
+    try:
+        city = parse_feature_collection(doc, path="typo.geojson")
+    except GeodataError as exc:  # refusing the far vertex is fine too, if it says where
+        assert "typo.geojson" in str(exc)
+        return
+    min_lon, min_lat, _, _ = city.bbox_lonlat
+    try:
+        om = build_obstacles(city, frame=LocalFrame(min_lat, min_lon), area_m=None,
+                             alt_cap_m=182.88, vertical_margin_m=15.24)
+    except GeodataError as exc:
+        assert "typo.geojson" in str(exc)
+        return
+    assert om.obstacles and all(p.is_valid and not p.interiors for p in om.obstacles)

@@ -23,6 +23,8 @@ from gcs_planner.service.daemon.core import Daemon
 from gcs_planner.service.daemon.settings import DaemonSettings
 from gcs_planner.service.daemon.store import PlanState, Store, UploadState
 
+pytestmark = pytest.mark.integration
+
 
 # --------------------------------------------------------------------------- stand-in worker
 def standin_init(map_path: str, preset: str | None) -> dict:

@@ -17,7 +17,7 @@ import pytest
 from gcs_planner.service.daemon.testing import CLIENT_TIMEOUT_S, DaemonProcess, wait_state
 from sim.testing import wait_until
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
 FINAL = ("done", "failed", "interrupted")
 

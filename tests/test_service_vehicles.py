@@ -28,6 +28,8 @@ from gcs_planner.service.daemon.settings import DaemonSettings
 from gcs_planner.service.daemon.vehicles import VehicleManager
 from sim.testing import wait_until as sim_wait_until
 
+pytestmark = pytest.mark.integration
+
 KEY = bytes(range(32))
 
 

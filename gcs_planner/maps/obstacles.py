@@ -179,6 +179,15 @@ def to_enu(geom: Any, frame: LocalFrame) -> Any:
     return shapely.transform(geom, project)
 
 
+def _valid_in_frame(geom: Any) -> Any:
+    """``geom`` (already projected) made valid where it is used.
+
+    A footprint that is valid in lon/lat can fold once projected: the projection is not
+    linear, so a far-flung vertex (a typo of a longitude) turns straight lon/lat edges into a
+    self-intersecting ring in metres, and GEOS overlays of it fail ("side location conflict")."""
+    return geom if geom.is_valid else shapely.make_valid(geom)
+
+
 def _fill_parts(geom: Any) -> list[Polygon]:
     """Explode into Polygons with their holes filled."""
     if geom is None or geom.is_empty:
@@ -260,7 +269,7 @@ def build_obstacles(
             below += 1
             continue
         candidates.append((b.footprint_lonlat, h))
-    enu = [to_enu(g, frame) for g, _ in candidates] if candidates else []
+    enu = [_valid_in_frame(to_enu(g, frame)) for g, _ in candidates] if candidates else []
     if area_m is None:
         if not city.buildings:
             raise GeodataError("the map has no buildings; an area is needed", path=city.path,

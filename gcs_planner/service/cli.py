@@ -7,6 +7,11 @@ on stderr and mapped to their ``exit_code``; a traceback is shown only with ``--
 
 Exit codes (INTERFACES.md): 0 success; 2 usage or configuration error; 3 bad map or plan input;
 4 no path; 5 trajectory infeasible or not verified; 6 link or upload failure.
+
+Start-up is lazy: only the module of the command being run is imported (``gcs-planner --help``
+and ``version`` import no numpy, pyproj, CasADi, matplotlib, FastAPI or pymavlink; ``map info``
+only what reading a map needs).  The other commands appear in ``--help`` from :data:`COMMANDS`,
+whose help lines a test keeps equal to the modules' own.
 """
 
 from __future__ import annotations
@@ -22,16 +27,26 @@ from gcs_planner.errors import PlannerError
 EXIT_OK = 0
 EXIT_USAGE = 2
 
-#: Sub-command modules, in the order ``--help`` lists them.
-COMMAND_MODULES = (
-    "gcs_planner.service.cmd_demo",
-    "gcs_planner.service.cmd_map",
-    "gcs_planner.service.cmd_plan",
-    "gcs_planner.service.cmd_link",
-    "gcs_planner.service.cmd_serve",
-    "gcs_planner.service.cmd_replay",
-    "gcs_planner.service.cmd_version",
-)
+#: Sub-commands in the order ``--help`` lists them: name -> (module, one-line help).  The module's
+#: ``register(sub)`` adds the real parser; the help line here must match it (tested).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("gcs_planner.service.cmd_demo",
+             "the main job: the paper's scenarios on the embedded Chicago map"),
+    "map": ("gcs_planner.service.cmd_map", "inspect a city map (info) or draw it (show)"),
+    "plan": ("gcs_planner.service.cmd_plan", "plan a path (seed or optimal) and write plan files"),
+    "upload": ("gcs_planner.service.cmd_link", "upload a plan's mission (and fence) to a vehicle"),
+    "fly": ("gcs_planner.service.cmd_link",
+            "upload or stream a plan, arm, start, follow to the end"),
+    "serve": ("gcs_planner.service.cmd_serve",
+              "run the ground-station daemon (JSON API, vehicle links, automated upload)"),
+    "replay": ("gcs_planner.service.cmd_replay",
+               "read a recorded MAVLink/onboard log; planned vs flown"),
+    "version": ("gcs_planner.service.cmd_version",
+                "versions of gcs-planner and its key dependencies"),
+}
+
+#: Sub-command modules (each once), in ``--help`` order.
+COMMAND_MODULES = tuple(dict.fromkeys(module for module, _ in COMMANDS.values()))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,8 +57,20 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser with every sub-command registered."""
+def _chosen_command(argv: Sequence[str]) -> str | None:
+    """The sub-command named in ``argv`` (the first word that is not a global option)."""
+    for word in argv:
+        if word == "--":
+            return None
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(command: str | None = None, *, full: bool = False) -> argparse.ArgumentParser:
+    """The argument parser.  With ``command`` only that command's module is imported and its
+    real parser registered; the others are listed by name and help line.  ``full`` registers
+    every command's real parser."""
     parser = _Parser(
         prog="gcs-planner",
         description="Path service for small unmanned aircraft among tall buildings.",
@@ -51,14 +78,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+    wanted = set(COMMAND_MODULES) if full else (
+        {COMMANDS[command][0]} if command in COMMANDS else set())
+    registered: set[str] = set()
+    for name, (module, help_line) in COMMANDS.items():
+        if module in wanted:
+            if module not in registered:
+                importlib.import_module(module).register(sub)
+                registered.add(module)
+        else:
+            sub.add_parser(name, help=help_line, add_help=False)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit code."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_chosen_command(argv))
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.WARNING - 10 * min(args.verbose, 2),
