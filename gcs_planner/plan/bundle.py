@@ -19,33 +19,16 @@ from typing import Any
 
 import numpy as np
 
-from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import InputError, VerificationFailed
 from gcs_planner.frames import LocalFrame
 from gcs_planner.mission.items import Firmware, MissionPlan, VehicleKind
+from gcs_planner.plan.status import Method, PlanStatus
 from gcs_planner.planning.path import SearchMode
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
 from gcs_planner.vehicle import VehicleProfile
 
 #: plan.json schema version this package writes (1 = files without ``schema_version``).
 SCHEMA_VERSION = 2
-
-
-class PlanStatus(ParseableEnum):
-    """``ok``: the plan's trajectory is the one asked for and is flyable as a mission;
-    ``seed-only``: the optimal solve failed or did not verify, only the seed is there;
-    ``failed``: nothing usable (the seed cannot be made a flyable mission, or planning failed)."""
-
-    OK = "ok"
-    SEED_ONLY = "seed-only"
-    FAILED = "failed"
-
-
-class Method(ParseableEnum):
-    """``seed``: the geometric planner only; ``optimal``: seed plus the optimal-control solve."""
-
-    SEED = "seed"
-    OPTIMAL = "optimal"
 
 
 class MissionSource(Enum):

@@ -15,7 +15,7 @@ from pathlib import Path
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
-from gcs_planner.plan.bundle import Method
+from gcs_planner.plan.status import Method
 from gcs_planner.units import parse_length_m
 from gcs_planner.vehicle import DEFAULT_PROFILE, AltitudeDatum, VehicleProfile
 
