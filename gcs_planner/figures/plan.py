@@ -75,7 +75,9 @@ def _finish(ax, om, title: str) -> None:
     add_scale_bar(ax)
     add_north_arrow(ax)
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
+    # below the axes, never over the route (saved with bbox_inches="tight")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=4, fontsize=7,
+              framealpha=0.9)
 
 
 def plot_plan(path: Path, om, *, seed, trajectory=None, mission=None, title: str = "") -> None:
@@ -94,7 +96,7 @@ def plot_plan(path: Path, om, *, seed, trajectory=None, mission=None, title: str
     _endpoints(ax, seed)
     _finish(ax, om, title)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -107,7 +109,7 @@ def plot_seed_figure(path: Path, om, seed, *, title: str) -> None:
     _endpoints(ax, seed)
     _finish(ax, om, title)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -126,5 +128,5 @@ def plot_optimal_figure(path: Path, om, seed, trajectory, *, title: str) -> None
     _endpoints(ax, seed)
     _finish(ax, om, title)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

@@ -22,7 +22,7 @@ POSITION_COMMANDS = frozenset({
     int(MavCmd.NAV_WAYPOINT), int(MavCmd.NAV_TAKEOFF), int(MavCmd.NAV_LOITER_UNLIM),
     int(MavCmd.NAV_LOITER_TURNS), int(MavCmd.NAV_LOITER_TIME), int(MavCmd.NAV_LAND),
 })
-DECIMALS = 8
+DECIMALS = 9
 
 
 def _lonlat(frame: LocalFrame, xy: ArrayLike) -> list[list[float]]:
