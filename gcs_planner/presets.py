@@ -55,3 +55,12 @@ PAPER_ACCEL_MAX_M_S2 = ft_to_m(2.0)
 #: Seed radii the paper used: R = v/ω at max speed (68 ft) and the min-speed radius (22.9 ft).
 PAPER_RADIUS_MAX_SPEED_M = PAPER_SPEED_MAX_M_S / PAPER_TURN_RATE_MAX_RAD_S
 PAPER_RADIUS_MIN_SPEED_M = PAPER_SPEED_MIN_M_S / PAPER_TURN_RATE_MAX_RAD_S
+
+
+def geodata_dir():
+    """The embedded maps' folder: package data ``gcs_planner/geodata/``, found with
+    :mod:`importlib.resources` (an installed wheel has it too)."""
+    from importlib.resources import files
+    from pathlib import Path
+
+    return Path(str(files("gcs_planner").joinpath("geodata")))

@@ -1,8 +1,8 @@
-"""Derive ``geodata/chicago_loop.geojson`` from public facts (run by hand, not by the package).
+"""Derive ``gcs_planner/geodata/chicago_loop.geojson`` (package data) from public facts (run by hand, not by the package).
 
 Usage::
 
-    .venv/bin/python geodata/derive_chicago_loop.py ../shared/geodata geodata/chicago_loop.geojson
+    .venv/bin/python geodata/derive_chicago_loop.py ../shared/geodata gcs_planner/geodata/chicago_loop.geojson
 
 What it does (see geodata/README.md):
 

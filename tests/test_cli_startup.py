@@ -42,7 +42,7 @@ def test_help_and_version_import_no_numerical_or_service_stack(repo_dir, argv):
 
 
 def test_map_info_imports_only_map_reading(repo_dir):
-    mods = _top_modules(repo_dir, "map", "info", str(repo_dir / "geodata" /
+    mods = _top_modules(repo_dir, "map", "info", str(repo_dir / "gcs_planner" / "geodata" /
                                                      "chicago_loop.geojson"), "--json")
     assert {"shapely", "pyproj"} <= mods  # it does read the map
     assert not set(HEAVY) & mods, sorted(set(HEAVY) & mods)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from gcs_planner.maps import default_geodata_dir
 from gcs_planner.service.daemon.testing import CLIENT_TIMEOUT_S, DaemonProcess, wait_state
 from sim.testing import wait_until
 
@@ -25,7 +26,7 @@ FINAL = ("done", "failed", "interrupted")
 @pytest.fixture(scope="module")
 def daemon(repo_dir: Path, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("daemon")
-    d = DaemonProcess(repo_dir / "geodata" / "chicago_loop.geojson", tmp / "data",
+    d = DaemonProcess(default_geodata_dir() / "chicago_loop.geojson", tmp / "data",
                       extra_args=["--preset", "chicago-paper", "--workers", "2"])
     with d:
         yield d
@@ -143,7 +144,7 @@ def test_fifty_requests_at_once_all_complete(daemon: DaemonProcess) -> None:
 
 
 def test_sigterm_is_graceful_and_leaves_nothing(repo_dir: Path, tmp_path: Path) -> None:
-    d = DaemonProcess(repo_dir / "geodata" / "chicago_loop.geojson", tmp_path / "data",
+    d = DaemonProcess(default_geodata_dir() / "chicago_loop.geojson", tmp_path / "data",
                       extra_args=["--preset", "chicago-paper", "--workers", "1"])
     with d:
         c = d.client()

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from gcs_planner.maps import default_geodata_dir
 from gcs_planner.service.daemon.testing import DaemonProcess, wait_state
 from sim.testing import SimProcess, wait_until
 
@@ -68,7 +69,7 @@ def plan_home() -> tuple[float, float]:
 
 @pytest.fixture()
 def chicago(repo_dir: Path) -> Path:
-    return repo_dir / "geodata" / "chicago_loop.geojson"
+    return default_geodata_dir() / "chicago_loop.geojson"
 
 
 def vehicle(c, sysid: int) -> dict | None:

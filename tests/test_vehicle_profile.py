@@ -156,7 +156,7 @@ def test_daemon_options_take_the_profile_fields():
         "preset": "chicago-paper", "method": "seed",
         "options": {"vehicle_profile": "fixedwing-small", "max_speed": "20m/s",
                     "turn_rate": "30deg/s", "fence_capacity": 100}})
-    req = to_plan_request("geodata/chicago_loop.geojson", None, body.normalized())
+    req = to_plan_request("gcs_planner/geodata/chicago_loop.geojson", None, body.normalized())
     assert req.profile.speed_max_m_s == 20.0 and req.profile.fence_capacity_items == 100
     assert math.isclose(req.profile.turn_rate_max_rad_s, deg_to_rad(30))
     assert req.vehicle is VehicleKind.PLANE

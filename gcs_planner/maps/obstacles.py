@@ -342,8 +342,11 @@ def _merge_and_clip(
 
 
 def default_geodata_dir() -> Path:
-    """The repository's ``geodata/`` folder (beside the package)."""
-    return Path(__file__).resolve().parents[2] / "geodata"
+    """The embedded maps' folder: package data ``gcs_planner/geodata/`` found with
+    :mod:`importlib.resources` (so an installed wheel has it too)."""
+    from gcs_planner.presets import geodata_dir
+
+    return geodata_dir()
 
 
 def paper_area_m(width_m: float, height_m: float) -> Polygon:

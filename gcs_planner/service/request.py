@@ -19,8 +19,6 @@ from gcs_planner.plan.status import Method
 from gcs_planner.units import parse_length_m
 from gcs_planner.vehicle import DEFAULT_PROFILE, AltitudeDatum, VehicleProfile
 
-REPO_GEODATA_DIR = Path(__file__).resolve().parents[2] / "geodata"
-
 
 class ScenarioName(Enum):
     """The paper's two scenarios: heading-rate control only, or heading-rate and speed control."""
@@ -243,9 +241,10 @@ class PlanRequest:
 def chicago_paper_request(**overrides) -> PlanRequest:
     """The paper's query on the embedded map (``--preset chicago-paper``)."""
     from gcs_planner.presets import CHICAGO_PAPER as P
+    from gcs_planner.presets import geodata_dir
 
     base = dict(
-        map_path=REPO_GEODATA_DIR / P.map_file,
+        map_path=geodata_dir() / P.map_file,
         start=Position(xy_m=P.start_xy_m),
         goal=Position(xy_m=P.goal_xy_m),
         alt_cap_m=P.alt_cap_m,
