@@ -123,6 +123,10 @@ def offboard_schedule(plan: LoadedPlan, home: GeoPoint, *, rate_hz: float = 10.0
     if traj is None:
         raise PlanFileError("the plan has no trajectory samples", path=where)
     hx, hy, _ = b.frame.point_to_enu(GeoPoint(home.lat_deg, home.lon_deg, 0.0))
-    return setpoints_from_arrays(traj.t_s, traj.x_m, traj.y_m, traj.heading_rad, traj.speed_m_s,
+    import numpy as np
+
+    keep = np.concatenate([[True], np.diff(traj.t_s) > 0])  # one sample per time
+    return setpoints_from_arrays(traj.t_s[keep], traj.x_m[keep], traj.y_m[keep],
+                                 traj.heading_rad[keep], traj.speed_m_s[keep],
                                  alt_rel_home_m=float(alt), rate_hz=rate_hz,
                                  home_xy_m=(hx, hy), origin=home)

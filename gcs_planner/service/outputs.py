@@ -35,7 +35,9 @@ def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
     """Mission items along the flown path, and the obstacles/area as a fence plan."""
     from gcs_planner.mission import build_fence, build_mission
 
-    xy = np.column_stack([flown.x_m, flown.y_m])
+    # one sample per time (trajectory samples hold both sides of control jumps at one time)
+    keep = np.concatenate([[True], np.diff(np.asarray(flown.t_s, float)) > 0])
+    xy = np.column_stack([flown.x_m, flown.y_m])[keep]
     home = _home(request, om)
     clearance = min_distance_m(xy, om.obstacles)
     # A straight leg that cuts one of the path's arcs comes closer than the arc does: allow the
@@ -43,7 +45,7 @@ def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
     clearance = 0.0 if not math.isfinite(clearance) else max(0.0, clearance - CLEARANCE_SLACK_M)
     mission = build_mission(
         xy,
-        np.asarray(flown.speed_m_s, float),
+        np.asarray(flown.speed_m_s, float)[keep],
         frame=om.frame,
         obstacles=om.obstacles,
         clearance_m=clearance,

@@ -18,7 +18,13 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import TrajectoryInfeasible, VerificationFailed
-from gcs_planner.trajectory.collocation import LGRTranscription, PhaseMesh, is_acceptable
+from gcs_planner.trajectory.collocation import (
+    LGRTranscription,
+    PhaseMesh,
+    is_acceptable,
+    lagrange_matrix,
+    lgr_points,
+)
 from gcs_planner.trajectory.guess import GuessPath, SeedTiming, guess_on_mesh, retime_seed
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
 from gcs_planner.trajectory.mesh import (
@@ -122,6 +128,10 @@ def build_problem(corridor: Corridor, timing: SeedTiming, limits: VehicleLimits,
 
 
 # ---------------------------------------------------------------------- post-processing
+#: Dense samples per collocation point of each mesh interval (trajectory.csv's resolution).
+DENSE_PER_POINT = 12
+
+
 def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[Polygon],
              options: SolveOptions, *, dense: bool = True,
              verification: Any = None, method: str = "solve_ivp", events_out: list[float] | None = None,
@@ -152,31 +162,34 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     breaks.append(starts[-1])
     lo = -problem.control_scale()
     hist = ControlHistory(np.asarray(breaks), coeffs, lo, -lo)
-    # dense samples: each phase on a grid fine enough for plots and missions
+    # dense samples: every mesh interval of every phase on a grid fine enough for plots and
+    # missions, both ends included, so the CSV holds both sides of every control jump (two rows
+    # at one time: the end of an interval, then the start of the next); states are the
+    # collocation interpolants, controls the polynomials the verification integrates; nothing is
+    # clipped but the controls, to the bounds the verification also applies
+    ulo, uhi = lo, -lo
     for p, ph in enumerate(phases if dense else ()):
         t0, T = starts[p], ph.duration_s
-        s, x = ph.dense_states(2)
-        if p < len(phases) - 1:
-            s, x = s[:-1], x[:, :-1]
-        if T <= 1e-9:
-            s, x = s[:1], x[:, :1]
-        phys = problem.to_physical(p, x)
-        tt = t0 + T * s
-        u = hist.evaluate(tt).reshape(len(tt), nu)
-        samples["t_s"].append(tt)
-        for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
-            samples[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
-        samples["u_heading_accel_rad_s2"].append(u[:, 0])
-        samples["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
-        samples["phase"].append(np.full(len(tt), p))
+        b = ph.mesh.breaks()
+        pieces = ph.control_pieces()
+        for k, h in enumerate(ph.mesh.fractions):
+            xk, _, n = ph.interval(k)
+            if T * h <= 1e-12 and (p or k):
+                continue
+            sig = np.linspace(0.0, 1.0, DENSE_PER_POINT * n + 1)
+            x = xk @ lagrange_matrix(np.append(lgr_points(n), 1.0), 2.0 * sig - 1.0).T
+            phys = problem.to_physical(p, x)
+            tt = t0 + T * (b[k] + h * sig)
+            c = pieces[k][2] * cscale[:, None]
+            u = np.stack([np.polyval(c[i], sig) for i in range(nu)], -1)
+            u = np.clip(u, ulo, uhi)
+            samples["t_s"].append(tt)
+            for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
+                samples[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
+            samples["u_heading_accel_rad_s2"].append(u[:, 0])
+            samples["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
+            samples["phase"].append(np.full(len(tt), p))
     arrays = {k: np.concatenate(v) for k, v in samples.items()} if dense else {}
-    # the state interpolants may overshoot a bound slightly between collocation points; the
-    # flown (limited) trajectory does not, so the samples are clipped to the limits
-    w_max = lim.turn_rate_max_rad_s
-    if dense:
-        arrays["heading_rate_rad_s"] = np.clip(arrays["heading_rate_rad_s"], -w_max, w_max)
-        if problem.scenario is Scenario.SPEED:
-            arrays["speed_m_s"] = np.clip(arrays["speed_m_s"], lim.speed_min_m_s, lim.speed_max_m_s)
     if verification is not None:
         return arrays, verification
     first = problem.to_physical(0, phases[0].x[:, :1])
