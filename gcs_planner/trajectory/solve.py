@@ -18,13 +18,7 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import TrajectoryInfeasible, VerificationFailed
-from gcs_planner.trajectory.collocation import (
-    LGRTranscription,
-    PhaseMesh,
-    is_acceptable,
-    lagrange_matrix,
-    lgr_points,
-)
+from gcs_planner.trajectory.collocation import LGRTranscription, PhaseMesh, is_acceptable
 from gcs_planner.trajectory.guess import GuessPath, SeedTiming, guess_on_mesh, retime_seed
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
 from gcs_planner.trajectory.mesh import (
@@ -170,18 +164,17 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     ulo, uhi = lo, -lo
     for p, ph in enumerate(phases if dense else ()):
         t0, T = starts[p], ph.duration_s
-        b = ph.mesh.breaks()
         pieces = ph.control_pieces()
-        for k, h in enumerate(ph.mesh.fractions):
-            xk, _, n = ph.interval(k)
-            if T * h <= 1e-12 and (p or k):
+        for k, (s0, s1, c) in enumerate(pieces):
+            if T * (s1 - s0) <= 1e-12 and (p or k):
                 continue
-            sig = np.linspace(0.0, 1.0, DENSE_PER_POINT * n + 1)
-            x = xk @ lagrange_matrix(np.append(lgr_points(n), 1.0), 2.0 * sig - 1.0).T
+            sig = np.linspace(0.0, 1.0, DENSE_PER_POINT * c.shape[1] + 1)
+            x, _ = ph.evaluate(s0 + (s1 - s0) * sig)
             phys = problem.to_physical(p, x)
-            tt = t0 + T * (b[k] + h * sig)
-            c = pieces[k][2] * cscale[:, None]
-            u = np.stack([np.polyval(c[i], sig) for i in range(nu)], -1)
+            tt = t0 + T * (s0 + (s1 - s0) * sig)
+            tt[-1] = starts[p + 1] if k == len(pieces) - 1 else t0 + T * s1
+            cu = c * cscale[:, None]
+            u = np.stack([np.polyval(cu[i], sig) for i in range(nu)], -1)
             u = np.clip(u, ulo, uhi)
             samples["t_s"].append(tt)
             for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
@@ -190,6 +183,8 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
             samples["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
             samples["phase"].append(np.full(len(tt), p))
     arrays = {k: np.concatenate(v) for k, v in samples.items()} if dense else {}
+    if dense:  # round-off at the joints must not make time go back
+        arrays["t_s"] = np.maximum.accumulate(arrays["t_s"])
     if verification is not None:
         return arrays, verification
     first = problem.to_physical(0, phases[0].x[:, :1])
