@@ -55,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="planning processes (default: up to 2)")
     p.add_argument("--link-timeout", type=float, default=5.0, metavar="S",
                    help="silence after which a link is reopened (s, default 5)")
+    p.add_argument("--basemap", default=None, metavar="URL|FILE.mbtiles",
+                   help="basemap of the operator page: a tile URL with {z}/{x}/{y} or a local "
+                        "raster MBTiles file (default: none, fully usable offline)")
     p.add_argument("--plan-runner", default=None, metavar="MODULE", help=argparse.SUPPRESS)
     # (developer hook: a module with load_context(map_path, preset) and
     #  run_request(context, request, out_dir, progress), replacing the plan pipeline)
@@ -86,6 +89,11 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.map.is_file():
         raise ConfigError(f"--map: no such file {args.map}")
+    basemap = None
+    if args.basemap:
+        from gcs_planner.service.daemon.web.basemap import parse_basemap
+
+        basemap = parse_basemap(args.basemap)
     host, port = parse_listen(args.listen)
     from gcs_planner.link.connection import parse_connection
 
@@ -144,8 +152,12 @@ def run(args: argparse.Namespace) -> int:
         tmp.replace(info_path)
         logging.getLogger("gcs_planner.service.daemon.events").info(
             "daemon.listening", extra={"fields": {"event": "daemon.listening", "data": info}})
+        print(f"Operator page (one-time link): {web.codes.url(host, bound_port)}", flush=True)
+
+    from gcs_planner.service.daemon.web import install_web
 
     app = create_app(daemon, token, on_started=_announce)
+    web = install_web(app, daemon, token, basemap=basemap)
 
     import uvicorn
 
@@ -153,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
     config = uvicorn.Config(app, log_config=None, access_log=False, lifespan="on",
                             timeout_graceful_shutdown=20)
     server = _Server(config)
+    web.server = server  # the page's event streams end when the server shuts down
     try:
         server.run(sockets=[sock])
     finally:
