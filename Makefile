@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 PYTEST_ARGS ?=
 
-.PHONY: demo test bench lint clean venv
+.PHONY: demo test bench lint clean venv browser
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -22,11 +22,16 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/gcs-planner demo --out $(OUT)
 
-test: $(STAMP)
+# The operator page's end-to-end tests drive Debian's headless Chromium through its chromedriver.
+browser:
+	@(command -v chromium >/dev/null && command -v chromedriver >/dev/null) || \
+	  (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium chromium-driver)
+
+test: $(STAMP) browser
 	$(VENV)/bin/ruff check gcs_planner sim tests bench
 	$(PY) -m pytest -n 2 --timeout 600 $(PYTEST_ARGS)
 
-bench: $(STAMP)
+bench: $(STAMP) browser
 	$(PY) bench/run_all.py
 
 lint: $(STAMP)

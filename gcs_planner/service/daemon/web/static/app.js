@@ -154,8 +154,8 @@
     lg.innerHTML = `<div>building height (m)</div><div class="ramp" style="background:linear-gradient(to right,${stops})"></div>` +
       `<div>0 &nbsp;…&nbsp; ${c.max_height_m.toFixed(0)}; red outline: obstacle above ${c.obstacle_cutoff_m.toFixed(0)} m</div>` +
       `<div><span style="color:${COLORS.route}">━</span> route <span style="color:${COLORS.seed}">┅</span> seed <span style="color:${COLORS.replay}">━</span> flown</div>`;
-    if (c.start) setEndpoint("start", L.latLng(c.start.lat_deg, c.start.lon_deg));
-    if (c.goal) setEndpoint("goal", L.latLng(c.goal.lat_deg, c.goal.lon_deg));
+    if (c.start) $("start").placeholder = `${c.start.lat_deg.toFixed(6)},${c.start.lon_deg.toFixed(6)}`;
+    if (c.goal) $("goal").placeholder = `${c.goal.lat_deg.toFixed(6)},${c.goal.lon_deg.toFixed(6)}`;
   }
 
   function addBasemap(bm) {
