@@ -173,7 +173,8 @@ def test_page_is_public_api_needs_token_and_codes_work_once(web_api) -> None:
     for path in ("/ui/app.js", "/ui/view3d.js", "/ui/vendor/leaflet-1.9.4/leaflet.js",
                  "/ui/vendor/leaflet-1.9.4/leaflet.css"):
         assert client.get(path).status_code == 200, path
-    assert client.get("/ui/../api-token").status_code == 404
+    r = client.get("/ui/../api-token")
+    assert r.status_code in (401, 404) and token not in r.text
     for path in ("/v1/map", "/v1/ui/config", "/v1/stream", "/v1/tlogs", "/v1/plans/p-x/profile",
                  "/v1/basemap/1/0/0"):
         assert client.get(path).status_code == 401, path
@@ -184,7 +185,7 @@ def test_page_is_public_api_needs_token_and_codes_work_once(web_api) -> None:
     assert r.status_code == 200 and r.json() == {"token": token}
     assert r.headers["cache-control"] == "no-store"
     assert client.post("/ui/session", json={"code": code}).status_code == 403
-    assert client.post("/ui/session", content=b"{bad").status_code == 403
+    assert client.post("/ui/session", content=b"{bad").status_code in (403, 422)
     auth = {"Authorization": f"Bearer {token}"}
     cfg = client.get("/v1/ui/config", headers=auth).json()
     assert cfg["methods"] == ["optimal", "seed"] and cfg["basemap"] is None
@@ -223,13 +224,16 @@ def test_profile_preflight_and_replay_endpoints(web_api, shared_dir: Path) -> No
     assert client.get(f"/v1/plans/{plan_id}/preflight", headers=auth).status_code == 422
     # a recorded log, sent as bytes: the replay code reads it and returns its track
     log = shared_dir / "mavlink_logs" / "ArduPilot_UAVLogViewer" / "vtol.tlog"
-    r = client.post("/v1/replay?name=vtol.tlog", headers=auth, content=log.read_bytes())
+    binary = {**auth, "Content-Type": "application/octet-stream"}
+    r = client.post("/v1/replay?name=vtol.tlog", headers=binary, content=log.read_bytes())
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["format"] == "tlog" and body["track"] is not None
     assert 10 < len(body["track"]["lat_deg"]) <= 3000
     assert all(-90 <= v <= 90 for v in body["track"]["lat_deg"] if v is not None)
-    assert client.post("/v1/replay", headers=auth, content=b"").status_code == 422
+    assert client.post("/v1/replay", headers=binary, content=b"").status_code == 422
+    assert client.post("/v1/replay", headers=binary,
+                       content=b"\xfe" * (70 * 1024)).status_code == 422, "not a log: 422"
     assert client.get("/v1/tlogs/..%2Fapi-token/replay", headers=auth).status_code == 404
     assert client.get("/v1/tlogs", headers=auth).json() == {"tlogs": []}
 

@@ -191,7 +191,12 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
         up = wait_state(api, f"/v1/uploads/{b.js('return gcsApp.upload.id')}",
                         ("done", "failed", "interrupted"), 30)
         assert up["state"] == "done" and up["verified"], up
-        lat, lon = np.array(samples).T
+        # every position the page moved the marker to is in its track (the marker is the last)
+        track = b.js("return gcsApp.tracks[1].map(q => [q[0], q[1]])")
+        marker = b.js("const p = gcsApp.vehicleMarkers[1].getLatLng(); return [p.lat, p.lng];")
+        assert track[-1] == marker
+        print(f"{len(samples)} marker positions polled, {len(track)} in the page's track")
+        lat, lon = np.array(track).T
         e, n, _ = frame.geodetic_to_enu(lat, lon)
         airborne = [Point(x, y) for x, y in zip(e, n, strict=True)]
         along = np.array([route.project(p) for p in airborne])

@@ -34,6 +34,13 @@ MAX_INT_DIGITS = 20
 MAX_ERRORS = 20
 MAX_MSG_CHARS = 200
 MAX_LOC_PARTS = 8
+#: The operator page (``web/``) needs no token to load: the page, its static files and the
+#: one-time-code exchange (which hands out the token only for a valid, unused code).  Size and
+#: strict-JSON rules still apply to them.
+PUBLIC_PATHS = frozenset({"/", "/ui/session"})
+PUBLIC_PREFIXES = ("/ui/",)
+#: Routes whose body is a file, with their own limit (a flight log sent to the replay view).
+FILE_BODY_LIMITS = {"/v1/replay": 64 * 1024 * 1024}
 
 Scope = dict[str, Any]
 Receive = Callable[[], Awaitable[dict[str, Any]]]
@@ -134,7 +141,11 @@ class RequestGuard:
         for k, v in scope.get("headers", ()):
             headers.setdefault(k.lower(), v)
         auth = headers.get(b"authorization", b"").decode("latin-1")
-        if not token_matches(self.token, auth):
+        path = scope.get("path", "")
+        public = path in PUBLIC_PATHS or (path.startswith(PUBLIC_PREFIXES)
+                                          and scope.get("method") in ("GET", "HEAD"))
+        limit = FILE_BODY_LIMITS.get(path, self.max_body_bytes)
+        if not public and not token_matches(self.token, auth):
             await _reply(send, 401, "missing or wrong bearer token (see api-token in the data "
                          "dir)", {"www-authenticate": "Bearer"})
             return
@@ -147,9 +158,9 @@ class RequestGuard:
             except ValueError:
                 await _reply(send, 400, "bad Content-Length header")
                 return
-            if length > self.max_body_bytes:
+            if length > limit:
                 await _reply(send, 413, f"request body of {length} bytes is larger than the "
-                             f"{self.max_body_bytes}-byte limit")
+                             f"{limit}-byte limit")
                 return
         if scope.get("method") in ("GET", "HEAD", "OPTIONS", "DELETE") and length_text is None \
                 and b"transfer-encoding" not in headers:
@@ -163,9 +174,9 @@ class RequestGuard:
                 return
             chunk = message.get("body", b"")
             total += len(chunk)
-            if total > self.max_body_bytes:
+            if total > limit:
                 await _reply(send, 413, f"request body is larger than the "
-                             f"{self.max_body_bytes}-byte limit")
+                             f"{limit}-byte limit")
                 return
             chunks.append(chunk)
             if not message.get("more_body", False):
