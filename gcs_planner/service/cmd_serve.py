@@ -153,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
         logging.getLogger("gcs_planner.service.daemon.events").info(
             "daemon.listening", extra={"fields": {"event": "daemon.listening", "data": info}})
         print(f"Operator page (one-time link): {web.codes.url(host, bound_port)}", flush=True)
+        web.start_warm_up()
 
     from gcs_planner.service.daemon.web import install_web
 

@@ -57,8 +57,14 @@ class WebUI:
         with self._layers_lock:
             if self._layers is None:
                 s = self.daemon.settings
-                self._layers = CityLayers(str(s.map_path), s.preset)
+                self._layers = CityLayers(str(s.map_path), s.preset,
+                                          checker=getattr(self.daemon, "checker", None))
             return self._layers
+
+    def start_warm_up(self) -> None:
+        """Build the city layers in the background, once the daemon has started (its start
+        imports the geometry libraries; importing them from two threads at once is unsafe)."""
+        threading.Thread(target=self.warm_up, name="web-layers", daemon=True).start()
 
     def warm_up(self) -> None:
         """Build the city layers ahead of the first page load (errors show on that request)."""
@@ -115,7 +121,6 @@ def install_web(app: FastAPI, daemon: Any, token: str, *, basemap: Basemap | Non
     router = APIRouter()
     routes.add_routes(router, web)
     app.include_router(router)
-    threading.Thread(target=web.warm_up, name="web-layers", daemon=True).start()
     return web
 
 

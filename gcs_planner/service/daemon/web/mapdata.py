@@ -56,9 +56,11 @@ class CityLayers:
     map_path : str
     preset : str or None
         The daemon's preset: its origin, area, cap and vertical margin.
+    checker : EndpointChecker, optional
+        The daemon's endpoint checker of the same map and preset (its obstacles are reused).
     """
 
-    def __init__(self, map_path: str, preset: str | None) -> None:
+    def __init__(self, map_path: str, preset: str | None, *, checker=None) -> None:
         from shapely import STRtree
 
         from gcs_planner.maps import load_map
@@ -67,7 +69,8 @@ class CityLayers:
         from gcs_planner.service.daemon.planwork import base_request
 
         base = base_request(map_path, preset)
-        checker = EndpointChecker(map_path, preset)
+        if checker is None or checker.map_path != map_path or checker.preset != preset:
+            checker = EndpointChecker(map_path, preset)
         om = checker.obstacle_map
         self.frame = om.frame
         self.alt_cap_m = float(om.alt_cap_m)
