@@ -1,4 +1,12 @@
-"""Frames: geodetic WGS84 ↔ local ENU (pyproj topocentric), ENU ↔ NED, yaw ↔ compass heading.
+"""Frames: geodetic WGS84 ↔ local ENU, ENU ↔ NED, yaw ↔ compass heading.
+
+The local frame's horizontal plane is the azimuthal equidistant projection centred on the origin
+(pyproj ``aeqd`` on the WGS84 ellipsoid, the projection PX4 uses for its local frame): one exact,
+invertible lat/lon ↔ (x, y) conversion used everywhere (obstacles, seed, trajectory, mission,
+fence, geojson, kml), so a point converted to metres and back lands where it was, however far
+from the origin.  (A topocentric frame with the height dropped moves a point 100 km from the
+origin by 12 m on the way back.)  Distances from the origin are exact; the scale error elsewhere
+is about (d / R)² / 6: 1e-5 at 50 km.  ``z`` is the height above the origin's height.
 
 Conventions inside the package: ENU — x east, y north, z up, metres; heading counter-clockwise
 from +x (east), radians.  NED and compass headings (clockwise from north, degrees) exist only at
@@ -40,7 +48,8 @@ class GeoPoint:
 
 @dataclass(frozen=True)
 class LocalFrame:
-    """Topocentric East-North-Up frame anchored at an origin (built once, reused).
+    """East-North-Up frame anchored at an origin (built once, reused): x east, y north by the
+    azimuthal equidistant projection centred on the origin, z up (height above the origin's).
 
     Parameters
     ----------
@@ -57,10 +66,12 @@ class LocalFrame:
 
     def __post_init__(self) -> None:
         _check_lat_lon(self.origin_lat_deg, self.origin_lon_deg, "LocalFrame origin")
+        if not math.isfinite(self.origin_alt_m):
+            raise ConfigError(f"LocalFrame origin: alt must be finite, got {self.origin_alt_m!r}")
         pipeline = (
-            "+proj=pipeline +step +proj=cart +ellps=WGS84 "
-            f"+step +proj=topocentric +ellps=WGS84 +lat_0={self.origin_lat_deg!r} "
-            f"+lon_0={self.origin_lon_deg!r} +h_0={self.origin_alt_m!r}"
+            "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
+            f"+step +proj=aeqd +ellps=WGS84 +lat_0={self.origin_lat_deg!r} "
+            f"+lon_0={self.origin_lon_deg!r} +x_0=0 +y_0=0"
         )
         object.__setattr__(self, "_to_enu", Transformer.from_pipeline(pipeline))
 
@@ -76,8 +87,9 @@ class LocalFrame:
         lat, lon, alt = np.broadcast_arrays(
             np.asarray(lat_deg, float), np.asarray(lon_deg, float), np.asarray(alt_m, float)
         )
-        e, n, u = self._to_enu.transform(lon, lat, alt)
-        return np.asarray(e, float), np.asarray(n, float), np.asarray(u, float)
+        e, n = self._to_enu.transform(lon, lat)
+        return (np.asarray(e, float), np.asarray(n, float),
+                np.asarray(alt - self.origin_alt_m, float))
 
     def enu_to_geodetic(
         self, x_m: ArrayLike, y_m: ArrayLike, z_m: ArrayLike = 0.0
@@ -86,8 +98,9 @@ class LocalFrame:
         x, y, z = np.broadcast_arrays(
             np.asarray(x_m, float), np.asarray(y_m, float), np.asarray(z_m, float)
         )
-        lon, lat, alt = self._to_enu.transform(x, y, z, direction="INVERSE")
-        return np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)
+        lon, lat = self._to_enu.transform(x, y, direction="INVERSE")
+        return (np.asarray(lat, float), np.asarray(lon, float),
+                np.asarray(z + self.origin_alt_m, float))
 
     def point_to_enu(self, point: GeoPoint) -> tuple[float, float, float]:
         """One :class:`GeoPoint` → ENU (x_m, y_m, z_m) floats."""

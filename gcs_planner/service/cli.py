@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import sys
 from collections.abc import Sequence
 
@@ -56,10 +57,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: A value that starts like a negative number: "-33.86,151.21", "-5m,-10m", "-12.5".
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)")
+#: Global flags that may also be written after the sub-command.
+_GLOBAL_FLAGS = ("--debug",)
+
+
+def normalize_argv(argv: Sequence[str]) -> list[str]:
+    """``--start -33.86,151.21`` → ``--start=-33.86,151.21`` (argparse would take the value for
+    an option), and global flags such as ``--debug`` moved before the sub-command."""
+    out: list[str] = []
+    moved: list[str] = []
+    for token in argv:
+        if token in _GLOBAL_FLAGS:
+            moved.append(token)
+            continue
+        prev = out[-1] if out else ""
+        if (_NEGATIVE_VALUE.match(token) and prev.startswith("--") and "=" not in prev
+                and prev not in _GLOBAL_FLAGS and prev != "--"):
+            out[-1] = f"{prev}={token}"
+            continue
+        out.append(token)
+    return moved + out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(normalize_argv(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(
         level=logging.WARNING - 10 * min(args.verbose, 2),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",

@@ -180,7 +180,14 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet and not args.json:
             print(f"[{fraction * 100:5.1f}%] {stage}: {message}", file=sys.stderr, flush=True)
 
-    outcome = run_plan(request, Path(args.out), progress=progress)
+    out = Path(args.out)
+    existed = out.exists()
+    try:
+        outcome = run_plan(request, out, progress=progress)
+    except BaseException:
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # a failed plan leaves no empty output folder behind
+        raise
     if args.json:
         print(json.dumps(outcome.plan_json, indent=2, default=str))
     else:

@@ -17,16 +17,34 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shapely.geometry import box
-
 from gcs_planner.errors import ConfigError, PlannerError, TrajectoryInfeasible
 from gcs_planner.frames import GeoPoint, LocalFrame
-from gcs_planner.service.request import Method, PlanRequest, ScenarioName, SearchName
+from gcs_planner.service.request import (
+    Method,
+    PlanRequest,
+    ScenarioName,
+    SearchName,
+    area_fits,
+    request_planning_area,
+)
 
 log = logging.getLogger(__name__)
 
 #: progress(stage, fraction 0..1, message)
 ProgressFn = Callable[[str, float, str], None]
+
+
+def check_endpoints(context: PlanContext, request: PlanRequest, start_xy, goal_xy,
+                    radius_m: float) -> None:
+    """Endpoint errors in lat/lon naming the building (gcs_planner.maps.endpoints)."""
+    from gcs_planner.maps.endpoints import check_enu_endpoint
+
+    pa = context.planning_area
+    for name, xy in (("start", start_xy), ("goal", goal_xy)):
+        check_enu_endpoint(name, xy, om=context.obstacle_map, city=context.city,
+                           clearance_m=radius_m + request.safety_margin_m,
+                           level_height_m=request.level_height_m,
+                           extent=None if pa is None else pa.extent)
 
 
 def _noop_progress(stage: str, fraction: float, message: str) -> None:
@@ -49,6 +67,8 @@ class PlanContext:
     safety_margin_m: float = 0.0
     #: exact-reference graphs (tangent visibility graphs) per clearance radius, built on demand
     references: dict = field(default_factory=dict)
+    #: the frame and area of interest, and how they were chosen (gcs_planner.maps.area)
+    planning_area: Any = None
 
     def reference(self, radius_m: float):
         """The exact shortest-path reference at clearance ``radius_m`` (cached)."""
@@ -81,13 +101,8 @@ class PlanContext:
 
         t0 = time.perf_counter()
         city = load_map(request.map_path)
-        origin = request.origin
-        if origin is None:
-            origin = _map_south_west(city)
-        frame = LocalFrame(origin.lat_deg, origin.lon_deg)
-        area = None
-        if request.area_size_m is not None:
-            area = box(0.0, 0.0, request.area_size_m[0], request.area_size_m[1])
+        planning_area = request_planning_area(request, city)
+        frame, area = planning_area.frame, planning_area.area_m
         obstacle_map = build_obstacles(
             city,
             frame=frame,
@@ -103,10 +118,13 @@ class PlanContext:
         log.info("plan context for %s built in %.3f s", request.map_path, dt)
         return cls(Path(request.map_path), cls.key_for(request), obstacle_map, mesh, dt, city,
                    planning_obstacles=tuple(planning),
-                   safety_margin_m=request.safety_margin_m)
+                   safety_margin_m=request.safety_margin_m, planning_area=planning_area)
 
     def matches(self, request: PlanRequest) -> bool:
-        return self.key == self.key_for(request)
+        """Same map parameters, and (default area) the request's endpoints fit this area."""
+        if self.key != self.key_for(request):
+            return False
+        return self.planning_area is None or area_fits(self.planning_area, request)
 
 
 def grow_obstacles(obstacles, area, margin_m: float) -> list:
@@ -204,6 +222,7 @@ def run_plan(
     radius = seed_radius_m(request, limits)
     mode = SearchMode.BEST if request.search is SearchName.BEST else SearchMode.FIRST
 
+    check_endpoints(context, request, start_xy, goal_xy, radius)
     report("seed", 0.1, f"seed path at clearance {radius:.2f} m")
     seed = plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode)
     seed_other = None

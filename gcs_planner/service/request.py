@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
 
-from gcs_planner.errors import ConfigError
+from gcs_planner.errors import ConfigError, PlannerError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.units import parse_length_m
@@ -251,6 +251,13 @@ class PlanRequest:
         """Buildings taller than this are obstacles (cap or cruise altitude, less the margin)."""
         return self.obstacle_cap_m - float(self.vertical_margin_m)
 
+    @property
+    def area_margin_m(self) -> float:
+        """Margin of the default area around the map and the endpoints: twice the largest
+        clearance a seed of this request keeps (radius or max-speed turn radius, plus margin)."""
+        radius = max(self.radius_m or 0.0, self.profile.turn_radius_m)
+        return 2.0 * (radius + float(self.safety_margin_m))
+
     def with_(self, **changes) -> PlanRequest:
         return replace(self, **changes)
 
@@ -274,3 +281,61 @@ def chicago_paper_request(**overrides) -> PlanRequest:
 
 
 PRESETS = {"chicago-paper": chicago_paper_request}
+
+
+def _endpoints(request: PlanRequest) -> tuple[list[GeoPoint], list[tuple[float, float]]]:
+    geo = [p.geo for p in (request.start, request.goal) if p.geo is not None]
+    local = [p.xy_m for p in (request.start, request.goal) if p.xy_m is not None]
+    return geo, local
+
+
+def request_planning_area(request: PlanRequest, city):
+    """The frame and area of interest of ``request`` on ``city`` (gcs_planner.maps.area):
+    given ones, or the map's extent grown to contain the endpoints with twice the clearance.
+
+    Raises
+    ------
+    InputError
+        An endpoint in lat/lon far outside the map (with the extent and a lat/lon swap hint).
+    ConfigError
+        An origin far from the route, an area too large.
+    """
+    from gcs_planner.maps.area import grow_to_contain, map_extent, resolve_planning_area
+    from gcs_planner.maps.endpoints import check_geo_endpoint
+
+    geo, local = _endpoints(request)
+    extent = map_extent(city)
+    if request.area_size_m is None:
+        for name, p in (("start", request.start), ("goal", request.goal)):
+            if p.geo is not None:
+                check_geo_endpoint(name, p.geo, extent)
+    pa = resolve_planning_area(city, origin=request.origin, area_size_m=request.area_size_m,
+                               endpoints_geo=geo, endpoints_local=bool(local),
+                               margin_m=request.area_margin_m)
+    return grow_to_contain(pa, local, request.area_margin_m)
+
+
+def area_fits(pa, request: PlanRequest) -> bool:
+    """True when ``request`` would choose the same frame, and its endpoints lie in the area
+    with the margin (so a context built for another request serves this one)."""
+    from gcs_planner.maps.area import choose_origin
+
+    geo, local = _endpoints(request)
+    try:
+        origin, _ = choose_origin(pa.extent, origin=request.origin,
+                                  area_size_m=request.area_size_m, endpoints_geo=geo,
+                                  endpoints_local=bool(local))
+    except PlannerError:
+        return False
+    f = pa.frame
+    if (origin.lat_deg, origin.lon_deg) != (f.origin_lat_deg, f.origin_lon_deg):
+        return False
+    if pa.area_source == "given":
+        return True
+    m = request.area_margin_m
+    x0, y0, x1, y1 = pa.area_m.bounds
+    for p in (request.start, request.goal):
+        x, y = p.to_enu(f)
+        if not (x0 + m <= x <= x1 - m and y0 + m <= y <= y1 - m):
+            return False
+    return True
