@@ -99,6 +99,17 @@ class NoPathError(PlannerError):
         super().__init__(message)
 
 
+class BudgetExceeded(NoPathError):
+    """A planning stage would exceed its work budget (the message names the stage, its size and
+    the budget); no path was found within it."""
+
+    def __init__(self, message: str, *, stage: str = "", size: int = 0, budget: int = 0) -> None:
+        self.stage = stage
+        self.size = size
+        self.budget = budget
+        super().__init__(message)
+
+
 class TrajectoryInfeasible(PlannerError):
     """The optimal-control solve failed or is infeasible; carries the solver status."""
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
@@ -219,10 +220,32 @@ def _parse_feature(feature: Any, *, index: int, path: str | None) -> Building:
     if geom is None or geom.is_empty or geom.area <= 0.0:
         raise GeodataError("invalid footprint that cannot be repaired to a polygon with area",
                            field="geometry.coordinates", **where)
+    _check_span(geom, where)
     height = read_height(properties, index=index, path=path)
     name = properties.get("name") if properties else None
     return Building(index=index, footprint_lonlat=geom, height=height,
                     name=name if isinstance(name, str) else None, repaired=repaired)
+
+
+#: Largest footprint accepted, across its bounding box (m).  The largest buildings are about
+#: 2 km long; a footprint spanning more is a stray vertex (lon 0, (0, 0)), not a building.
+FOOTPRINT_SPAN_LIMIT_M = 20_000.0
+
+
+def _check_span(geom: Any, where: dict) -> None:
+    w, s, e, n = geom.bounds
+    lat = math.radians((s + n) / 2)
+    dx = math.radians(e - w) * math.cos(lat) * 6_371_008.8
+    dy = math.radians(n - s) * 6_371_008.8
+    span = math.hypot(dx, dy)
+    if span > FOOTPRINT_SPAN_LIMIT_M:
+        xy = shapely.get_coordinates(geom)
+        mlon, mlat = np.median(xy[:, 0]), np.median(xy[:, 1])
+        far = int(np.argmax(np.hypot((xy[:, 0] - mlon) * math.cos(lat), xy[:, 1] - mlat)))
+        raise GeodataError(
+            f"footprint spans {span / 1000:.0f} km, more than {FOOTPRINT_SPAN_LIMIT_M / 1000:.0f} "
+            f"km: position [{xy[far, 0]:.7g}, {xy[far, 1]:.7g}] (lon, lat) is far from the others "
+            f"(a stray vertex at lon 0 or (0, 0)?)", field="geometry.coordinates", **where)
 
 
 def _ring(ring: Any, *, where: dict, what: str) -> tuple[list[tuple[float, float]], bool]:

@@ -84,7 +84,8 @@ def check_enu_endpoint(name: str, xy: tuple[float, float], *, om, city, clearanc
     dmin = float(d[i])
     if dmin >= clearance_m:
         return
-    culprit = _nearest_building(city, frame, lat, lon, xy, clearance_m)
+    culprit = _nearest_building(city, frame, lat, lon, xy, clearance_m, om.cutoff_m,
+                                level_height_m)
     if culprit is not None:
         b, dist_b = culprit
         label = _building_label(b, b.height.resolve_m(level_height_m))
@@ -98,8 +99,9 @@ def check_enu_endpoint(name: str, xy: tuple[float, float], *, om, city, clearanc
                      f"{clearance_m:.2f} m (clearance radius plus safety margin)")
 
 
-def _nearest_building(city, frame, lat, lon, xy, reach_m):
-    """The source building nearest to the point among those within ``reach_m`` (or None)."""
+def _nearest_building(city, frame, lat, lon, xy, reach_m, cutoff_m, level_height_m):
+    """The obstacle building (taller than the cut-off, or of unknown height) nearest to the
+    point among those within ``reach_m`` (or None)."""
     if city is None or not city.buildings:
         return None
     tree = shapely.STRtree([b.footprint_lonlat for b in city.buildings])  # error path only
@@ -111,6 +113,9 @@ def _nearest_building(city, frame, lat, lon, xy, reach_m):
 
     for j in cand.tolist():
         b = city.buildings[j]
+        h = b.height.resolve_m(level_height_m)
+        if h is not None and h <= cutoff_m:
+            continue
         d = float(to_enu(b.footprint_lonlat, frame).distance(Point(xy)))
         if best is None or d < best[1]:
             best = (b, d)

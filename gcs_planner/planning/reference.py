@@ -26,9 +26,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import Polygon
 
-from gcs_planner.errors import ConfigError, InputError, NoPathError
+from gcs_planner.errors import BudgetExceeded, ConfigError, InputError, NoPathError
 
-__all__ = ["ExactReference", "exact_shortest_length_m"]
+__all__ = ["ExactReference", "bounded_shortest_length_m", "exact_shortest_length_m"]
 
 _TOL_M = 1e-7
 _CIRCLE_SAMPLES = 1440
@@ -124,10 +124,33 @@ class ExactReference:
         r = self.radius_m
         ca_l, sa_l, cb_l, sb_l, pa_l, pb_l, t_l = [], [], [], [], [], [], []
         if n >= 2:
+            # cheap angular pre-filter: a tangent's normals at both ends must lie in the
+            # corners' normal cones; the exact tests below run on the survivors only
+            th1 = np.arctan2(self._e_out[:, 0], -self._e_out[:, 1])
+            th2 = np.arctan2(self._e_in[:, 0], -self._e_in[:, 1])
+            half = 0.5 * np.mod(th2 - th1, 2 * math.pi)
+            mid = th1 + half
+            slack = 1e-6
             ia, ib = np.triu_indices(n, 1)
+            D = self.centers_m[ib] - self.centers_m[ia]
+            dist = np.hypot(D[:, 0], D[:, 1])
+            ang_ab = np.arctan2(D[:, 1], D[:, 0])
+
+            def in_window(theta, c):
+                return np.abs(np.remainder(theta - mid[c] + math.pi, 2 * math.pi) - math.pi) \
+                    <= half[c] + slack
+
             for sa in (1.0, -1.0):
                 for sb in (1.0, -1.0):
-                    for a, b in ((ia, ib), (ib, ia)):
+                    k = (sb - sa) * r
+                    possible = dist > abs(k)
+                    turn = np.arcsin(np.clip(k / np.where(possible, dist, 1.0), -1.0, 1.0))
+                    for a0, b0, ang in ((ia, ib, ang_ab), (ib, ia, ang_ab + math.pi)):
+                        ang_d = ang - turn
+                        na = ang_d + (1.5 * math.pi if sa > 0 else 0.5 * math.pi)
+                        nb = ang_d + (1.5 * math.pi if sb > 0 else 0.5 * math.pi)
+                        pre = np.nonzero(possible & in_window(na, a0) & in_window(nb, b0))[0]
+                        a, b = a0[pre], b0[pre]
                         ok, pa, pb, t = self._tangents(
                             self.centers_m[a], np.full(a.size, sa * r),
                             self.centers_m[b], np.full(b.size, sb * r))
@@ -146,35 +169,60 @@ class ExactReference:
 
         self._tan = (cat(ca_l, 0).astype(int), cat(sa_l, 0), cat(cb_l, 0).astype(int),
                      cat(sb_l, 0), cat(pa_l, (0, 2)), cat(pb_l, (0, 2)), cat(t_l, 0))
-        # blocked samples of each corner circle (closer than r to another boundary segment)
-        m = _CIRCLE_SAMPLES
-        self._blocked_cum = np.zeros((n, m + 1), dtype=np.int32)
-        near = self._seg_tree.query(shapely.points(self.centers_m), predicate="dwithin",
-                                    distance=2.0 * r) if n else np.zeros((2, 0), int)
-        if near.size:
-            ci, si = near
-            S = self.segments_m[si]
-            c = self.centers_m[ci]
-            own = np.all(np.isclose(S[:, 0], c), axis=1) | np.all(np.isclose(S[:, 1], c), axis=1)
-            ci, si = ci[~own], si[~own]
-            phi = (np.arange(m) + 0.5) * (2 * math.pi / m)
-            U = np.column_stack([np.cos(phi), np.sin(phi)])
-            blocked = np.zeros((n, m), bool)
-            for c_i in np.unique(ci).tolist():
-                segs = self.segments_m[si[ci == c_i]]
-                P = self.centers_m[c_i] + r * U  # (m, 2)
-                a, b = segs[:, 0][None], segs[:, 1][None]
-                d = b - a
-                L2 = np.einsum("...i,...i->...", d, d)
-                t = np.clip(np.einsum("...i,...i->...", P[:, None] - a, d) / L2, 0, 1)
-                q = a + t[..., None] * d
-                dist = np.hypot(*(P[:, None] - q).transpose(2, 0, 1)).min(axis=1)
-                blocked[c_i] = dist < r - _TOL_M
-            self._blocked_cum[:, 1:] = np.cumsum(blocked, axis=1)
         # cone mid angle per corner (normal cone: CCW from the outgoing edge's outward normal)
         th1 = np.arctan2(self._e_out[:, 0], -self._e_out[:, 1])
         th2 = np.arctan2(self._e_in[:, 0], -self._e_in[:, 1])
-        self._cone_mid = th1 + 0.5 * np.mod(th2 - th1, 2 * math.pi)
+        width = np.mod(th2 - th1, 2 * math.pi)
+        self._cone_mid = th1 + 0.5 * width
+        self._cone_th1 = th1
+        self._cone_width = width
+        # blocked samples of each corner circle (closer than r to another boundary segment),
+        # computed lazily for the corners a query's arcs use (most corners carry no arc)
+        self._blocked_cum = np.zeros((n, _CIRCLE_SAMPLES + 1), dtype=np.int32)
+        self._blocked_done = np.zeros(n, bool)
+
+    def _ensure_blocked(self, corners: NDArray) -> None:
+        """Fill the blocked-sample table of ``corners``.  Arcs of the graph stay inside the
+        corner's normal cone, so only the samples in the cone (and two either side) are tested:
+        a nearly straight corner of a detailed footprint has a cone of a few degrees."""
+        todo = np.unique(corners)
+        todo = todo[~self._blocked_done[todo]]
+        if todo.size == 0:
+            return
+        self._blocked_done[todo] = True
+        r = self.radius_m
+        m = _CIRCLE_SAMPLES
+        near = self._seg_tree.query(shapely.points(self.centers_m[todo]), predicate="dwithin",
+                                    distance=2.0 * r)
+        if not near.size:
+            return
+        ci, si = todo[near[0]], near[1]
+        S = self.segments_m[si]
+        c = self.centers_m[ci]
+        own = np.all(np.isclose(S[:, 0], c), axis=1) | np.all(np.isclose(S[:, 1], c), axis=1)
+        ci, si = ci[~own], si[~own]
+        w = 2 * math.pi / m
+        th1, width = self._cone_th1, self._cone_width
+        # all (corner, sample, segment) triples at once
+        j0 = np.floor(np.mod(th1, 2 * math.pi) / w).astype(np.int64) - 2
+        cnt = np.minimum(m, np.ceil(width / w).astype(np.int64) + 5)
+        pair_cnt = cnt[ci]
+        pc = np.repeat(ci, pair_cnt)
+        ps = np.repeat(si, pair_cnt)
+        j = np.arange(int(pair_cnt.sum())) - np.repeat(np.cumsum(pair_cnt) - pair_cnt, pair_cnt)
+        sample = np.mod(j0[pc] + j, m)
+        phi = (sample + 0.5) * w
+        P = self.centers_m[pc] + r * np.column_stack([np.cos(phi), np.sin(phi)])
+        a = self.segments_m[ps, 0]
+        d = self.segments_m[ps, 1] - a
+        L2 = np.einsum("ij,ij->i", d, d)
+        t = np.clip(np.einsum("ij,ij->i", P - a, d) / np.where(L2 > 0, L2, 1.0), 0, 1)
+        q = a + t[:, None] * d
+        hit = np.hypot(P[:, 0] - q[:, 0], P[:, 1] - q[:, 1]) < r - _TOL_M
+        blocked = np.zeros((todo.size, m), bool)
+        row = np.searchsorted(todo, pc[hit])
+        blocked[row, sample[hit]] = True
+        self._blocked_cum[todo, 1:] = np.cumsum(blocked, axis=1)
 
     def _arcs_clear(self, c: NDArray, phi_a: NDArray, phi_b: NDArray, sigma: NDArray) -> NDArray:
         """True where the arc on circle c from angle phi_a to phi_b (direction sigma) is clear."""
@@ -186,6 +234,7 @@ class ExactReference:
         span = np.mod(hi - lo, 2 * math.pi)
         i0 = np.floor(np.mod(lo, 2 * math.pi) / w - 0.5).astype(int) + 1
         i1 = np.floor((np.mod(lo, 2 * math.pi) + span) / w - 0.5).astype(int)  # inclusive
+        self._ensure_blocked(c)
         cum = self._blocked_cum[c]
         j0 = np.clip(i0, 0, m)
         j1 = np.clip(i1 + 1, 0, m)
@@ -296,3 +345,93 @@ def exact_shortest_length_m(
 ) -> float:
     """Exact shortest path length (m) with clearance ``radius_m`` (see :class:`ExactReference`)."""
     return ExactReference(obstacles, area, radius_m).shortest_length_m(start_xy_m, goal_xy_m)
+
+
+#: Largest number of convex corners the restricted reference builds its graph over (its cost
+#: grows with their square: about 1 s at this size on one core); beyond it the bound is skipped
+#: and the reason recorded.
+REFERENCE_CORNER_BUDGET = 1500
+
+
+def _ellipse_polygon(start: NDArray, goal: NDArray, length_m: float, grow_m: float) -> Polygon:
+    """A polygon containing {p : |p - start| + |p - goal| <= length_m} grown by ``grow_m``."""
+    c = (start + goal) / 2.0
+    d = goal - start
+    focal = float(np.hypot(*d)) / 2.0
+    a = max(length_m / 2.0, focal) + grow_m
+    b = math.sqrt(max(a * a - focal * focal, 0.0)) + grow_m
+    n = 64
+    k = 1.0 / math.cos(math.pi / n)  # circumscribe: the polygon contains the ellipse
+    th = np.arange(n) * (2 * math.pi / n)
+    ang = math.atan2(d[1], d[0]) if focal > 0 else 0.0
+    ca, sa = math.cos(ang), math.sin(ang)
+    x, y = k * a * np.cos(th), k * b * np.sin(th)
+    return Polygon(np.column_stack([c[0] + ca * x - sa * y, c[1] + sa * x + ca * y]))
+
+
+def bounded_shortest_length_m(
+    obstacles: Sequence[Polygon],
+    area: Polygon,
+    start_xy_m: Sequence[float],
+    goal_xy_m: Sequence[float],
+    radius_m: float,
+    upper_bound_m: float | None = None,
+    corner_budget: int = REFERENCE_CORNER_BUDGET,
+) -> tuple[float, dict]:
+    """Exact shortest clearance-r length, built only over the obstacles that can matter.
+
+    Every path of length <= L lies in the ellipse with foci start and goal and major axis L.
+    The tangent graph is built over the obstacles within r of that ellipse (a relaxation: fewer
+    obstacles, so never longer than the true shortest path).  When the relaxed shortest length
+    is <= L, its path lies in the ellipse, avoids every obstacle there, and is therefore a path
+    of the whole map: the length is exact (proven).  Otherwise L grows (x 1.5) and it repeats.
+    ``upper_bound_m`` (e.g. the seed's length, a valid clearance-r path) is the first L.
+
+    Returns
+    -------
+    (length_m, info)
+        ``info`` says how it was computed: obstacles used of all, corners, rounds, the final L.
+
+    Raises
+    ------
+    NoPathError, InputError
+        As :meth:`ExactReference.shortest_length_m`.
+    BudgetExceeded
+        The ellipse holds more corners than ``corner_budget``.
+    """
+    S = np.asarray(start_xy_m, float)
+    G = np.asarray(goal_xy_m, float)
+    straight = float(np.hypot(*(G - S)))
+    L = float(upper_bound_m) * (1 + 1e-9) + 1e-6 if upper_bound_m else max(1.2 * straight, 1.0)
+    obs = [o for o in obstacles if not o.is_empty]
+    tree = shapely.STRtree(obs) if obs else None
+    r = float(radius_m)
+    rounds = 0
+    while True:
+        rounds += 1
+        region = _ellipse_polygon(S, G, L, r + 1e-3)
+        idx = np.sort(tree.query(region, predicate="intersects")) if tree is not None else []
+        kept = [obs[i] for i in idx]
+        corners = int(sum(len(o.exterior.coords) - 1 for o in kept))
+        if corners > corner_budget:
+            raise BudgetExceeded(
+                f"exact reference skipped: {corners} obstacle corners within reach of the "
+                f"route (ellipse of length {L:.0f} m) exceed the budget of {corner_budget}",
+                stage="reference", size=corners, budget=corner_budget)
+        length = ExactReference(kept, area, r).shortest_length_m(S, G)
+        everything = len(kept) == len(obs)
+        if length <= L or everything:
+            return length, {
+                "method": "tangent visibility graph over the obstacles within r of the ellipse "
+                          "|p - start| + |p - goal| <= L; exact because the path found is no "
+                          "longer than L" if not everything or length <= L else
+                          "tangent visibility graph over every obstacle",
+                "proven_exact": True,
+                "ellipse_length_m": L,
+                "obstacles_used": len(kept),
+                "obstacles_total": len(obs),
+                "corners": corners,
+                "rounds": rounds,
+            }
+        L = max(1.5 * L, length * (1 + 1e-9))
+

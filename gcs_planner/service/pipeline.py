@@ -234,8 +234,13 @@ def run_plan(
             except PlannerError as exc:
                 log.info("no max-speed-radius seed for blending: %s", exc)
     seed_traj = seed_trajectory(seed, limits, scenario)
+    report("bounds", 0.2, "exact shortest paths near the route (lower bounds)")
+    bounds_info: dict = {}
     exact_len, lower_bound_s, lower_bound_free_s = _lower_bounds(
-        context, start_xy, goal_xy, radius, limits.speed_max_m_s)
+        context, start_xy, goal_xy, radius, limits.speed_max_m_s,
+        upper_bound_m=float(seed.length_m), info_out=bounds_info,
+        clearance_corner_budget=(REFERENCE_CORNER_BUDGET if request.method is Method.OPTIMAL
+                                 else SEED_REFERENCE_CORNER_BUDGET))
     trajectory = None
     status, exit_code, error = "ok", 0, None
     optimal_json: dict | None = None
@@ -270,6 +275,7 @@ def run_plan(
         exact_length_m=exact_len, mission=mission, fence=fence, error=error,
         seed_other=seed_other, context=context,
     )
+    plan_json["bounds"] = bounds_info
     files = outputs.write_all(
         out_dir, plan_json=plan_json, om=om, seed=seed, seed_traj=seed_traj,
         trajectory=trajectory if status == "ok" else None, trajectory_rejected=trajectory
@@ -286,24 +292,50 @@ def run_plan(
 
 #: Clearance used for the true lower bound: the shortest path that merely avoids the obstacles.
 FREE_CLEARANCE_M = 1e-3
+#: Corner budgets of the exact references (their build grows with the square of the corners
+#: near the route): the free-space bound always gets the full budget; the clearance-r reference
+#: (the seed's yardstick) gets a small one with ``--method seed`` so that a seed stays fast.
+REFERENCE_CORNER_BUDGET = 1500
+SEED_REFERENCE_CORNER_BUDGET = 300
 
 
 def _lower_bounds(context: PlanContext, start_xy, goal_xy, radius_m: float,
-                  speed_max_m_s: float):
+                  speed_max_m_s: float, *, upper_bound_m: float | None = None,
+                  info_out: dict | None = None,
+                  clearance_corner_budget: int | None = None):
     """Exact shortest path at the seed's clearance, and two bounds on the flight time.
 
     ``lower_bound_s`` (INTERFACES.md) is the shortest clearance-r path over max speed: no path
     keeping the seed's clearance can be faster.  The optimal trajectory keeps only the corridor
     (clearance >= the safety margin), so its true bound is ``lower_bound_free_s``, the shortest
-    obstacle-free path over max speed.
+    obstacle-free path over max speed.  Both come from the tangent graph restricted to the
+    ellipse of the seed's length around start and goal (``bounded_shortest_length_m``: exact,
+    proven); ``info_out`` receives how each was computed, or why it was not.
     """
+    from gcs_planner.planning.reference import bounded_shortest_length_m
+
+    obstacles = context.planning_obstacles or context.obstacle_map.obstacles
+    area = context.obstacle_map.area
     out: list[float | None] = []
-    for r in (radius_m, FREE_CLEARANCE_M):
+    for key, r in (("clearance", radius_m), ("free", FREE_CLEARANCE_M)):
+        t0 = time.perf_counter()
+        budget = REFERENCE_CORNER_BUDGET
+        if key == "clearance" and clearance_corner_budget is not None:
+            budget = clearance_corner_budget
         try:
-            out.append(float(context.reference(r).shortest_length_m(start_xy, goal_xy)))
+            length, info = bounded_shortest_length_m(obstacles, area, start_xy, goal_xy, r,
+                                                     upper_bound_m=upper_bound_m,
+                                                     corner_budget=budget)
+            out.append(float(length))
         except PlannerError as exc:  # the reference is reported, never fatal
             log.warning("exact reference at r = %.3f m not computed: %s", r, exc)
+            info = {"computed": False, "reason": str(exc)}
             out.append(None)
+        else:
+            info = {"computed": True, "length_m": float(length), **info}
+        info.update(radius_m=float(r), time_s=round(time.perf_counter() - t0, 6))
+        if info_out is not None:
+            info_out[key] = info
     exact_r, exact_free = out
     return (exact_r, None if exact_r is None else exact_r / speed_max_m_s,
             None if exact_free is None else exact_free / speed_max_m_s)
