@@ -12,6 +12,7 @@ import pytest
 
 from gcs_planner.errors import ConfigError, GeodataError, InputError
 from gcs_planner.frames import GeoPoint, LocalFrame
+from gcs_planner.plan import PlanStatus, plan_document
 from gcs_planner.service.cli import main, normalize_argv
 from gcs_planner.service.pipeline import PlanContext, run_plan
 from gcs_planner.service.request import Method, PlanRequest, Position, chicago_paper_request
@@ -52,7 +53,10 @@ def test_default_area_contains_endpoints_outside_the_buildings(tmp_path):
     req = PlanRequest(map_path=path, start=Position(geo=start), goal=Position(geo=goal),
                       method=Method.SEED)
     o = run_plan(req, tmp_path / "out", write_figures=False)
-    assert o.status == "ok"
+    assert o.status is PlanStatus.OK, o.error
+    pj = plan_document(o)
+    assert pj["bounds_computation"]["lower_bound"]["computed"] is True
+    assert pj["bounds_computation"]["lower_bound"]["proven_exact"] is True
     area = PlanContext.load(req).obstacle_map.area
     f = PlanContext.load(req).obstacle_map.frame
     margin = req.area_margin_m
