@@ -44,6 +44,22 @@ log = logging.getLogger(__name__)
 
 ProgressCallback = Callable[[int, int], None]
 DEFAULT_TOLERANCES = Tolerances()
+#: Download re-request pace (s): MAVSDK's mission servers give up after 5 x 0.5 s without a
+#: new request and count each re-request against those 5, so a re-request every 0.4 s gets
+#: four chances where the spec's 1.5 s gets one; ArduPilot and PX4 answer every request.
+RE_REQUEST_S = 0.4
+
+
+class UploadUncertain(LinkError):
+    """An upload whose end was not acknowledged and whose read-back did not show it.
+
+    ``readback`` is what the vehicle holds (``None`` when the read-back failed too).
+    """
+
+    def __init__(self, message: str, *, endpoint: str | None = None,
+                 readback: tuple[MissionItem, ...] | None = None) -> None:
+        self.readback = readback
+        super().__init__(message, endpoint=endpoint)
 
 #: MISSION_ACK results that can be leftovers of an earlier transfer (duplicated or late).
 _STALE_ACKS = frozenset({0, 13})  # ACCEPTED, INVALID_SEQUENCE
@@ -117,6 +133,11 @@ class MissionClient:
         Re-sends in a row without progress before giving up (default 5).
     firmware : Firmware, optional
         Used by :meth:`upload_verified` to compare ArduPilot's home item loosely.
+    max_restarts : int
+        Times an upload may be restarted with MISSION_COUNT (see :meth:`upload`).
+    rerequest_s : float, optional
+        Download re-request interval (see :data:`RE_REQUEST_S`); the per-item budget stays
+        ``timeout_s * (retries + 1)``.
     """
 
     def __init__(
@@ -129,6 +150,8 @@ class MissionClient:
         retries: int = 5,
         firmware: Firmware | None = None,
         observer: Callable[[object], None] | None = None,
+        max_restarts: int = 2,
+        rerequest_s: float | None = None,
     ) -> None:
         if not timeout_s > 0:
             raise ConfigError(f"timeout_s: expected > 0 s, got {timeout_s!r}")
@@ -139,6 +162,13 @@ class MissionClient:
         self.target_component = int(target_component)
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
+        #: Transfers restarted with MISSION_COUNT at most this often per upload.
+        self.max_restarts = int(max_restarts)
+        #: Download re-request interval (default ``min(timeout_s, RE_REQUEST_S)``).
+        self.rerequest_s = (min(self.timeout_s, RE_REQUEST_S) if rerequest_s is None
+                            else float(rerequest_s))
+        if not self.rerequest_s > 0:
+            raise ConfigError(f"rerequest_s: expected > 0 s, got {rerequest_s!r}")
         self.firmware = firmware
         #: True when the last download got legacy MISSION_ITEM replies (float32 x/y).
         self.last_download_legacy = False
@@ -166,6 +196,7 @@ class MissionClient:
         progress: ProgressCallback | None = None,
         *,
         normalize_current: bool = True,
+        firmware: Firmware | None = None,
     ) -> UploadResult:
         """Upload ``items`` (seq 0..n-1) as ``mission_type`` (default: the items' type).
 
@@ -174,12 +205,31 @@ class MissionClient:
         With ``normalize_current`` a mission (type MISSION) whose items do not have exactly one
         ``current=1`` is sent with seq 0 as the current item (MAVSDK and PX4 refuse otherwise).
 
+        Every upload ends with a stated outcome:
+
+        - The vehicle drives the transfer: each request is answered, items are never sent
+          unasked (MAVSDK's server stores whatever item arrives, so an unasked duplicate would
+          corrupt its mission), and the vehicle's own re-requests recover lost messages.
+        - **Restart**: after two timeouts of total silence mid-transfer (a vehicle that rebooted
+          has forgotten the transfer and stops requesting), or a MAV_MISSION_OPERATION_CANCELLED
+          from the vehicle, the transfer is restarted with MISSION_COUNT (at most
+          :attr:`max_restarts` times).
+        - **Uncertain end**: when every item was sent but the final MISSION_ACK does not come
+          (the last item is re-sent meanwhile; an ACK lost on the way back is common), the
+          mission is read back: if the vehicle holds exactly the upload, the result says so
+          (``verified=True``, with a note); otherwise :class:`UploadUncertain` says what the
+          vehicle holds.
+
         Raises
         ------
         UploadRejected
             The vehicle answered with a MAV_MISSION_RESULT error (code, name, item index).
+        UploadUncertain
+            Every item was sent, no MISSION_ACK came, and the read-back did not show the upload
+            (it names what the vehicle holds, or that the read-back failed too).
         LinkError
-            No answer after the retries; nothing is reported as uploaded.
+            No answer after the retries, with how far the transfer got (the vehicle never
+            received the whole mission).
         """
         items = tuple(items)
         mtype = self._check_items(items, mission_type)
@@ -202,12 +252,23 @@ class MissionClient:
         seq_nack: int | None = None
         early_ack = False
         retries_total = 0
-        misses = 0
+        misses = 0       # timeouts in a row without progress
+        silent = 0       # timeouts in a row without any transfer message from the vehicle
+        restarts = 0
         duplicates = 0
         legacy = False
 
         def send_count() -> None:
             self.transport.send(mav.mission_count_encode(ts, tc, count, int(mtype)))
+
+        def restart(why: str) -> None:
+            nonlocal last_seq, silent, restarts, seq_nack, early_ack
+            restarts += 1
+            log.info("restarting the %s upload with MISSION_COUNT: %s", mtype.name, why)
+            notes.append(f"transfer restarted with MISSION_COUNT ({why})")
+            sent.clear()
+            last_seq, silent, seq_nack, early_ack = None, 0, None, False
+            send_count()
 
         log.info("uploading %d %s items to %d/%d", count, mtype.name, ts, tc)
         send_count()
@@ -219,13 +280,22 @@ class MissionClient:
             )
             if msg is None:
                 misses += 1
+                silent += 1
                 retries_total += 1
+                all_sent = count > 0 and len(sent) == count
+                if all_sent and (silent >= 2 or misses > self.retries):
+                    # every item went out and the vehicle went quiet: the final ACK was lost,
+                    # or the vehicle is gone.  Find out what it holds.
+                    return self._outcome_without_ack(items, mtype, notes, start_s,
+                                                     retries_total, duplicates, legacy,
+                                                     firmware or self.firmware)
                 if misses > self.retries and seq_nack is not None:
                     code = mavlink.MAV_MISSION_INVALID_SEQUENCE
                     raise UploadRejected(
                         f"vehicle rejected the {mtype.name.lower()} upload: "
                         f"{mission_result_text(code)}, then stopped requesting "
-                        f"({len(sent)}/{count} items sent); nothing was uploaded",
+                        f"({len(sent)}/{count} items sent; the vehicle did not receive the "
+                        "whole mission)",
                         result_code=code, result_name=mission_result_name(code),
                         item_index=seq_nack, endpoint=self.endpoint,
                     )
@@ -235,19 +305,33 @@ class MissionClient:
                             f"vehicle acknowledged the {mtype.name.lower()} upload after only "
                             f"{len(sent)}/{count} items and stopped requesting; treating it as "
                             "failed", endpoint=self.endpoint)
-                    waited = "MISSION_REQUEST" if not sent else (
-                        "MISSION_ACK" if len(sent) == count else "next MISSION_REQUEST")
+                    if not sent and last_seq is None:
+                        raise self._give_up("MISSION_REQUEST", f" ({restarts} restarts); nothing "
+                                            "was uploaded (the vehicle never requested an item)"
+                                            if restarts else
+                                            "; nothing was uploaded (the vehicle never "
+                                            "requested an item)")
                     raise self._give_up(
-                        waited, f" ({len(sent)}/{count} items sent); nothing was uploaded"
-                    )
+                        "next MISSION_REQUEST",
+                        f" ({len(sent)}/{count} items sent); the upload did not complete: the "
+                        "vehicle did not receive the whole mission")
                 if last_seq is None:
                     log.info("no request yet: re-sending MISSION_COUNT (retry %d)", misses)
                     send_count()
+                elif all_sent:
+                    # the final ACK may be lost: a vehicle that stored the list ACKs again
+                    log.info("no MISSION_ACK: re-sending the last item %d (retry %d)",
+                             count - 1, misses)
+                    self.transport.send(_item_to_msg(mav, items[count - 1], ts, tc))
+                elif silent >= 2 and restarts < self.max_restarts:
+                    restart(f"the vehicle went silent after {len(sent)}/{count} items, "
+                            "e.g. it rebooted")
                 else:
-                    log.info("timeout: re-sending item %d (retry %d)", last_seq, misses)
-                    self.transport.send(_item_to_msg(mav, items[last_seq], ts, tc))
+                    log.info("timeout waiting for the next request after item %s (retry %d): "
+                             "waiting for the vehicle to re-request", last_seq, misses)
                 deadline_s = self._now() + self.timeout_s
                 continue
+            silent = 0
             mtype_name = msg.get_type()
             if mtype_name == "MISSION_ACK":
                 code = int(msg.type)
@@ -263,6 +347,12 @@ class MissionClient:
                     log.info("vehicle NACKed an item as out of sequence (after item %s): "
                              "waiting for its next request", last_seq)
                     seq_nack = last_seq
+                    continue
+                if (code == mavlink.MAV_MISSION_OPERATION_CANCELLED
+                        and restarts < self.max_restarts):
+                    # the vehicle's own transfer timer ran out: start again
+                    restart(f"the vehicle cancelled after {len(sent)}/{count} items")
+                    deadline_s = self._now() + self.timeout_s
                     continue
                 name = mission_result_name(code)
                 raise UploadRejected(
@@ -290,6 +380,37 @@ class MissionClient:
                 progress(len(sent), count)
         return UploadResult(
             mission_type=mtype, count=count, verified=False, items=items,
+            retries=retries_total, duplicate_requests=duplicates, legacy_requests=legacy,
+            duration_s=self._now() - start_s, endpoint=self.endpoint, notes=tuple(notes),
+        )
+
+    def _outcome_without_ack(self, items, mtype, notes, start_s, retries_total, duplicates,
+                             legacy, firmware) -> UploadResult:
+        """Every item was sent, no final MISSION_ACK: read back and say what the vehicle holds."""
+        count = len(items)
+        log.info("no MISSION_ACK after all %d %s items: reading back what the vehicle holds",
+                 count, mtype.name)
+        what = (f"no MISSION_ACK after all {count}/{count} {mtype.name.lower()} items were "
+                "sent")
+        try:
+            readback = self.download(mtype)
+        except LinkError as exc:
+            raise UploadUncertain(
+                f"{what}, and the read-back failed too ({exc}); what the vehicle holds is "
+                "unknown: check it before flying", endpoint=self.endpoint) from exc
+        mismatches = compare_items(items, readback, firmware=firmware,
+                                   tolerances=DEFAULT_TOLERANCES,
+                                   float32_xy=self.last_download_legacy)
+        if mismatches:
+            shown = "; ".join(str(m) for m in mismatches[:3])
+            raise UploadUncertain(
+                f"{what}; the read-back shows the vehicle holds {len(readback)} items that "
+                f"differ from the upload ({shown}): the upload did not take effect",
+                endpoint=self.endpoint, readback=readback)
+        notes.append("the final MISSION_ACK was lost; the read-back shows the vehicle holds "
+                     "exactly the uploaded items")
+        return UploadResult(
+            mission_type=mtype, count=count, verified=True, items=items, readback=readback,
             retries=retries_total, duplicate_requests=duplicates, legacy_requests=legacy,
             duration_s=self._now() - start_s, endpoint=self.endpoint, notes=tuple(notes),
         )
@@ -362,9 +483,11 @@ class MissionClient:
                 return int(m.type) != mavlink.MAV_MISSION_ACCEPTED
             return int(m.seq) == seq
 
-        for attempt in range(self.retries + 1):
+        budget_end_s = self._now() + self.timeout_s * (self.retries + 1)
+        attempt = 0
+        while True:
             self.transport.send(mav.mission_request_int_encode(ts, tc, seq, int(mtype)))
-            deadline_s = self._now() + self.timeout_s
+            deadline_s = min(self._now() + self.rerequest_s, budget_end_s)
             while True:
                 msg = self._rx.wait_for(("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"),
                                         deadline_s, accept=accept)
@@ -384,14 +507,17 @@ class MissionClient:
                                     endpoint=self.endpoint) from exc
             if nack is not None and nack != mavlink.MAV_MISSION_INVALID_SEQUENCE:
                 break
-            if attempt < self.retries:
-                log.info("timeout waiting for item %d/%d: re-requesting", seq, count)
+            if self._now() >= budget_end_s - 1e-9:
+                break
+            attempt += 1
+            log.info("no item %d/%d yet: re-requesting (%d)", seq, count, attempt)
         if nack is not None:
             raise LinkError(
                 f"vehicle ended the {mtype.name.lower()} download at item {seq}/{count}: "
                 f"{mission_result_text(nack)} ({mission_result_name(nack)})",
                 endpoint=self.endpoint)
-        raise self._give_up(f"MISSION_ITEM_INT {seq}/{count}")
+        raise self._give_up(f"MISSION_ITEM_INT {seq}/{count}",
+                            f" (re-requested every {self.rerequest_s:g} s)")
 
     def _request_with_retries(self, send, types, *, accept, what: str):
         send()
@@ -424,7 +550,10 @@ class MissionClient:
         UploadRejected, LinkError
             As :meth:`upload` / :meth:`download`.
         """
-        result = self.upload(items, mission_type, progress, normalize_current=normalize_current)
+        result = self.upload(items, mission_type, progress, normalize_current=normalize_current,
+                             firmware=firmware)
+        if result.verified and result.readback is not None:
+            return result  # the final ACK was lost and the read-back already matched
         readback = self.download(result.mission_type)
         mismatches = compare_items(
             result.items, readback, firmware=firmware or self.firmware, tolerances=tolerances,

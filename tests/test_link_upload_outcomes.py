@@ -1,0 +1,158 @@
+"""Issue 18: every upload has a stated outcome (in-memory vehicle, fake clock).
+
+A lost final MISSION_ACK is resolved by reading back; a vehicle that rebooted mid-upload gets
+the transfer restarted with MISSION_COUNT; items are never sent unasked mid-transfer."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from gcs_planner.errors import LinkError
+from gcs_planner.link.dialect import mavlink
+from gcs_planner.link.fake_vehicle import ScriptedVehicle
+from gcs_planner.link.memory import FakeClock, MemoryTransport
+from gcs_planner.link.mission_client import MissionClient, UploadUncertain
+from gcs_planner.mission.items import MavCmd, MavFrame, MissionItem
+
+
+def items(n: int = 8) -> tuple[MissionItem, ...]:
+    return tuple(MissionItem(s, MavFrame.GLOBAL_RELATIVE_ALT_INT, MavCmd.NAV_WAYPOINT,
+                             current=1 if s == 0 else 0, x=418_800_000 + 1000 * s,
+                             y=-876_300_000, z=60.0) for s in range(n))
+
+
+@pytest.fixture()
+def link():
+    clock = FakeClock()
+    gcs, veh = MemoryTransport.pair(clock)
+    return clock, gcs, veh
+
+
+def test_lost_final_ack_is_resolved_by_reading_back(link):
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh)
+    veh.faults.drop(lambda m: m.get_type() == "MISSION_ACK", times=None)  # every ACK lost
+    result = MissionClient(gcs, 1).upload(items())
+    assert result.verified and result.readback is not None
+    assert any("final MISSION_ACK was lost" in n for n in result.notes)
+    assert len(vehicle.mission) == 8
+    verified = MissionClient(gcs, 1).upload_verified(items())
+    assert verified.verified
+
+
+def test_lost_final_ack_and_a_different_mission_on_board_is_reported(link):
+    _, gcs, veh = link
+    ScriptedVehicle(veh, readback_edit=lambda i: replace(i, z=99.0) if i.seq == 5 else i)
+    veh.faults.drop(lambda m: m.get_type() == "MISSION_ACK", times=None)
+    with pytest.raises(UploadUncertain) as info:
+        MissionClient(gcs, 1).upload(items())
+    text = str(info.value)
+    assert "no MISSION_ACK" in text and "holds 8 items that differ" in text
+    assert "nothing was uploaded" not in text
+    assert info.value.readback is not None and len(info.value.readback) == 8
+
+
+def test_vehicle_gone_after_the_last_item_says_the_outcome_is_unknown(link):
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh)
+    last = len(items()) - 1
+    gone = []
+
+    def handler(msg, inner=veh.handler):
+        if gone:
+            return
+        inner(msg)
+        if msg.get_type() == "MISSION_ITEM_INT" and msg.seq == last:
+            gone.append(True)  # stored, then fell silent before its ACK went out
+
+    veh.faults.drop(lambda m: m.get_type() == "MISSION_ACK", times=1)
+    veh.handler = handler
+    with pytest.raises(UploadUncertain, match="read-back failed too.*unknown"):
+        MissionClient(gcs, 1).upload(items())
+    assert len(vehicle.mission) == 8
+
+
+def _reboot_after(vehicle: ScriptedVehicle, veh, gcs, clock, seq: int, duration_s: float):
+    """When item ``seq`` arrives, the vehicle reboots: it forgets the transfer and is deaf and
+    mute for ``duration_s``."""
+    until = []
+    inner = veh.handler
+
+    def down() -> bool:
+        return bool(until) and clock.monotonic() < until[0]
+
+    def handler(msg):
+        if down():
+            return
+        inner(msg)
+        if not until and msg.get_type() == "MISSION_ITEM_INT" and msg.seq == seq:
+            until.append(clock.monotonic() + duration_s)
+            vehicle._upload = None  # its transfer state is gone with the reboot
+
+    veh.handler = handler
+    veh.faults.drop(lambda m: down(), times=None)
+    return until
+
+
+@pytest.mark.parametrize("reboot_s", [0.5, 2.0, 4.0])
+def test_upload_survives_a_reboot_mid_transfer(link, reboot_s):
+    clock, gcs, veh = link
+    vehicle = ScriptedVehicle(veh)
+    _reboot_after(vehicle, veh, gcs, clock, 3, reboot_s)
+    result = MissionClient(gcs, 1).upload_verified(items())
+    assert result.verified
+    assert [i.x for i in vehicle.mission] == [i.x for i in items()]
+    assert sum("restarted with MISSION_COUNT" in n for n in result.notes) == 1
+    counts = [m for m in gcs.sent if m.get_type() == "MISSION_COUNT"]
+    assert len(counts) >= 2  # the first, the restart (re-sent while the vehicle is still down)
+    # within the spec's retry window (5 x 1.5 s) after the reboot ended
+    assert clock.monotonic() < reboot_s + 7.5
+
+
+def test_items_are_never_sent_unasked_mid_transfer(link):
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh)
+    veh.faults.drop(lambda m: m.get_type() == "MISSION_REQUEST_INT" and m.seq in (2, 5), times=2)
+    asked = []
+    veh.faults.delay(lambda m: asked.append(m.seq) if m.get_type() == "MISSION_REQUEST_INT"
+                     else False, delay_s=0.0, times=None)
+    result = MissionClient(gcs, 1).upload_verified(items())
+    assert result.verified and len(vehicle.mission) == 8
+    sent = [m.seq for m in gcs.sent if m.get_type() == "MISSION_ITEM_INT"]
+    delivered_requests = [s for s in asked]
+    # every item sent answers a request the vehicle made (the lost ones were re-requested)
+    assert sorted(set(sent)) == list(range(8))
+    assert len(sent) <= len(delivered_requests)
+
+
+def test_a_cancelled_transfer_is_restarted(link):
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh)
+    cancelled = []
+    inner = veh.handler
+
+    def handler(msg):
+        if not cancelled and msg.get_type() == "MISSION_ITEM_INT" and msg.seq == 4:
+            cancelled.append(True)
+            vehicle._upload = None
+            veh.send(veh.mav.mission_ack_encode(255, 190, mavlink.MAV_MISSION_OPERATION_CANCELLED,
+                                                0))
+            return
+        inner(msg)
+
+    veh.handler = handler
+    result = MissionClient(gcs, 1).upload_verified(items())
+    assert result.verified and any("cancelled" in n for n in result.notes)
+
+
+def test_a_vehicle_that_keeps_going_silent_gives_up_without_claiming_nothing(link):
+    _, gcs, veh = link
+    ScriptedVehicle(veh)
+    veh.faults.drop(lambda m: m.get_type() == "MISSION_REQUEST_INT" and m.seq >= 3, times=None)
+    with pytest.raises(LinkError) as info:
+        MissionClient(gcs, 1, retries=3).upload(items())
+    text = str(info.value)
+    assert "3/8 items sent" in text and "did not receive the whole mission" in text
+    assert "nothing was uploaded" not in text
