@@ -115,6 +115,29 @@ def mavsdk_peer():
     assert peer.proc.poll() is not None
 
 
+@pytest.fixture()
+def lossy_mavsdk_peer():
+    """The MAVSDK autopilot behind a relay losing 20 % of the datagrams in each direction."""
+    pytest.importorskip("mavsdk")
+    from tests_loss_relay import LossyRelay
+
+    from gcs_planner.link.pymavlink_transport import HeartbeatSender, open_transport
+
+    port = _free_udp_port()
+    transport = open_transport(f"udpin:127.0.0.1:{port}")
+    hb = HeartbeatSender(transport).start()
+    relay = LossyRelay(port, loss=0.2, seed=18).start()
+    peer = MavsdkAutopilot(relay.peer_port)
+    try:
+        peer.next_event("ready")
+        yield transport, peer, relay
+    finally:
+        hb.stop()
+        peer.stop()
+        relay.stop()
+        transport.close()
+
+
 def _plan_items():
     from gcs_planner.mission.items import MavCmd, MavFrame, MissionItem, MissionType
 
@@ -190,6 +213,40 @@ def test_mission_without_one_current_item_is_normalised(mavsdk_peer):
     client.upload(two_current, normalize_current=False)
     got = peer.next_event("incoming")
     assert [d["current"] for d in got["items"]] == [1, 1] + [0] * (len(mission) - 2)
+
+
+@pytest.mark.slow
+def test_uploads_to_mavsdk_at_20_percent_loss_both_ways_verify(lossy_mavsdk_peer):
+    """Issue 18: at 20 % loss each way, at least 9 of 10 verified uploads to MAVSDK's
+    mission_raw_server, each equal to what that autopilot reports it received."""
+    from gcs_planner.link.mission_client import MissionClient
+    from gcs_planner.link.vehicle import wait_vehicle
+
+    transport, peer, relay = lossy_mavsdk_peer
+    info = wait_vehicle(transport, timeout_s=20.0)
+    mission, _ = _plan_items()
+    verified = 0
+    outcomes = []
+    for run in range(10):
+        run_items = tuple(i.__class__(**{**vars(i), "z": i.z + run}) for i in mission)
+        client = MissionClient(transport, info.system_id, info.component_id)
+        try:
+            res = client.upload_verified(run_items)
+        except Exception as exc:  # a clean, stated failure counts as not verified
+            outcomes.append(type(exc).__name__)
+            continue
+        assert res.verified
+        outcomes.append("verified")
+        # what MAVSDK itself says it stored: the last SUCCESS event with this run's items
+        want = [_as_tuple(i) for i in run_items]
+        got = None
+        while got != want:
+            ev = peer.next_event("incoming", timeout_s=30.0)
+            if ev["result"] == "SUCCESS":
+                got = [_received_tuple(d) for d in ev["items"]]
+        verified += 1
+    assert relay.dropped[0] > 0 and relay.dropped[1] > 0
+    assert verified >= 9, outcomes
 
 
 if __name__ == "__main__":  # pragma: no cover
