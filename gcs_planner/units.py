@@ -32,6 +32,19 @@ DEGE7_PER_DEG: Final = 1e7
 MM_PER_M: Final = 1000.0
 CM_PER_M: Final = 100.0
 CDEG_PER_DEG: Final = 100.0
+#: MAVLink 2 signing timestamps count 10 µs units since 2015-01-01 00:00 UTC (this UNIX time).
+SIGNING_EPOCH_UNIX_S: Final = 1_420_070_400
+SIGNING_TICKS_PER_S: Final = 100_000
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """The MAVLink signing timestamp for a UNIX time (10 µs units since 2015-01-01).
+
+    The signing spec: a sender's timestamp is at least this value of the current time and never
+    decreases (+1 per packet between clock readings); receivers refuse a new stream whose
+    timestamp is more than a minute behind theirs.
+    """
+    return max(0, int((unix_s - SIGNING_EPOCH_UNIX_S) * SIGNING_TICKS_PER_S))
 
 
 def ft_to_m(value_ft: float) -> float:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs_planner.frames import LocalFrame
-from gcs_planner.units import deg_to_dege7
+from gcs_planner.units import deg_to_dege7, signing_timestamp
 from sim.commands import CommandArgs, handle_command
 from sim.control import serve_control
 from sim.dynamics import VehicleProfile
@@ -99,7 +99,7 @@ class Autopilot:
         self.parser = mav.MAVLink(None)
         self.parser.robust_parsing = True
         if cfg.signing_key is not None:
-            stamp = int((time.time() - 1_420_070_400) * 1e5)   # 10 µs units since 2015
+            stamp = signing_timestamp(time.time())   # 10 µs units since 2015
             for m in (self.mav, self.parser):
                 m.signing.secret_key = cfg.signing_key
                 m.signing.timestamp = stamp
@@ -179,6 +179,10 @@ class Autopilot:
         """Encode and queue one message (dropped while rebooting)."""
         if self.rebooting_until is not None:
             return
+        if self.mav.signing.sign_outgoing:
+            # signing spec: the timestamp follows the wall clock (never behind it, never back)
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp,
+                                             signing_timestamp(time.time()))
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.link.send(buf)

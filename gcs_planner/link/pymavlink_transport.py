@@ -8,8 +8,10 @@ user set can change what we speak.
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
+import socket
 import struct
 import threading
 import time
@@ -26,6 +28,7 @@ from gcs_planner.link.transport import (
     SystemClock,
     Transport,
 )
+from gcs_planner.units import signing_timestamp
 
 os.environ["MAVLINK20"] = "1"  # pymavlink reads this when (re)selecting its dialect module
 os.environ["MAVLINK_DIALECT"] = DIALECT
@@ -79,6 +82,17 @@ class PymavlinkTransport:
         Only reported through ``.clock``; socket waits are in real time.
     tlog_path : path, optional
         Record every message sent and received to this tlog.
+    signing_key : bytes, optional
+        MAVLink 2 signing key (32 bytes): everything sent is signed (timestamps per the signing
+        spec), and only messages signed with this key are received.
+    system_ids : sequence of int, optional
+        Only messages from these vehicle system ids are received.  On UDP the peer address is
+        pinned to the first address a HEARTBEAT of one of them came from: datagrams from other
+        addresses are dropped before parsing and never answered (a spoofed HEARTBEAT from
+        elsewhere neither appears as a vehicle nor redirects the link).
+
+    A ``udpout`` link binds its socket to the local interface that routes to the named host
+    (loopback for ``127.0.0.1``) instead of every interface.
     """
 
     def __init__(
@@ -89,6 +103,8 @@ class PymavlinkTransport:
         source_component: int = GCS_COMPONENT_ID,
         clock: Clock | None = None,
         tlog_path: str | Path | None = None,
+        signing_key: bytes | None = None,
+        system_ids: tuple[int, ...] | None = None,
     ) -> None:
         self.spec = conn if isinstance(conn, ConnectionSpec) else parse_connection(conn)
         self._clock = clock or SystemClock()
@@ -104,11 +120,87 @@ class PymavlinkTransport:
             self._conn = mavutil.mavlink_connection(self.spec.to_pymavlink(), **kwargs)
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open: {exc}", endpoint=str(self.spec)) from exc
+        if self.spec.kind is LinkKind.UDPOUT:
+            self._bind_named_interface()
         self.mav = self._conn.mav
         self.mav.robust_parsing = True
+        self.signing_key: bytes | None = None
+        if signing_key is not None:
+            enable_signing(self, signing_key)
+        self.system_ids = None if system_ids is None else frozenset(int(s) for s in system_ids)
+        self.peer_address: tuple[str, int] | None = None
+        self.dropped_foreign = 0
+        self._src_address: tuple[str, int] | None = None
+        if self.system_ids is not None and isinstance(self._conn, mavutil.mavudp):
+            self._filter_datagrams()
         self._tlog = TlogWriter(tlog_path) if tlog_path is not None else None
         self._closed = False
         log.info("opened %s as %d/%d", self.spec, source_system, source_component)
+
+    def _bind_named_interface(self) -> None:
+        """Bind the udpout socket to the interface that routes to the named host."""
+        sock = getattr(self._conn, "port", None)
+        if not isinstance(sock, socket.socket):
+            return
+        try:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                probe.connect((self.spec.host, self.spec.port))  # no packet: picks the route
+                local = probe.getsockname()[0]
+            sock.bind((local, 0))
+        except OSError as exc:
+            self._conn.close()
+            raise LinkError(f"cannot bind to the interface for {self.spec.host}: {exc}",
+                            endpoint=str(self.spec)) from exc
+
+    def _filter_datagrams(self) -> None:
+        """Read the UDP socket ourselves: remember each datagram's source, and once the peer
+        is pinned drop datagrams from any other address before they are parsed (so they are
+        never answered either: pymavlink's udpin answers every address it has heard)."""
+        conn = self._conn
+
+        def recv(n: int | None = None) -> bytes:
+            try:
+                data, addr = conn.port.recvfrom(65535)
+            except OSError as exc:
+                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    return b""
+                raise
+            addr = (addr[0], addr[1])
+            if self.peer_address is not None and addr != self.peer_address:
+                self.dropped_foreign += 1
+                return b""
+            self._src_address = addr
+            if conn.udp_server:
+                conn.clients.add(addr)
+                conn.clients_last_alive[addr] = time.time()
+            return data
+
+        conn.recv = recv
+
+    def _admit(self, msg: Any) -> bool:
+        """With ``system_ids``: only those vehicles; the first HEARTBEAT pins the UDP peer."""
+        if msg.get_type() == "BAD_DATA":
+            return True
+        if msg.get_srcSystem() not in self.system_ids:
+            return False
+        addr = self._src_address
+        if self.peer_address is None and addr is not None:
+            if msg.get_type() != "HEARTBEAT":
+                return False
+            self.peer_address = addr
+            conn = self._conn
+            if getattr(conn, "udp_server", False):  # answer the vehicle only
+                conn.clients = {addr}
+                conn.clients_last_alive = {addr: time.time()}
+            log.info("%s: vehicle %d at %s:%d; other addresses are ignored", self.endpoint,
+                     msg.get_srcSystem(), addr[0], addr[1])
+        return True
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """The local (address, port) of a UDP link's socket."""
+        sock = getattr(self._conn, "port", None)
+        return sock.getsockname() if isinstance(sock, socket.socket) else None
 
     @property
     def endpoint(self) -> str:
@@ -126,6 +218,8 @@ class PymavlinkTransport:
         if self._closed:
             raise LinkError("send on a closed link", endpoint=self.endpoint)
         with self._lock:
+            if self.signing_key is not None:
+                bump_signing_timestamp(self.mav)
             try:
                 self.mav.send(msg)
             except OSError as exc:
@@ -140,6 +234,9 @@ class PymavlinkTransport:
             msg = self._conn.recv_match(blocking=True, timeout=max(0.0, float(timeout_s)))
         except OSError as exc:
             raise LinkError(f"receive failed: {exc}", endpoint=self.endpoint) from exc
+        if msg is not None and self.system_ids is not None and not self._admit(msg):
+            self.dropped_foreign += 1
+            return None
         if msg is not None and self._tlog is not None and msg.get_type() != "BAD_DATA":
             self._tlog.write(msg.get_msgbuf())
         return msg
@@ -159,6 +256,26 @@ class PymavlinkTransport:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def bump_signing_timestamp(mav: Any) -> None:
+    """Signing spec: the timestamp is at least the current time's and never goes back."""
+    mav.signing.timestamp = max(int(mav.signing.timestamp), signing_timestamp(time.time()))
+
+
+def enable_signing(transport: Any, key: bytes) -> None:
+    """MAVLink 2 signing on a pymavlink-based transport: sign everything sent, accept only
+    messages signed with ``key`` (pymavlink turns the others into BAD_DATA)."""
+    if not isinstance(key, bytes | bytearray) or len(key) != 32:
+        raise LinkError("signing key: expected 32 bytes")
+    signing = transport.mav.signing
+    signing.secret_key = bytes(key)
+    signing.sign_outgoing = True
+    signing.link_id = 0
+    signing.timestamp = signing_timestamp(time.time())
+    signing.allow_unsigned_callback = None
+    if hasattr(transport, "signing_key"):
+        transport.signing_key = bytes(key)
 
 
 def send_gcs_heartbeat(transport: Transport) -> None:
@@ -235,8 +352,12 @@ def open_transport(
     source_component: int = GCS_COMPONENT_ID,
     clock: Clock | None = None,
     tlog_path: str | Path | None = None,
+    signing_key: bytes | None = None,
+    system_ids: tuple[int, ...] | None = None,
 ) -> PymavlinkTransport:
-    """Open a pymavlink transport for ``conn`` (validated first; :class:`ConfigError` if bad)."""
+    """Open a pymavlink transport for ``conn`` (validated first; :class:`ConfigError` if bad);
+    ``signing_key`` and ``system_ids`` as :class:`PymavlinkTransport`."""
     return PymavlinkTransport(conn, source_system=source_system,
                               source_component=source_component, clock=clock,
-                              tlog_path=tlog_path)
+                              tlog_path=tlog_path, signing_key=signing_key,
+                              system_ids=system_ids)

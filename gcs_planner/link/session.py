@@ -54,14 +54,27 @@ class VehicleSession:
     def connect(cls, conn: str, *, firmware: Firmware | None = None,
                 vehicle: VehicleKind | None = None, system_id: int | None = None,
                 timeout_s: float = 1.5, retries: int = 5, wait_s: float = 15.0,
-                tlog_path: str | Path | None = None) -> VehicleSession:
-        """Open ``conn`` (pymavlink), start the 1 Hz GCS heartbeat, wait for the vehicle."""
+                tlog_path: str | Path | None = None,
+                signing_key: bytes | None = None) -> VehicleSession:
+        """Open ``conn`` (pymavlink), start the 1 Hz GCS heartbeat, wait for the vehicle.
+
+        With ``system_id`` only that vehicle is heard (and, on UDP, only from the address its
+        first HEARTBEAT came from).  With ``signing_key`` everything is signed and only
+        messages signed with it are heard; without one, a vehicle whose HEARTBEAT is signed is
+        refused at once (it would ignore our unsigned messages), with a hint.
+        """
         from gcs_planner.link.pymavlink_transport import HeartbeatSender, open_transport
 
-        transport = open_transport(conn, tlog_path=tlog_path)
+        transport = open_transport(conn, tlog_path=tlog_path, signing_key=signing_key,
+                                   system_ids=None if system_id is None else (int(system_id),))
         hb = HeartbeatSender(transport).start()
         try:
             info = wait_vehicle(transport, timeout_s=wait_s, system_id=system_id)
+            if info.signed and signing_key is None:
+                raise LinkError(
+                    f"vehicle {info.system_id} signs its messages (MAVLink 2 signing) and "
+                    "ignores unsigned ones, so nothing we send would be heard: pass its key "
+                    "with --signing-key HEX (64 hex digits)", endpoint=transport.endpoint)
         except BaseException:
             hb.stop()
             transport.close()

@@ -86,6 +86,8 @@ class VehicleInfo:
     mav_type: int  # MAV_TYPE
     base_mode: int
     custom_mode: int
+    #: Whether its HEARTBEAT carried a MAVLink 2 signature.
+    signed: bool = False
 
     @property
     def firmware(self) -> Firmware | None:
@@ -109,6 +111,16 @@ class VehicleInfo:
 
 _NON_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                       mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_CAMERA}
+
+
+def carries_signature(msg: Any) -> bool:
+    """Whether a received MAVLink 2 message carried a signature (incompat flag SIGNED), also
+    when we have no key to check it."""
+    try:
+        buf = msg.get_msgbuf()
+    except (AttributeError, TypeError):
+        return False
+    return bool(buf) and len(buf) > 2 and buf[0] == 0xFD and bool(buf[2] & 0x01)
 
 
 def wait_vehicle(transport: Transport, *, timeout_s: float = 10.0, system_id: int | None = None,
@@ -141,8 +153,14 @@ def wait_vehicle(transport: Transport, *, timeout_s: float = 10.0, system_id: in
         if system_id is not None and msg.get_srcSystem() != system_id:
             continue
         return VehicleInfo(msg.get_srcSystem(), msg.get_srcComponent(), int(msg.autopilot),
-                           int(msg.type), int(msg.base_mode), int(msg.custom_mode))
-    raise LinkError(f"no vehicle heartbeat within {timeout_s:g} s", endpoint=transport.endpoint)
+                           int(msg.type), int(msg.base_mode), int(msg.custom_mode),
+                           signed=carries_signature(msg))
+    hint = ""
+    if getattr(transport, "signing_key", None) is not None:
+        hint = (" (with a signing key only messages signed with that key are accepted: is it "
+                "the vehicle's key?)")
+    raise LinkError(f"no vehicle heartbeat within {timeout_s:g} s{hint}",
+                    endpoint=transport.endpoint)
 
 
 def send_command(

@@ -75,6 +75,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wait-s", type=_positive_float, default=15.0,
                    help="how long to wait for the vehicle's heartbeat, s (default 15)")
     p.add_argument("--tlog", metavar="FILE", help="record the session to this .tlog")
+    p.add_argument("--signing-key", default=None, metavar="HEX",
+                   help="MAVLink 2 signing key of the vehicle (64 hex digits): sign everything, "
+                   "accept only messages signed with it")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -138,9 +141,13 @@ def _open(args: argparse.Namespace):
     load_plan(args.plan, firmware=firmware, vehicle=vehicle)
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         raise ConfigError(f"--system-id: expected 1..255, got {args.system_id}")
+    from gcs_planner.service.daemon.settings import parse_signing_key
+
+    key = parse_signing_key(args.signing_key)
     return VehicleSession.connect(args.connect, firmware=firmware, vehicle=vehicle,
                                   system_id=args.system_id, timeout_s=args.timeout_s,
-                                  retries=args.retries, wait_s=args.wait_s, tlog_path=args.tlog)
+                                  retries=args.retries, wait_s=args.wait_s, tlog_path=args.tlog,
+                                  signing_key=key)
 
 
 def _upload(session, args, bar: _Bar):

@@ -51,6 +51,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="watched folder of plan-request JSON files")
     p.add_argument("--signing-key", default=None, metavar="HEX",
                    help="MAVLink 2 signing key for the vehicle links (64 hex digits)")
+    p.add_argument("--vehicle-id", action="append", type=int, default=[], metavar="SYSTEM_ID",
+                   dest="vehicle_sysids",
+                   help="only this vehicle system id joins a session (repeatable; default: any "
+                   "vehicle heard)")
     p.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)),
                    help="planning processes (default: up to 2)")
     p.add_argument("--link-timeout", type=float, default=5.0, metavar="S",
@@ -101,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         auto_upload_system_id=args.auto_upload,
         inbox_dir=None if args.inbox is None else args.inbox.resolve(),
         signing_key=parse_signing_key(args.signing_key),
+        vehicle_system_ids=tuple(args.vehicle_sysids),
         workers=args.workers,
         preset=args.preset,
         link_timeout_s=args.link_timeout,

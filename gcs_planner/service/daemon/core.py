@@ -121,6 +121,7 @@ class Daemon:
             settings.connections, tlog_dir=settings.tlog_dir, signing_key=settings.signing_key,
             heartbeat_period_s=settings.heartbeat_period_s, link_timeout_s=settings.link_timeout_s,
             transport_factory=transport_factory, on_event=self._on_vehicle_event,
+            system_ids=settings.vehicle_system_ids or None,
         )
         self._mission_client_factory = mission_client_factory
         self._plan_reader = plan_reader

@@ -69,6 +69,9 @@ class DaemonSettings:
         Watched folder of request JSON files.
     signing_key : bytes or None
         MAVLink 2 signing key for the vehicle links (32 bytes).
+    vehicle_system_ids : tuple of int
+        When not empty, only these vehicle system ids join a session (others, and on UDP any
+        other address, are ignored).
     workers : int
         Planning processes.
     preset : str or None
@@ -89,6 +92,7 @@ class DaemonSettings:
     auto_upload_system_id: int | None = None
     inbox_dir: Path | None = None
     signing_key: bytes | None = field(default=None, repr=False)
+    vehicle_system_ids: tuple[int, ...] = ()
     workers: int = 2
     preset: str | None = None
     heartbeat_period_s: float = 1.0
@@ -103,6 +107,9 @@ class DaemonSettings:
             raise ConfigError(
                 f"--auto-upload: system id must be within 1..255, got {self.auto_upload_system_id}"
             )
+        for sysid in self.vehicle_system_ids:
+            if isinstance(sysid, bool) or not isinstance(sysid, int) or not 1 <= sysid <= 255:
+                raise ConfigError(f"--vehicle-id: system id must be within 1..255, got {sysid!r}")
         if self.workers < 1:
             raise ConfigError(f"workers: expected at least 1, got {self.workers}")
         if self.signing_key is not None and len(self.signing_key) != 32:

@@ -45,11 +45,15 @@ _AUTOPILOT_NAMES = {MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV_AUTOPILOT_PX4:
 TransportFactory = Callable[[str], Transport]
 
 
-def default_transport_factory(conn: str) -> Transport:
-    """The link layer's :func:`gcs_planner.link.open_transport` (GCS ids 255/190)."""
+def default_transport_factory(conn: str, *, system_ids: tuple[int, ...] | None = None
+                              ) -> Transport:
+    """The link layer's :func:`gcs_planner.link.open_transport` (GCS ids 255/190); with
+    ``system_ids`` only those vehicles are heard, from the address their first HEARTBEAT
+    came from."""
     from gcs_planner.link.pymavlink_transport import open_transport
 
-    return open_transport(conn, source_system=GCS_SYSTEM_ID, source_component=GCS_COMPONENT_ID)
+    return open_transport(conn, source_system=GCS_SYSTEM_ID, source_component=GCS_COMPONENT_ID,
+                          system_ids=system_ids)
 
 
 class VehicleTelemetry:
@@ -193,8 +197,11 @@ class VehicleLink:
         link_timeout_s: float = 5.0,
         transport_factory: TransportFactory = default_transport_factory,
         on_event: Callable[..., None] | None = None,
+        system_ids: tuple[int, ...] | None = None,
     ) -> None:
         self.conn = conn
+        #: Only these vehicle system ids join (None: any vehicle heard).
+        self.system_ids = None if not system_ids else frozenset(system_ids)
         self.name = f"link{index}"
         self._registry = registry
         self._registry_lock = registry_lock
@@ -262,14 +269,14 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ thread
     def _open(self) -> None:
-        transport = self._factory(self.conn)
+        if self.system_ids is not None and self._factory is default_transport_factory:
+            transport = self._factory(self.conn, system_ids=tuple(sorted(self.system_ids)))
+        else:
+            transport = self._factory(self.conn)
         if self._signing_key is not None:
-            signing = transport.mav.signing
-            signing.secret_key = self._signing_key
-            signing.sign_outgoing = True
-            signing.link_id = 0
-            signing.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 1e5)
-            signing.allow_unsigned_callback = None
+            from gcs_planner.link.pymavlink_transport import enable_signing
+
+            enable_signing(transport, self._signing_key)
         self.sessions += 1
         if self._tlog_dir is not None:
             stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
@@ -360,6 +367,8 @@ class VehicleLink:
         mtype = msg.get_type()
         if sysid == GCS_SYSTEM_ID or sysid == 0:
             return
+        if self.system_ids is not None and sysid not in self.system_ids:
+            return  # not a configured vehicle: it does not join a session
         if mtype == "HEARTBEAT" and msg.type == MAV_TYPE_GCS:
             return  # another ground station
         with self._registry_lock:
@@ -449,6 +458,7 @@ class VehicleManager:
         link_timeout_s: float = 5.0,
         transport_factory: TransportFactory = default_transport_factory,
         on_event: Callable[..., None] | None = None,
+        system_ids: tuple[int, ...] | None = None,
     ) -> None:
         self._registry: dict[int, VehicleTelemetry] = {}
         self._lock = threading.Lock()
@@ -462,6 +472,7 @@ class VehicleManager:
                 tlog_dir=tlog_dir, signing_key=signing_key,
                 heartbeat_period_s=heartbeat_period_s, link_timeout_s=link_timeout_s,
                 transport_factory=transport_factory, on_event=on_event,
+                system_ids=system_ids,
             )
             for i, conn in enumerate(connections)
         ]
