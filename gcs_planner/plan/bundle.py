@@ -13,6 +13,7 @@ degrees where named so).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -215,11 +216,16 @@ class PlanBounds:
     corridor_bound_s: float | None = None
     seed_clearance_shortest_length_m: float | None = None
     seed_clearance_shortest_s: float | None = None
+    #: how each bound was computed, or why it was not (``bounds_computation`` in plan.json):
+    #: per key, ``computed``, ``method`` / ``reason``, obstacles and corners used, time
+    computation: Mapping[str, Any] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("lower_bound_s", "corridor_bound_s", "seed_clearance_shortest_length_m",
                      "seed_clearance_shortest_s"):
             object.__setattr__(self, name, _finite_or_none(getattr(self, name), name))
+        if self.computation is not None and not isinstance(self.computation, Mapping):
+            raise InputError("PlanBounds.computation: expected a mapping")
 
     @staticmethod
     def gap(objective_s: float | None, bound_s: float | None) -> float | None:

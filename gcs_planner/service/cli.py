@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import sys
 from collections.abc import Sequence
 
@@ -91,9 +92,33 @@ def build_parser(command: str | None = None, *, full: bool = False) -> argparse.
     return parser
 
 
+#: A value that starts like a negative number: "-33.86,151.21", "-5m,-10m", "-12.5".
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)")
+#: Global flags that may also be written after the sub-command.
+_GLOBAL_FLAGS = ("--debug",)
+
+
+def normalize_argv(argv: Sequence[str]) -> list[str]:
+    """``--start -33.86,151.21`` → ``--start=-33.86,151.21`` (argparse would take the value for
+    an option), and global flags such as ``--debug`` moved before the sub-command."""
+    out: list[str] = []
+    moved: list[str] = []
+    for token in argv:
+        if token in _GLOBAL_FLAGS:
+            moved.append(token)
+            continue
+        prev = out[-1] if out else ""
+        if (_NEGATIVE_VALUE.match(token) and prev.startswith("--") and "=" not in prev
+                and prev not in _GLOBAL_FLAGS and prev != "--"):
+            out[-1] = f"{prev}={token}"
+            continue
+        out.append(token)
+    return moved + out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit code."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = normalize_argv(list(sys.argv[1:] if argv is None else argv))
     parser = build_parser(_chosen_command(argv))
     args = parser.parse_args(argv)
     logging.basicConfig(

@@ -19,11 +19,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from shapely.geometry import box
-
 from gcs_planner.errors import ConfigError, PlannerError, TrajectoryInfeasible
 from gcs_planner.frames import GeoPoint, LocalFrame
-from gcs_planner.service.request import Method, PlanRequest, ScenarioName, SearchName
+from gcs_planner.service.request import (
+    Method,
+    PlanRequest,
+    ScenarioName,
+    SearchName,
+    area_fits,
+    request_planning_area,
+)
 
 if TYPE_CHECKING:
     from gcs_planner.plan import PlanBundle
@@ -32,6 +37,19 @@ log = logging.getLogger(__name__)
 
 #: progress(stage, fraction 0..1, message)
 ProgressFn = Callable[[str, float, str], None]
+
+
+def check_endpoints(context: PlanContext, request: PlanRequest, start_xy, goal_xy,
+                    radius_m: float) -> None:
+    """Endpoint errors in lat/lon naming the building (gcs_planner.maps.endpoints)."""
+    from gcs_planner.maps.endpoints import check_enu_endpoint
+
+    pa = context.planning_area
+    for name, xy in (("start", start_xy), ("goal", goal_xy)):
+        check_enu_endpoint(name, xy, om=context.obstacle_map, city=context.city,
+                           clearance_m=radius_m + request.safety_margin_m,
+                           level_height_m=request.level_height_m,
+                           extent=None if pa is None else pa.extent)
 
 
 def _noop_progress(stage: str, fraction: float, message: str) -> None:
@@ -54,6 +72,8 @@ class PlanContext:
     safety_margin_m: float = 0.0
     #: exact-reference graphs (tangent visibility graphs) per clearance radius, built on demand
     references: dict = field(default_factory=dict)
+    #: the frame and area of interest, and how they were chosen (gcs_planner.maps.area)
+    planning_area: Any = None
 
     def reference(self, radius_m: float):
         """The exact shortest-path reference at clearance ``radius_m`` (cached)."""
@@ -86,13 +106,8 @@ class PlanContext:
 
         t0 = time.perf_counter()
         city = load_map(request.map_path)
-        origin = request.origin
-        if origin is None:
-            origin = _map_south_west(city)
-        frame = LocalFrame(origin.lat_deg, origin.lon_deg)
-        area = None
-        if request.area_size_m is not None:
-            area = box(0.0, 0.0, request.area_size_m[0], request.area_size_m[1])
+        planning_area = request_planning_area(request, city)
+        frame, area = planning_area.frame, planning_area.area_m
         obstacle_map = build_obstacles(
             city,
             frame=frame,
@@ -108,10 +123,13 @@ class PlanContext:
         log.info("plan context for %s built in %.3f s", request.map_path, dt)
         return cls(Path(request.map_path), cls.key_for(request), obstacle_map, mesh, dt, city,
                    planning_obstacles=tuple(planning),
-                   safety_margin_m=request.safety_margin_m)
+                   safety_margin_m=request.safety_margin_m, planning_area=planning_area)
 
     def matches(self, request: PlanRequest) -> bool:
-        return self.key == self.key_for(request)
+        """Same map parameters, and (default area) the request's endpoints fit this area."""
+        if self.key != self.key_for(request):
+            return False
+        return self.planning_area is None or area_fits(self.planning_area, request)
 
 
 def grow_obstacles(obstacles, area, margin_m: float) -> list:
@@ -196,6 +214,7 @@ def run_plan(
     radius = seed_radius_m(request, limits)
     mode = SearchMode.BEST if request.search is SearchName.BEST else SearchMode.FIRST
 
+    check_endpoints(context, request, start_xy, goal_xy, radius)
     report("seed", 0.1, f"seed path at clearance {radius:.2f} m")
     seed = plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode)
     seed_other = None
@@ -230,7 +249,9 @@ def run_plan(
         optimal_extra["compute_time_s"] = time.perf_counter() - t0
     flown = trajectory if (trajectory is not None and status is PlanStatus.OK) else seed_traj
     kept_seed = _seed_of(trajectory, seed, seed_other) if flown is trajectory else seed
-    bounds = _bounds(context, start_xy, goal_xy, radius, limits.speed_max_m_s, kept_seed)
+    report("bounds", 0.8, "exact shortest paths near the route (lower bounds)")
+    bounds = _bounds(context, start_xy, goal_xy, radius, limits.speed_max_m_s, kept_seed,
+                     upper_bound_m=float(seed.length_m), method=request.method)
 
     report("mission", 0.85, "mission, fence and files")
     mission = fence = None
@@ -270,32 +291,64 @@ def _seed_of(trajectory, seed, seed_other):
 #: Clearance used for the lower bound: the shortest path that merely avoids the obstacles
 #: (the exact reference needs r > 0; 1 mm changes a length by micrometres per corner).
 FREE_CLEARANCE_M = 1e-6
+#: Corner budgets of the exact references (their build grows with the square of the corners
+#: near the route): the obstacle-free lower bound always gets the full budget; the clearance-r
+#: reference (the seed's yardstick, not a bound on the optimum) a small one for a seed plan.
+REFERENCE_CORNER_BUDGET = 1500
+SEED_REFERENCE_CORNER_BUDGET = 300
 
 
 def _bounds(context: PlanContext, start_xy, goal_xy, radius_m: float, speed_max_m_s: float,
-            kept_seed):
-    """The plan's bounds (see :class:`gcs_planner.plan.PlanBounds`); never fatal."""
+            kept_seed, *, upper_bound_m: float | None = None, method: Method = Method.OPTIMAL):
+    """The plan's bounds (see :class:`gcs_planner.plan.PlanBounds`); never fatal.
+
+    The exact references are built over the obstacles near the route only (the ellipse of the
+    seed's length around start and goal, grown until the result is proven exact:
+    :func:`gcs_planner.planning.reference.bounded_shortest_length_m`); ``computation`` records
+    how each was computed, or why it was not (a corner budget)."""
     from gcs_planner.plan import PlanBounds
     from gcs_planner.planning.corridor_bound import corridor_shortest_length_m
+    from gcs_planner.planning.reference import bounded_shortest_length_m
 
+    obstacles = context.planning_obstacles or context.obstacle_map.obstacles
+    area = context.obstacle_map.area
+    computation: dict = {}
     lengths: list[float | None] = []
-    for r in (radius_m, FREE_CLEARANCE_M):
+    for key, r, budget in (
+            ("seed_clearance_shortest", radius_m,
+             REFERENCE_CORNER_BUDGET if method is Method.OPTIMAL
+             else SEED_REFERENCE_CORNER_BUDGET),
+            ("lower_bound", FREE_CLEARANCE_M, REFERENCE_CORNER_BUDGET)):
+        t0 = time.perf_counter()
         try:
-            lengths.append(float(context.reference(r).shortest_length_m(start_xy, goal_xy)))
+            length, info = bounded_shortest_length_m(obstacles, area, start_xy, goal_xy, r,
+                                                     upper_bound_m=upper_bound_m,
+                                                     corner_budget=budget)
+            lengths.append(float(length))
+            info = {"computed": True, **info}
         except PlannerError as exc:  # the reference is reported, never fatal
             log.warning("exact reference at r = %.3g m not computed: %s", r, exc)
             lengths.append(None)
+            info = {"computed": False, "reason": str(exc)}
+        info.update(radius_m=float(r), time_s=round(time.perf_counter() - t0, 6))
+        computation[key] = info
     exact_r, exact_free = lengths
+    t0 = time.perf_counter()
     try:
         corridor_len = corridor_shortest_length_m(kept_seed.corridor, start_xy, goal_xy)
+        computation["corridor_bound"] = {
+            "computed": True, "method": "shortest zero-clearance path inside the kept "
+            "corridor's triangles", "time_s": round(time.perf_counter() - t0, 6)}
     except (PlannerError, ValueError) as exc:
         log.warning("corridor bound not computed: %s", exc)
         corridor_len = None
+        computation["corridor_bound"] = {"computed": False, "reason": str(exc)}
     return PlanBounds(
         lower_bound_s=None if exact_free is None else exact_free / speed_max_m_s,
         corridor_bound_s=None if corridor_len is None else corridor_len / speed_max_m_s,
         seed_clearance_shortest_length_m=exact_r,
-        seed_clearance_shortest_s=None if exact_r is None else exact_r / speed_max_m_s)
+        seed_clearance_shortest_s=None if exact_r is None else exact_r / speed_max_m_s,
+        computation=computation)
 
 
 def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: float = 0.0):
