@@ -32,7 +32,7 @@ from shapely.geometry import MultiPolygon, Polygon
 
 from gcs_planner.errors import GeodataError
 from gcs_planner.inputfiles import read_input_bytes
-from gcs_planner.maps.heights import HeightInfo, read_height
+from gcs_planner.maps.heights import HeightField, HeightInfo, HeightSource, read_height
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +79,31 @@ class CityMap:
     repaired_count: int
     name: str | None = None
     properties: Mapping[str, Any] = field(default_factory=dict, compare=False)
+    #: property key → number of features that have it (for "which keys does the file have")
+    property_keys: Mapping[str, int] = field(default_factory=dict, compare=False)
+
+    @property
+    def unknown_height_count(self) -> int:
+        """Buildings with no readable height (none of the known or given height properties)."""
+        return sum(b.height.source is HeightSource.UNKNOWN for b in self.buildings)
+
+    def height_report(self) -> str | None:
+        """A warning line when buildings have no readable height (None when all have one);
+        names the property keys the file has when most have none."""
+        unknown = self.unknown_height_count
+        if not unknown:
+            return None
+        total = len(self.buildings)
+        line = f"{unknown} of {total} buildings have no readable height"
+        if unknown * 2 > total:
+            keys = ", ".join(f"{k} ({n})" for k, n in sorted(
+                self.property_keys.items(), key=lambda kv: (-kv[1], kv[0]))[:15])
+            line = (f"WARNING: {line}: none of the known height properties was found "
+                    f"(height, height_m, height_ft, height_roof, heightroof, render_height, "
+                    f"building:levels, num_floors, levels, ...); the file's property keys are: "
+                    f"{keys or 'none'}; name the right one with --height-field NAME[:UNIT], or "
+                    f"choose --unknown-height obstacle|ignore|VALUE")
+        return line
 
     @property
     def bbox_lonlat(self) -> tuple[float, float, float, float]:
@@ -90,7 +115,7 @@ class CityMap:
                 float(bounds[:, 2].max()), float(bounds[:, 3].max()))
 
 
-def load_map(path: str | Path) -> CityMap:
+def load_map(path: str | Path, *, height_fields: tuple[HeightField, ...] = ()) -> CityMap:
     """Read a GeoJSON FeatureCollection of building footprints.
 
     Parameters
@@ -121,14 +146,15 @@ def load_map(path: str | Path) -> CityMap:
                            path=name) from None
     except (ValueError, RecursionError) as exc:
         raise GeodataError(f"bad JSON: {exc}", path=name) from None
-    return parse_feature_collection(doc, path=name)
+    return parse_feature_collection(doc, path=name, height_fields=height_fields)
 
 
 def _reject_constant(token: str) -> float:
     raise ValueError(f"{token} is not valid JSON")
 
 
-def parse_feature_collection(doc: Any, *, path: str | None = None) -> CityMap:
+def parse_feature_collection(doc: Any, *, path: str | None = None,
+                             height_fields: tuple[HeightField, ...] = ()) -> CityMap:
     """Validate a decoded GeoJSON document and return the :class:`CityMap` (see ``load_map``)."""
     if not isinstance(doc, dict):
         raise GeodataError(f"top level must be a JSON object, got {type(doc).__name__}",
@@ -142,15 +168,21 @@ def parse_feature_collection(doc: Any, *, path: str | None = None) -> CityMap:
         raise GeodataError("'features' must be a list", path=path, field="features")
     buildings = []
     repaired = 0
+    keys: dict[str, int] = {}
     for index, feature in enumerate(features):
-        building = _parse_feature(feature, index=index, path=path)
+        building = _parse_feature(feature, index=index, path=path, height_fields=height_fields)
         repaired += building.repaired
         buildings.append(building)
+        props = feature.get("properties") if isinstance(feature, dict) else None
+        if isinstance(props, dict):
+            for k, v in props.items():
+                if v is not None:
+                    keys[k] = keys.get(k, 0) + 1
     if repaired:
         log.info("%s: repaired %d invalid footprint(s)", path, repaired)
     name = doc.get("name") if isinstance(doc.get("name"), str) else None
     return CityMap(path=path, buildings=tuple(buildings), features_read=len(features),
-                   repaired_count=repaired, name=name)
+                   repaired_count=repaired, name=name, property_keys=keys)
 
 
 def _check_crs(crs: Any, *, path: str | None, index: int | None) -> None:
@@ -166,7 +198,8 @@ def _check_crs(crs: Any, *, path: str | None, index: int | None) -> None:
             path=path, feature_index=index, field="crs")
 
 
-def _parse_feature(feature: Any, *, index: int, path: str | None) -> Building:
+def _parse_feature(feature: Any, *, index: int, path: str | None,
+                   height_fields: tuple[HeightField, ...] = ()) -> Building:
     if not isinstance(feature, dict) or feature.get("type") != "Feature":
         got = feature.get("type") if isinstance(feature, dict) else type(feature).__name__
         raise GeodataError(f"expected a 'Feature', got {got!r}", path=path,
@@ -222,7 +255,7 @@ def _parse_feature(feature: Any, *, index: int, path: str | None) -> Building:
         raise GeodataError("invalid footprint that cannot be repaired to a polygon with area",
                            field="geometry.coordinates", **where)
     _check_span(geom, where)
-    height = read_height(properties, index=index, path=path)
+    height = read_height(properties, index=index, path=path, fields=height_fields)
     name = properties.get("name") if properties else None
     return Building(index=index, footprint_lonlat=geom, height=height,
                     name=name if isinstance(name, str) else None, repaired=repaired)

@@ -208,7 +208,7 @@ def build_obstacles(
     alt_cap_m: float,
     vertical_margin_m: float,
     level_height_m: float = DEFAULT_LEVEL_HEIGHT_M,
-    unknown_height: UnknownHeight = UnknownHeight.OBSTACLE,
+    unknown_height: UnknownHeight | float = UnknownHeight.OBSTACLE,
     min_area_m2: float = 1.0,
 ) -> ObstacleMap:
     """Obstacles of ``city`` for an altitude cap and vertical margin, in ``frame`` ENU metres.
@@ -238,6 +238,12 @@ def build_obstacles(
     GeodataError
         ``unknown_height=ERROR`` and a building has no height (names the feature).
     """
+    assumed_m: float | None = None
+    if isinstance(unknown_height, (int, float)) and not isinstance(unknown_height, bool):
+        assumed_m = float(unknown_height)  # --unknown-height VALUE: assume this height
+        if not (math.isfinite(assumed_m) and assumed_m >= 0):
+            raise ConfigError(f"unknown-height: expected a height >= 0, got {unknown_height!r}")
+        unknown_height = UnknownHeight.OBSTACLE
     unknown_height = UnknownHeight.parse(unknown_height)
     for name, value in (("alt_cap_m", alt_cap_m), ("vertical_margin_m", vertical_margin_m),
                         ("level_height_m", level_height_m), ("min_area_m2", min_area_m2)):
@@ -255,7 +261,13 @@ def build_obstacles(
     for b in city.buildings:
         by_source[b.height.source.value] += 1
         h = b.height.resolve_m(level_height_m)
-        if h is None:
+        if h is None and assumed_m is not None:
+            h = assumed_m
+            if h <= cutoff_m:
+                unknown_ignored += 1
+                continue
+            unknown_obstacle += 1
+        elif h is None:
             if unknown_height is UnknownHeight.ERROR:
                 raise GeodataError("building has no height (height, height_m, height_ft, "
                                    "height_roof_ft, render_height or storeys)",

@@ -223,15 +223,46 @@ def synthetic_city(
                        summary=summary)
 
 
+#: Property conventions :func:`synthetic_city_geojson` can write heights in.
+PROPERTY_STYLES = ("height_m", "osm", "doitt", "none")
+
+
+def _height_properties(style: str, i: int, h: float) -> dict[str, Any]:
+    """One building's height in the property convention ``style`` (same height, m)."""
+    if style == "height_m":
+        return {"height_m": h}
+    if style == "none":
+        return {"building": "yes"}
+    if style == "doitt":  # NYC DoITT: feet, as a string, with a ground elevation
+        return {"height_roof": f"{h / 0.3048:.2f}", "ground_elevation": "35",
+                "bin": str(1000000 + i)}
+    kind = i % 4  # OSM conventions (wiki Key:height, Key:building:levels)
+    if kind == 0:
+        return {"building": "yes", "height": f"{h:.1f}"}
+    if kind == 1:
+        return {"building": "yes", "height": f"{h:.1f} m"}
+    if kind == 2:
+        return {"building": "yes", "height": f"{h / 0.3048:.1f} ft"}
+    levels = math.floor(h / 4.0)
+    return {"building": "yes", "building:levels": str(levels),
+            "roof:height": f"{h - 4.0 * levels:.2f}"}
+
+
 def synthetic_city_geojson(
     seed: int, *, n_segments: int, width_m: float | None = None, height_m: float | None = None,
-    **kwargs: Any,
+    properties: str = "height_m", **kwargs: Any,
 ) -> dict[str, Any]:
     """The same city as :func:`synthetic_city` (all buildings) as GeoJSON, WGS84 lon/lat.
 
-    Each feature has ``height_m`` and ``name``; the collection carries ``origin_lat_deg``,
+    ``properties`` is the height convention: ``height_m`` (default, a number), ``osm``
+    (``height`` strings "245", "245 m", "800 ft" and ``building:levels`` + ``roof:height`` at
+    a 4 m level height), ``doitt`` (NYC DoITT ``height_roof`` in feet as strings) or ``none``
+    (no height at all: every building an obstacle under the default policy).
+    Each feature has ``name``; the collection carries ``origin_lat_deg``,
     ``origin_lon_deg``, ``width_m``, ``height_m`` members so a test can rebuild the frame/area.
     """
+    if properties not in PROPERTY_STYLES:
+        raise ConfigError(f"synthetic_city_geojson: properties must be one of {PROPERTY_STYLES}")
     city = generate_city(seed, n_segments=n_segments, width_m=width_m, height_m=height_m,
                          **kwargs)
     sizes = [len(r) for r in city.rings_m]
@@ -243,7 +274,8 @@ def synthetic_city_geojson(
     for i, size in enumerate(sizes):
         features.append({
             "type": "Feature",
-            "properties": {"name": f"synthetic {i}", "height_m": float(city.heights_m[i])},
+            "properties": {"name": f"synthetic {i}",
+                           **_height_properties(properties, i, float(city.heights_m[i]))},
             "geometry": {"type": "Polygon", "coordinates": [lonlat[start:start + size]]},
         })
         start += size

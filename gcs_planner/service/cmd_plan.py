@@ -48,6 +48,12 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default=None,
                    help="plane | copter: mission conventions (default: the profile's kind)")
     add_profile_options(p)
+    p.add_argument("--height-field", action="append", default=None, metavar="NAME[:UNIT]",
+                   help="building height property, repeatable, in order of precedence "
+                   "(e.g. ref_height_m, height_roof:ft); before the known schemas")
+    p.add_argument("--unknown-height", default=None, metavar="obstacle|ignore|VALUE",
+                   help="buildings without a readable height: obstacle (default), ignore, or "
+                   "assume a height (e.g. 30m)")
     p.add_argument("--safety-margin", default=None,
                    help="distance kept from every building on top of the clearance radius, "
                    "e.g. 5m (default 0, as the paper)")
@@ -176,6 +182,14 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
     changes["vehicle"] = (profile.vehicle_kind if args.vehicle is None
                           else VehicleKind.parse(args.vehicle))
     changes["blend"] = not args.no_blend
+    if getattr(args, "height_field", None):
+        from gcs_planner.maps.heights import HeightField
+
+        changes["height_fields"] = tuple(HeightField.parse(t) for t in args.height_field)
+    if getattr(args, "unknown_height", None):
+        text = args.unknown_height.strip().lower()
+        changes["unknown_height"] = text if text in ("obstacle", "ignore", "error") else \
+            parse_length_m(args.unknown_height, "--unknown-height")
     if args.safety_margin:
         changes["safety_margin_m"] = _length(args.safety_margin, "--safety-margin",
                                              "safety_margin", profile)

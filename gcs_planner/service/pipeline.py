@@ -96,6 +96,8 @@ class PlanContext:
             None if request.origin is None else (request.origin.lat_deg, request.origin.lon_deg),
             request.area_size_m,
             round(request.safety_margin_m, 6),
+            request.height_fields,
+            request.unknown_height,
         )
 
     @classmethod
@@ -105,7 +107,7 @@ class PlanContext:
         from gcs_planner.planning import NavMesh
 
         t0 = time.perf_counter()
-        city = load_map(request.map_path)
+        city = load_map(request.map_path, height_fields=request.height_fields)
         planning_area = request_planning_area(request, city)
         frame, area = planning_area.frame, planning_area.area_m
         obstacle_map = build_obstacles(
@@ -115,7 +117,11 @@ class PlanContext:
             alt_cap_m=request.obstacle_cap_m,
             vertical_margin_m=request.vertical_margin_m,
             level_height_m=request.level_height_m,
+            unknown_height=request.unknown_height,
         )
+        report = city.height_report()
+        if report:
+            log.warning("%s: %s", request.map_path, report)
         planning = grow_obstacles(obstacle_map.obstacles, obstacle_map.area,
                                   request.safety_margin_m)
         mesh = NavMesh.build(obstacle_map.area, planning)

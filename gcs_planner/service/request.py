@@ -170,6 +170,10 @@ class PlanRequest:
     safety_margin_m: float = 0.0
     profile: VehicleProfile = DEFAULT_PROFILE
     home_elevation_m: float | None = None
+    #: user height properties, in precedence order (``--height-field NAME[:UNIT]``)
+    height_fields: tuple = ()
+    #: buildings without a readable height: "obstacle" (default), "ignore", or a height in m
+    unknown_height: str | float = "obstacle"
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -185,6 +189,20 @@ class PlanRequest:
                 f"PlanRequest.vertical_margin_m ({self.vertical_margin_m:.1f} m) exceeds the "
                 f"altitude cap ({self.alt_cap_m:.1f} m)"
             )
+        from gcs_planner.maps.heights import HeightField
+
+        object.__setattr__(self, "height_fields", tuple(
+            f if isinstance(f, HeightField) else HeightField.parse(f) for f in self.height_fields))
+        if isinstance(self.unknown_height, str):
+            from gcs_planner.maps.obstacles import UnknownHeight
+
+            object.__setattr__(self, "unknown_height",
+                               UnknownHeight.parse(self.unknown_height).value)
+        elif isinstance(self.unknown_height, bool) or not (
+                isinstance(self.unknown_height, (int, float))
+                and math.isfinite(self.unknown_height) and 0 <= self.unknown_height <= 1000):
+            raise ConfigError(f"PlanRequest.unknown_height: expected obstacle, ignore, error or "
+                              f"a height within [0, 1000] m, got {self.unknown_height!r}")
         if not isinstance(self.profile, VehicleProfile):
             raise ConfigError(f"PlanRequest.profile: expected a VehicleProfile, got "
                               f"{type(self.profile).__name__}")
