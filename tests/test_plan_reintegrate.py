@@ -41,7 +41,7 @@ def integrate(c: dict[str, np.ndarray], substeps: int = 8) -> np.ndarray:
             # within a row pair the controls are linear from row i's value to row i+1's
             h = dt / substeps
             for j in range(substeps):
-                def u(tau, i=i):
+                def u(tau, i=i, dt=dt):
                     r = tau / dt
                     return ((1 - r) * upsi[i] + r * upsi[i + 1], (1 - r) * ua[i] + r * ua[i + 1])
                 t0 = j * h

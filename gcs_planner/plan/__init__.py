@@ -18,7 +18,7 @@ _EXPORTS = {
     "gcs_planner.plan.status": ("Method", "PlanStatus"),
     "gcs_planner.plan.files": (
         "TRAJECTORY_COLUMNS", "is_plan_dir", "mission_file_of", "plan_document", "read_bundle",
-        "read_plan_document", "read_trajectory_csv", "write_bundle"),
+        "read_path_geojson", "read_plan_document", "read_trajectory_csv", "write_bundle"),
     "gcs_planner.plan.layout": ("PlanLayout",),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}

@@ -297,6 +297,24 @@ def read_plan_document(plan_dir: str | Path) -> dict[str, Any]:
     return doc
 
 
+def read_path_geojson(plan_dir: str | Path) -> dict[str, Any]:
+    """``path.geojson``'s document as stored (lon/lat; the operator page draws it).
+
+    Raises
+    ------
+    PlanFileError
+        Missing or not JSON.
+    """
+    path = L.PlanLayout(Path(plan_dir)).path_geojson
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise PlanFileError(f"cannot read: {exc}", path=str(path)) from None
+    if not isinstance(doc, dict):
+        raise PlanFileError("expected a GeoJSON object", path=str(path))
+    return doc
+
+
 def read_bundle(plan_dir: str | Path, *, firmware: Firmware | None = None,
                 vehicle: VehicleKind | None = None, mission: bool = True,
                 summary_only: bool = False) -> PlanBundle:

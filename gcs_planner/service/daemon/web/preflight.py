@@ -31,7 +31,13 @@ def preflight_checks(daemon: Any, rec: PlanRecord, system_id: int) -> dict[str, 
     def check(name: str, ok: bool, detail: str) -> None:
         checks.append({"name": name, "ok": bool(ok), "detail": detail})
 
-    plan = rec.plan_json or {}
+    from gcs_planner.errors import PlanFileError
+    from gcs_planner.plan import read_bundle
+
+    try:
+        bundle = read_bundle(daemon.plan_dir(rec.id), summary_only=True)
+    except PlanFileError:
+        bundle = None
     check("plan finished", rec.state is PlanState.DONE, f"state {rec.state.value}")
     check("trajectory verified", bool(rec.verified),
           f"status {rec.status}" + ("" if rec.verified else ": unverified plans are never uploaded"))
@@ -45,16 +51,16 @@ def preflight_checks(daemon: Any, rec: PlanRecord, system_id: int) -> dict[str, 
         has_fix = bool(pos) and pos.get("lat_deg") not in (None, 0.0)
         check("position fix", has_fix, "GLOBAL_POSITION_INT received" if has_fix
               else "no position from the vehicle (GPS?)")
-        start = plan.get("start") or {}
-        if has_fix and "lat_deg" in start:
-            d = _distance_m(pos["lat_deg"], pos["lon_deg"], start["lat_deg"], start["lon_deg"])
+        start = bundle.query.start if bundle is not None else None
+        if has_fix and start is not None:
+            d = _distance_m(pos["lat_deg"], pos["lon_deg"], start.lat_deg, start.lon_deg)
             check("near the start", d <= START_DISTANCE_LIMIT_M,
                   f"{d:.0f} m from the plan's start (limit {START_DISTANCE_LIMIT_M:.0f} m)")
         check("firmware known", bool(vehicle.get("autopilot")),
               f"{vehicle.get('autopilot') or 'unknown'} {vehicle.get('vehicle_type') or ''}".strip())
         mode = vehicle.get("mode") or "unknown"
         check("mode", True, f"{mode}, {'armed' if vehicle.get('armed') else 'disarmed'}")
-    items = (plan.get("mission") or {}).get("items")
+    items = bundle.summary.mission_items if bundle is not None else 0
     check("mission items", bool(items), f"{items or 0} items")
     ok = all(c["ok"] for c in checks)
     return {"plan_id": rec.id, "system_id": system_id, "ok": ok, "checks": checks}

@@ -89,13 +89,15 @@ def add_routes(router: APIRouter, web) -> None:
         rec = daemon.store.get_plan(plan_id)
         if rec is None:
             raise NotFound(f"plan {plan_id}: no such plan")
+        from gcs_planner.plan import read_bundle, read_path_geojson
+
         try:
-            doc = json.loads(daemon.plan_file(plan_id, "path.geojson").read_text())
-            kind, route = route_of_geojson(doc)
+            kind, route = route_of_geojson(read_path_geojson(daemon.plan_dir(plan_id)))
+            cruise = read_bundle(daemon.plan_dir(plan_id),
+                                 summary_only=True).query.cruise_alt_rel_home_m
         except (PlannerError, ValueError) as exc:
             raise NotFound(f"plan {plan_id}: no route ({exc})") from None
-        plan = rec.plan_json or {}
-        cruise = plan.get("cruise_alt_rel_home_m") or web.layers().cruise_alt_m
+        cruise = cruise or web.layers().cruise_alt_m
         out = web.layers().route_profile(route, cruise_alt_m=float(cruise), step_m=step_m,
                                          beside_m=beside_m)
         out["route"] = kind
