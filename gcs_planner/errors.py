@@ -26,6 +26,17 @@ class PlannerError(Exception):
     exit_code: int = 1
 
 
+#: Longest reason an input error carries: it names what and where, it never echoes a whole
+#: (possibly huge) input back.
+MAX_REASON_CHARS = 400
+
+
+def bounded(text: str, limit: int = MAX_REASON_CHARS) -> str:
+    """``text`` cut to ``limit`` characters (with "..." when cut)."""
+    text = str(text)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 class ConfigError(PlannerError, ValueError):
     """A usage or configuration error: a bad flag value, unit or option."""
 
@@ -61,6 +72,7 @@ class GeodataError(InputError):
         feature_index: int | None = None,
         field: str | None = None,
     ) -> None:
+        message = bounded(message)
         self.path = path
         self.feature_index = feature_index
         self.field = field
@@ -79,6 +91,7 @@ class PlanFileError(InputError):
     """A plan file (.plan, .waypoints, plan.json) that cannot be read; names file and item."""
 
     def __init__(self, message: str, *, path: str | None = None, item: int | None = None) -> None:
+        message = bounded(message)
         self.path = path
         self.item = item
         where = []

@@ -8,9 +8,10 @@ the two agree); the ArduPilot home item is drawn at ground level.
 from __future__ import annotations
 
 import logging
+import re
 from os import PathLike
 from pathlib import Path
-from xml.sax.saxutils import escape
+from xml.sax.saxutils import escape as _xml_escape
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -22,6 +23,14 @@ from gcs_planner.mission.items import Firmware, MavCmd, MissionPlan
 log = logging.getLogger(__name__)
 
 _COMMAND_NAMES = {int(c): c.name for c in MavCmd}
+# characters XML 1.0 cannot hold at all (C0 controls but tab/newline/return, surrogates,
+# U+FFFE/U+FFFF): dropped from names rather than written as an ill-formed document
+_XML_INVALID = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
+
+
+def escape(text: str) -> str:
+    """XML-escaped text with the characters XML cannot carry removed."""
+    return _xml_escape(_XML_INVALID.sub("", str(text)))
 
 
 def _coords(frame: LocalFrame, xy: ArrayLike, alt_m: float) -> str:

@@ -332,6 +332,10 @@ def _parse_fence(raw: Any, path, firmware, vehicle) -> MissionPlan:
         return fence_plan([], firmware=firmware, vehicle=vehicle)
     if not isinstance(raw, dict):
         raise PlanFileError("geoFence: expected an object", path=path)
+    for key in ("polygons", "circles"):
+        if raw.get(key) is not None and not isinstance(raw.get(key), list):
+            raise PlanFileError(f"geoFence.{key}: expected a list, got "
+                                f"{type(raw.get(key)).__name__}", path=path)
     polygons: list[FencePolygon] = []
     for k, entry in enumerate(raw.get("polygons", []) or []):
         where = f"geoFence.polygons[{k}]"
