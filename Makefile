@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 PYTEST_ARGS ?=
 
-.PHONY: demo test test-stress bench lint clean venv browser
+.PHONY: demo test test-stress fuzz bench lint clean venv browser
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,15 @@ test: $(STAMP) browser
 # (tests/stress.py); they must pass as they do on a quiet machine.
 test-stress: $(STAMP) browser
 	$(PY) -m pytest -n 2 --timeout 900 --stress $(PYTEST_ARGS)
+
+# The fuzz suite at 50x its CI size (>= 100,000 cases per input surface); one JSON line per
+# surface (cases / crashes / hangs / wrong / clean errors / accepted) goes to $(FUZZ_REPORT).
+FUZZ_SCALE  ?= 50
+FUZZ_REPORT ?= fuzz-report.jsonl
+fuzz: $(STAMP)
+	rm -f $(FUZZ_REPORT)
+	GCS_FUZZ_SCALE=$(FUZZ_SCALE) GCS_FUZZ_REPORT=$(abspath $(FUZZ_REPORT)) $(PY) -m pytest -n 2 \
+		--timeout 7200 -q tests/test_fuzz_inputs.py tests/test_fuzz_mavlink.py $(PYTEST_ARGS)
 
 bench: $(STAMP) browser
 	$(PY) bench/run_all.py
