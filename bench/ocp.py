@@ -1,200 +1,316 @@
-"""Benchmark of the optimal-control step on the embedded Chicago map (prints JSON).
+"""Benchmark of the optimal-control step (prints JSON): Chicago both scenarios, against a baseline.
 
-For each scenario (heading from the max-speed-radius seed, speed from the min-speed-radius seed,
-and the speed scenario blended over both corridors): ``--runs`` cold solves (every CasADi
-function and solver built afresh: the first query of a process), ``--runs`` new-structure solves
-(compiled solvers dropped, the per-degree interval functions kept: a new query in a running
-daemon) and ``--runs`` warm solves of the same query (compiled solvers reused from the structure
-cache), each including ph refinement and verification; median/min/max of each, with the NLP build
-time inside the cold median.  Also
-the flat-SX variant (``expand=True``).  Baseline: the same problem by the uniform trapezoidal
-transcription, refined (segments doubled) until its re-integration error is no worse than the
-LGR result's (and, a second time, until its objective also agrees with LGR's to 1e-5) — the
-ratio of its time to the LGR (cold and warm) medians is reported.
+Cases on the embedded Chicago map, each including ph refinement and the solve_ivp verification:
+``heading`` (max-speed-radius seed), ``speed`` (min-speed-radius seed, one corridor) and
+``speed-blend`` (the speed scenario as ``plan`` solves it by default: blended over both
+corridors).  Per case, ``--runs`` rounds of
 
-    .venv/bin/python bench/ocp.py [--runs 5] [--no-trapezoid] [--no-expand]
+* **cold**: every in-process cache dropped (CasADi functions, compiled solvers): the first query of
+  a fresh process;
+* **warm**: a *new* start or goal on the same map right after another query (per-degree functions
+  kept, as in a running daemon or a fresh query from the web page; its solvers are new);
+* **repeat**: the same query again (every compiled solver reused).
+
+With ``--baseline REV`` (default ``3ade494``, the implementation before issue 17) the
+``gcs_planner.trajectory`` package of that git revision is imported beside the current one and
+timed in the same rounds, interleaved, so that ``ratio`` (baseline / current, per round, then
+median) is what the machine's load disturbs least.  The speed-blend case reports the total
+compute time of its candidates and each candidate's time (and which were pruned).
+
+``--scaling``: solve time against route length on a synthetic city (routes of about 1–5 km and
+up to ~250 corridor triangles), cold and warm, heading scenario: the ``scaling`` table.
+
+``--trapezoid``: the uniform-trapezoid transcription baseline (slow; off by default).
+
+    .venv/bin/python bench/ocp.py [--runs 5] [--baseline REV | --no-baseline] [--scaling] [--out FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import logging
+import os
+import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _seeds(om, start, goal, radii):
-    """Seeds from gcs_planner.planning when it exists, else the tests' stand-in."""
-    try:
-        from gcs_planner.planning import NavMesh, plan_seed
-        t0 = time.perf_counter()
-        mesh = NavMesh.build(om.area, om.obstacles)
-        build = time.perf_counter() - t0
-        return {r: plan_seed(mesh, start, goal, r) for r in radii}, "gcs_planner.planning", build
-    except ImportError:
-        sys.path.insert(0, str(REPO / "tests"))
-        from trajectory_standin_seed import build_standin_seed
-        return ({r: build_standin_seed(om.obstacles, om.area, start, goal, r) for r in radii},
-                "tests/trajectory_standin_seed.py (planning not available)", None)
-
-
-def _lower_bounds(om, start, goal, limits, radius):
-    try:
-        from gcs_planner.trajectory import lower_bound_s
-        return (lower_bound_s(om.obstacles, om.area, start, goal, limits, 0.0),
-                lower_bound_s(om.obstacles, om.area, start, goal, limits, radius))
-    except ImportError:
-        return None, None
+BASELINE_REV = "3ade494"
 
 
 def _stats(xs):
     return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
 
 
+def load_baseline_trajectory(rev: str):
+    """``gcs_planner.trajectory`` at git revision ``rev``, importable beside the current one (as
+    ``_ocp_baseline_trajectory``; it uses the current planning/errors/presets modules)."""
+    tmp = Path(tempfile.mkdtemp(prefix="ocp-baseline-"))
+    tar = subprocess.run(["git", "-C", str(REPO), "archive", rev, "gcs_planner/trajectory"],
+                         check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tmp)], input=tar, check=True)
+    name = "_ocp_baseline_trajectory"
+    dst = tmp / name
+    dst.mkdir()
+    for f in (tmp / "gcs_planner" / "trajectory").glob("*.py"):
+        (dst / f.name).write_text(f.read_text().replace("gcs_planner.trajectory", name))
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module(name)
+
+
+class Impl:
+    """One implementation of the trajectory package and its in-process caches."""
+
+    def __init__(self, name: str, pkg) -> None:
+        self.name = name
+        self.pkg = pkg
+        self.coll = importlib.import_module(pkg.__name__ + ".collocation")
+        self.deriv = importlib.import_module(pkg.__name__ + ".derivatives")
+        self.opts = pkg.SolveOptions()
+
+    def clear(self, all_: bool = True) -> None:
+        self.coll._SOLVER_CACHE.clear()
+        if all_:
+            self.coll._INTERVAL_CACHE.clear()
+            self.deriv._DERIV_CACHE.clear()
+        for extra in ("clear_caches",):  # a package may keep more (optional hook)
+            fn = getattr(self.coll, extra, None)
+            if fn is not None and all_:
+                fn()
+
+    def solve(self, kind: str, seeds: dict, lim, obstacles):
+        """(kept result, blend details or None) for ``kind`` heading / speed / blend."""
+        p = self.pkg
+        if kind == "blend":
+            b = p.solve_blended(seeds["max"], seeds["min"], limits=lim, obstacles=obstacles,
+                                options=self.opts)
+            cands = {}
+            for c in b.candidates:
+                t = getattr(c, "solve_time_s", None)
+                if t is None:  # the baseline has no per-candidate time: its result's own
+                    t = c.result.solve_time_s if c.result is not None else None
+                cands[c.label] = {"solve_time_s": t,
+                                  "objective_s": None if c.result is None else c.result.objective_s,
+                                  "verified": c.verified, "skipped": getattr(c, "skipped", None),
+                                  "corridor_lower_bound_s": getattr(c, "lower_bound_s", None)}
+            total = sum(v["solve_time_s"] or 0.0 for v in cands.values())
+            return b.best, {"kept": b.best_label, "candidates": cands, "compute_time_s": total,
+                            "parallel": bool(getattr(b, "parallel", False))}
+        key = "max" if kind == "heading" else "min"
+        return p.solve_optimal(seeds[key], limits=lim, scenario=kind, obstacles=obstacles,
+                               options=self.opts), None
+
+
+def chicago_queries(mesh, lim):
+    """The paper's query and other start/goal pairs on Chicago (the 'warm' new queries)."""
+    from gcs_planner.planning import plan_seed
+    from gcs_planner.presets import CHICAGO_PAPER
+
+    pairs = [(CHICAGO_PAPER.start_xy_m, CHICAGO_PAPER.goal_xy_m),
+             ((70.0, 120.0), (790.0, 780.0)), ((61.0, 61.0), (760.0, 820.0)),
+             ((90.0, 50.0), (820.0, 790.0))]
+    r_max = lim.turn_radius_m(lim.speed_max_m_s)
+    r_min = lim.turn_radius_m(lim.speed_min_m_s)
+    out = []
+    for s, g in pairs:
+        out.append({"start_xy_m": s, "goal_xy_m": g,
+                    "max": plan_seed(mesh, s, g, r_max), "min": plan_seed(mesh, s, g, r_min)})
+    return out
+
+
+def bench_chicago(impls: list[Impl], runs: int) -> dict:
+    from gcs_planner.maps import chicago_paper_obstacles
+    from gcs_planner.planning import NavMesh
+
+    om = chicago_paper_obstacles()
+    cur = impls[0]
+    lim = cur.pkg.VehicleLimits.paper()
+    mesh = NavMesh.build(om.area, om.obstacles)
+    queries = chicago_queries(mesh, lim)
+    out: dict = {}
+    for kind, name in (("heading", "heading"), ("speed", "speed"), ("blend", "speed-blend")):
+        t = {im.name: {"cold": [], "warm": [], "repeat": []} for im in impls}
+        last: dict = {}
+        for rnd in range(runs):
+            for im in (impls if rnd % 2 == 0 else impls[::-1]):  # alternate who goes first
+                im.clear()
+                t0 = time.perf_counter()
+                res, blend = im.solve(kind, queries[0], lim, om.obstacles)
+                t[im.name]["cold"].append(time.perf_counter() - t0)
+                last[im.name] = (res, blend)
+                q = queries[1 + rnd % (len(queries) - 1)]
+                t0 = time.perf_counter()
+                im.solve(kind, q, lim, om.obstacles)
+                t[im.name]["warm"].append(time.perf_counter() - t0)
+                im.solve(kind, queries[0], lim, om.obstacles)
+                t0 = time.perf_counter()
+                im.solve(kind, queries[0], lim, om.obstacles)
+                t[im.name]["repeat"].append(time.perf_counter() - t0)
+        entry: dict = {}
+        for im in impls:
+            res, blend = last[im.name]
+            v = res.verification
+            e = {f"solve_time_{k}_s": _stats(xs) for k, xs in t[im.name].items()}
+            e.update(objective_s=res.objective_s, seed_objective_s=res.seed_objective_s,
+                     verified=bool(v.verified), max_reintegration_error_m=v.max_reintegration_error_m,
+                     min_obstacle_distance_m=v.min_obstacle_distance_m, iterations=res.iterations,
+                     mesh_refinements=res.mesh_refinements, collocation_points=res.collocation_points)
+            if blend is not None:
+                e["blend"] = blend
+            entry[im.name] = e
+        if len(impls) > 1:
+            base, curr = impls[1].name, impls[0].name
+            entry["ratio_baseline_over_current"] = {
+                k: _stats([b / c for b, c in zip(t[base][k], t[curr][k], strict=True)])
+                for k in ("cold", "warm", "repeat")}
+            entry["objective_rel_change"] = (entry[curr]["objective_s"] / entry[base]["objective_s"] - 1.0)
+        out[name] = entry
+    return out
+
+
+def bench_scaling(cur: Impl, runs: int) -> dict:
+    """Solve time against route length on a synthetic city (heading scenario, cold and warm)."""
+    import numpy as np
+
+    from gcs_planner.maps.synthetic import synthetic_city
+    from gcs_planner.planning import NavMesh, plan_seed
+
+    lim = cur.pkg.VehicleLimits.paper()
+    om = synthetic_city(17, n_segments=2400, width_m=4200.0, height_m=3400.0)
+    mesh = NavMesh.build(om.area, om.obstacles)
+    r = lim.turn_radius_m(lim.speed_max_m_s)
+    x0, y0, x1, y1 = om.area.bounds
+    start = (x0 + 60.0, y0 + 60.0)
+    direction = np.array([x1 - x0 - 120.0, y1 - y0 - 120.0])
+    rows = []
+    for frac in (0.2, 0.4, 0.6, 0.8, 1.0):
+        goal = tuple(np.asarray(start) + frac * direction)
+        seed = None
+        for dx in (0.0, 25.0, -25.0, 50.0, -50.0):  # nudge a goal that falls on a building
+            try:
+                seed = plan_seed(mesh, start, (goal[0] + dx, goal[1]), r)
+                goal = (goal[0] + dx, goal[1])
+                break
+            except Exception:  # noqa: BLE001 - try the next nudge
+                continue
+        if seed is None:
+            continue
+        cold, warm = [], []
+        res = None
+        for _ in range(runs):
+            cur.clear()
+            t0 = time.perf_counter()
+            res = cur.pkg.solve_optimal(seed, limits=lim, scenario="heading", obstacles=om.obstacles,
+                                        options=cur.opts)
+            cold.append(time.perf_counter() - t0)
+            cur.clear(all_=False)
+            t0 = time.perf_counter()
+            cur.pkg.solve_optimal(seed, limits=lim, scenario="heading", obstacles=om.obstacles,
+                                  options=cur.opts)
+            warm.append(time.perf_counter() - t0)
+        rows.append({"route_length_m": float(seed.length_m), "phases": len(seed.corridor),
+                     "solve_time_cold_s": _stats(cold), "solve_time_warm_s": _stats(warm),
+                     "objective_s": res.objective_s, "verified": bool(res.verified),
+                     "mesh_refinements": res.mesh_refinements, "iterations": res.iterations})
+    if len(rows) >= 2:
+        a, b = rows[0], rows[-1]
+        growth = (b["solve_time_cold_s"]["median"] / a["solve_time_cold_s"]["median"]) / (b["phases"] / a["phases"])
+    else:
+        growth = None
+    return {"map": "synthetic_city(17, n_segments=2400, 4200 x 3400 m)", "scenario": "heading",
+            "rows": rows,
+            "time_ratio_over_phase_ratio_longest_vs_shortest": growth}
+
+
+def bench_trapezoid(cur: Impl, chicago: dict) -> dict:
+    from gcs_planner.maps import chicago_paper_obstacles
+    from gcs_planner.planning import NavMesh
+
+    om = chicago_paper_obstacles()
+    lim = cur.pkg.VehicleLimits.paper()
+    q = chicago_queries(NavMesh.build(om.area, om.obstacles), lim)[0]
+    out = {}
+    for kind in ("heading", "speed"):
+        e = chicago[kind][cur.name]
+        topts = replace(cur.opts, transcription="trapezoid",
+                        trapezoid_target_error_m=max(e["max_reintegration_error_m"], 1e-3))
+        t0 = time.perf_counter()
+        tr = cur.pkg.solve_optimal(q["max" if kind == "heading" else "min"], limits=lim, scenario=kind,
+                                   obstacles=om.obstacles, options=topts)
+        tt = time.perf_counter() - t0
+        out[kind] = {"criterion": "re-integration error <= LGR's", "solve_time_s": tt,
+                     "ratio_to_lgr_cold_median": tt / e["solve_time_cold_s"]["median"],
+                     "objective_s": tr.objective_s, "nodes": tr.collocation_points, "verified": tr.verified}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--no-trapezoid", action="store_true")
-    ap.add_argument("--no-expand", action="store_true", help="skip the flat-SX (expand=True) variant")
+    ap.add_argument("--baseline", default=BASELINE_REV, metavar="REV")
+    ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--scaling", action="store_true", help="also the route-length scaling table")
+    ap.add_argument("--trapezoid", action="store_true", help="also the uniform-trapezoid baseline")
+    ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
+    t_all = time.perf_counter()
+    import gcs_planner.trajectory as cur_pkg
 
+    impls = [Impl("current", cur_pkg)]
+    if not args.no_baseline:
+        impls.append(Impl("baseline", load_baseline_trajectory(args.baseline)))
+    out: dict = {
+        "benchmark": "ocp",
+        "machine": {"python": sys.version.split()[0], "platform": platform.platform(),
+                    "cpus": os.cpu_count(), "load_avg_1min_start": os.getloadavg()[0]},
+        "runs": args.runs, "baseline_revision": None if args.no_baseline else args.baseline,
+        "targets": {"cold_s": 0.25, "warm_s": 0.15, "ratio_cold_heading": 1.6, "ratio_cold_speed_blend": 3.5},
+    }
+    out["chicago"] = bench_chicago(impls, args.runs)
+    if args.trapezoid:
+        out["trapezoid"] = bench_trapezoid(impls[0], out["chicago"])
+    if args.scaling:
+        out["scaling"] = bench_scaling(impls[0], max(1, min(args.runs, 3)))
+    # the paper's Table 2 for this map: seed query times and the optimal cold medians
     from gcs_planner.maps import chicago_paper_obstacles
+    from gcs_planner.planning import NavMesh, plan_seed
     from gcs_planner.presets import (
         CHICAGO_PAPER,
         PAPER_RADIUS_MAX_SPEED_M,
         PAPER_RADIUS_MIN_SPEED_M,
     )
-    from gcs_planner.trajectory import SolveOptions, VehicleLimits, solve_blended, solve_optimal
-    from gcs_planner.trajectory.collocation import _INTERVAL_CACHE, _SOLVER_CACHE
-    from gcs_planner.trajectory.derivatives import _DERIV_CACHE
-
-    def clear_caches(all_: bool = True) -> None:
-        """Compiled solvers always; with ``all_`` also the per-degree interval functions and
-        their derivatives (which a long-running process keeps across queries)."""
-        _SOLVER_CACHE.clear()
-        if all_:
-            _INTERVAL_CACHE.clear()
-            _DERIV_CACHE.clear()
 
     om = chicago_paper_obstacles()
-    lim = VehicleLimits.paper()
-    start, goal = CHICAGO_PAPER.start_xy_m, CHICAGO_PAPER.goal_xy_m
-    seeds, source, mesh_build_s = _seeds(om, start, goal, (PAPER_RADIUS_MAX_SPEED_M, PAPER_RADIUS_MIN_SPEED_M))
-    opts = SolveOptions()
-    out = {"seed_source": source, "mesh_build_s": mesh_build_s, "runs": args.runs,
-           "options": {"mesh_tolerance": opts.mesh_tolerance, "nlp_tolerance": opts.nlp_tolerance,
-                       "verify_tolerance_m": opts.verify_tolerance_m}, "scenarios": {}}
-    cases = [("heading", "heading", PAPER_RADIUS_MAX_SPEED_M), ("speed", "speed", PAPER_RADIUS_MIN_SPEED_M),
-             ("speed-blend", "blend", None)]
-    for name, kind, radius in cases:
-        def run(o=opts, kind=kind, radius=radius):
-            if kind == "blend":
-                b = solve_blended(seeds[PAPER_RADIUS_MAX_SPEED_M], seeds[PAPER_RADIUS_MIN_SPEED_M],
-                                  limits=lim, obstacles=om.obstacles, options=o)
-                return b.best, b
-            return solve_optimal(seeds[radius], limits=lim, scenario=kind, obstacles=om.obstacles,
-                                 options=o), None
-
-        cold, builds = [], []
-        for _ in range(args.runs):
-            clear_caches()
-            t0 = time.perf_counter()
-            res, blend = run()
-            cold.append(time.perf_counter() - t0)
-            builds.append(res.build_time_s)
-        new_query = []
-        for _ in range(args.runs):  # a new query in a running process: per-degree functions cached
-            clear_caches(all_=False)
-            t0 = time.perf_counter()
-            run()
-            new_query.append(time.perf_counter() - t0)
-        run()
-        warm = []
-        for _ in range(args.runs):  # the cache now holds every pass's compiled solver
-            t0 = time.perf_counter()
-            res, blend = run()
-            warm.append(time.perf_counter() - t0)
-        lb0, lbr = _lower_bounds(om, start, goal, lim, radius or PAPER_RADIUS_MIN_SPEED_M)
-        v = res.verification
-        entry = {
-            "control": "psi" if kind == "heading" else "a, psi",
-            "seed_radius_m": radius, "seed_length_m": None if radius is None else seeds[radius].length_m,
-            "solve_time_cold_s": _stats(cold), "solve_time_new_structure_s": _stats(new_query),
-            "solve_time_warm_s": _stats(warm),
-            "nlp_build_time_cold_s": _stats(builds),
-            "iterations": res.iterations, "mesh_refinements": res.mesh_refinements,
-            "collocation_points": res.collocation_points, "nlp_variables": res.nlp_variables,
-            "objective_s": res.objective_s, "seed_objective_s": res.seed_objective_s,
-            "guess_objective_s": res.guess_objective_s,
-            "lower_bound_s": lb0, "lower_bound_at_seed_radius_s": lbr,
-            "objective_over_lower_bound": None if lb0 is None else res.objective_s / lb0,
-            "verified": v.verified, "max_reintegration_error_m": v.max_reintegration_error_m,
-            "min_obstacle_distance_m": v.min_obstacle_distance_m,
-        }
-        if kind == "blend":
-            entry["blend"] = {c.label: (None if c.result is None else
-                                        {"objective_s": c.result.objective_s, "verified": c.verified})
-                              for c in blend.candidates}
-            entry["kept"] = blend.best_label
-        if kind != "blend" and not args.no_expand:  # flat SX graph: build slower, iterate faster
-            ecold, ewarm = [], []
-            for _ in range(args.runs):
-                clear_caches()
-                t0 = time.perf_counter()
-                run(replace(opts, expand=True))
-                ecold.append(time.perf_counter() - t0)
-            for _ in range(args.runs):
-                t0 = time.perf_counter()
-                run(replace(opts, expand=True))
-                ewarm.append(time.perf_counter() - t0)
-            entry["expand_sx"] = {"solve_time_cold_s": _stats(ecold), "solve_time_warm_s": _stats(ewarm)}
-        if kind != "blend" and not args.no_trapezoid:
-            topts = replace(opts, transcription="trapezoid",
-                            trapezoid_target_error_m=max(v.max_reintegration_error_m, 1e-3))
-            t0 = time.perf_counter()
-            tr = solve_optimal(seeds[radius], limits=lim, scenario=kind, obstacles=om.obstacles, options=topts)
-            tt = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            tr2 = solve_optimal(seeds[radius], limits=lim, scenario=kind, obstacles=om.obstacles,
-                                options=replace(topts, trapezoid_target_objective_s=res.objective_s))
-            tt2 = time.perf_counter() - t0
-            entry["trapezoid_objective_matched"] = {
-                "criterion": "re-integration error <= LGR's and |J - J_lgr| <= 1e-5 J_lgr",
-                "solve_time_s": tt2, "ratio_to_lgr_cold_median": tt2 / statistics.median(cold),
-                "ratio_to_lgr_warm_median": tt2 / statistics.median(warm),
-                "objective_s": tr2.objective_s, "nodes": tr2.collocation_points,
-                "segments_doublings": tr2.mesh_refinements,
-                "max_reintegration_error_m": tr2.verification.max_reintegration_error_m}
-            entry["trapezoid"] = {
-                "criterion": "re-integration error <= LGR's",
-                "solve_time_s": tt, "ratio_to_lgr_cold_median": tt / statistics.median(cold),
-                "ratio_to_lgr_warm_median": tt / statistics.median(warm), "objective_s": tr.objective_s,
-                "segments_doublings": tr.mesh_refinements, "nodes": tr.collocation_points,
-                "nlp_variables": tr.nlp_variables, "iterations": tr.iterations,
-                "max_reintegration_error_m": tr.verification.max_reintegration_error_m,
-                "target_error_m": topts.trapezoid_target_error_m, "verified": tr.verified}
-        out["scenarios"][name] = entry
-    # the paper's Table 2, for this map (compute times: seed query; LGR cold median incl. refinement
-    # and verification)
+    mesh = NavMesh.build(om.area, om.obstacles)
     table = []
-    for name, seed_r, label in (("heading", PAPER_RADIUS_MAX_SPEED_M, "psi"),
-                                ("speed", PAPER_RADIUS_MIN_SPEED_M, "a, psi")):
-        e = out["scenarios"][name]
-        sd = seeds[seed_r]
-        table.append({"control": label, "method": f"seed (R = {seed_r:.2f} m)", "seed": "-",
-                      "objective_s": e["seed_objective_s"],
-                      "compute_time_s": getattr(sd, "query_time_s", None)})
-        table.append({"control": label, "method": "LGR + ph (CasADi/IPOPT)", "seed": f"R = {seed_r:.2f} m",
-                      "objective_s": e["objective_s"], "compute_time_s": e["solve_time_cold_s"]["median"]})
+    for name, r, label in (("heading", PAPER_RADIUS_MAX_SPEED_M, "psi"),
+                           ("speed-blend", PAPER_RADIUS_MIN_SPEED_M, "a, psi")):
+        q = [plan_seed(mesh, CHICAGO_PAPER.start_xy_m, CHICAGO_PAPER.goal_xy_m, r).query_time_s
+             for _ in range(20)]
+        e = out["chicago"][name]["current"]
+        table.append({"control": label, "method": f"seed (R = {r:.2f} m)", "objective_s": e["seed_objective_s"],
+                      "compute_time_s": statistics.median(q)})
+        row = {"control": label, "method": "LGR + ph (CasADi/IPOPT)", "objective_s": e["objective_s"],
+               "compute_time_cold_s": e["solve_time_cold_s"]["median"],
+               "compute_time_warm_s": e["solve_time_warm_s"]["median"]}
+        if "baseline" in out["chicago"][name]:
+            row["baseline_compute_time_cold_s"] = out["chicago"][name]["baseline"]["solve_time_cold_s"]["median"]
+        table.append(row)
     out["paper_table"] = table
-    print(json.dumps(out, indent=2))
+    out["machine"]["load_avg_1min_end"] = os.getloadavg()[0]
+    out["total_s"] = time.perf_counter() - t_all
+    text = json.dumps(out, indent=2, default=float)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
     return 0
 
 

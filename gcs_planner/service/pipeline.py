@@ -310,15 +310,11 @@ def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: floa
         result = blended.best
         extra = {"blend": {
             "chosen": blended.best_label,
-            "candidates": [
-                {"label": c.label, "seed_radius_m": c.seed_radius_m, "error": c.error}
-                if c.result is None else
-                {"label": c.label, "seed_radius_m": c.seed_radius_m,
-                 "objective_s": float(c.result.objective_s),
-                 "verified": bool(c.result.verification.verified),
-                 "solve_time_s": float(c.result.solve_time_s)}
-                for c in blended.candidates
-            ],
+            # wall time of the blend, and the candidates' solve times summed (they may overlap)
+            "solve_time_s": float(blended.solve_time_s),
+            "compute_time_s": float(blended.compute_time_s),
+            "parallel": bool(blended.parallel),
+            "candidates": [_blend_candidate_json(c) for c in blended.candidates],
         }}
     else:
         result = traj.solve_optimal(
@@ -340,6 +336,19 @@ def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: floa
     }
     optimal_json.update(extra)
     return result, optimal_json
+
+
+def _blend_candidate_json(c) -> dict:
+    out = {"label": c.label, "seed_radius_m": c.seed_radius_m,
+           "solve_time_s": float(c.solve_time_s), "corridor_lower_bound_s": c.lower_bound_s}
+    if c.skipped:
+        out["skipped"] = c.skipped
+    elif c.result is None:
+        out["error"] = c.error
+    else:
+        out.update(objective_s=float(c.result.objective_s),
+                   verified=bool(c.result.verification.verified))
+    return out
 
 
 def describe_verification(v) -> str:

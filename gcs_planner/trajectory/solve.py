@@ -195,8 +195,11 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
 def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimits, scenario: Scenario | str,
                    obstacles: Sequence[Polygon] = (), options: SolveOptions = SolveOptions(),
                    progress: Progress | None = None, seed_objective_s: float | None = None,
-                   lower_bound_s: float | None = None, label: str = "") -> TrajectoryResult:
+                   lower_bound_s: float | None = None, label: str = "",
+                   pass_hook: Callable[[int, float], None] | None = None) -> TrajectoryResult:
     """Minimum-time trajectory through ``corridor`` from the guess samples (see the module doc).
+
+    ``pass_hook(pass, objective_s)``, if given, is called after every mesh pass's NLP solve.
 
     Raises
     ------
@@ -230,7 +233,7 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
         from gcs_planner.trajectory.trapezoid import solve_trapezoid
         phases, outcome, passes = solve_trapezoid(problem, timing, options, progress, label)
     else:
-        phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label, check)
+        phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label, check, pass_hook)
     # The verification reported (and required before any mission) is always recomputed with
     # scipy's solve_ivp, independent of the integrator the refinement loop used for speed.
     reuse = checked.get("phases") is phases and options.refine_check_method == options.verify_method
@@ -279,7 +282,8 @@ def _ipopt(options: SolveOptions) -> dict:
 
 def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: SolveOptions,
                progress: Progress | None, label: str,
-               check: Callable[[list], bool] | None = None) -> tuple[list, Any, int]:
+               check: Callable[[list], bool] | None = None,
+               pass_hook: Callable[[int, float], None] | None = None) -> tuple[list, Any, int]:
     """LGR solve with ph refinement to ``options.mesh_tolerance``; then, while ``check`` (the
     whole verification) fails, the tolerance is tightened (×0.05–0.3, by how far the error is off,
     see ``TIGHTEN_EXPONENT``) and refinement goes on (within ``max_refinements`` passes in all).
@@ -324,6 +328,8 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
             raise TrajectoryInfeasible(
                 f"IPOPT failed on mesh pass {refinement} ({tr.n_w} variables, {problem.n_phases} phases)",
                 solver_status=out.status)
+        if pass_hook is not None:
+            pass_hook(refinement, out.objective_s)
         budget = None
         if options.position_budget_fraction > 0:
             budget = PositionBudget(options.position_budget_fraction * options.verify_tolerance_m,
@@ -383,12 +389,13 @@ def seed_objective_of(seed: Any, limits: VehicleLimits) -> float:
 def solve_optimal(seed: Any, *, limits: VehicleLimits, scenario: Scenario | str,
                   obstacles: Sequence[Polygon], options: SolveOptions = SolveOptions(),
                   progress: Progress | None = None, lower_bound_s: float | None = None,
-                  label: str = "") -> TrajectoryResult:
-    """Optimal trajectory through a planning ``SeedPath``'s corridor, seeded by its path."""
+                  label: str = "", pass_hook: Callable[[int, float], None] | None = None) -> TrajectoryResult:
+    """Optimal trajectory through a planning ``SeedPath``'s corridor, seeded by its path
+    (``pass_hook``: see :func:`solve_corridor`)."""
     return solve_corridor(corridor_from_seed(seed), guess_path_from_seed(seed, options.guess_spacing_m),
                           limits=limits, scenario=scenario, obstacles=obstacles, options=options,
                           progress=progress, seed_objective_s=seed_objective_of(seed, limits),
-                          lower_bound_s=lower_bound_s, label=label)
+                          lower_bound_s=lower_bound_s, label=label, pass_hook=pass_hook)
 
 
 def seed_trajectory(seed: Any, limits: VehicleLimits, scenario: Scenario | str, *,
