@@ -14,7 +14,8 @@ corridors).  Per case, ``--runs`` rounds of
 With ``--baseline REV`` (default ``3ade494``, the implementation before issue 17) the
 ``gcs_planner.trajectory`` package of that git revision is imported beside the current one and
 timed in the same rounds, interleaved, so that ``ratio`` (baseline / current, per round, then
-median) is what the machine's load disturbs least.  The speed-blend case reports the total
+median) is what the machine's load disturbs least; wall and CPU times (``*_cpu``: this process
+and its workers) both.  The speed-blend case reports the total
 compute time of its candidates and each candidate's time (and which were pruned).
 
 ``--scaling``: solve time against route length on a synthetic city (routes of about 1–5 km and
@@ -43,6 +44,15 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINE_REV = "3ade494"
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and its waited-for children (a blend worker): what a busy
+    machine disturbs far less than wall time."""
+    import resource
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
 def _stats(xs):
@@ -136,28 +146,31 @@ def bench_chicago(impls: list[Impl], runs: int) -> dict:
     queries = chicago_queries(mesh, lim)
     out: dict = {}
     for kind, name in (("heading", "heading"), ("speed", "speed"), ("blend", "speed-blend")):
-        t = {im.name: {"cold": [], "warm": [], "repeat": []} for im in impls}
+        t = {im.name: {k: [] for k in ("cold", "warm", "repeat", "cold_cpu", "warm_cpu", "repeat_cpu")}
+             for im in impls}
         last: dict = {}
+
+        def timed(im, q, slot, keep=False, kind=kind, t=t, last=last):
+            c0, t0 = _cpu(), time.perf_counter()
+            res = im.solve(kind, q, lim, om.obstacles)
+            t[im.name][slot].append(time.perf_counter() - t0)
+            t[im.name][slot + "_cpu"].append(_cpu() - c0)
+            if keep:
+                last[im.name] = res
+
         for rnd in range(runs):
             for im in (impls if rnd % 2 == 0 else impls[::-1]):  # alternate who goes first
                 im.clear()
-                t0 = time.perf_counter()
-                res, blend = im.solve(kind, queries[0], lim, om.obstacles)
-                t[im.name]["cold"].append(time.perf_counter() - t0)
-                last[im.name] = (res, blend)
-                q = queries[1 + rnd % (len(queries) - 1)]
-                t0 = time.perf_counter()
-                im.solve(kind, q, lim, om.obstacles)
-                t[im.name]["warm"].append(time.perf_counter() - t0)
+                timed(im, queries[0], "cold", keep=True)
+                timed(im, queries[1 + rnd % (len(queries) - 1)], "warm")
                 im.solve(kind, queries[0], lim, om.obstacles)
-                t0 = time.perf_counter()
-                im.solve(kind, queries[0], lim, om.obstacles)
-                t[im.name]["repeat"].append(time.perf_counter() - t0)
+                timed(im, queries[0], "repeat")
         entry: dict = {}
         for im in impls:
             res, blend = last[im.name]
             v = res.verification
-            e = {f"solve_time_{k}_s": _stats(xs) for k, xs in t[im.name].items()}
+            e = {(f"solve_time_{k}_s" if not k.endswith("_cpu") else f"solve_cpu_{k[:-4]}_s"): _stats(xs)
+                 for k, xs in t[im.name].items()}
             e.update(objective_s=res.objective_s, seed_objective_s=res.seed_objective_s,
                      verified=bool(v.verified), max_reintegration_error_m=v.max_reintegration_error_m,
                      min_obstacle_distance_m=v.min_obstacle_distance_m, iterations=res.iterations,
@@ -169,7 +182,7 @@ def bench_chicago(impls: list[Impl], runs: int) -> dict:
             base, curr = impls[1].name, impls[0].name
             entry["ratio_baseline_over_current"] = {
                 k: _stats([b / c for b, c in zip(t[base][k], t[curr][k], strict=True)])
-                for k in ("cold", "warm", "repeat")}
+                for k in ("cold", "warm", "repeat", "cold_cpu", "warm_cpu", "repeat_cpu")}
             entry["objective_rel_change"] = (entry[curr]["objective_s"] / entry[base]["objective_s"] - 1.0)
         out[name] = entry
     return out

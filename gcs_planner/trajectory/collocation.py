@@ -332,6 +332,26 @@ class LGRTranscription:
         self.link_offset = pos
         return layout
 
+    def link_triplets(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, cols, values) of the linear phase links in g (rows from ``link_offset``): per link
+        the two shared vertices' weights, then heading, heading rate (and speed), end of phase p
+        minus start of phase p + 1."""
+        nx = self.problem.n_states
+        lr: list[int] = []
+        lc: list[int] = []
+        lv: list[float] = []
+        row = self.link_offset
+        for p, lk in enumerate(self.problem.links):
+            end_p = self.offsets[p][1] - nx
+            start_n = self.offsets[p + 1][0]
+            pairs = list(zip(lk.shared_prev, lk.shared_next, strict=True)) + [(j, j) for j in range(3, nx)]
+            for i_prev, i_next in pairs:
+                lr += [row, row]
+                lc += [end_p + i_prev, start_n + i_next]
+                lv += [1.0, -1.0]
+                row += 1
+        return np.array(lr, int), np.array(lc, int), np.array(lv, float)
+
     # ---------------------------------------------------------------- symbolic NLP
     def _interval_function(self, n: int) -> ca.Function:
         """SX defect and control-effort of one interval of degree ``n`` (cached: it depends only on
@@ -412,13 +432,12 @@ class LGRTranscription:
                           ca.reshape(par[gr["h"]], 1, cnt), par[0])
                 g.append(ca.vec(d))
                 effort.append(ca.sum2(e))
-        for p, lk in enumerate(pr.links):
-            end_p = self.offsets[p][1] - nx
-            start_n = self.offsets[p + 1][0]
-            for i_prev, i_next in zip(lk.shared_prev, lk.shared_next, strict=True):
-                g.append(w[end_p + i_prev] - w[start_n + i_next])
-            g.append(w[end_p + 3:end_p + nx] - w[start_n + 3:start_n + nx])
-        taus = ca.vertcat(*[w[o[2]] for o in self.offsets])
+        if pr.links:  # eq. 40 through the shared edges: one constant sparse matrix times w
+            lr, lc, lv = self.link_triplets()
+            link = ca.DM.triplet((lr - self.link_offset).tolist(), lc.tolist(), ca.DM(lv),
+                                 int(lr.max()) + 1 - self.link_offset, self.n_w)
+            g.append(ca.mtimes(link, w))
+        taus = w[[o[2] for o in self.offsets]]
         obj = (ca.sum1(taus) + self.regularization * ca.sum1(ca.vertcat(*effort))) / n_ph
         gg = ca.vertcat(*g)
         nlp = {"x": w, "p": par, "f": obj, "g": gg}

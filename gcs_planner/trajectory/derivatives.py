@@ -20,7 +20,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sps
 
 
 @dataclass(frozen=True)
@@ -71,13 +70,14 @@ def _scatter(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray, value
     """Sparse MX with ``values`` (MX column, one per triplet) at (rows, cols), duplicates summed."""
     sp, mapping = ca.Sparsity.triplet(n_rows, n_cols, rows.tolist(), cols.tolist(), True)
     mapping = np.asarray(mapping, int)
-    if len(np.unique(mapping)) == len(mapping):
+    if sp.nnz() == len(mapping):  # no duplicates: a permutation
         perm = np.empty(len(mapping), int)
         perm[mapping] = np.arange(len(mapping))
         return ca.MX(sp, values[perm.tolist()])
-    summer = sps.csc_matrix((np.ones(len(mapping)), (mapping, np.arange(len(mapping)))),
-                            shape=(sp.nnz(), len(mapping)))
-    return ca.MX(sp, ca.mtimes(ca.DM(summer), values))
+    # one 1 per column, at row mapping[i]: built in compressed-column form directly
+    m = len(mapping)
+    summer = ca.DM(ca.Sparsity(sp.nnz(), m, list(range(m + 1)), mapping.tolist()), 1.0)
+    return ca.MX(sp, ca.mtimes(summer, values))
 
 
 def build_derivative_functions(w: ca.MX, par: ca.MX, groups: list[dict[str, Any]], link_rows: np.ndarray,
@@ -147,19 +147,9 @@ def assembled_derivatives(self: Any, w: ca.MX, par: ca.MX, obj: ca.MX, gg: ca.MX
         key = (pr.scenario.value, pr.limits, n)
         der = interval_derivatives(key, self._interval_function(n), nx, nu, n)
         dgroups.append({"deriv": der, "z": zi, "q": qi, "rows": rows, "nd": nx * n})
-    lr, lc, lv = [], [], []
-    row = self.link_offset
-    for p, lk in enumerate(pr.links):
-        end_p = self.offsets[p][1] - nx
-        start_n = self.offsets[p + 1][0]
-        pairs = list(zip(lk.shared_prev, lk.shared_next, strict=True)) + [(j, j) for j in range(3, nx)]
-        for i_prev, i_next in pairs:
-            lr += [row, row]
-            lc += [end_p + i_prev, start_n + i_next]
-            lv += [1.0, -1.0]
-            row += 1
+    lr, lc, lv = self.link_triplets()
     tau_idx = np.array([o[2] for o in self.offsets], int)
-    d = build_derivative_functions(w, par, dgroups, np.array(lr, int), np.array(lc, int), np.array(lv),
+    d = build_derivative_functions(w, par, dgroups, lr, lc, lv,
                                    int(gg.shape[0]), self.n_w, tau_idx, 1.0 / n_ph, self.regularization)
     lam_f, lam_g = d["lam_f"], d["lam_g"]
     return {
