@@ -168,6 +168,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--json", action="store_true", help="print plan.json to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--figures", default="background", choices=("wait", "background", "none"),
+                   help="plan.png/states.png: rendered in a detached process after every other "
+                   "file (background, default: the command returns sooner), before plan.json "
+                   "(wait), or not at all (none)")
+    p.add_argument("--no-figures", dest="figures", action="store_const", const="none",
+                   help="same as --figures none (automation)")
     p.set_defaults(func=run)
 
 
@@ -180,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet and not args.json:
             print(f"[{fraction * 100:5.1f}%] {stage}: {message}", file=sys.stderr, flush=True)
 
-    outcome = run_plan(request, Path(args.out), progress=progress)
+    outcome = run_plan(request, Path(args.out), progress=progress, figures=args.figures)
     if args.json:
         print(json.dumps(outcome.plan_json, indent=2, default=str))
     else:
@@ -217,4 +223,6 @@ def format_summary(pj: dict) -> str:
     lines.append(f"mission    {pj['mission']['items']} items, "
                  f"{pj['mission']['fence_polygons']} fence polygons")
     lines.append(f"files      {', '.join(pj.get('files', []))}")
+    if pj.get("figures") == "background":
+        lines.append("figures    plan.png, states.png are being rendered in the background")
     return "\n".join(lines)

@@ -189,12 +189,26 @@ def path_geojson(om, seed, trajectory, mission) -> dict:
     )
 
 
+#: How ``plan`` renders plan.png / states.png: before plan.json (``wait``), in a detached process
+#: after every other file (``background``: the command returns sooner), or not at all (``none``).
+FIGURE_MODES = ("wait", "background", "none")
+
+
 def write_all(out_dir: Path, *, plan_json, om, seed, seed_traj, trajectory, trajectory_rejected,
               flown, mission, fence, limits=None,
-              write_figures: bool = True) -> list[str]:
-    """Write every output file; returns their names."""
+              write_figures: bool = True, figures: str = "wait") -> list[str]:
+    """Write every output file; returns their names.
+
+    ``figures``: one of :data:`FIGURE_MODES` (``write_figures=False`` is ``none``).  With
+    ``background`` plan.json is written first and lists the figures, which appear (atomically)
+    when the detached renderer is done; where a detached process cannot be started safely they
+    are rendered here, as with ``wait``."""
     from gcs_planner.mission import write_kml, write_qgc_plan, write_waypoints
 
+    if figures not in FIGURE_MODES:
+        raise ValueError(f"figures must be one of {FIGURE_MODES}, got {figures!r}")
+    if not write_figures:
+        figures = "none"
     out_dir = Path(out_dir)
     files: list[str] = []
 
@@ -217,29 +231,57 @@ def write_all(out_dir: Path, *, plan_json, om, seed, seed_traj, trajectory, traj
               alt_rel_home_m=plan_json["cruise_alt_rel_home_m"],
               name=f"gcs-planner {plan_json['method']} {plan_json['scenario']}")
     done("mission.kml")
-    if write_figures:
-        from gcs_planner.figures.plan import plot_plan
-        from gcs_planner.figures.states import plot_states
 
-        plot_plan(out_dir / "plan.png", om, seed=seed,
-                  trajectory=trajectory if trajectory is not None else trajectory_rejected,
-                  mission=mission, title=_title(plan_json))
-        done("plan.png")
-        shown = trajectory if trajectory is not None else trajectory_rejected
-        if shown is None:
-            label = "seed (re-timed)"
-        elif trajectory is None:
-            label = "optimal (NOT verified)"
-        else:
-            label = "optimal"
-        plot_states(out_dir / "states.png", optimal=shown if shown is not None else seed_traj,
-                    seed=seed_traj if shown is not None else None, limits=limits,
-                    title=_title(plan_json), optimal_label=label)
-        done("states.png")
+    def render(atomic: bool = False) -> None:
+        write_figures_files(out_dir, om=om, seed=seed, seed_traj=seed_traj, trajectory=trajectory,
+                            trajectory_rejected=trajectory_rejected, mission=mission, limits=limits,
+                            title=_title(plan_json), atomic=atomic)
+
+    if figures == "wait":
+        render()
+    if figures != "none":
+        files += ["plan.png", "states.png"]
     plan_json["files"] = files + ["plan.json"]
+    if figures == "background":
+        plan_json["figures"] = "background"
     (out_dir / "plan.json").write_text(json.dumps(plan_json, indent=2, default=_json_default))
     files.append("plan.json")
+    if figures == "background":
+        from gcs_planner.service.background import run_detached
+
+        if run_detached(lambda: render(atomic=True)) is None:
+            render()
     return files
+
+
+def write_figures_files(out_dir: Path, *, om, seed, seed_traj, trajectory, trajectory_rejected,
+                        mission, limits, title: str, atomic: bool = False) -> None:
+    """plan.png and states.png (``atomic``: each written under a temporary name, then renamed)."""
+    import os
+
+    from gcs_planner.figures.plan import plot_plan
+    from gcs_planner.figures.states import plot_states
+
+    def target(name: str) -> Path:
+        return out_dir / (f".{name}.tmp.png" if atomic else name)
+
+    plot_plan(target("plan.png"), om, seed=seed,
+              trajectory=trajectory if trajectory is not None else trajectory_rejected,
+              mission=mission, title=title)
+    shown = trajectory if trajectory is not None else trajectory_rejected
+    if atomic:
+        os.replace(target("plan.png"), out_dir / "plan.png")
+    if shown is None:
+        label = "seed (re-timed)"
+    elif trajectory is None:
+        label = "optimal (NOT verified)"
+    else:
+        label = "optimal"
+    plot_states(target("states.png"), optimal=shown if shown is not None else seed_traj,
+                seed=seed_traj if shown is not None else None, limits=limits,
+                title=title, optimal_label=label)
+    if atomic:
+        os.replace(target("states.png"), out_dir / "states.png")
 
 
 def _title(plan_json: dict) -> str:

@@ -177,8 +177,12 @@ def run_plan(
     progress: ProgressFn | None = None,
     context: PlanContext | None = None,
     write_figures: bool = True,
+    figures: str = "wait",
 ) -> PlanOutcome:
     """Plan one request and write every file ``plan --out`` writes into ``out_dir``.
+
+    ``figures``: ``wait`` | ``background`` | ``none`` (see :func:`.outputs.write_all`);
+    ``write_figures=False`` is ``none``.  ``plan.json`` gets ``timings_s``: where the time went.
 
     Raises
     ------
@@ -190,11 +194,20 @@ def run_plan(
     from gcs_planner.trajectory import Scenario, seed_trajectory
 
     report = progress or _noop_progress
+    timings: dict[str, float] = {}
+    t_mark = [time.perf_counter()]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        timings[name] = now - t_mark[0]
+        t_mark[0] = now
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if context is None or not context.matches(request):
         report("map", 0.0, f"loading {request.map_path}")
         context = PlanContext.load(request)
+    lap("map_and_mesh")
     om = context.obstacle_map
     frame: LocalFrame = om.frame
     limits = resolve_limits(request)
@@ -214,9 +227,14 @@ def run_plan(
                 seed_other = plan_seed(context.mesh, start_xy, goal_xy, r_max, mode=mode)
             except PlannerError as exc:
                 log.info("no max-speed-radius seed for blending: %s", exc)
+    # the query again, warm (the way bench/seed.py times queries: the first one of a process
+    # also pays one-time set-up)
+    query_repeat_s = plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode).query_time_s
     seed_traj = seed_trajectory(seed, limits, scenario)
+    lap("seed")
     exact_len, lower_bound_s, lower_bound_free_s = _lower_bounds(
         context, start_xy, goal_xy, radius, limits.speed_max_m_s)
+    lap("lower_bounds")
     trajectory = None
     status, exit_code, error = "ok", 0, None
     optimal_json: dict | None = None
@@ -237,6 +255,7 @@ def run_plan(
                          + describe_verification(trajectory.verification))
                 optimal_json["error"] = error
                 log.warning("%s; keeping the seed", error)
+        lap("optimal")
     flown = trajectory if (trajectory is not None and status == "ok") else seed_traj
 
     report("mission", 0.85, "mission, fence and files")
@@ -251,12 +270,16 @@ def run_plan(
         exact_length_m=exact_len, mission=mission, fence=fence, error=error,
         seed_other=seed_other, context=context,
     )
+    plan_json["seed"]["query_repeat_ms"] = float(query_repeat_s * 1e3)
+    lap("mission")
+    plan_json["timings_s"] = timings
     files = outputs.write_all(
         out_dir, plan_json=plan_json, om=om, seed=seed, seed_traj=seed_traj,
         trajectory=trajectory if status == "ok" else None, trajectory_rejected=trajectory
         if status != "ok" else None, flown=flown, mission=mission, fence=fence, limits=limits,
-        write_figures=write_figures,
+        write_figures=write_figures, figures=figures,
     )
+    lap("outputs")
     report("done", 1.0, f"{status}: files in {out_dir}")
     return PlanOutcome(
         status=status, exit_code=exit_code, plan_json=plan_json, out_dir=out_dir, files=files,

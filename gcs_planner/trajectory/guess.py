@@ -11,13 +11,16 @@ the speed is the maximum everywhere.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gcs_planner.errors import InputError
-from gcs_planner.trajectory.collocation import PhaseMesh, PhaseSolution
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
 from gcs_planner.trajectory.problem import Corridor, OptimalControlProblem, barycentric_of
+
+if TYPE_CHECKING:
+    from gcs_planner.trajectory.collocation import PhaseMesh, PhaseSolution
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,8 @@ def junction_times(corridor: Corridor, timing: SeedTiming) -> np.ndarray:
 def guess_on_mesh(problem: OptimalControlProblem, timing: SeedTiming,
                   meshes: list[PhaseMesh]) -> tuple[list[PhaseSolution], float]:
     """Scaled per-phase guess on ``meshes`` from the timed seed; also returns T_ref (s)."""
+    from gcs_planner.trajectory.collocation import PhaseSolution
+
     corridor = problem.corridor
     tj = junction_times(corridor, timing)
     t_end = timing.t_s[-1]

@@ -18,9 +18,17 @@ from collections.abc import Callable, Sequence
 from math import cos, sin
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
+
+
+def solve_ivp(*args, **kwargs):  # noqa: ANN002, ANN003 - scipy's signature
+    """``scipy.integrate.solve_ivp``, imported on first use (``scipy.integrate`` pulls in
+    ``scipy.optimize``: a large share of a fresh ``plan --method seed`` process that needs
+    neither)."""
+    from scipy.integrate import solve_ivp as ivp
+
+    return ivp(*args, **kwargs)
 
 
 class ControlHistory:

@@ -12,27 +12,20 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import TrajectoryInfeasible, VerificationFailed
-from gcs_planner.trajectory.collocation import LGRTranscription, PhaseMesh, is_acceptable
-from gcs_planner.trajectory.guess import GuessPath, SeedTiming, guess_on_mesh, retime_seed
+from gcs_planner.trajectory.guess import GuessPath, SeedTiming, retime_seed
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
-from gcs_planner.trajectory.mesh import (
-    PositionBudget,
-    RefinementSettings,
-    interval_errors,
-    refine_phase,
-    switch_brackets,
-    transfer,
-    transfer_multipliers,
-)
 from gcs_planner.trajectory.problem import Corridor, OptimalControlProblem
 from gcs_planner.trajectory.result import SolveProgress, TrajectoryResult
 from gcs_planner.trajectory.verify import ControlHistory, verify
+
+if TYPE_CHECKING:  # the LGR modules import casadi: only when something is solved
+    from gcs_planner.trajectory.collocation import LGRTranscription, PhaseMesh
 
 log = logging.getLogger(__name__)
 
@@ -267,6 +260,8 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
 def initial_meshes(problem: OptimalControlProblem, timing: SeedTiming, options: SolveOptions) -> list[PhaseMesh]:
     """``initial_intervals`` per phase, or — with ``initial_interval_s`` — one interval per that
     many seconds of the guess's time in the phase (at least 1, at most 8)."""
+    from gcs_planner.trajectory.collocation import PhaseMesh
+
     if options.initial_interval_s is None:
         return [PhaseMesh.uniform(options.initial_intervals, options.initial_degree)
                 for _ in range(problem.n_phases)]
@@ -290,6 +285,18 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
     ``check`` sets ``check.last_ratio`` = error / tolerance.  With ``options.warm_start`` every pass
     after the first starts from the previous solution *and* its multipliers mapped to the new mesh
     (:func:`.mesh.transfer_multipliers`), typically 1–7 IPOPT iterations a pass."""
+    from gcs_planner.trajectory.collocation import LGRTranscription, is_acceptable
+    from gcs_planner.trajectory.guess import guess_on_mesh
+    from gcs_planner.trajectory.mesh import (
+        PositionBudget,
+        RefinementSettings,
+        interval_errors,
+        refine_phase,
+        switch_brackets,
+        transfer,
+        transfer_multipliers,
+    )
+
     settings = RefinementSettings(options.mesh_tolerance, options.min_degree, options.max_degree,
                                   options.max_refinements)
     tol = settings.tolerance
