@@ -188,30 +188,38 @@ def bench_chicago(impls: list[Impl], runs: int) -> dict:
     return out
 
 
+SCALING_CITY = {"seed": 17, "n_segments": 4000, "width_m": 4200.0, "height_m": 3400.0}
+
+
 def bench_scaling(cur: Impl, runs: int) -> dict:
-    """Solve time against route length on a synthetic city (heading scenario, cold and warm)."""
+    """Solve time against route length on a synthetic city (heading scenario, cold and warm):
+    routes from near the south-west corner towards the north-east one, 20 %–100 % of the way
+    (about 1.4–5.5 km, 40–175 corridor triangles)."""
     import numpy as np
 
+    from gcs_planner.errors import PlannerError
     from gcs_planner.maps.synthetic import synthetic_city
     from gcs_planner.planning import NavMesh, plan_seed
 
     lim = cur.pkg.VehicleLimits.paper()
-    om = synthetic_city(17, n_segments=2400, width_m=4200.0, height_m=3400.0)
+    om = synthetic_city(SCALING_CITY["seed"], n_segments=SCALING_CITY["n_segments"],
+                        width_m=SCALING_CITY["width_m"], height_m=SCALING_CITY["height_m"])
     mesh = NavMesh.build(om.area, om.obstacles)
     r = lim.turn_radius_m(lim.speed_max_m_s)
     x0, y0, x1, y1 = om.area.bounds
-    start = (x0 + 60.0, y0 + 60.0)
-    direction = np.array([x1 - x0 - 120.0, y1 - y0 - 120.0])
+    nudges = [(0.0, 0.0)] + [(sx * d, sy * d) for d in range(20, 260, 20)
+                             for sx, sy in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1))]
+    start = np.array([x0 + 150.0, y0 + 150.0])
+    span = np.array([x1 - x0 - 300.0, y1 - y0 - 300.0])
     rows = []
     for frac in (0.2, 0.4, 0.6, 0.8, 1.0):
-        goal = tuple(np.asarray(start) + frac * direction)
+        goal = start + frac * span
         seed = None
-        for dx in (0.0, 25.0, -25.0, 50.0, -50.0):  # nudge a goal that falls on a building
+        for dx, dy in nudges:  # the nearest goal (in this order) with a path at clearance r
             try:
-                seed = plan_seed(mesh, start, (goal[0] + dx, goal[1]), r)
-                goal = (goal[0] + dx, goal[1])
+                seed = plan_seed(mesh, tuple(start), (goal[0] + dx, goal[1] + dy), r)
                 break
-            except Exception:  # noqa: BLE001 - try the next nudge
+            except PlannerError:
                 continue
         if seed is None:
             continue
@@ -230,15 +238,17 @@ def bench_scaling(cur: Impl, runs: int) -> dict:
             warm.append(time.perf_counter() - t0)
         rows.append({"route_length_m": float(seed.length_m), "phases": len(seed.corridor),
                      "solve_time_cold_s": _stats(cold), "solve_time_warm_s": _stats(warm),
+                     "cold_s_per_phase": statistics.median(cold) / len(seed.corridor),
                      "objective_s": res.objective_s, "verified": bool(res.verified),
-                     "mesh_refinements": res.mesh_refinements, "iterations": res.iterations})
+                     "mesh_refinements": res.mesh_refinements, "iterations": res.iterations,
+                     "collocation_points": res.collocation_points})
+    growth = None
     if len(rows) >= 2:
         a, b = rows[0], rows[-1]
-        growth = (b["solve_time_cold_s"]["median"] / a["solve_time_cold_s"]["median"]) / (b["phases"] / a["phases"])
-    else:
-        growth = None
-    return {"map": "synthetic_city(17, n_segments=2400, 4200 x 3400 m)", "scenario": "heading",
-            "rows": rows,
+        growth = ((b["solve_time_cold_s"]["median"] / a["solve_time_cold_s"]["median"])
+                  / (b["phases"] / a["phases"]))
+    return {"map": f"synthetic_city({SCALING_CITY})", "obstacles": len(om.obstacles),
+            "scenario": "heading", "seed_radius_m": r, "rows": rows,
             "time_ratio_over_phase_ratio_longest_vs_shortest": growth}
 
 

@@ -20,19 +20,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs_planner.service.cmd_plan import check_out_dir
     from gcs_planner.service.demo import Progress, format_table, run_demo
 
-    result = run_demo(Path(args.out), quick=args.quick, fly=not args.no_fly, progress=Progress())
+    result = run_demo(check_out_dir(Path(args.out)), quick=args.quick, fly=not args.no_fly, progress=Progress())
     print()
     print("Table 2 — ours beside the paper's (Chicago, embedded map)")
     print(format_table(result.rows))
     if result.flight:
         f = result.flight
         if f.get("ok"):
-            fp = result.outcomes["flight_plan"].plan_json
-            print(f"\nSITL flight of scenario 2 re-planned with a {fp['safety_margin_m']:g} m "
-                  f"safety margin (optimal {fp['optimal']['objective_s']:.1f} s, min obstacle "
-                  f"distance {fp['optimal']['min_obstacle_distance_m']:.2f} m) —")
+            fp = result.outcomes["flight_plan"]
+            print(f"\nSITL flight of scenario 2 re-planned with a {fp.query.safety_margin_m:g} m "
+                  f"safety margin (optimal {fp.optimal.objective_s:.1f} s, min obstacle "
+                  f"distance {fp.verification.min_obstacle_distance_m:.2f} m) —")
             print(f"flown by the SITL ({f.get('autopilot')} {f.get('vehicle')}, "
                   f"{f.get('mode')} mode, {f.get('items_total')} items): "
                   f"last item reached: {'yes' if f.get('last_item_reached') else 'NO'}, "

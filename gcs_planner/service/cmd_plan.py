@@ -9,6 +9,7 @@ from pathlib import Path
 
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint
+from gcs_planner.limits import check_range
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.service.request import (
     PRESETS,
@@ -52,6 +53,31 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
                    "e.g. 5m (default 0, as the paper)")
     p.add_argument("--no-blend", action="store_true",
                    help="speed scenario: do not also solve from the max-speed-radius corridor")
+
+
+def _length(text: str, flag: str, range_name: str, profile=None) -> float:
+    """A length flag in SI, within its sane range (:mod:`gcs_planner.limits`, narrowed by the
+    vehicle profile)."""
+    return check_range(range_name, parse_length_m(text, flag), flag, profile=profile)
+
+
+def check_out_dir(path: Path, flag: str = "--out") -> Path:
+    """``path`` as an output directory: absent (created later) or an existing directory.
+
+    Raises
+    ------
+    ConfigError
+        ``path`` exists and is not a directory (``/dev/null``, a file), or cannot be created.
+    """
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{flag}: {path} exists and is not a directory; give a directory "
+                          "(it is created if absent)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{flag}: cannot create directory {path}: {exc.strerror or exc}") \
+            from None
+    return path
 
 
 #: CLI flag → (profile field, help).  Values take units ("12m/s", "25deg/s").
@@ -120,18 +146,21 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
     changes["method"] = Method.parse(args.method)
     changes["scenario"] = ScenarioName.parse(args.scenario)
     changes["search"] = SearchName.parse(args.search)
-    if args.radius:
-        changes["radius_m"] = parse_length_m(args.radius, "--radius")
-    if args.alt_cap:
-        changes["alt_cap_m"] = parse_length_m(args.alt_cap, "--alt-cap")
-    if args.vertical_margin:
-        changes["vertical_margin_m"] = parse_length_m(args.vertical_margin, "--vertical-margin")
     profile = profile_from_args(args)
     changes["profile"] = profile
+    if args.radius:
+        changes["radius_m"] = _length(args.radius, "--radius", "radius", profile)
+    if args.alt_cap:
+        changes["alt_cap_m"] = _length(args.alt_cap, "--alt-cap", "alt_cap", profile)
+    if args.vertical_margin:
+        changes["vertical_margin_m"] = _length(args.vertical_margin, "--vertical-margin",
+                                              "vertical_margin", profile)
     if getattr(args, "home_elevation", None):
-        changes["home_elevation_m"] = parse_length_m(args.home_elevation, "--home-elevation")
+        changes["home_elevation_m"] = check_range(
+            "mission_alt", parse_length_m(args.home_elevation, "--home-elevation"),
+            "--home-elevation")
     if args.level_height:
-        changes["level_height_m"] = parse_length_m(args.level_height, "--level-height")
+        changes["level_height_m"] = _length(args.level_height, "--level-height", "level_height")
     if args.origin:
         pos = parse_position(args.origin, "--origin")
         if pos.geo is None:
@@ -141,14 +170,15 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
         parts = args.area.split(",")
         if len(parts) != 2:
             raise ConfigError(f"--area: expected 'WIDTH,HEIGHT', got {args.area!r}")
-        changes["area_size_m"] = (parse_length_m(parts[0], "--area width"),
-                                  parse_length_m(parts[1], "--area height"))
+        changes["area_size_m"] = (_length(parts[0], "--area width", "area_side", profile),
+                                  _length(parts[1], "--area height", "area_side", profile))
     changes["firmware"] = Firmware.parse(args.firmware)
     changes["vehicle"] = (profile.vehicle_kind if args.vehicle is None
                           else VehicleKind.parse(args.vehicle))
     changes["blend"] = not args.no_blend
     if args.safety_margin:
-        changes["safety_margin_m"] = parse_length_m(args.safety_margin, "--safety-margin")
+        changes["safety_margin_m"] = _length(args.safety_margin, "--safety-margin",
+                                             "safety_margin", profile)
     if args.preset:
         return PRESETS[args.preset](**changes)
     missing = [n for n in ("map_path", "start", "goal") if n not in changes]
@@ -169,15 +199,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print plan.json to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--figures", default="background", choices=("wait", "background", "none"),
-                   help="plan.png/states.png: rendered in a detached process after every other "
-                   "file (background, default: the command returns sooner), before plan.json "
-                   "(wait), or not at all (none)")
+                   help="plan.png/states.png: drawn by a detached process once every other file "
+                   "is written (background, default: the command returns sooner), before "
+                   "plan.json (wait), or not at all (none)")
     p.add_argument("--no-figures", dest="figures", action="store_const", const="none",
                    help="same as --figures none (automation)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs_planner.plan import plan_document
     from gcs_planner.service.pipeline import run_plan
 
     request = request_from_args(args)
@@ -186,43 +217,63 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet and not args.json:
             print(f"[{fraction * 100:5.1f}%] {stage}: {message}", file=sys.stderr, flush=True)
 
-    outcome = run_plan(request, Path(args.out), progress=progress, figures=args.figures)
+    bundle = run_plan(request, check_out_dir(Path(args.out)), progress=progress,
+                      figures=args.figures)
     if args.json:
-        print(json.dumps(outcome.plan_json, indent=2, default=str))
+        print(json.dumps(plan_document(bundle), indent=2))
     else:
-        print(format_summary(outcome.plan_json))
-    if outcome.error:
-        print(f"gcs-planner plan: {outcome.error}", file=sys.stderr)
-    return outcome.exit_code
+        print(format_summary(bundle))
+    if bundle.error:
+        print(f"gcs-planner plan: {bundle.error}", file=sys.stderr)
+    return bundle.exit_code
 
 
-def format_summary(pj: dict) -> str:
-    """A short human summary of a plan.json."""
-    seed = pj["seed"]
+def _gap(value: float | None) -> str:
+    return "" if value is None else f" (objective {value * 100:+.2f} %)"
+
+
+def format_summary(bundle) -> str:
+    """A short human summary of a plan bundle."""
+    seed = bundle.seed
+    s = bundle.summary
     lines = [
-        f"status     {pj['status']}",
-        f"obstacles  {pj['obstacles_count']} above {pj['obstacle_cutoff_m']:.1f} m",
-        f"seed       R = {seed['radius_m']:.2f} m, length {seed['length_m']:.1f} m, "
-        f"{seed['objective_s']:.1f} s, query {seed['query_ms']:.2f} ms, "
-        f"{seed['corridor_triangles']} corridor triangles",
+        f"status     {bundle.status.value}",
+        f"obstacles  {s.obstacles_count} above {bundle.query.obstacle_cutoff_m:.1f} m",
+        f"seed       R = {seed.radius_m:.2f} m, length {seed.length_m:.1f} m, "
+        f"{seed.objective_s:.1f} s, query {seed.query_ms:.2f} ms, "
+        f"{seed.corridor_triangles} corridor triangles",
     ]
-    vp = pj.get("vehicle_profile")
-    if vp:
-        lines.append(f"vehicle    {vp['name']}: {vp['speed_min_m_s']:.2f}-{vp['speed_max_m_s']:.2f} "
-                     f"m/s, turn radius {vp['turn_radius_m']:.2f} m at max speed")
-    opt = pj.get("optimal")
-    if opt and "objective_s" in opt:
+    vp = bundle.profile
+    if vp is not None:
+        lines.append(f"vehicle    {vp.name}: {vp.speed_min_m_s:.2f}-{vp.speed_max_m_s:.2f} "
+                     f"m/s, turn radius {vp.turn_radius_m:.2f} m at max speed")
+    if seed.dynamically_feasible is False and seed.worst_violation is not None:
+        lines.append(f"           not dynamically feasible as timed: "
+                     f"{seed.worst_violation.describe()}")
+    opt, v = bundle.optimal, bundle.verification
+    if opt is not None and opt.objective_s is not None:
+        compute = ""
+        if opt.blend_candidates and opt.compute_time_s is not None:
+            compute = f" ({opt.compute_time_s:.2f} s with every blended candidate)"
         lines.append(
-            f"optimal    {opt['objective_s']:.2f} s in {opt['solve_time_s']:.2f} s, "
-            f"verified {opt['verified']} (re-integration error "
-            f"{opt['max_reintegration_error_m']:.3f} m, min obstacle distance "
-            f"{opt['min_obstacle_distance_m']:.2f} m)"
+            f"optimal    {opt.objective_s:.2f} s in {opt.solve_time_s:.2f} s{compute}, "
+            f"verified {v.verified} (re-integration error "
+            f"{v.max_reintegration_error_m:.3f} m, min obstacle distance "
+            f"{v.min_obstacle_distance_m:.2f} m)"
         )
-    if pj.get("lower_bound_s") is not None:
-        lines.append(f"lower bound {pj['lower_bound_s']:.2f} s")
-    lines.append(f"mission    {pj['mission']['items']} items, "
-                 f"{pj['mission']['fence_polygons']} fence polygons")
-    lines.append(f"files      {', '.join(pj.get('files', []))}")
-    if pj.get("figures") == "background":
-        lines.append("figures    plan.png, states.png are being rendered in the background")
+    b = bundle.bounds
+    if b.lower_bound_s is not None:
+        lines.append(f"lower bound {b.lower_bound_s:.2f} s (shortest obstacle-free path at max "
+                     f"speed){_gap(bundle.gap_to_lower_bound)}")
+    if b.corridor_bound_s is not None:
+        lines.append(f"corridor bound {b.corridor_bound_s:.2f} s (shortest path inside the "
+                     f"corridor at max speed){_gap(bundle.gap_to_corridor_bound)}")
+    if b.seed_clearance_shortest_length_m is not None:
+        lines.append(f"shortest path at the seed's clearance {b.seed_clearance_shortest_length_m:.1f}"
+                     f" m ({b.seed_clearance_shortest_s:.2f} s at max speed; not a bound)")
+    if bundle.mission is not None:
+        lines.append(f"mission    {s.mission_items} items, {s.fence_polygons} fence polygons")
+    else:
+        lines.append("mission    none")
+    lines.append(f"files      {', '.join(s.files)}")
     return "\n".join(lines)

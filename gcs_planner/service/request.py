@@ -15,26 +15,11 @@ from pathlib import Path
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
+from gcs_planner.plan.status import Method
 from gcs_planner.units import parse_length_m
 from gcs_planner.vehicle import DEFAULT_PROFILE, AltitudeDatum, VehicleProfile
 
 REPO_GEODATA_DIR = Path(__file__).resolve().parents[2] / "geodata"
-
-
-class Method(Enum):
-    """``seed``: the geometric planner only; ``optimal``: seed plus the optimal-control solve."""
-
-    SEED = "seed"
-    OPTIMAL = "optimal"
-
-    @classmethod
-    def parse(cls, text: str) -> Method:
-        try:
-            return cls(str(text).lower())
-        except ValueError:
-            raise ConfigError(
-                f"method: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
-            ) from None
 
 
 class ScenarioName(Enum):

@@ -20,7 +20,6 @@ Two things make that cheaper than two solves one after the other, with the same 
 from __future__ import annotations
 
 import logging
-import math
 import os
 import threading
 import time
@@ -28,12 +27,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import TrajectoryInfeasible
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
-from gcs_planner.trajectory.problem import Corridor, shared_vertices
+from gcs_planner.trajectory.problem import Corridor
 from gcs_planner.trajectory.result import SolveProgress, TrajectoryResult
 from gcs_planner.trajectory.solve import Progress, SolveOptions, corridor_from_seed, solve_optimal
 
@@ -82,30 +80,11 @@ class BlendResult:
 
 
 def corridor_shortest_length_m(corridor: Corridor) -> float:
-    """Length of the shortest path from start to goal inside the corridor's triangles (the funnel
-    algorithm at clearance 0 over the shared edges)."""
-    from gcs_planner.planning.funnel import funnel_nodes
+    """Length of the shortest path from start to goal inside the corridor's triangles
+    (:func:`gcs_planner.planning.corridor_bound.corridor_shortest_length_m`)."""
+    from gcs_planner.planning.corridor_bound import corridor_shortest_length_m as shortest
 
-    tris = corridor.triangles_m
-    start = (*corridor.start_xy_m, 0.0, "start")
-    goal = (*corridor.goal_xy_m, 0.0, "goal")
-    portals = [(start, start)]
-    for p in range(len(tris) - 1):
-        (ia, ib), _ = shared_vertices(tris[p], tris[p + 1], p)
-        o = tris[p][3 - ia - ib]
-        a, b = tris[p][ia], tris[p][ib]
-        mid = 0.5 * (a + b)
-        d = mid - o
-
-        def node(v: np.ndarray) -> tuple:
-            return (float(v[0]), float(v[1]), 0.0, (round(float(v[0]), 6), round(float(v[1]), 6)))
-
-        side_a = d[0] * (a[1] - o[1]) - d[1] * (a[0] - o[0])
-        left, right = (a, b) if side_a > 0 else (b, a)
-        portals.append((node(left), node(right)))
-    portals.append((goal, goal))
-    nodes = funnel_nodes(portals)
-    return float(sum(math.hypot(q[0] - p[0], q[1] - p[1]) for p, q in zip(nodes[:-1], nodes[1:], strict=True)))
+    return shortest(corridor.triangles_m, corridor.start_xy_m, corridor.goal_xy_m)
 
 
 def corridor_lower_bound_s(corridor: Corridor, limits: VehicleLimits) -> float:

@@ -1,0 +1,204 @@
+"""What a user waits for: fresh ``gcs-planner`` processes against a baseline revision (prints JSON).
+
+Each figure is the wall time of a new ``python -m gcs_planner ...`` process, from start to exit
+(median and min–max of ``--runs``), for the current tree and for a git worktree of ``--baseline``
+(default ``3ade494``, before issue 17), run alternately in the same sitting:
+
+* ``help``: ``gcs-planner --help``;
+* ``plan_seed``: ``plan --preset chicago-paper --method seed`` (current: figures in the
+  background, the default; also ``--no-figures`` and ``--figures wait``);
+* ``plan_optimal_heading`` / ``plan_optimal_speed``: ``plan ... --method optimal`` (the speed
+  scenario blended, the default), same figure modes;
+* ``in_process_cold_solve_s``: the same optimal problem solved cold in this process (fresh
+  CasADi functions), so that ``fresh_over_in_process`` is the issue's "fresh process ≤ 1.3× its
+  solve" figure; ``figures_done_s``: when the background figures had both landed.
+
+The breakdown per plan run comes from its plan.json ``timings_s`` (map + mesh, seed, lower
+bounds, optimal, mission) and the rest (interpreter, imports, outputs, exit) is the wall time
+less those; ``imports_s`` times the plan path's imports alone in a fresh interpreter.
+
+    .venv/bin/python bench/fresh.py [--runs 5] [--baseline REV] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BASELINE_REV = "3ade494"
+PLAN_IMPORTS = ("import gcs_planner.service.cli, gcs_planner.service.cmd_plan, "
+                "gcs_planner.service.pipeline, gcs_planner.planning, gcs_planner.trajectory, "
+                "gcs_planner.mission, gcs_planner.service.outputs")
+
+
+def _stats(xs):
+    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
+
+
+def _run(root: Path, args: list[str], env_extra: dict | None = None) -> float:
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    env.update(env_extra or {})
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "gcs_planner", *args], cwd=root, env=env, check=False,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def _imports(root: Path) -> float:
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    code = f"import time; t = time.perf_counter(); {PLAN_IMPORTS}; print(time.perf_counter() - t)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, check=True,
+                         capture_output=True, text=True).stdout
+    return float(out.strip().splitlines()[-1])
+
+
+def _wait_figures(out: Path, t0: float, timeout_s: float = 120.0) -> float | None:
+    while time.perf_counter() - t0 < timeout_s:
+        if (out / "plan.png").exists() and (out / "states.png").exists():
+            return time.perf_counter() - t0
+        time.sleep(0.01)
+    return None
+
+
+def in_process_cold(scenario: str) -> float:
+    """The plan's optimal step, cold, in this process (CasADi caches dropped)."""
+    from gcs_planner.maps import chicago_paper_obstacles
+    from gcs_planner.planning import NavMesh, plan_seed
+    from gcs_planner.presets import CHICAGO_PAPER
+    from gcs_planner.trajectory import VehicleLimits, solve_blended, solve_optimal
+    from gcs_planner.trajectory.collocation import _INTERVAL_CACHE, _SOLVER_CACHE
+    from gcs_planner.trajectory.derivatives import _DERIV_CACHE
+
+    om = chicago_paper_obstacles()
+    lim = VehicleLimits.paper()
+    mesh = NavMesh.build(om.area, om.obstacles)
+    s, g = CHICAGO_PAPER.start_xy_m, CHICAGO_PAPER.goal_xy_m
+    r_max, r_min = lim.turn_radius_m(lim.speed_max_m_s), lim.turn_radius_m(lim.speed_min_m_s)
+    _SOLVER_CACHE.clear()
+    _INTERVAL_CACHE.clear()
+    _DERIV_CACHE.clear()
+    t0 = time.perf_counter()
+    if scenario == "heading":
+        solve_optimal(plan_seed(mesh, s, g, r_max), limits=lim, scenario="heading", obstacles=om.obstacles)
+    else:
+        solve_blended(plan_seed(mesh, s, g, r_max), plan_seed(mesh, s, g, r_min), limits=lim,
+                      obstacles=om.obstacles)
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--baseline", default=BASELINE_REV, metavar="REV")
+    ap.add_argument("--out", help="also write the JSON here")
+    args = ap.parse_args(argv)
+    t_all = time.perf_counter()
+    tmp = Path(tempfile.mkdtemp(prefix="fresh-bench-"))
+    base = tmp / "baseline"
+    subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(base), args.baseline],
+                   check=True, capture_output=True)
+    roots = {"current": REPO, "baseline": base}
+    plan = ["plan", "--preset", "chicago-paper", "--quiet"]
+    cases = {
+        "help": {"current": [["--help"]], "baseline": [["--help"]]},
+        "plan_seed": {"current": [plan + ["--method", "seed"]], "baseline": [plan + ["--method", "seed"]]},
+        "plan_optimal_heading": {"current": [plan + ["--method", "optimal", "--scenario", "heading"]],
+                                 "baseline": [plan + ["--method", "optimal", "--scenario", "heading"]]},
+        "plan_optimal_speed": {"current": [plan + ["--method", "optimal", "--scenario", "speed"]],
+                               "baseline": [plan + ["--method", "optimal", "--scenario", "speed"]]},
+    }
+    modes = {"background": [], "none": ["--no-figures"], "wait": ["--figures", "wait"]}
+    out: dict = {"benchmark": "fresh-process", "baseline_revision": args.baseline, "runs": args.runs,
+                 "machine": {"python": sys.version.split()[0], "platform": platform.platform(),
+                             "cpus": os.cpu_count(), "load_avg_1min_start": os.getloadavg()[0]},
+                 "cases": {}}
+    try:
+        # warm the file cache and .pyc files of both trees once
+        for root in roots.values():
+            _run(root, plan + ["--method", "seed", "--out", str(tmp / "warmup"), "--no-figures"])
+        for case, spec in cases.items():
+            entry: dict = {}
+            is_plan = case != "help"
+            variants = [("baseline", "baseline", spec["baseline"][0])]
+            if is_plan:
+                variants += [(f"current_figures_{m}", "current", spec["current"][0] + extra)
+                             for m, extra in modes.items()]
+            else:
+                variants.append(("current", "current", spec["current"][0]))
+            times = {name: [] for name, _, _ in variants}
+            figs: list[float] = []
+            parts: dict[str, list[dict]] = {name: [] for name, _, _ in variants}
+            for rnd in range(args.runs):
+                for name, who, argv_ in (variants if rnd % 2 == 0 else variants[::-1]):
+                    d = tmp / f"{case}-{name}-{rnd}"
+                    argv_full = argv_ + (["--out", str(d)] if is_plan else [])
+                    t0 = time.perf_counter()
+                    dt = _run(roots[who], argv_full)
+                    times[name].append(dt)
+                    if name == "current_figures_background":
+                        fd = _wait_figures(d, t0)
+                        if fd is not None:
+                            figs.append(fd)
+                    if is_plan and (d / "plan.json").exists():
+                        pj = json.loads((d / "plan.json").read_text())
+                        tm = dict(pj.get("timings_s") or {})
+                        if "optimal" in (pj.get("optimal") or {}) or tm:
+                            tm["rest_s"] = dt - sum(tm.values())
+                        parts[name].append(tm)
+            for name, xs in times.items():
+                e = {"wall_s": _stats(xs)}
+                if parts[name] and parts[name][0]:
+                    keys = parts[name][0].keys()
+                    e["breakdown_s"] = {k: statistics.median(p.get(k, 0.0) for p in parts[name]) for k in keys}
+                entry[name] = e
+            if figs:
+                entry["current_figures_background"]["figures_done_s"] = _stats(figs)
+            b = statistics.median(times["baseline"])
+            entry["ratio_current_over_baseline"] = {
+                name: statistics.median(times[name]) / b for name in times if name != "baseline"}
+            out["cases"][case] = entry
+        out["imports_s"] = {who: _stats([_imports(root) for _ in range(args.runs)]) for who, root in roots.items()}
+        for scen, case in (("heading", "plan_optimal_heading"), ("speed", "plan_optimal_speed")):
+            cold = [in_process_cold(scen) for _ in range(max(3, args.runs))]
+            e = out["cases"][case]
+            e["in_process_cold_solve_s"] = _stats(cold)
+            e["fresh_over_in_process"] = {
+                name: e[name]["wall_s"]["median"] / statistics.median(cold)
+                for name in e if name.startswith("current_figures_")}
+        c = out["cases"]
+        out["targets"] = {
+            "plan_optimal_fresh_over_in_process_cold_max": 1.3,
+            "plan_seed_over_baseline_max": 0.25,
+            "help_over_baseline_max": 0.3,
+            "met": {
+                "plan_optimal_heading": c["plan_optimal_heading"]["fresh_over_in_process"]["current_figures_background"] <= 1.3,
+                "plan_optimal_speed": c["plan_optimal_speed"]["fresh_over_in_process"]["current_figures_background"] <= 1.3,
+                "plan_seed": c["plan_seed"]["ratio_current_over_baseline"]["current_figures_background"] <= 0.25,
+                "help": c["help"]["ratio_current_over_baseline"]["current"] <= 0.3,
+            },
+        }
+    finally:
+        subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(base)],
+                       check=False, capture_output=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+    out["machine"]["load_avg_1min_end"] = os.getloadavg()[0]
+    out["total_s"] = time.perf_counter() - t_all
+    text = json.dumps(out, indent=2)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
