@@ -13,9 +13,11 @@ Each figure is the wall time of a new ``python -m gcs_planner ...`` process, fro
   CasADi functions), so that ``fresh_over_in_process`` is the issue's "fresh process ≤ 1.3× its
   solve" figure; ``figures_done_s``: when the background figures had both landed.
 
-The breakdown per plan run comes from its plan.json ``timings_s`` (map + mesh, seed, lower
-bounds, optimal, mission) and the rest (interpreter, imports, outputs, exit) is the wall time
-less those; ``imports_s`` times the plan path's imports alone in a fresh interpreter.
+``breakdown_s`` (one more process per variant): the plan path's imports, then the pipeline's
+steps timed in that process (map + mesh, seed queries, lower bounds, optimal solve, mission,
+writing the files — with ``wait`` figures included —, starting the figure renderer) and the
+interpreter's start and exit (wall less imports and command).  ``imports_s`` times the plan
+path's imports alone in fresh interpreters.
 
     .venv/bin/python bench/fresh.py [--runs 5] [--baseline REV] [--out FILE]
 """
@@ -60,6 +62,63 @@ def _imports(root: Path) -> float:
     out = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, check=True,
                          capture_output=True, text=True).stdout
     return float(out.strip().splitlines()[-1])
+
+
+BREAKDOWN = r"""
+import sys, time, json
+t_start = float(sys.argv[1]); marks = {}
+t0 = time.perf_counter()
+import gcs_planner.service.cli as cli
+import gcs_planner.service.pipeline as P
+import gcs_planner.service.outputs as O
+import gcs_planner.planning as PL
+import gcs_planner.trajectory
+try:
+    import gcs_planner.plan as PB
+except ImportError:  # the baseline has no plan package
+    PB = None
+marks["imports_s"] = time.perf_counter() - t0
+def wrap(mod, name, key):
+    f = getattr(mod, name, None)
+    if f is None:
+        return
+    def g(*a, **k):
+        t = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            marks[key] = marks.get(key, 0.0) + time.perf_counter() - t
+    setattr(mod, name, g)
+wrap(P.PlanContext, "load", "map_and_mesh_s")
+wrap(PL, "plan_seed", "seed_queries_s")
+wrap(P, "_bounds", "lower_bounds_s")
+wrap(P, "_lower_bounds", "lower_bounds_s")
+wrap(O, "write_all", "write_files_s")
+wrap(P, "_solve", "optimal_solve_s")
+wrap(O, "build_mission_and_fence", "mission_s")
+wrap(PB, "write_bundle", "write_files_s")
+wrap(O, "write_figures_detached", "start_figures_s")
+t = time.perf_counter()
+cli.main(sys.argv[2:])
+marks["command_s"] = time.perf_counter() - t
+print(json.dumps(marks))
+"""
+
+
+def _breakdown(root: Path, args: list[str]) -> dict:
+    """Where a fresh plan process spends its time (same process, wrapped pipeline steps)."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", BREAKDOWN, "0", *args], cwd=root, env=env,
+                         check=False, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    try:
+        marks = json.loads(out.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return {"error": out.stderr[-500:]}
+    marks["wall_s"] = wall
+    marks["interpreter_and_exit_s"] = wall - marks.get("imports_s", 0.0) - marks.get("command_s", 0.0)
+    return marks
 
 
 def _wait_figures(out: Path, t0: float, timeout_s: float = 120.0) -> float | None:
@@ -137,7 +196,6 @@ def main(argv=None) -> int:
                 variants.append(("current", "current", spec["current"][0]))
             times = {name: [] for name, _, _ in variants}
             figs: list[float] = []
-            parts: dict[str, list[dict]] = {name: [] for name, _, _ in variants}
             for rnd in range(args.runs):
                 for name, who, argv_ in (variants if rnd % 2 == 0 else variants[::-1]):
                     d = tmp / f"{case}-{name}-{rnd}"
@@ -149,18 +207,12 @@ def main(argv=None) -> int:
                         fd = _wait_figures(d, t0)
                         if fd is not None:
                             figs.append(fd)
-                    if is_plan and (d / "plan.json").exists():
-                        pj = json.loads((d / "plan.json").read_text())
-                        tm = dict(pj.get("timings_s") or {})
-                        if "optimal" in (pj.get("optimal") or {}) or tm:
-                            tm["rest_s"] = dt - sum(tm.values())
-                        parts[name].append(tm)
             for name, xs in times.items():
-                e = {"wall_s": _stats(xs)}
-                if parts[name] and parts[name][0]:
-                    keys = parts[name][0].keys()
-                    e["breakdown_s"] = {k: statistics.median(p.get(k, 0.0) for p in parts[name]) for k in keys}
-                entry[name] = e
+                entry[name] = {"wall_s": _stats(xs)}
+            if is_plan:  # one breakdown run per variant (the baseline's steps are named alike)
+                for name, who, argv_ in variants:
+                    d = tmp / f"{case}-{name}-breakdown"
+                    entry[name]["breakdown_s"] = _breakdown(roots[who], argv_ + ["--out", str(d)])
             if figs:
                 entry["current_figures_background"]["figures_done_s"] = _stats(figs)
             b = statistics.median(times["baseline"])

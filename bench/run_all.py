@@ -1,6 +1,6 @@
 """Run every benchmark and write one JSON with all their figures.
 
-Runs ``bench/seed.py``, ``bench/ocp.py`` and ``bench/upload.py`` (each prints one JSON document)
+Runs ``bench/seed.py``, ``bench/ocp.py`` (with ``--scaling``), ``bench/fresh.py`` and ``bench/upload.py`` (each prints one JSON document)
 as separate processes, so one's warm caches do not flatter another, and writes
 ``bench/results/all.json`` (or ``--out``) with the machine, versions and every figure.
 
@@ -19,15 +19,17 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHES = ("seed", "ocp", "upload")
+BENCHES = ("seed", "ocp", "fresh", "upload")
 
 
 def run_one(name: str, quick: bool) -> dict:
     argv = [sys.executable, str(HERE / f"{name}.py")]
     if quick and name in ("seed", "upload"):
         argv.append("--quick")
-    if quick and name == "ocp":
+    if quick and name in ("ocp", "fresh"):
         argv += ["--runs", "3"]
+    if name == "ocp":
+        argv.append("--scaling")
     t0 = time.perf_counter()
     proc = subprocess.run(argv, capture_output=True, text=True, cwd=HERE.parent, timeout=3600)
     wall = time.perf_counter() - t0

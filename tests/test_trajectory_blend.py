@@ -84,7 +84,7 @@ def test_blend_prunes_a_candidate_whose_bound_cannot_win() -> None:
                          parallel=False)
     assert all(c.result is not None for c in full.candidates)
     assert full.best_label == out.best_label and full.best.objective_s == pytest.approx(out.best.objective_s)
-    assert out.compute_time_s < full.compute_time_s
+    assert by["max-speed-radius"].solve_time_s == 0.0 and out.compute_time_s == by["min-speed-radius"].solve_time_s
 
 
 def test_blend_worker_process_gives_the_same_candidates(monkeypatch) -> None:
