@@ -155,6 +155,8 @@ def bundle_to_json(b: PlanBundle) -> dict[str, Any]:
         "corridor_bound_s": b.bounds.corridor_bound_s,
         "seed_clearance_shortest_length_m": b.bounds.seed_clearance_shortest_length_m,
         "seed_clearance_shortest_s": b.bounds.seed_clearance_shortest_s,
+        "bounds_computation": None if b.bounds.computation is None
+        else dict(b.bounds.computation),
         "gap_to_lower_bound": b.gap_to_lower_bound,
         "gap_to_corridor_bound": b.gap_to_corridor_bound,
         "mission": {
@@ -349,7 +351,9 @@ def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
                             corridor_bound_s=_num(doc.get("corridor_bound_s")),
                             seed_clearance_shortest_length_m=_num(
                                 doc.get("seed_clearance_shortest_length_m")),
-                            seed_clearance_shortest_s=_num(doc.get("seed_clearance_shortest_s")))
+                            seed_clearance_shortest_s=_num(doc.get("seed_clearance_shortest_s")),
+                            computation=doc.get("bounds_computation")
+                            if isinstance(doc.get("bounds_computation"), Mapping) else None)
     else:
         bounds = PlanBounds(lower_bound_s=_num(doc.get("lower_bound_free_s")),
                             seed_clearance_shortest_length_m=_num(

@@ -217,8 +217,14 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet and not args.json:
             print(f"[{fraction * 100:5.1f}%] {stage}: {message}", file=sys.stderr, flush=True)
 
-    bundle = run_plan(request, check_out_dir(Path(args.out)), progress=progress,
-                      figures=args.figures)
+    existed = Path(args.out).exists()
+    out = check_out_dir(Path(args.out))
+    try:
+        bundle = run_plan(request, out, progress=progress, figures=args.figures)
+    except BaseException:
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # a failed plan leaves no empty output folder behind
+        raise
     if args.json:
         print(json.dumps(plan_document(bundle), indent=2))
     else:
