@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
           f"{', '.join(result.figures)}, scenario1/, scenario2/, flight_plan/"
           + (", flight/" if result.flight else ""))
     print(f"Demo finished in {result.elapsed_s:.1f} s.")
-    failed = [k for k, o in result.outcomes.items() if o.status != "ok"]
+    failed = [k for k, o in result.outcomes.items() if getattr(o.status, "value", o.status) != "ok"]
     if failed:
         print(f"Not verified: {', '.join(failed)}")
         return 5
