@@ -47,13 +47,28 @@ def _stats(xs):
     return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
 
 
-def _run(root: Path, args: list[str], env_extra: dict | None = None) -> float:
+CPU: dict[str, list[float]] = {}
+
+
+def _children_cpu() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _run(root: Path, args: list[str], env_extra: dict | None = None, cpu_key: str | None = None) -> float:
+    """Wall time of one fresh process; its CPU time (user + system) goes to ``CPU[cpu_key]``."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     env.update(env_extra or {})
+    c0 = _children_cpu()
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "gcs_planner", *args], cwd=root, env=env, check=False,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    if cpu_key is not None:
+        CPU.setdefault(cpu_key, []).append(_children_cpu() - c0)
+    return wall
 
 
 def _imports(root: Path) -> float:
@@ -146,13 +161,14 @@ def in_process_cold(scenario: str) -> float:
     _SOLVER_CACHE.clear()
     _INTERVAL_CACHE.clear()
     _DERIV_CACHE.clear()
+    c0 = time.process_time()
     t0 = time.perf_counter()
     if scenario == "heading":
         solve_optimal(plan_seed(mesh, s, g, r_max), limits=lim, scenario="heading", obstacles=om.obstacles)
     else:
         solve_blended(plan_seed(mesh, s, g, r_max), plan_seed(mesh, s, g, r_min), limits=lim,
                       obstacles=om.obstacles)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def main(argv=None) -> int:
@@ -201,14 +217,14 @@ def main(argv=None) -> int:
                     d = tmp / f"{case}-{name}-{rnd}"
                     argv_full = argv_ + (["--out", str(d)] if is_plan else [])
                     t0 = time.perf_counter()
-                    dt = _run(roots[who], argv_full)
+                    dt = _run(roots[who], argv_full, cpu_key=f"{case}/{name}")
                     times[name].append(dt)
                     if name == "current_figures_background":
                         fd = _wait_figures(d, t0)
                         if fd is not None:
                             figs.append(fd)
             for name, xs in times.items():
-                entry[name] = {"wall_s": _stats(xs)}
+                entry[name] = {"wall_s": _stats(xs), "cpu_s": _stats(CPU[f"{case}/{name}"])}
             if is_plan:  # one breakdown run per variant (the baseline's steps are named alike)
                 for name, who, argv_ in variants:
                     d = tmp / f"{case}-{name}-breakdown"
@@ -218,14 +234,22 @@ def main(argv=None) -> int:
             b = statistics.median(times["baseline"])
             entry["ratio_current_over_baseline"] = {
                 name: statistics.median(times[name]) / b for name in times if name != "baseline"}
+            bc = statistics.median(CPU[f"{case}/baseline"])
+            entry["cpu_ratio_current_over_baseline"] = {
+                name: statistics.median(CPU[f"{case}/{name}"]) / bc for name in times if name != "baseline"}
             out["cases"][case] = entry
         out["imports_s"] = {who: _stats([_imports(root) for _ in range(args.runs)]) for who, root in roots.items()}
         for scen, case in (("heading", "plan_optimal_heading"), ("speed", "plan_optimal_speed")):
-            cold = [in_process_cold(scen) for _ in range(max(3, args.runs))]
+            runs = [in_process_cold(scen) for _ in range(max(3, args.runs))]
+            cold, cold_cpu = [r[0] for r in runs], [r[1] for r in runs]
             e = out["cases"][case]
             e["in_process_cold_solve_s"] = _stats(cold)
+            e["in_process_cold_solve_cpu_s"] = _stats(cold_cpu)
             e["fresh_over_in_process"] = {
                 name: e[name]["wall_s"]["median"] / statistics.median(cold)
+                for name in e if name.startswith("current_figures_")}
+            e["fresh_over_in_process_cpu"] = {
+                name: e[name]["cpu_s"]["median"] / statistics.median(cold_cpu)
                 for name in e if name.startswith("current_figures_")}
         c = out["cases"]
         out["targets"] = {
@@ -237,6 +261,12 @@ def main(argv=None) -> int:
                 "plan_optimal_speed": c["plan_optimal_speed"]["fresh_over_in_process"]["current_figures_background"] <= 1.3,
                 "plan_seed": c["plan_seed"]["ratio_current_over_baseline"]["current_figures_background"] <= 0.25,
                 "help": c["help"]["ratio_current_over_baseline"]["current"] <= 0.3,
+            },
+            "met_by_cpu_time": {
+                "plan_optimal_heading": c["plan_optimal_heading"]["fresh_over_in_process_cpu"]["current_figures_background"] <= 1.3,
+                "plan_optimal_speed": c["plan_optimal_speed"]["fresh_over_in_process_cpu"]["current_figures_background"] <= 1.3,
+                "plan_seed": c["plan_seed"]["cpu_ratio_current_over_baseline"]["current_figures_background"] <= 0.25,
+                "help": c["help"]["cpu_ratio_current_over_baseline"]["current"] <= 0.3,
             },
         }
     finally:

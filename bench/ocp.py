@@ -280,6 +280,7 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", default=BASELINE_REV, metavar="REV")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--scaling", action="store_true", help="also the route-length scaling table")
+    ap.add_argument("--scaling-runs", type=int, default=1, help="runs per route length (default 1)")
     ap.add_argument("--trapezoid", action="store_true", help="also the uniform-trapezoid baseline")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args(argv)
@@ -301,7 +302,7 @@ def main(argv=None) -> int:
     if args.trapezoid:
         out["trapezoid"] = bench_trapezoid(impls[0], out["chicago"])
     if args.scaling:
-        out["scaling"] = bench_scaling(impls[0], max(1, min(args.runs, 3)))
+        out["scaling"] = bench_scaling(impls[0], max(1, args.scaling_runs))
     # the paper's Table 2 for this map: seed query times and the optimal cold medians
     from gcs_planner.maps import chicago_paper_obstacles
     from gcs_planner.planning import NavMesh, plan_seed
