@@ -213,3 +213,29 @@ def figure_writer(limits):
         return [layout.plan_png.name, layout.states_png.name]
 
     return write
+
+
+def write_figures_detached(writer, bundle, out_dir) -> int | None:
+    """Draw ``writer``'s figures (plan.png, states.png) in a detached process, each under a
+    temporary name renamed into place when complete; draws them here when no detached process
+    can be started safely.  Returns the renderer's pid (None: drawn here)."""
+    import os
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from gcs_planner.plan.layout import PlanLayout
+    from gcs_planner.service.background import run_detached
+
+    final = PlanLayout(Path(out_dir))
+    tmp = SimpleNamespace(plan_png=final.root / f".{final.plan_png.name}.part.png",
+                          states_png=final.root / f".{final.states_png.name}.part.png")
+
+    def draw() -> None:
+        writer(tmp, bundle)
+        os.replace(tmp.plan_png, final.plan_png)
+        os.replace(tmp.states_png, final.states_png)
+
+    pid = run_detached(draw)
+    if pid is None:
+        writer(final, bundle)
+    return pid
