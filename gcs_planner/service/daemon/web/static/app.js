@@ -55,9 +55,7 @@
       else if (!token()) { showLogin(body.detail || "The one-time link was refused."); return false; }
     }
     if (!token()) { showLogin(); return false; }
-    const r = await fetch("v1/health", {headers: authHeaders()});
-    if (!r.ok) { showLogin("The token was refused; sign in again."); return false; }
-    return true;
+    return true;  // a refused token shows the sign-in form on the first API call
   }
 
   $("login-form").addEventListener("submit", async e => {
@@ -116,7 +114,7 @@
 
   function buildMap() {
     const c = app.city;
-    map = app.map = L.map("map", {zoomSnap: 0.25, maxZoom: 20, minZoom: 3, preferCanvas: false,
+    map = app.map = L.map("map", {zoomSnap: 0.25, maxZoom: 20, minZoom: 3, preferCanvas: true,
                                   attributionControl: true});
     const area = L.geoJSON(c.area, {style: {color: "#444", weight: 1, dashArray: "4 4", fill: false}, interactive: false});
     map.fitBounds(area.getBounds(), {padding: [10, 10]});
@@ -311,7 +309,10 @@
     row(dl, "objective", num(p.method === "optimal" ? o.objective_s : s.objective_s, 1, "s"));
     row(dl, "seed objective", num(s.objective_s, 1, "s"));
     row(dl, "lower bound", num(p.lower_bound_s, 1, "s"));
-    row(dl, "lower bound (free)", num(p.lower_bound_free_s, 1, "s"));
+    if (p.corridor_bound_s != null) row(dl, "corridor bound", num(p.corridor_bound_s, 1, "s"));
+    if (p.seed_clearance_shortest_s != null) row(dl, "seed-clearance shortest", num(p.seed_clearance_shortest_s, 1, "s"));
+    if (p.lower_bound_free_s != null) row(dl, "lower bound (free)", num(p.lower_bound_free_s, 1, "s"));
+    if (p.gap_to_lower_bound != null) row(dl, "gap to lower bound", `${(100 * p.gap_to_lower_bound).toFixed(1)} %`);
     row(dl, "min clearance", num(o.min_obstacle_distance_m != null ? o.min_obstacle_distance_m : s.min_obstacle_distance_m, 2, "m"));
     row(dl, "safety margin", num(p.safety_margin_m, 1, "m"));
     row(dl, "verified", o.verified != null ? (o.verified ? "yes" : "no") : (view.verified ? "yes" : "no"));
@@ -602,7 +603,8 @@
     $("margin").value = String(config.defaults.safety_margin_m);
     if (!map) { buildMap(); build3d(); } else map.invalidateSize();
     await new Promise(res => requestAnimationFrame(() => requestAnimationFrame(res)));
-    app.firstPaintMs = performance.now() - t0;
+    app.firstPaintMs = performance.now();  // since the navigation started: map drawn
+    app.startMs = performance.now() - t0;  // of which: after sign-in
     app.ready = true;
     setStatus("ready");
     stream();

@@ -112,7 +112,10 @@ window.GcsView3D = (function () {
     }
 
     let raf = 0;
-    function schedule() { if (!raf) raf = requestAnimationFrame(() => { raf = 0; render(); }); }
+    // drawn only while visible (the page opens on the 2D map; the tab switch renders)
+    function schedule() {
+      if (!raf && canvas.offsetParent !== null) raf = requestAnimationFrame(() => { raf = 0; render(); });
+    }
 
     let drag = null;
     canvas.addEventListener("pointerdown", e => { drag = [e.clientX, e.clientY]; canvas.setPointerCapture(e.pointerId); });
