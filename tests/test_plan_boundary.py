@@ -1,4 +1,5 @@
-"""Structure: only ``gcs_planner/plan/`` knows a plan directory's layout and ``plan.json``'s keys."""
+"""Structure: only ``gcs_planner/plan/`` knows a plan directory's layout and ``plan.json``'s keys,
+and the service's daemon speaks MAVLink only through ``gcs_planner.link``."""
 
 from __future__ import annotations
 
@@ -87,3 +88,19 @@ def test_the_plan_package_itself_is_seen_by_the_checks():
     hits = [h for path, tree in _modules() if PLAN_PACKAGE in path.parents
             for h in _layout_hits(tree)]
     assert {name for _, name in hits} == LAYOUT_NAMES
+
+
+def test_the_daemon_imports_nothing_from_pymavlink():
+    found = []
+    for path, tree in _modules():
+        if PACKAGE / "service" / "daemon" not in path.parents:
+            continue
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            found += [f"{path.relative_to(PACKAGE.parent)}:{node.lineno}: {n}" for n in names
+                      if n == "pymavlink" or n.startswith("pymavlink.")]
+    assert not found, "service/daemon/ imports pymavlink:\n" + "\n".join(found)

@@ -113,6 +113,17 @@ _NON_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                       mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_CAMERA}
 
 
+def mode_name(msg: Any) -> str:
+    """A HEARTBEAT's flight mode as the firmware names it (pymavlink's mode tables), or
+    ``custom-N`` when the tables do not know it."""
+    try:
+        from pymavlink import mavutil
+
+        return str(mavutil.mode_string_v10(msg))
+    except (KeyError, AttributeError, ValueError):
+        return f"custom-{msg.custom_mode}"
+
+
 def carries_signature(msg: Any) -> bool:
     """Whether a received MAVLink 2 message carried a signature (incompat flag SIGNED), also
     when we have no key to check it."""

@@ -25,6 +25,7 @@ from typing import Any
 
 from gcs_planner.errors import LinkError
 from gcs_planner.link.transport import GCS_COMPONENT_ID, GCS_SYSTEM_ID, SystemClock, Transport
+from gcs_planner.link.vehicle import mode_name
 from gcs_planner.service.daemon.datadir import private_dir
 from gcs_planner.units import dege7_to_deg, mm_to_m
 
@@ -405,7 +406,7 @@ def _update_telemetry(tel: VehicleTelemetry, msg: Any, mtype: str, now: float, l
         tel.vehicle_type = _MAV_TYPE_NAMES.get(msg.type, f"type-{msg.type}")
         tel.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
         tel.system_status = int(msg.system_status)
-        tel.mode = _mode_name(msg)
+        tel.mode = mode_name(msg)
     elif mtype == "GLOBAL_POSITION_INT":
         tel.position = {
             "lat_deg": dege7_to_deg(msg.lat),
@@ -426,15 +427,6 @@ def _update_telemetry(tel: VehicleTelemetry, msg: Any, mtype: str, now: float, l
     elif mtype == "STATUSTEXT":
         text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
         tel.statustext = (tel.statustext + [text.rstrip("\x00")])[-20:]
-
-
-def _mode_name(msg: Any) -> str:
-    try:
-        from pymavlink import mavutil
-
-        return str(mavutil.mode_string_v10(msg))
-    except (KeyError, AttributeError, ValueError):
-        return f"custom-{msg.custom_mode}"
 
 
 class VehicleManager:
