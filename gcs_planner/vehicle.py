@@ -23,6 +23,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
+from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.units import (
@@ -36,22 +37,13 @@ from gcs_planner.units import (
 )
 
 
-class AltitudeDatum(Enum):
+class AltitudeDatum(ParseableEnum):
     """What a cruise altitude is measured from: the home position, or mean sea level."""
+
+    __label__ = "altitude datum"
 
     HOME = "home"
     AMSL = "amsl"
-
-    @classmethod
-    def parse(cls, text: AltitudeDatum | str) -> AltitudeDatum:
-        if isinstance(text, AltitudeDatum):
-            return text
-        try:
-            return cls(str(text).strip().lower())
-        except ValueError:
-            raise ConfigError(
-                f"altitude datum: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
-            ) from None
 
 
 #: Largest turn radius at max speed that still makes a plan among buildings meaningful (m).
@@ -66,6 +58,7 @@ RATE_LIMIT_M_S = 100.0
 TRACKING_ERROR_LIMIT_M = 1000.0
 HOME_DISTANCE_LIMIT_M = 1_000_000.0
 CAPACITY_LIMIT_ITEMS = 65_535  # MAVLink mission counts are uint16
+
 
 _POSITIVE_FLOATS = (
     "speed_max_m_s", "speed_min_m_s", "turn_rate_max_rad_s", "heading_accel_max_rad_s2",
@@ -238,13 +231,9 @@ def _number(value: Any, where: str, name: str) -> float:
 
 
 def _enum(cls, value, where: str, name: str):
-    if isinstance(value, cls):
-        return value
-    try:
-        return cls(str(value).strip().lower())
-    except ValueError:
-        raise ConfigError(f"{where}: {name}: unknown {value!r}; valid: "
-                          f"{', '.join(m.value for m in cls)}") from None
+    from gcs_planner.enums import parse_enum
+
+    return parse_enum(cls, value, f"{where}: {name}")
 
 
 # --- built-in profiles ---------------------------------------------------------------------
@@ -271,6 +260,7 @@ PAPER_GROUP1 = VehicleProfile(
     ),
 )
 """The paper's group-1 SUAS (default of ``--preset chicago-paper`` and of ``plan``)."""
+
 
 MULTIROTOR_SMALL = VehicleProfile(
     name="multirotor-small",
@@ -299,6 +289,7 @@ MULTIROTOR_SMALL = VehicleProfile(
     ),
 )
 """A typical small multirotor flying ArduCopter's default waypoint navigation."""
+
 
 FIXEDWING_SMALL = VehicleProfile(
     name="fixedwing-small",
@@ -331,6 +322,7 @@ BUILTIN_PROFILES: dict[str, VehicleProfile] = {
     p.name: p for p in (PAPER_GROUP1, MULTIROTOR_SMALL, FIXEDWING_SMALL)
 }
 DEFAULT_PROFILE = PAPER_GROUP1
+
 
 #: How each profile field is read from a TOML value or a CLI string (unit strings accepted).
 FIELD_PARSERS = {

@@ -39,12 +39,12 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 from numpy.typing import ArrayLike
 from shapely.geometry import Point, Polygon
 
+from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint, LocalFrame, enu_yaw_to_compass_deg
 from gcs_planner.mission.items import (
@@ -61,24 +61,18 @@ from gcs_planner.units import deg_to_dege7
 
 log = logging.getLogger(__name__)
 
+
 NAN = float("nan")
 
 
-class EndAction(Enum):
+class EndAction(ParseableEnum):
     """What the mission does at the goal."""
+
+    __label__ = "end"
 
     LOITER = "loiter"  # NAV_LOITER_UNLIM at the goal
     LAND = "land"  # NAV_LAND at the goal
     RTL = "rtl"  # goal waypoint, then NAV_RETURN_TO_LAUNCH (the return leg is not obstacle-checked)
-
-    @classmethod
-    def parse(cls, text: str) -> EndAction:
-        try:
-            return cls(str(text).lower())
-        except ValueError:
-            raise ConfigError(
-                f"end: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
-            ) from None
 
 
 @dataclass(frozen=True)

@@ -8,43 +8,29 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum, IntEnum
+from enum import IntEnum
 
+from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint
 
 
-class Firmware(Enum):
+class Firmware(ParseableEnum):
     """Autopilot firmware conventions."""
+
+    __label__ = "firmware"
 
     PX4 = "px4"
     ARDUPILOT = "ardupilot"
 
-    @classmethod
-    def parse(cls, text: str) -> Firmware:
-        """From a CLI/config string, with the valid names in the error."""
-        try:
-            return cls(str(text).lower())
-        except ValueError:
-            raise ConfigError(
-                f"firmware: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
-            ) from None
 
-
-class VehicleKind(Enum):
+class VehicleKind(ParseableEnum):
     """Airframe class: parameter meanings differ (ArduPilot Plane vs Copter)."""
+
+    __label__ = "vehicle"
 
     PLANE = "plane"
     COPTER = "copter"
-
-    @classmethod
-    def parse(cls, text: str) -> VehicleKind:
-        try:
-            return cls(str(text).lower())
-        except ValueError:
-            raise ConfigError(
-                f"vehicle: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
-            ) from None
 
 
 class MissionType(IntEnum):

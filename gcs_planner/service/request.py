@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field, replace
-from enum import Enum
 from pathlib import Path
 
+from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError, PlannerError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
@@ -20,36 +20,22 @@ from gcs_planner.units import parse_length_m
 from gcs_planner.vehicle import DEFAULT_PROFILE, AltitudeDatum, VehicleProfile
 
 
-class ScenarioName(Enum):
+class ScenarioName(ParseableEnum):
     """The paper's two scenarios: heading-rate control only, or heading-rate and speed control."""
+
+    __label__ = "scenario"
 
     HEADING = "heading"
     SPEED = "speed"
 
-    @classmethod
-    def parse(cls, text: str) -> ScenarioName:
-        try:
-            return cls(str(text).lower())
-        except ValueError:
-            raise ConfigError(
-                f"scenario: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
-            ) from None
 
-
-class SearchName(Enum):
+class SearchName(ParseableEnum):
     """Channel search: ``first`` is the paper's Triplanner; ``best`` is within 1 % of exact."""
+
+    __label__ = "search"
 
     FIRST = "first"
     BEST = "best"
-
-    @classmethod
-    def parse(cls, text: str) -> SearchName:
-        try:
-            return cls(str(text).lower())
-        except ValueError:
-            raise ConfigError(
-                f"search: unknown {text!r}; valid: {', '.join(m.value for m in cls)}"
-            ) from None
 
 
 @dataclass(frozen=True)

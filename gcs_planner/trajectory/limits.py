@@ -7,33 +7,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
 
 from gcs_planner import presets
+from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError
 
 
-class Scenario(Enum):
+class Scenario(ParseableEnum):
     """Which optimal-control problem is solved.
 
     ``HEADING``: speed fixed at the maximum, one control (heading acceleration ψ), five states.
     ``SPEED``: controls ψ and the speed rate a, six states, speed between the limits.
     """
 
+    __label__ = "scenario"
+
     HEADING = "heading"
     SPEED = "speed"
-
-    @classmethod
-    def parse(cls, value: Scenario | str) -> Scenario:
-        """Accept a :class:`Scenario` or its name (``"heading"`` / ``"speed"``)."""
-        if isinstance(value, Scenario):
-            return value
-        try:
-            return cls(str(value).lower())
-        except ValueError:
-            raise ConfigError(
-                f"scenario must be one of {[s.value for s in cls]}, got {value!r}"
-            ) from None
 
 
 @dataclass(frozen=True)
