@@ -7,6 +7,14 @@ median/p95, states, and the planning time of one request in-process for an in-ru
 (throughput vs. one process planning serially).
 
     .venv/bin/python bench/service.py [--n 50] [--method seed] [--workers 2] [--figures]
+
+``--post-latency``: the answer time of ``POST /v1/plans`` (accept, persist, 202) while both
+planning workers are busy with optimal plans, first as the machine is, then with ``--load``
+(default 4) busy processes started by the bench (each bounded to ``--load-max-s``).  Prints JSON
+and writes ``bench/results/service_post_latency.json``: median/p95/max per phase, the share
+under 100 ms, and in how many samples both workers were planning.
+
+    .venv/bin/python bench/service.py --post-latency [--posts 60] [--load 4]
 """
 
 from __future__ import annotations
@@ -24,7 +32,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from gcs_planner.service.daemon.testing import DaemonProcess  # noqa: E402
+from gcs_planner.service.daemon.testing import BusyLoad, DaemonProcess  # noqa: E402
+
+#: Optimal plans of the speed scenario (corridor blending: the longest request) keep the workers
+#: busy while the POST latency is measured.
+BUSY_REQUEST = {"preset": "chicago-paper", "method": "optimal", "scenario": "speed",
+                "options": {"figures": False}}
 
 
 def _request(method: str, figures: bool, i: int) -> dict:
@@ -52,6 +65,62 @@ def serial_baseline_s(method: str, figures: bool, repeats: int = 3) -> float:
     return statistics.median(times)
 
 
+def _planning(client) -> int:
+    return len(client.get("/v1/plans", params={"state": "planning"}).json()["plans"])
+
+
+def post_latency_phase(workers: int, posts: int, load: int, load_max_s: float) -> dict:
+    """POST latencies (s) with both workers busy, under ``load`` extra busy processes."""
+    with tempfile.TemporaryDirectory() as tmp, BusyLoad(load, max_s=load_max_s):
+        d = DaemonProcess(REPO / "geodata" / "chicago_loop.geojson", Path(tmp) / "data",
+                          extra_args=["--preset", "chicago-paper", "--workers", str(workers)])
+        with d:
+            client = d.client()
+            queued = [client.post("/v1/plans", json=BUSY_REQUEST).json()["id"]
+                      for _ in range(4 * workers)]
+            t_wait = time.monotonic()
+            while _planning(client) < workers:
+                if time.monotonic() - t_wait > 300:
+                    raise RuntimeError("the planning workers never became busy")
+                time.sleep(0.1)
+            lat, busy, codes = [], 0, {}
+            for i in range(posts):
+                if _planning(client) < workers:  # keep the queue of long plans filled
+                    queued += [client.post("/v1/plans", json=BUSY_REQUEST).json()["id"]
+                               for _ in range(workers)]
+                busy += _planning(client) >= workers
+                t0 = time.perf_counter()
+                r = client.post("/v1/plans", json=_request("seed", False, i))
+                lat.append(time.perf_counter() - t0)
+                codes[r.status_code] = codes.get(r.status_code, 0) + 1
+                time.sleep(0.05)
+            load_avg = os.getloadavg()[0]
+            d.stop()
+    lat_sorted = sorted(lat)
+    return {"extra_busy_processes": load, "posts": posts,
+            "status_codes": {str(k): v for k, v in codes.items()},
+            "samples_with_all_workers_planning": busy,
+            "load_average_1m": round(load_avg, 2),
+            "latency_ms": {"median": round(1e3 * statistics.median(lat), 1),
+                           "p95": round(1e3 * lat_sorted[int(0.95 * (len(lat) - 1))], 1),
+                           "max": round(1e3 * lat_sorted[-1], 1)},
+            "share_within_100ms": round(sum(x <= 0.1 for x in lat) / len(lat), 3)}
+
+
+def post_latency_main(args) -> int:
+    phases = [post_latency_phase(args.workers, args.posts, 0, args.load_max_s),
+              post_latency_phase(args.workers, args.posts, args.load, args.load_max_s)]
+    out = {"bench": "service_post_latency", "workers": args.workers,
+           "cpu_count": os.cpu_count(), "target_ms": 100, "phases": phases,
+           "p95_ratio_loaded_over_as_is": round(phases[1]["latency_ms"]["p95"]
+                                                / max(phases[0]["latency_ms"]["p95"], 1e-9), 3)}
+    text = json.dumps(out, indent=2)
+    out_path = REPO / "bench" / "results" / "service_post_latency.json"
+    out_path.write_text(text + "\n")
+    print(text)
+    return 0 if all(set(p["status_codes"]) == {"202"} for p in phases) else 1
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=50)
@@ -59,7 +128,15 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--figures", action="store_true", help="also render plan.png/states.png")
     ap.add_argument("--timeout-s", type=float, default=600.0)
+    ap.add_argument("--post-latency", action="store_true",
+                    help="measure POST /v1/plans latency with busy workers, without and with load")
+    ap.add_argument("--posts", type=int, default=60)
+    ap.add_argument("--load", type=int, default=4, help="busy processes in the loaded phase")
+    ap.add_argument("--load-max-s", type=float, default=300.0,
+                    help="each busy process ends by itself after this long")
     args = ap.parse_args(argv)
+    if args.post_latency:
+        return post_latency_main(args)
 
     with tempfile.TemporaryDirectory() as tmp:
         d = DaemonProcess(REPO / "geodata" / "chicago_loop.geojson", Path(tmp) / "data",

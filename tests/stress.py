@@ -12,25 +12,13 @@ load is real competition for the cores: it checks that no test depends on the ma
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 import time
 
 import pytest
 
-#: A busy loop that exits by itself after ``max_s`` or when its parent (pytest) is gone.
-_SPIN = """
-import os, sys, time
-end = time.monotonic() + float(sys.argv[1])
-parent = os.getppid()
-n = 0
-while time.monotonic() < end:
-    n += 1
-    if n % 200000 == 0 and os.getppid() != parent:
-        break
-"""
+from gcs_planner.service.daemon.testing import BusyLoad
 
-_PROCS: list[subprocess.Popen] = []
+_LOAD: list[BusyLoad] = []
 
 
 def add_options(parser: pytest.Parser) -> None:
@@ -52,24 +40,13 @@ def start_load(config: pytest.Config) -> None:
     if not config.getoption("stress") or not _is_controller(config):
         return
     n = max(0, int(config.getoption("stress_procs")))
-    max_s = float(config.getoption("stress_max_s"))
-    for _ in range(n):
-        _PROCS.append(subprocess.Popen([sys.executable, "-c", _SPIN, repr(max_s)],
-                                       stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                       stderr=subprocess.DEVNULL))
+    _LOAD.append(BusyLoad(n, max_s=float(config.getoption("stress_max_s"))).start())
     config.stash[_STARTED] = (time.monotonic(), os.getloadavg()[0])
 
 
 def stop_load() -> None:
-    while _PROCS:
-        proc = _PROCS.pop()
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+    while _LOAD:
+        _LOAD.pop().stop()
 
 
 def select(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -88,7 +65,7 @@ def select(config: pytest.Config, items: list[pytest.Item]) -> None:
 def report_header(config: pytest.Config) -> str | None:
     if not config.getoption("stress"):
         return None
-    return (f"stress: {len(_PROCS)} busy processes started by this run "
+    return (f"stress: {sum(load.n for load in _LOAD)} busy processes started by this run "
             f"(each ends after {config.getoption('stress_max_s'):g} s), "
             f"load average {os.getloadavg()[0]:.1f} at start")
 

@@ -37,6 +37,60 @@ def time_factor() -> float:
         return 1.0
 
 
+#: A busy loop that ends by itself after ``argv[1]`` seconds or when its parent is gone.
+_SPIN = """
+import os, sys, time
+end = time.monotonic() + float(sys.argv[1])
+parent = os.getppid()
+n = 0
+while time.monotonic() < end:
+    n += 1
+    if n % 200000 == 0 and os.getppid() != parent:
+        break
+"""
+
+
+class BusyLoad:
+    """``n`` processes spinning on the CPU (a loaded machine for stress tests and benchmarks).
+
+    Each ends by itself after ``max_s`` seconds or when its parent dies, so no spinner outlives
+    its run even after a ``kill -9``; :meth:`stop` (or leaving the context) ends them at once.
+    """
+
+    def __init__(self, n: int = 4, *, max_s: float = 600.0) -> None:
+        if n < 0 or not max_s > 0:
+            raise ValueError(f"BusyLoad: n >= 0 and max_s > 0, got {n!r}, {max_s!r}")
+        self.n = n
+        self.max_s = max_s
+        self.procs: list[subprocess.Popen] = []
+        self.started_s: float | None = None
+
+    def start(self) -> BusyLoad:
+        for _ in range(self.n):
+            self.procs.append(subprocess.Popen(
+                [sys.executable, "-c", _SPIN, repr(float(self.max_s))], stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        self.started_s = time.monotonic()
+        return self
+
+    def stop(self) -> None:
+        while self.procs:
+            proc = self.procs.pop()
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(timeout=5)
+
+    def __enter__(self) -> BusyLoad:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
 class DaemonProcess:
     """``gcs-planner serve`` in a subprocess.
 
