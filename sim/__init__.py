@@ -34,7 +34,10 @@ seconds per wall second.  Telemetry rates, the offboard-loss rule (setpoints at 
 time, so a streamer must send at ≥ 2·N Hz wall), loiter/delay times and tlog timestamps use sim
 time.  Protocol timers that the peer also runs (mission transfer re-requests 1.5 s × 5, the
 reboot silence, link latency) use wall time.  Link faults draw from seeded generators, one per
-direction.
+direction.  ``--lockstep-lead SIM_S`` couples the sim to its ground station: it advances at most
+SIM_S simulated seconds past the last packet it received, then holds (HEARTBEAT once per wall
+second only), so a GCS starved of CPU pauses the vehicle instead of falling behind it.  Tests
+wait on the sim's clock: ``SimProcess.wait_until(pred, sim_s=..., what=...)``.
 
 Python fixture
 --------------

@@ -22,6 +22,7 @@ from gcs_planner.service.daemon.auth import TOKEN_FILE_NAME, load_or_create_toke
 from gcs_planner.service.daemon.core import Daemon
 from gcs_planner.service.daemon.settings import DaemonSettings
 from gcs_planner.service.daemon.store import PlanState, Store, UploadState
+from sim.testing import wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -76,14 +77,13 @@ def api(tmp_path: Path, map_file: Path):
         yield client, daemon, token, data_dir
 
 
-def wait_plan(client: TestClient, plan_id: str, timeout_s: float = 30.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+def wait_plan(client: TestClient, plan_id: str, timeout_s: float = 120.0) -> dict:
+    """The plan's body once it has ended (a generous wall deadline: workers are processes)."""
+    def ended():
         body = client.get(f"/v1/plans/{plan_id}").json()
-        if body["state"] in ("done", "failed", "interrupted"):
-            return body
-        time.sleep(0.05)
-    raise AssertionError(f"plan {plan_id} did not finish: {body}")
+        return body if body["state"] in ("done", "failed", "interrupted") else None
+
+    return wait_until(ended, wall_s=timeout_s, what=f"plan {plan_id} ended")
 
 
 def token_text(data_dir: Path) -> str:
@@ -259,12 +259,10 @@ def test_inbox_moves_processed_files(api) -> None:
     (inbox / "good.json").write_text(json.dumps(GOOD))
     (inbox / "nopath.json").write_text(json.dumps({**GOOD, "start": "666m,0m"}))
     (inbox / "invalid.json").write_text(json.dumps({"start": "91,0", "goal": "1m,1m"}))
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        if ((inbox / "done" / "good.json").exists() and (inbox / "failed" / "nopath.json").exists()
-                and (inbox / "failed" / "invalid.json").exists()):
-            break
-        time.sleep(0.1)
+    wait_until(lambda: ((inbox / "done" / "good.json").exists()
+                        and (inbox / "failed" / "nopath.json").exists()
+                        and (inbox / "failed" / "invalid.json").exists()),
+               wall_s=120, poll_s=0.1, what="the three inbox files moved to done/ and failed/")
     result = json.loads((inbox / "done" / "good.result.json").read_text())
     assert client.get(f"/v1/plans/{result['plan_id']}").json()["state"] == "done"
     err = json.loads((inbox / "failed" / "invalid.error.json").read_text())

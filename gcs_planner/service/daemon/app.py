@@ -97,7 +97,10 @@ def create_app(
         return JSONResponse(status_code=409, content={"detail": str(exc)})
 
     @app.post("/v1/plans", status_code=202, summary="Queue a plan request")
-    def post_plan(body: PlanRequestBody) -> dict[str, Any]:
+    async def post_plan(body: PlanRequestBody) -> dict[str, Any]:
+        # on the event loop, no thread hop: a few ms of checks and one committed row, then the
+        # pool's queue (planning itself runs in the worker processes); under load every hop to
+        # a thread and back is another wait for a time slice
         rec = daemon.submit_plan(body.normalized(), source="api")
         return {"id": rec.id, "state": rec.state.value, "url": f"/v1/plans/{rec.id}"}
 
