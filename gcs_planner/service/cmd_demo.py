@@ -30,10 +30,10 @@ def run(args: argparse.Namespace) -> int:
     if result.flight:
         f = result.flight
         if f.get("ok"):
-            fp = result.outcomes["flight_plan"].plan_json
-            print(f"\nSITL flight of scenario 2 re-planned with a {fp['safety_margin_m']:g} m "
-                  f"safety margin (optimal {fp['optimal']['objective_s']:.1f} s, min obstacle "
-                  f"distance {fp['optimal']['min_obstacle_distance_m']:.2f} m) —")
+            fp = result.outcomes["flight_plan"]
+            print(f"\nSITL flight of scenario 2 re-planned with a {fp.query.safety_margin_m:g} m "
+                  f"safety margin (optimal {fp.optimal.objective_s:.1f} s, min obstacle "
+                  f"distance {fp.verification.min_obstacle_distance_m:.2f} m) —")
             print(f"flown by the SITL ({f.get('autopilot')} {f.get('vehicle')}, "
                   f"{f.get('mode')} mode, {f.get('items_total')} items): "
                   f"last item reached: {'yes' if f.get('last_item_reached') else 'NO'}, "
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
           f"{', '.join(result.figures)}, scenario1/, scenario2/, flight_plan/"
           + (", flight/" if result.flight else ""))
     print(f"Demo finished in {result.elapsed_s:.1f} s.")
-    failed = [k for k, o in result.outcomes.items() if o.status != "ok"]
+    failed = [k for k, o in result.outcomes.items() if getattr(o.status, "value", o.status) != "ok"]
     if failed:
         print(f"Not verified: {', '.join(failed)}")
         return 5
