@@ -62,12 +62,16 @@ class SimConfig:
     max_items: int = 1000
     profile: VehicleProfile | None = None
     signing_key: bytes | None = None           # MAVLink 2 signing: sign all, drop unsigned
+    ekf_delay_s: float = 0.0                   # ArduCopter: no position estimate before (sim s)
+    auto_options: int = 0                      # ArduCopter AUTO_OPTIONS (bit 0: arm in AUTO)
 
     def __post_init__(self) -> None:
         if not self.speedup > 0:
             raise ValueError(f"speedup must be > 0, got {self.speedup!r}")
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"sysid must be 1..255, got {self.sysid!r}")
+        if not self.ekf_delay_s >= 0:
+            raise ValueError(f"ekf_delay_s must be >= 0, got {self.ekf_delay_s!r}")
         if self.fence_action not in ("report", "hold", "rtl", "land"):
             raise ValueError(f"fence_action must be report, hold, rtl or land, got "
                              f"{self.fence_action!r}")
@@ -84,6 +88,8 @@ class Autopilot:
         self.frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
         self.params = ParamStore(cfg.autopilot, cfg.vehicle, cfg.sysid, self.profile.cruise_m_s)
         self._set_fence_action_param(cfg.fence_action)
+        if self.params.has("AUTO_OPTIONS"):
+            self.params.set("AUTO_OPTIONS", cfg.auto_options)
         self.sysid = cfg.sysid
         self.mav = mav.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
         self.parser = mav.MAVLink(None)
@@ -109,7 +115,7 @@ class Autopilot:
         self.fc = self._new_vehicle()
         self.mission_server = MissionServer(
             cfg.autopilot, self.emit, self._home_item, self._on_stored,
-            max_items={MISSION: cfg.max_items, FENCE: 256, 2: 32})
+            max_items={MISSION: cfg.max_items, FENCE: 256, 2: 32}, vehicle=cfg.vehicle)
         self.mission_server.current_seq = lambda: self.fc.mission.current
         self.telemetry = Telemetry(self.fc, cfg.speedup)
         self.rebooting_until: float | None = None
@@ -126,6 +132,7 @@ class Autopilot:
         fc = FlightController(self.profile, self.codec, self.params, self.frame,
                               self.cfg.home_alt_m, t0_s=self.t_s)
         fc.fence_action = self._fence_action_from_params()
+        fc.position_ready_t_s = self.t_s + self.cfg.ekf_delay_s
         return fc
 
     def _set_fence_action_param(self, action: str) -> None:
@@ -153,11 +160,27 @@ class Autopilot:
         items = self.mission_server.lists[mission_type]
         if mission_type == MISSION:
             self.fc.mission.load(self.mission_server.items(MISSION))
+            if self.cfg.autopilot == "px4":
+                self._px4_feasibility()
             n = len(items) - (1 if self.cfg.autopilot == "ardupilot" else 0)
             self.statustext(mav.MAV_SEVERITY_INFO, f"Mission stored: {n} items")
         elif mission_type == FENCE:
             self.fc.set_fence(FenceGeometry.from_items(items, self.frame))
             self.statustext(mav.MAV_SEVERITY_INFO, f"Fence stored: {len(items)} items")
+
+    def _px4_feasibility(self) -> None:
+        """PX4's navigator checks a new mission (MissionFeasibility/FeasibilityChecker.cpp);
+        an infeasible one stays stored but mission mode refuses it."""
+        from sim.firmware_storage import px4_feasibility
+
+        lat, lon, _ = self.telemetry.geodetic()
+        why = px4_feasibility(self.mission_server.items(MISSION), vehicle=self.cfg.vehicle,
+                              position_deg=(lat, lon), landed=self.fc.state.on_ground,
+                              dist_1wp_m=self.params.get("MIS_DIST_1WP"),
+                              takeoff_land_req=int(self.params.get("MIS_TKO_LAND_REQ")))
+        self.fc.mission.invalid_reason = why
+        if why:
+            self.statustext(mav.MAV_SEVERITY_CRITICAL, why)
 
     # --- output --------------------------------------------------------------------------------
     def emit(self, msg) -> None:
@@ -377,6 +400,11 @@ class Autopilot:
     def _drain_events(self) -> None:
         fc = self.fc
         events, fc.events = fc.events, []
+        if self.cfg.autopilot == "ardupilot":
+            # MISSION_ITEM_REACHED is a deferred message in ArduPilot: a mode change made in
+            # the same loop (Plane's RTL item) reaches the GCS first
+            events = [e for e in events if e[0] != "reached"] + \
+                [e for e in events if e[0] == "reached"]
         for ev in events:
             kind = ev[0]
             if kind == "text":

@@ -97,6 +97,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heading-accel", default=None, help="heading-acceleration limit (1deg/s2)")
     p.add_argument("--signing-key", default=None, metavar="HEX",
                    help="MAVLink 2 signing key (64 hex digits): sign everything, drop unsigned")
+    p.add_argument("--ekf-delay", type=float, default=0.0, metavar="SIM_S",
+                   help="ArduCopter: no position estimate for this long after boot (sim s; a "
+                        "real SITL takes 10-20 s): arming in GUIDED/LOITER/AUTO is refused with "
+                        "'PreArm: Need Position Estimate' meanwhile")
+    p.add_argument("--auto-options", type=int, default=0,
+                   help="ArduCopter AUTO_OPTIONS (bit 0 allows arming in AUTO; default 0)")
     p.add_argument("--dt", type=float, default=0.02, help="simulation step, s")
     p.add_argument("--log-level", default="WARNING")
     return p
@@ -143,7 +149,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         reboot_at_s=args.reboot_at, reboot_duration_s=args.reboot_duration,
         control_port=args.control_port, max_wall_s=args.max_wall_s,
         exit_with_parent=args.exit_with_parent, max_items=args.max_items, profile=profile,
-        signing_key=key)
+        signing_key=key, ekf_delay_s=args.ekf_delay, auto_options=args.auto_options)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,7 +64,9 @@ def handle_command(ap: Autopilot, a: CommandArgs) -> int:
     c = a.command
     if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
         ok, why = fc.arm(_i(a.p1) >= 1 or a.p1 >= 0.5, force=_i(a.p2) == FORCE_MAGIC)
-        return _result(ap, ok, why, DENIED)
+        # ArduPilot answers a failed arming check with MAV_RESULT_FAILED
+        # (GCS_Common.cpp handle_command_component_arm_disarm)
+        return _result(ap, ok, why, FAILED if ap.cfg.autopilot == "ardupilot" else DENIED)
     if c == mav.MAV_CMD_NAV_TAKEOFF:
         alt = a.p7
         if ap.cfg.autopilot == "px4":

@@ -64,6 +64,8 @@ class FlightController:
         self.fence_breach_count = 0
         self.fence_breach_time_s = 0.0
         self.fence_action = "report"
+        #: sim time from which the EKF has a position (ArduPilot "Need Position Estimate" before)
+        self.position_ready_t_s = t0_s
 
     # --- events and conversions ------------------------------------------------------------
     def emit(self, kind: str, *payload) -> None:
@@ -108,10 +110,33 @@ class FlightController:
         self.emit("home")
 
     # --- arming and modes --------------------------------------------------------------------
+    @property
+    def has_position_estimate(self) -> bool:
+        return self.t_s >= self.position_ready_t_s
+
+    def arming_refusal(self) -> str:
+        """Why ArduCopter would refuse to arm now ("" if it would arm); see CONFORMANCE.md.
+
+        ``AP_Arming_Copter::mandatory_gps_checks``: a mode that needs a position (GUIDED, LOITER,
+        AUTO, RTL) is not armable before the EKF has one ("Need Position Estimate");
+        ``ModeAuto::allows_arming``: AUTO arms only with AUTO_OPTIONS bit 0 (AllowArming).
+        """
+        if self.codec.autopilot != "ardupilot" or self.codec.vehicle != "copter":
+            return ""
+        if self.mode == Mode.MISSION and not int(self.params.get("AUTO_OPTIONS")) & 1:
+            return "Arm: Auto mode not armable"
+        needs_position = self.mode in (Mode.MISSION, Mode.OFFBOARD, Mode.HOLD, Mode.RTL)
+        if needs_position and not self.has_position_estimate:
+            return "PreArm: Need Position Estimate"
+        return ""
+
     def arm(self, arm: bool, force: bool = False) -> tuple[bool, str]:
         if arm == self.armed:
             return True, ""
         if arm:
+            why = self.arming_refusal()
+            if why and not (force and why.startswith("PreArm")):
+                return False, why
             self.armed = True
             if self.state.on_ground:
                 self.set_home_here()
@@ -131,6 +156,12 @@ class FlightController:
             return False, f"Mode {mode.value} not available"
         if mode == Mode.MISSION and not self.mission.has_items:
             return False, "Mission rejected: no mission uploaded"
+        if mode == Mode.MISSION and self.mission.invalid_reason:
+            return False, f"No valid mission available ({self.mission.invalid_reason})"
+        if (mode == Mode.MISSION and self.mode != Mode.MISSION and self.armed
+                and self.state.on_ground and self.codec.autopilot == "ardupilot"
+                and self.codec.vehicle == "copter" and not self.mission.starts_with_takeoff()):
+            return False, "Auto: Missing Takeoff Cmd"   # ArduCopter/mode_auto.cpp ModeAuto::init
         if (mode == Mode.OFFBOARD and self.codec.autopilot == "px4"
                 and not self._setpoint_fresh()):
             return False, "Offboard rejected: no setpoints received"

@@ -137,7 +137,9 @@ class MiniGcs:
             if not 0 <= msg.seq < len(items):
                 continue
             fields = self._fields(items[msg.seq], msg.seq, mission_type)
-            if legacy or msg.get_type() == "MISSION_REQUEST":
+            # ArduPilot always requests with MISSION_REQUEST; ground stations answer it with
+            # MISSION_ITEM_INT (exact degE7) unless told to be a legacy client
+            if legacy:
                 scale = 1e7 if fields[1] in (0, 3, 5, 6) else 1.0
                 f = list(fields)
                 f[9], f[10] = f[9] / scale, f[10] / scale

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs_planner.units import dege7_to_deg
 from sim.guidance import Leg, LegFollower, Steer, loiter_steer
+from sim.modes import Mode
 
 if TYPE_CHECKING:
     from sim.flight import FlightController
@@ -47,6 +48,8 @@ class MissionExecutor:
         self._jumps: dict[int, int] = {}
         self._prev_xy: tuple[float, float] | None = None
         self._carry: tuple | None = None   # (entry arc, tangent distance) from a turn start
+        #: PX4: why the feasibility check refused the stored mission ("" when valid)
+        self.invalid_reason = ""
 
     # --- list management -------------------------------------------------------------------
     def load(self, items: list[StoredItem]) -> None:
@@ -68,6 +71,22 @@ class MissionExecutor:
     @property
     def has_items(self) -> bool:
         return len(self.items) > self.first_seq
+
+    def starts_with_takeoff(self) -> bool:
+        """AP_Mission::starts_with_takeoff_cmd: the first NAV command from the current item
+        (NAV_DELAY skipped) is a takeoff."""
+        for it in self.items[max(self.current, self.first_seq):]:
+            if it.command == 93 or it.command not in NAV_COMMANDS:
+                continue
+            return it.command == 22
+        return False
+
+    def _plane_rtl_next(self) -> bool:
+        """ArduPlane: the next item is NAV_RETURN_TO_LAUNCH, which switches the mode to RTL."""
+        fc = self.fc
+        return (fc.codec.autopilot == "ardupilot" and fc.codec.vehicle == "plane"
+                and self.status == ACTIVE and self.current < len(self.items)
+                and self.items[self.current].command == 20)
 
     def set_current(self, seq: int) -> bool:
         if not self.first_seq <= seq < len(self.items) and not (
@@ -198,6 +217,12 @@ class MissionExecutor:
                 self._advance(it.seq)
                 return self.step()
             return fc.hold_steer()
+        if cmd == 20 and self._plane_rtl_next():
+            # ArduPlane/commands_logic.cpp start_command: set_mode(mode_rtl, MISSION_CMD); the
+            # mission stops there and this item is never reported reached
+            fc.set_mode(Mode.RTL, reason="Mission command")
+            steer, alt_t, _ = fc.rtl_steer()
+            return steer, alt_t
         if cmd == 20:
             if self._phase == "":
                 fc.start_rtl_behaviour()
@@ -223,6 +248,8 @@ class MissionExecutor:
                     if steer.turn_started:
                         self._carry = (self._follower.next_arc, self._follower.turn_distance_m)
                     self._advance(it.seq)
+                    if self._plane_rtl_next():
+                        return self.step()      # the RTL item starts in the same loop
                     return steer, alt
                 self._phase = "arrived"
                 self._item_t0 = fc.t_s

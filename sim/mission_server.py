@@ -21,7 +21,13 @@ MAV_MISSION_DENIED.
 
 ArduPilot flavour: the mission list keeps home at seq 0.  Downloads return the current home there
 (frame MAV_FRAME_GLOBAL, altitude AMSL), whatever was uploaded; a cleared mission has one item.
+Uploads are always requested with the legacy MISSION_REQUEST (ArduPilot's
+``MissionItemProtocol::queued_request_send``); a download asked for while an upload is in
+progress is refused with MAV_MISSION_DENIED.
 Protocol timers run on the wall clock because the peer's timers do.
+
+Mission items are stored as each firmware stores them (:mod:`sim.firmware_storage`: frames,
+precisions, the parameters kept) and read back that way.
 """
 
 from __future__ import annotations
@@ -32,6 +38,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from sim import firmware_storage
 
 log = logging.getLogger(__name__)
 
@@ -103,8 +111,10 @@ class MissionServer:
     def __init__(self, autopilot: str, emit: Callable[[object], None],
                  home_item: Callable[[], StoredItem], on_stored: Callable[[int], None],
                  *, max_items: dict[int, int] | None = None, item_timeout_s: float = 1.5,
-                 retries: int = 5, clock: Callable[[], float] = time.monotonic) -> None:
+                 retries: int = 5, clock: Callable[[], float] = time.monotonic,
+                 vehicle: str = "plane") -> None:
         self.autopilot = autopilot
+        self.vehicle = vehicle
         self.emit = emit
         self.home_item = home_item
         self.on_stored = on_stored
@@ -148,19 +158,25 @@ class MissionServer:
 
     def _request(self, up: dict) -> None:
         peer = up["peer"]
-        if peer in self.legacy_peers:
+        if peer in self.legacy_peers or self.autopilot == "ardupilot":
             msg = mav.MAVLink_mission_request_message(peer[0], peer[1], up["next"], up["type"])
         else:
             msg = mav.MAVLink_mission_request_int_message(peer[0], peer[1], up["next"], up["type"])
         up["sent_at"] = self.clock()
         self.emit(msg)
 
-    def _check_item(self, item: StoredItem, mission_type: int) -> int:
-        """MAV_MISSION_RESULT for one item (ACCEPTED if fine)."""
+    def _check_item(self, item: StoredItem, mission_type: int) -> tuple[int, StoredItem]:
+        """(MAV_MISSION_RESULT, the item as stored) for one item (ACCEPTED if fine)."""
         if item.mission_type != mission_type:
-            return mav.MAV_MISSION_INVALID
+            return mav.MAV_MISSION_INVALID, item
         if self.autopilot == "ardupilot" and mission_type == MISSION and item.seq == 0:
-            return mav.MAV_MISSION_ACCEPTED  # home placeholder: replaced on download anyway
+            return mav.MAV_MISSION_ACCEPTED, item  # home: replaced on download anyway
+        if mission_type == MISSION:
+            return firmware_storage.store(self.autopilot, self.vehicle, item)
+        return self._check_geometry_item(item, mission_type), item
+
+    def _check_geometry_item(self, item: StoredItem, mission_type: int) -> int:
+        """MAV_MISSION_RESULT for a fence or rally item."""
         if item.command not in COMMANDS_BY_TYPE[mission_type]:
             return mav.MAV_MISSION_UNSUPPORTED
         positional = (item.command in NAV_WITH_POSITION or mission_type != MISSION)
@@ -251,7 +267,7 @@ class MissionServer:
             self._ack(peer, up["type"], mav.MAV_MISSION_INVALID_SEQUENCE)
             self._up = None
             return
-        result = self._check_item(item, up["type"])
+        result, item = self._check_item(item, up["type"])
         if result != mav.MAV_MISSION_ACCEPTED:
             log.info("%s item %d rejected: result %d", TYPE_NAMES[up["type"]], item.seq, result)
             self._ack(peer, up["type"], result)
@@ -274,10 +290,20 @@ class MissionServer:
                          "result": result}
         self._up = None
 
+    def _denied_while_receiving(self, peer, mtype: int) -> bool:
+        """ArduPilot refuses to send items while it receives an upload (MissionItemProtocol::
+        handle_mission_request_list / handle_mission_request_int)."""
+        if self.autopilot == "ardupilot" and self._up is not None and self._up["type"] == mtype:
+            self._ack(peer, mtype, mav.MAV_MISSION_DENIED)
+            return True
+        return False
+
     def _on_request_list(self, msg, peer) -> None:
         mtype = int(getattr(msg, "mission_type", 0))
         if mtype not in self.lists:
             self._ack(peer, mtype, mav.MAV_MISSION_UNSUPPORTED)
+            return
+        if self._denied_while_receiving(peer, mtype):
             return
         self.emit(mav.MAVLink_mission_count_message(peer[0], peer[1], len(self.lists[mtype]),
                                                     mtype))
@@ -286,6 +312,8 @@ class MissionServer:
         mtype = int(getattr(msg, "mission_type", 0))
         if mtype not in self.lists:
             self._ack(peer, mtype, mav.MAV_MISSION_UNSUPPORTED)
+            return
+        if self._denied_while_receiving(peer, mtype):
             return
         items = self.items(mtype)
         seq = int(msg.seq)
@@ -296,8 +324,9 @@ class MissionServer:
         current = int(seq == self.current_seq()) if mtype == MISSION else 0
         if msg.get_type() == "MISSION_REQUEST":
             s = _scale(it.frame)
+            frame = firmware_storage.legacy_frame(self.autopilot, it.frame)
             out = mav.MAVLink_mission_item_message(
-                peer[0], peer[1], it.seq, it.frame, it.command, current, it.autocontinue,
+                peer[0], peer[1], it.seq, frame, it.command, current, it.autocontinue,
                 it.param1, it.param2, it.param3, it.param4, it.x / s, it.y / s, it.z, mtype)
         else:
             out = mav.MAVLink_mission_item_int_message(

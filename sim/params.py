@@ -36,6 +36,7 @@ def _table(autopilot: str, vehicle: str, sysid: int, cruise_m_s: float) -> list[
             ("NAV_LOITER_RAD", 80.0 if vehicle == "plane" else 2.0, REAL32),
             ("RTL_RETURN_ALT", 60.0, REAL32), ("MIS_TAKEOFF_ALT", 20.0, REAL32),
             ("GF_ACTION", 1, INT32), ("COM_OF_LOSS_T", 0.5, REAL32), ("COM_OBL_RC_ACT", 5, INT32),
+            ("MIS_DIST_1WP", 900.0, REAL32), ("MIS_TKO_LAND_REQ", 0, INT32),
         ]
         if vehicle == "plane":
             rows.append(("FW_AIRSPD_TRIM", cruise_m_s, REAL32))
@@ -49,7 +50,7 @@ def _table(autopilot: str, vehicle: str, sysid: int, cruise_m_s: float) -> list[
     else:
         rows = [("SYSID_THISMAV", sysid, INT32), ("WPNAV_RADIUS", 200.0, REAL32),
                 ("WPNAV_SPEED", cruise_m_s * 100.0, REAL32), ("RTL_ALT", 6000.0, REAL32),
-                ("GUID_TIMEOUT", 3.0, REAL32)]
+                ("GUID_TIMEOUT", 3.0, REAL32), ("AUTO_OPTIONS", 0, INT32)]
     rows += [("FENCE_ENABLE", 1, INT32), ("FENCE_ACTION", 0, INT32)]
     return [Param(n, float(v), t) for n, v, t in rows]
 

@@ -27,12 +27,13 @@ MAX_WALL_RATE_HZ = 100.0
 DEFAULT_INTERVALS_S = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "GPS_RAW_INT": 1.0, "GLOBAL_POSITION_INT": 0.2,
     "LOCAL_POSITION_NED": 0.2, "ATTITUDE": 0.2, "VFR_HUD": 0.5, "EXTENDED_SYS_STATE": 1.0,
-    "MISSION_CURRENT": 1.0, "HOME_POSITION": 5.0, "FENCE_STATUS": 1.0,
+    "MISSION_CURRENT": 1.0, "HOME_POSITION": 5.0, "FENCE_STATUS": 1.0, "EKF_STATUS_REPORT": 1.0,
 }
 MSG_IDS = {
     "HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30,
     "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42, "VFR_HUD": 74,
     "FENCE_STATUS": 162, "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245,
+    "EKF_STATUS_REPORT": 193,
 }
 SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -74,6 +75,8 @@ class Telemetry:
             if not math.isfinite(interval):
                 continue
             if name == "FENCE_STATUS" and not self.fc.fence:
+                continue
+            if name == "EKF_STATUS_REPORT" and self.fc.codec.autopilot != "ardupilot":
                 continue
             heartbeat_wall = name == "HEARTBEAT" and wall_s - self._last_heartbeat_wall >= 1.0
             if t + 1e-9 >= self._next_due[name] or heartbeat_wall:
@@ -133,9 +136,21 @@ class Telemetry:
             return self.mission_current()
         if name == "HOME_POSITION":
             return self.home_position()
+        if name == "EKF_STATUS_REPORT":
+            # ArduPilot's EKF flags; the absolute position bits only once it has a position
+            flags = (mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_VELOCITY_VERT
+                     | mav.EKF_POS_HORIZ_REL | mav.EKF_POS_VERT_ABS | mav.EKF_PRED_POS_HORIZ_REL)
+            if fc.has_position_estimate:
+                flags |= mav.EKF_POS_HORIZ_ABS | mav.EKF_PRED_POS_HORIZ_ABS
+            return mav.MAVLink_ekf_status_report_message(flags, 0.1, 0.1, 0.1, 0.05, 0.0, 0.0)
         if name == "SYS_STATUS":
             present = SENSORS | (mav.MAV_SYS_STATUS_GEOFENCE if fc.fence else 0)
             health = SENSORS | (0 if fc.fence_breached else mav.MAV_SYS_STATUS_GEOFENCE)
+            if fc.codec.autopilot == "ardupilot":
+                # the pre-arm bit can read healthy while arming is still refused (the EKF's
+                # position arrives later): a GCS must not take it as "ready to arm"
+                present |= mav.MAV_SYS_STATUS_PREARM_CHECK
+                health |= mav.MAV_SYS_STATUS_PREARM_CHECK
             remaining = max(0, 100 - int((fc.t_s - fc.boot_t_s) / 36.0))
             return mav.MAVLink_sys_status_message(present, present, health, 100, 12600,
                                                   500 if fc.armed else 50, remaining,

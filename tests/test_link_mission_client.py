@@ -10,6 +10,7 @@ import pytest
 from gcs_planner.errors import LinkError, UploadRejected
 from gcs_planner.link.dialect import MISSION_RESULTS, mavlink
 from gcs_planner.link.fake_vehicle import ScriptedVehicle
+from gcs_planner.link.firmware_rules import rules_for
 from gcs_planner.link.memory import FakeClock, MemoryTransport
 from gcs_planner.link.mission_client import (
     ItemMismatch,
@@ -17,7 +18,14 @@ from gcs_planner.link.mission_client import (
     ReadbackMismatch,
     compare_items,
 )
-from gcs_planner.mission.items import Firmware, MavCmd, MavFrame, MissionItem, MissionType
+from gcs_planner.mission.items import (
+    Firmware,
+    MavCmd,
+    MavFrame,
+    MissionItem,
+    MissionType,
+    VehicleKind,
+)
 
 
 def mission_items(n: int = 6) -> tuple[MissionItem, ...]:
@@ -247,13 +255,17 @@ def test_readback_mismatch_detected(link):
 
 def test_readback_within_tolerance_and_ardupilot_home_rewrite(link):
     _, gcs, veh = link
-    ScriptedVehicle(veh, home_rewrite=(418_000_000, -875_000_000, 171.0),
-                    readback_edit=lambda i: replace(i, y=i.y + 1) if i.seq == 2 else i)
-    client = MissionClient(gcs, 1, firmware=Firmware.ARDUPILOT)
-    assert client.upload_verified(mission_items()).verified
-    # without the ArduPilot rule the rewritten home is a mismatch
+    vehicle = ScriptedVehicle(veh, home_rewrite=(418_000_000, -875_000_000, 171.0),
+                              storage=rules_for(Firmware.ARDUPILOT, VehicleKind.COPTER),
+                              readback_edit=lambda i: replace(i, y=i.y + 1) if i.seq == 2 else i)
+    client = MissionClient(gcs, 1, firmware=Firmware.ARDUPILOT, vehicle=VehicleKind.COPTER)
+    result = client.upload_verified(mission_items())
+    assert result.verified
+    assert any("param2" in n and "not kept by Copter" in n for n in result.notes)
+    # without the ArduPilot rules the rewritten home (and the dropped params) are mismatches
+    vehicle.storage = None
     with pytest.raises(ReadbackMismatch) as info:
-        MissionClient(gcs, 1, firmware=Firmware.PX4).upload_verified(mission_items())
+        MissionClient(gcs, 1).upload_verified(mission_items())
     assert {m.seq for m in info.value.mismatches} == {0}
 
 

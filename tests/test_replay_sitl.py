@@ -55,7 +55,8 @@ def test_sitl_flight_of_a_plan_replays_with_plan(tmp_path: Path, capsys) -> None
     tlog = tmp_path / "flight.tlog"
     items = _plan_mission(60.0)
     with SimProcess(autopilot="ardupilot", vehicle="copter", home=(ORIGIN[0], ORIGIN[1], 180.0),
-                    speedup=25.0, tlog=tlog) as sim:
+                    speedup=25.0, tlog=tlog,
+                    extra_args=["--auto-options", "1"]) as sim:  # arms in AUTO (AUTO_OPTIONS)
         transport = open_transport(sim.gcs_connection)
         try:
             with HeartbeatSender(transport):

@@ -31,7 +31,9 @@ def _mission(autopilot: str) -> list[MissionItem]:
     rows = []
     if autopilot == "ardupilot":  # ArduPilot: seq 0 is home
         rows.append((0, 16, round(HOME[0] * 1e7), round(HOME[1] * 1e7), HOME[2]))
-    rows.append((3, 22, 0, 0, 30.0))
+    # the takeoff item carries the home position: PX4's feasibility check measures its
+    # distance from the vehicle (0/0 would be "10 000 km away")
+    rows.append((3, 22, round(HOME[0] * 1e7), round(HOME[1] * 1e7), 30.0))
     for x, y in ((0.0, 150.0), (200.0, 150.0), (200.0, 350.0)):
         lat, lon, _ = frame.enu_to_geodetic(x, y, 0.0)
         rows.append((3, 16, round(float(lat) * 1e7), round(float(lon) * 1e7), 30.0))

@@ -81,6 +81,7 @@ class ScriptedVehicle:
         nack_out_of_sequence: bool = False,
         fly_item_interval_s: float | None = None,
         home: tuple[int, int, float] = (418_790_000, -876_330_000, 180.0),
+        storage: Any = None,
     ) -> None:
         self.transport = transport
         self.silent = silent
@@ -94,6 +95,9 @@ class ScriptedVehicle:
         self.nack_out_of_sequence = nack_out_of_sequence
         self.fly_item_interval_s = fly_item_interval_s
         self.home = home
+        #: firmware storage rules (:func:`gcs_planner.link.firmware_rules.rules_for`): mission
+        #: items are kept as that firmware keeps them; None: exactly as sent
+        self.storage = storage
         self.params: dict[str, float] = {}
         self.stores: dict[MissionType, tuple[MissionItem, ...]] = {t: () for t in MissionType}
         self.current_seq = 0
@@ -199,6 +203,10 @@ class ScriptedVehicle:
             self._request(up)
             return
         items = up.items
+        if mtype == MissionType.MISSION and self.storage is not None:
+            from gcs_planner.link.firmware_rules import expected_readback
+
+            items = [expected_readback(self.storage, i).item for i in items]
         if mtype == MissionType.MISSION and self.home_rewrite is not None:
             x, y, z = self.home_rewrite
             items[0] = replace(items[0], x=x, y=y, z=z)

@@ -35,10 +35,11 @@ from gcs_planner.link.readback import (  # noqa: F401  (re-exported: part of thi
     ReadbackMismatch,
     Tolerances,
     compare_items,
+    storage_notes,
 )
 from gcs_planner.link.receive import TargetReceiver
 from gcs_planner.link.transport import Transport
-from gcs_planner.mission.items import GLOBAL_FRAMES, Firmware, MissionItem, MissionType
+from gcs_planner.mission.items import GLOBAL_FRAMES, Firmware, MissionItem, MissionType, VehicleKind
 
 log = logging.getLogger(__name__)
 
@@ -115,8 +116,9 @@ class MissionClient:
         Wait for each reply before re-sending (s); the spec's default 1.5 s.
     retries : int
         Re-sends in a row without progress before giving up (default 5).
-    firmware : Firmware, optional
-        Used by :meth:`upload_verified` to compare ArduPilot's home item loosely.
+    firmware, vehicle : Firmware, VehicleKind, optional
+        Used by :meth:`upload_verified` to compare the read-back within the firmware's storage
+        rules (:mod:`gcs_planner.link.firmware_rules`).
     """
 
     def __init__(
@@ -129,6 +131,7 @@ class MissionClient:
         retries: int = 5,
         firmware: Firmware | None = None,
         observer: Callable[[object], None] | None = None,
+        vehicle: VehicleKind | None = None,
     ) -> None:
         if not timeout_s > 0:
             raise ConfigError(f"timeout_s: expected > 0 s, got {timeout_s!r}")
@@ -140,6 +143,7 @@ class MissionClient:
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
         self.firmware = firmware
+        self.vehicle = vehicle
         #: True when the last download got legacy MISSION_ITEM replies (float32 x/y).
         self.last_download_legacy = False
         self._rx = TargetReceiver(transport, target_system, target_component, observer=observer)
@@ -412,6 +416,7 @@ class MissionClient:
         progress: ProgressCallback | None = None,
         *,
         firmware: Firmware | None = None,
+        vehicle: VehicleKind | None = None,
         tolerances: Tolerances = DEFAULT_TOLERANCES,
         normalize_current: bool = True,
     ) -> UploadResult:
@@ -426,8 +431,9 @@ class MissionClient:
         """
         result = self.upload(items, mission_type, progress, normalize_current=normalize_current)
         readback = self.download(result.mission_type)
+        fw, kind = firmware or self.firmware, vehicle or self.vehicle
         mismatches = compare_items(
-            result.items, readback, firmware=firmware or self.firmware, tolerances=tolerances,
+            result.items, readback, firmware=fw, vehicle=kind, tolerances=tolerances,
             float32_xy=self.last_download_legacy)
         if mismatches:
             shown = "; ".join(str(m) for m in mismatches[:5])
@@ -439,7 +445,8 @@ class MissionClient:
             )
         from dataclasses import replace
 
-        return replace(result, verified=True, readback=readback)
+        notes = result.notes + tuple(storage_notes(result.items, firmware=fw, vehicle=kind))
+        return replace(result, verified=True, readback=readback, notes=notes)
 
     # -- clear / set current ------------------------------------------------------------------
     def clear_all(self, mission_type: MissionType = MissionType.MISSION) -> None:

@@ -103,7 +103,7 @@ class VehicleSession:
     def mission_client(self) -> MissionClient:
         return MissionClient(self.transport, self.info.system_id, self.info.component_id,
                              timeout_s=self.timeout_s, retries=self.retries,
-                             firmware=self.firmware)
+                             firmware=self.firmware, vehicle=self.vehicle)
 
     def commander(self) -> VehicleCommander:
         return VehicleCommander(self.transport, self.info.system_id, self.info.component_id,

@@ -50,7 +50,7 @@ def fixture_mission(autopilot: str):
 
     lat0, lon0 = 418781000, -876298000
     body = [(22, 3, 0, 0, 30.0), (16, 3, 9000, 0, 60.0), (16, 3, 9000, 12000, 60.0),
-            (16, 3, 0, 12000, 60.0), (20, 3, None, None, 0.0)]
+            (16, 3, 0, 12000, 60.0), (20, 2, None, None, 0.0)]  # RTL: MAV_FRAME_MISSION (PX4)
     items = []
     if autopilot == "ardupilot":
         items.append(MissionItem(seq=0, frame=0, command=16, x=lat0, y=lon0, z=HOME[2]))
