@@ -157,7 +157,9 @@ class FlightController:
         if mode == Mode.MISSION and not self.mission.has_items:
             return False, "Mission rejected: no mission uploaded"
         if mode == Mode.MISSION and self.mission.invalid_reason:
-            return False, f"No valid mission available ({self.mission.invalid_reason})"
+            # PX4's mode requirements: no valid mission (the health report repeats the
+            # navigator's feasibility message)
+            return False, self.mission.invalid_reason
         if (mode == Mode.MISSION and self.mode != Mode.MISSION and self.armed
                 and self.state.on_ground and self.codec.autopilot == "ardupilot"
                 and self.codec.vehicle == "copter" and not self.mission.starts_with_takeoff()):

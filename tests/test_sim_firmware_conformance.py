@@ -189,3 +189,71 @@ def test_px4_refuses_mission_mode_when_the_first_waypoint_is_too_far(sim_factory
         cmd.set_mode(FlightMode.MISSION)
     log = sim.log_text()
     assert "STATUSTEXT First waypoint too far away: 13" in log and "m, 900 max" in log, log[-2000:]
+
+
+def _square(firmware: Firmware, lat: float, lon: float, *, takeoff_first: bool = True):
+    from gcs_planner.frames import LocalFrame
+
+    frame = LocalFrame(lat, lon)
+    rows = []
+    if firmware is Firmware.ARDUPILOT:
+        rows.append(dict(frame=0, command=16, x=round(lat * 1e7), y=round(lon * 1e7), z=180.0))
+    pts = []
+    for x, y in ((0, 100), (100, 100), (100, 0)):
+        la, lo, _ = frame.enu_to_geodetic(x, y, 0.0)
+        pts.append((round(float(la) * 1e7), round(float(lo) * 1e7)))
+    take = dict(frame=6, command=22, x=round(lat * 1e7), y=round(lon * 1e7), z=30.0)
+    wps = [dict(frame=6, command=16, x=x, y=y, z=30.0) for x, y in pts]
+    rows += [take, *wps] if takeoff_first else [wps[0], take, *wps[1:]]
+    return tuple(MissionItem(seq=i, current=int(i == 0), **r) for i, r in enumerate(rows))
+
+
+def test_ardupilot_refuses_nan_params_and_auto_without_a_takeoff(sim_factory, link_to):
+    from gcs_planner.errors import UploadRejected
+
+    lat, lon, alt = 41.8781, -87.6298, HOME_ALT_M
+    sim = sim_factory("ardupilot", "copter", home=(lat, lon, alt), speedup=10.0)
+    link = link_to(sim)
+    items = _square(Firmware.ARDUPILOT, lat, lon)
+    # AP_Mission::sanity_check_params: NaN only in param4 of NAV_WAYPOINT/LAND/TAKEOFF
+    nan_ok = tuple(i if i.command != 16 or i.seq == 0 else
+                   MissionItem(**{**i.__dict__, "param4": math.nan}) for i in items)
+    link.client().upload(nan_ok)
+    bad = tuple(MissionItem(**{**i.__dict__, "param1": math.nan}) if i.seq == 2 else i
+                for i in items)
+    with pytest.raises(UploadRejected) as info:
+        link.client().upload(bad)
+    assert info.value.result_name == "MAV_MISSION_INVALID_PARAM1"
+    # ModeAuto::init: AUTO entered armed on the ground needs a takeoff first
+    no_takeoff = tuple(MissionItem(**{**i.__dict__, "seq": k}) for k, i in
+                       enumerate(x for x in items if x.command != 22))
+    link.client().upload(no_takeoff)
+    cmd = link.commander(Firmware.ARDUPILOT, VehicleKind.COPTER)
+    cmd.set_mode(FlightMode.OFFBOARD)
+    cmd.arm()
+    with pytest.raises(CommandRejected):
+        cmd.set_mode(FlightMode.MISSION)
+    assert "STATUSTEXT Auto: Missing Takeoff Cmd" in sim.log_text()
+
+
+def test_px4_feasibility_and_parser_refusals(sim_factory, link_to):
+    from gcs_planner.errors import UploadRejected
+
+    lat, lon, alt = 41.8781, -87.6298, HOME_ALT_M
+    sim = sim_factory("px4", "copter", home=(lat, lon, alt), speedup=10.0)
+    link = link_to(sim)
+    client = link.client(Firmware.PX4, VehicleKind.COPTER)
+    # position items read back in the _INT frames (int-mode download)
+    good = client.upload_verified(_square(Firmware.PX4, lat, lon))
+    assert {b.frame for b in good.readback} == {6}
+    # NAV_LOITER_TURNS is not a PX4 mission item (parse_mavlink_mission_item)
+    turns = tuple(MissionItem(**{**i.__dict__, "command": 18, "param1": 2.0})
+                  if i.seq == 2 else i for i in _square(Firmware.PX4, lat, lon))
+    with pytest.raises(UploadRejected) as info:
+        client.upload(turns)
+    assert info.value.result_name == "MAV_MISSION_UNSUPPORTED"
+    # checkTakeoff: the takeoff must be the first item with a position
+    client.upload(_square(Firmware.PX4, lat, lon, takeoff_first=False))
+    with pytest.raises(CommandRejected):
+        link.commander(Firmware.PX4, VehicleKind.COPTER).set_mode(FlightMode.MISSION)
+    assert "STATUSTEXT Mission rejected: takeoff not first waypoint item" in sim.log_text()

@@ -20,9 +20,9 @@ from gcs_planner.link.mission_client import MissionClient, UploadResult
 from gcs_planner.link.offboard import OffboardReport, OffboardStreamer, fly_offboard
 from gcs_planner.link.plan_source import LoadedPlan, offboard_schedule
 from gcs_planner.link.receive import TargetReceiver
+from gcs_planner.link.start import MissionStarter, StartReport, StartStep
 from gcs_planner.link.transport import Transport
 from gcs_planner.link.vehicle import (
-    CommandRejected,
     FlightMode,
     MissionFollower,
     MissionProgressEvent,
@@ -32,7 +32,7 @@ from gcs_planner.link.vehicle import (
     send_command,
     wait_vehicle,
 )
-from gcs_planner.mission.items import Firmware, MissionPlan, VehicleKind
+from gcs_planner.mission.items import Firmware, MavCmd, MissionPlan, VehicleKind
 
 log = logging.getLogger(__name__)
 
@@ -154,26 +154,50 @@ class VehicleSession:
         return GeoPoint(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
 
     # -- flights ------------------------------------------------------------------------------
-    def fly_mission(self, mission: MissionPlan, *,
-                    progress: Callable[[MissionProgressEvent], None] | None = None,
-                    stall_timeout_s: float = 60.0, total_timeout_s: float = 3600.0) -> list[int]:
-        """Arm, switch to the mission mode, MISSION_START, follow until the last item."""
+    def start_mission(self, mission: MissionPlan, *,
+                      on_step: Callable[[StartStep], None] | None = None,
+                      arm_wait_s: float = 60.0, climb_timeout_s: float = 600.0) -> StartReport:
+        """Start the uploaded ``mission`` the way this firmware and vehicle want it started
+        (:mod:`gcs_planner.link.start`: ArduCopter GUIDED → arm → takeoff → AUTO; ArduPlane
+        AUTO with its takeoff item; PX4 mission mode; a vehicle already flying switches to the
+        new mission or is refused with a reason).  ``on_step`` gets each :class:`StartStep`.
+
+        Raises
+        ------
+        StartRefused
+            The vehicle's state does not allow it (e.g. airborne in RTL).
+        CommandRejected, LinkError
+            A step failed; the vehicle was disarmed again (on the ground) or put in hold.
+        """
         if self.firmware is None:
             self.firmware = mission.firmware
-        cmd = self.commander()
+        return MissionStarter(self, mission, on_step=on_step, arm_wait_s=arm_wait_s,
+                              climb_timeout_s=climb_timeout_s).run()
+
+    def mission_follower(self, mission: MissionPlan, *,
+                         stall_timeout_s: float = 60.0) -> MissionFollower:
+        """A follower of ``mission`` to its end (ArduPlane: its RTL item switches the mode)."""
+        fw = self.firmware or mission.firmware
         last_seq = len(mission.items) - 1
-        if last_seq < 0:
+        rtl_end = None
+        if (mission.items and mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
+                and fw is Firmware.ARDUPILOT and self.vehicle is VehicleKind.PLANE):
+            def rtl_end(custom_mode: int) -> bool:
+                return mode_matches(fw, self.vehicle, FlightMode.RTL, custom_mode)
+        return MissionFollower(self.transport, self.info.system_id, self.info.component_id,
+                               last_seq=last_seq, stall_timeout_s=stall_timeout_s,
+                               rtl_end=rtl_end)
+
+    def fly_mission(self, mission: MissionPlan, *,
+                    progress: Callable[[MissionProgressEvent], None] | None = None,
+                    stall_timeout_s: float = 60.0, total_timeout_s: float = 3600.0,
+                    on_step: Callable[[StartStep], None] | None = None,
+                    arm_wait_s: float = 60.0) -> list[int]:
+        """:meth:`start_mission`, then follow until the mission's end; the seqs reached."""
+        if not mission.items:
             raise LinkError("the mission is empty", endpoint=self.transport.endpoint)
-        first = 1 if self.firmware is Firmware.ARDUPILOT else 0
-        self.mission_client().set_current(first)
-        cmd.set_mode(FlightMode.MISSION)
-        cmd.arm()
-        try:
-            cmd.start_mission(first, last_seq)
-        except CommandRejected as exc:  # in AUTO already: some firmwares refuse the restart
-            log.info("MISSION_START refused (%s); the mission mode runs it", exc)
-        follower = MissionFollower(self.transport, self.info.system_id, self.info.component_id,
-                                   last_seq=last_seq, stall_timeout_s=stall_timeout_s)
+        follower = self.mission_follower(mission, stall_timeout_s=stall_timeout_s)
+        self.start_mission(mission, on_step=on_step, arm_wait_s=arm_wait_s)
         return follower.follow(progress, total_timeout_s=total_timeout_s)
 
     def fly_offboard(self, plan: LoadedPlan, *, rate_hz: float = 10.0, time_scale: float = 1.0,

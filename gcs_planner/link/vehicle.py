@@ -251,13 +251,16 @@ class VehicleCommander:
         self.timeout_s = timeout_s
         self.retries = retries
 
-    def command(self, command: int, *params: float) -> None:
+    def command(self, command: int, *params: float,
+                observer: Callable[[Any], None] | None = None) -> None:
         send_command(self.transport, self.target_system, self.target_component, command, params,
-                     timeout_s=self.timeout_s, retries=self.retries)
+                     timeout_s=self.timeout_s, retries=self.retries, observer=observer)
 
-    def arm(self, *, force: bool = False) -> None:
-        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 1 (param2 21196 forces)."""
-        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0 if force else 0.0)
+    def arm(self, *, force: bool = False, observer: Callable[[Any], None] | None = None) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 1 (param2 21196 forces).  ``observer``
+        sees the messages read while waiting for the ACK (the STATUSTEXT saying why not)."""
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0 if force else 0.0,
+                     observer=observer)
 
     def disarm(self, *, force: bool = False) -> None:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0)
@@ -306,8 +309,14 @@ class MissionFollower:
 
     def __init__(self, transport: Transport, target_system: int, target_component: int = 1, *,
                  last_seq: int, stall_timeout_s: float = 30.0,
-                 observer: Callable[[Any], None] | None = None) -> None:
+                 observer: Callable[[Any], None] | None = None,
+                 rtl_end: Callable[[int], bool] | None = None) -> None:
         self.rx = TargetReceiver(transport, target_system, target_component, observer=observer)
+        #: the mission ends with NAV_RETURN_TO_LAUNCH on a firmware whose RTL item switches the
+        #: mode (ArduPlane): ``rtl_end(custom_mode)`` says a HEARTBEAT is in RTL; the mission is
+        #: then done once the item before it is reached and RTL is seen, in either order
+        self.rtl_end = rtl_end
+        self.rtl_seen = False
         self.transport = transport
         self.last_seq = int(last_seq)
         self.stall_timeout_s = float(stall_timeout_s)
@@ -341,9 +350,16 @@ class MissionFollower:
                     endpoint=self.transport.endpoint)
             if tick is not None:
                 tick()
-            msg = self.rx.wait_for(("MISSION_CURRENT", "MISSION_ITEM_REACHED"),
-                                   min(end_s, now_s + 0.5))
+            types = ("MISSION_CURRENT", "MISSION_ITEM_REACHED") + (
+                ("HEARTBEAT",) if self.rtl_end is not None else ())
+            msg = self.rx.wait_for(types, min(end_s, now_s + 0.5))
             if msg is None:
+                continue
+            if msg.get_type() == "HEARTBEAT":
+                if self.rtl_end is not None and self.rtl_end(int(msg.custom_mode)):
+                    self.rtl_seen = True
+                    if self.last_seq - 1 in self.reached:
+                        return list(self.reached)
                 continue
             if msg.get_type() == "MISSION_ITEM_REACHED":
                 seq = int(msg.seq)
@@ -353,7 +369,7 @@ class MissionFollower:
                     if progress is not None:
                         progress(MissionProgressEvent(self.current, seq, self.last_seq,
                                                       clock.monotonic()))
-                if seq >= self.last_seq:
+                if seq >= self.last_seq or (self.rtl_seen and seq == self.last_seq - 1):
                     return list(self.reached)
             else:
                 seq = int(msg.seq)

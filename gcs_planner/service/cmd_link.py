@@ -185,8 +185,9 @@ def run_fly(args: argparse.Namespace) -> int:
                 done = (ev.reached + 1) if ev.reached is not None else max(ev.current, 0)
                 bar.show("flight", done, last + 1, " items")
 
-            reached = session.fly_mission(plan.mission, progress=on_progress,
-                                          stall_timeout_s=args.stall_timeout_s)
+            reached = session.fly_mission(
+                plan.mission, progress=on_progress, stall_timeout_s=args.stall_timeout_s,
+                on_step=lambda st: print(f"start: {st}", flush=True))
             print(f"mission complete: last item {last} reached ({len(reached)} items reported "
                   "reached)")
         else:
