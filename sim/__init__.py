@@ -54,8 +54,19 @@ The control channel is JSON over UDP on 127.0.0.1 (:mod:`sim.control`).  pytest 
 
 Flavour differences worth knowing
 ---------------------------------
+Each flavour stores missions and arms the way its firmware does; ``sim/CONFORMANCE.md`` lists
+every rule with its source file in the firmware and the test that covers it.
+
 - ArduPilot keeps home at mission seq 0 (downloads return the current home there, frame
   GLOBAL, AMSL) and starts missions at seq 1; PX4 has no home item.
+- ArduPilot reads DO commands back with frame 0, location frames as their non-INT numbers
+  (6 → 3), altitudes in whole centimetres, loiter radii in whole metres; it requests uploads with
+  the legacy MISSION_REQUEST.  PX4 accepts DO items only in MAV_FRAME_MISSION, drops the takeoff
+  pitch and refuses mission mode for a mission its feasibility check rejects (first waypoint
+  beyond ``MIS_DIST_1WP`` = 900 m, takeoff not first, ...).
+- ArduCopter does not arm in AUTO unless ``--auto-options 1`` (``AUTO_OPTIONS``); with
+  ``--ekf-delay SIM_S`` it refuses to arm in GUIDED/LOITER/AUTO with "PreArm: Need Position
+  Estimate" for that long after boot.  ArduPlane's RTL mission item switches the mode to RTL.
 - Reboot fault: ArduPilot keeps the mission (EEPROM), PX4 comes back with it cleared
   (``--reboot-keeps-mission`` overrides).
 - Entering PX4 OFFBOARD needs a setpoint in the last 0.5 s (sim); losing the stream fails safe

@@ -53,8 +53,11 @@ def test_fly_chicago_5m_plan_with_strict_firmware_rules(sim_factory, plans, caps
     assert "fence: " in out.out
     assert "mission complete" in out.out
     if autopilot == "ardupilot" and vehicle == "copter":
-        assert "start: arm_wait: arming refused (PreArm: Need Position Estimate)" in out.out
+        # GUIDED, arm (after the EKF delay; whether it still had to wait depends on how long
+        # the upload took), takeoff, then AUTO: never armed in AUTO
+        assert "start: mode: offboard mode" in out.out
         assert "start: takeoff: NAV_TAKEOFF" in out.out
+        assert "Arm: Auto mode not armable" not in sim.log_text()
     state = sim.state()
     assert state["mission_count"] == pj["mission"]["items"]
     assert state["fence_count"] == pj["mission"]["fence_items"]
