@@ -25,10 +25,16 @@ def _summary(name: str) -> dict:
     return json.loads((FIXTURES / f"{name}.json").read_text())
 
 
-def _client(transport: ReplayTransport) -> MissionClient:
+def _client(transport: ReplayTransport, summary: dict | None = None) -> MissionClient:
+    """The recording's client (with the recorded vehicle's firmware rules, as it had)."""
+    from gcs_planner.mission.items import Firmware, VehicleKind
+
     s = transport.session
+    fw = Firmware(summary["autopilot"]) if summary else None
+    kind = VehicleKind(summary["vehicle"]) if summary else None
     return MissionClient(transport, s.vehicle_system, s.vehicle_component,
-                         timeout_s=CLIENT_TIMEOUT_S, retries=CLIENT_RETRIES)
+                         timeout_s=CLIENT_TIMEOUT_S, retries=CLIENT_RETRIES, firmware=fw,
+                         vehicle=kind)
 
 
 @pytest.mark.parametrize("name", sorted(SESSIONS))
@@ -36,7 +42,7 @@ def test_upload_follows_the_recording(name: str) -> None:
     summary = _summary(name)
     session = load_session(FIXTURES / f"{name}.tlog", direction=TransferDirection.UPLOAD)
     transport = ReplayTransport(session)
-    result = _client(transport).upload(fixture_mission(summary["autopilot"]))
+    result = _client(transport, summary).upload(fixture_mission(summary["autopilot"]))
     transport.assert_replayed()
     assert transport.finished and not transport.divergences
     assert result.count == summary["upload"]["count"]

@@ -95,7 +95,8 @@ def record(name: str, out_dir: Path = HERE) -> dict:
                 with HeartbeatSender(transport):
                     info = wait_vehicle(transport, timeout_s=20.0)
                     client = MissionClient(transport, info.system_id, info.component_id,
-                                           timeout_s=CLIENT_TIMEOUT_S, retries=CLIENT_RETRIES)
+                                           timeout_s=CLIENT_TIMEOUT_S, retries=CLIENT_RETRIES,
+                                           firmware=info.firmware, vehicle=info.vehicle)
                     up = client.upload(items)
                     down = client.download()
             finally:
