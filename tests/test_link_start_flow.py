@@ -54,8 +54,10 @@ def _upload(session: VehicleSession, mission: MissionPlan) -> None:
 
 
 def test_arducopter_waits_for_its_position_then_guided_takeoff_auto(sim_factory):
-    sim = sim_factory("ardupilot", "copter", home=HOME, speedup=20.0,
-                      extra_args=["--ekf-delay", "15"])
+    # 30 s of sim time at 5x: 6 s of wall time, far more than connecting and uploading take,
+    # so the flow meets the refusal however busy the machine is
+    sim = sim_factory("ardupilot", "copter", home=HOME, speedup=5.0,
+                      extra_args=["--ekf-delay", "30"])
     mission = _mission(Firmware.ARDUPILOT, VehicleKind.COPTER)
     steps = []
     with VehicleSession.connect(sim.gcs_connection, wait_s=20.0) as session:

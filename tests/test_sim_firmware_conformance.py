@@ -118,7 +118,7 @@ def test_arducopter_refuses_to_arm_in_auto_and_before_its_position(sim_factory, 
                                                                     link_to):
     plan_dir = seed_plans[("ardupilot", "copter")]
     sim = sim_factory("ardupilot", "copter", home=_home(plan_dir), speedup=10.0,
-                      extra_args=["--ekf-delay", "15"])
+                      extra_args=["--ekf-delay", "60"])   # 6 s of wall time at 10x
     link = link_to(sim)
     cmd = link.commander(Firmware.ARDUPILOT, VehicleKind.COPTER)
     link.client().upload(load_plan(plan_dir).mission.items)
@@ -133,23 +133,24 @@ def test_arducopter_refuses_to_arm_in_auto_and_before_its_position(sim_factory, 
     with pytest.raises(CommandRejected) as info:
         cmd.arm()
     assert info.value.result_name == "MAV_RESULT_FAILED"
-    assert sim.state()["sim_time_s"] < 15.0
+    assert sim.state()["sim_time_s"] < 60.0
     assert "STATUSTEXT PreArm: Need Position Estimate" in sim.log_text()
     # AUTO (the old fly flow: upload, AUTO, arm) is refused, and still 20 s later
     cmd.set_mode(FlightMode.MISSION)
-    sim.wait_for(lambda s: s["sim_time_s"] > 16.0, timeout_s=60.0)
+    sim.wait_until(lambda s: s["sim_time_s"] > 61.0, sim_s=70.0, what="the EKF position")
     for _ in range(2):
         with pytest.raises(CommandRejected) as info:
             cmd.arm()
         assert info.value.result_name == "MAV_RESULT_FAILED"
         t0 = sim.state()["sim_time_s"]
-        sim.wait_for(lambda s, t0=t0: s["sim_time_s"] > t0 + 20.0, timeout_s=60.0)
+        sim.wait_until(lambda s, t0=t0: s["sim_time_s"] > t0 + 20.0, sim_s=30.0,
+                       what="20 s of sim time")
     assert "STATUSTEXT Arm: Auto mode not armable" in sim.log_text()
     assert not sim.state()["armed"]
     # GUIDED once the position is there: armed
     cmd.set_mode(FlightMode.OFFBOARD)
     cmd.arm()
-    assert sim.wait_for(lambda s: s["armed"], timeout_s=10.0)["mode_name"] == "GUIDED"
+    assert sim.wait_until(lambda s: s["armed"], sim_s=10.0, what="armed")["mode_name"] == "GUIDED"
 
 
 def test_px4_stores_do_items_in_the_mission_frame_and_drops_the_takeoff_pitch(sim_factory,
