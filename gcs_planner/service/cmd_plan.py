@@ -212,6 +212,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--json", action="store_true", help="print plan.json to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--figures", default="background", choices=("wait", "background", "none"),
+                   help="plan.png/states.png: drawn by a detached process once every other file "
+                   "is written (background, default: the command returns sooner), before "
+                   "plan.json (wait), or not at all (none)")
+    p.add_argument("--no-figures", dest="figures", action="store_const", const="none",
+                   help="same as --figures none (automation)")
     p.set_defaults(func=run)
 
 
@@ -228,7 +234,7 @@ def run(args: argparse.Namespace) -> int:
     existed = Path(args.out).exists()
     out = check_out_dir(Path(args.out))
     try:
-        bundle = run_plan(request, out, progress=progress)
+        bundle = run_plan(request, out, progress=progress, figures=args.figures)
     except BaseException:
         if not existed and out.is_dir() and not any(out.iterdir()):
             out.rmdir()  # a failed plan leaves no empty output folder behind
