@@ -3,7 +3,7 @@
 Everything the package raises derives from :class:`PlannerError` (and, where it fits, from the
 matching built-in exception so that generic handlers still work).  Each carries the context a
 user needs to act: the file and feature index, the solver status, the mission item index, the
-endpoint.  The CLI maps each class to an exit code (``exit_code``), as INTERFACES.md lists::
+endpoint.  The CLI maps each class to an exit code (``exit_code``), as the README's Command line section lists::
 
     PlannerError                          exit 1 (unexpected)
     ├── ConfigError(ValueError)           exit 2  usage or configuration error

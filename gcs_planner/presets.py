@@ -2,6 +2,32 @@
 
 Core module: plain values only.  The origin of the Chicago area is chosen in
 ``geodata/README.md`` (the south-west corner of the paper's 5600 × 2800 ft area).
+
+Paper constants (Zollars et al., paper units → SI), the project's record of them:
+
+====================================================  =========================  ======================
+quantity                                              paper                      SI
+====================================================  =========================  ======================
+map area (downtown Chicago)                           5600 × 2800 ft             1706.9 × 853.4 m
+altitude cap / obstacle cut-off                       600 ft AGL / > 550 ft      182.9 m / 167.6 m
+start, goal (local, origin at the area's SW corner)   (200, 200), (2630, 2650) ft (61.0, 61.0), (801.6, 807.7) m
+max speed, turn-rate limit                            30 ft/s, 25 deg/s          9.144 m/s, 0.4363 rad/s
+turn radius at max speed                              68 ft                      20.96 m
+min speed, turn radius at min speed                   10 ft/s, 22.9 ft           3.048 m/s, 6.99 m
+heading-acceleration limit u₁ (ψ)                     1 deg/s²                   0.01745 rad/s²
+speed-rate limit u₂ (a)                               2 ft/s²                    0.6096 m/s²
+====================================================  =========================  ======================
+
+The paper's Table 2 (what the demo prints beside ours): Triplanner at R = 68 ft 134 s in 4.07 ms,
+GPOPS-II 129.9 s in 2.12 s (heading scenario); Triplanner at R = 22.9 ft flown at 10 ft/s 364 s in
+10.4 ms, GPOPS-II 120.4 s in 2.9 s (speed scenario).
+
+Typos of the paper fixed in the implementation (``trajectory/problem.py``, ``sim/dynamics.py``):
+eq. 17 means θ̇ = ω (the heading-rate state) and eq. 18 ω̇ = u₁ (ψ); eqs. 20–21 are the time
+derivatives α̇₁, α̇₂; eq. 33 bounds 0 ≤ α₁, α₂, α₃ ≤ 1; eq. 35's |θ| ≤ π is replaced by a
+continuous (unwrapped) heading with a wide bound, wrapped only at the output edge; eq. 40's
+phase linkage maps the barycentric part through the shared edge (the same Cartesian point, the
+weight of the vertex opposite that edge zero), as the paper's Figure 4 describes.
 """
 
 from __future__ import annotations
@@ -16,7 +42,7 @@ class AreaPreset:
     """A rectangular area of interest whose south-west corner is the ENU origin."""
 
     name: str
-    map_file: str               #: path relative to the repository's geodata/ folder
+    map_file: str               #: file name in the package data folder gcs_planner/geodata/
     origin_lat_deg: float       #: south-west corner of the area
     origin_lon_deg: float
     width_m: float              #: east-west extent
@@ -27,7 +53,7 @@ class AreaPreset:
     vertical_margin_m: float
 
 
-#: The paper's query (PAPER-NOTES.md): 5600 × 2800 ft area, start (200, 200) ft,
+#: The paper's query (module docstring): 5600 × 2800 ft area, start (200, 200) ft,
 #: goal (2630, 2650) ft, 600 ft cap, buildings above 550 ft are obstacles.
 #: origin_lat_deg / origin_lon_deg are set by the map work (see geodata/README.md).
 CHICAGO_PAPER = AreaPreset(
@@ -46,7 +72,7 @@ CHICAGO_PAPER = AreaPreset(
     vertical_margin_m=ft_to_m(50.0),
 )
 
-#: The paper's group-1 SUAS limits (PAPER-NOTES.md, "Constants"), SI.
+#: The paper's group-1 SUAS limits (the constants in the module docstring), SI.
 PAPER_SPEED_MAX_M_S = ft_to_m(30.0)
 PAPER_SPEED_MIN_M_S = ft_to_m(10.0)
 PAPER_TURN_RATE_MAX_RAD_S = deg_to_rad(25.0)

@@ -253,7 +253,7 @@ PAPER_GROUP1 = VehicleProfile(
     home_distance_limit_m=5000.0,
     source=(
         "Zollars et al., 'Simplex Solutions for Optimal Control Flight Paths in Urban "
-        "Environments' (PAPER-NOTES.md, Constants): group-1 SUAS, 30 ft/s max, 10 ft/s min, "
+        "Environments' (constants in gcs_planner/presets.py): group-1 SUAS, 30 ft/s max, 10 ft/s min, "
         "25 deg/s turn rate, 1 deg/s^2 heading acceleration, 2 ft/s^2 speed rate.  Not in the "
         "paper (2D problem): climb 2.5 m/s, descent 1.5 m/s, 3 m tracking error, 256 fence / 700 "
         "mission items, 5 km from home: the small-multirotor figures below, as a stand-in."

@@ -1,4 +1,4 @@
-"""Command line of ``python -m sim`` (INTERFACES.md), plus test-bench extras.
+"""Command line of ``python -m sim`` (README, Command line), plus test-bench extras.
 
 On start the process prints one line to stdout and flushes it::
 

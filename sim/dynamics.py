@@ -5,7 +5,7 @@ State (ENU, SI): position ``x_m`` (east), ``y_m`` (north) relative to the sim's 
 ``heading_rate_rad_s``, horizontal speed ``speed_m_s``; altitude ``alt_rel_m`` above the local
 origin and climb rate ``climb_m_s``.
 
-Dynamics (PAPER-NOTES, eqs. 15–18 with the typos fixed)::
+Dynamics (paper eqs. 15–18 with the typos fixed, listed in gcs_planner/presets.py)::
 
     ẋ = v cos θ,  ẏ = v sin θ,  θ̇ = ω,  ω̇ = u₁ (|u₁| ≤ heading_accel_max),  v̇ = u₂ (|u₂| ≤ accel_max)
 

@@ -1,4 +1,4 @@
-"""Planned versus flown on a hand-made plan directory (INTERFACES.md files) and a synthetic
+"""Planned versus flown on a hand-made plan directory (the ``plan --out`` files) and a synthetic
 tlog whose geometry gives known answers."""
 
 from __future__ import annotations

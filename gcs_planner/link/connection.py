@@ -1,6 +1,6 @@
 """Connection strings (pymavlink's forms), parsed and validated before any socket is opened.
 
-Accepted forms (INTERFACES.md)::
+Accepted forms (the ``CONN`` of the README's Command line section)::
 
     udpin:HOST:PORT     listen for UDP (the vehicle sends to us), e.g. udpin:0.0.0.0:14550
     udpout:HOST:PORT    send UDP to HOST:PORT, e.g. udpout:127.0.0.1:14550

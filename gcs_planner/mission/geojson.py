@@ -1,4 +1,4 @@
-"""GeoJSON (RFC 7946, lon/lat) of a plan: the ``path.geojson`` INTERFACES.md describes.
+"""GeoJSON (RFC 7946, lon/lat) of a plan: the ``path.geojson`` of a plan directory.
 
 Features carry ``properties.kind``: ``seed`` / ``optimal`` (LineString), ``corridor`` (Polygon
 per triangle, ``phase``), ``obstacle`` (Polygon, ``height_m``), ``waypoint`` (Point, ``seq``,

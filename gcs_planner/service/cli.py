@@ -5,7 +5,7 @@ it adds sets ``func`` to a callable taking the parsed namespace and returning an
 Errors derived from :class:`~gcs_planner.errors.PlannerError` are printed as one or a few lines
 on stderr and mapped to their ``exit_code``; a traceback is shown only with ``--debug``.
 
-Exit codes (INTERFACES.md): 0 success; 2 usage or configuration error; 3 bad map or plan input;
+Exit codes (README, Command line): 0 success; 2 usage or configuration error; 3 bad map or plan input;
 4 no path; 5 trajectory infeasible or not verified; 6 link or upload failure.
 
 Start-up is lazy: only the module of the command being run is imported (``gcs-planner --help``

@@ -75,7 +75,7 @@ _NUMBER_ONLY = re.compile(r"^\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*$")
 def parse_position(text: str, what: str = "position") -> Position:
     """``"LAT,LON"`` (degrees) or ``"X,Y"`` in local ENU with units (``"200ft,200ft"``, ``"61m,61m"``).
 
-    Two bare numbers are latitude and longitude in degrees (INTERFACES.md); local coordinates
+    Two bare numbers are latitude and longitude in degrees (README, Command line); local coordinates
     must carry a unit on both numbers.
     """
     if not isinstance(text, str) or text.count(",") != 1:

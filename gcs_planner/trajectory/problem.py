@@ -1,6 +1,6 @@
 """What is solved: the multi-phase minimum-time problem in barycentric coordinates.
 
-One phase per corridor triangle (paper eqs. 15–40, typos fixed as in PAPER-NOTES.md).  The state
+One phase per corridor triangle (paper eqs. 15–40, typos fixed as listed in ``gcs_planner/presets.py``).  The state
 of phase p is its triangle's barycentric weights α₁..α₃, heading θ (continuous, unwrapped), heading
 rate ω and — in the speed scenario — speed v; controls ψ = ω̇ (and a = v̇).  This module states the
 problem (dynamics, bounds, phase links, boundary conditions, objective) in a *scaled* form that the

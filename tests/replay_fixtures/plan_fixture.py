@@ -1,4 +1,4 @@
-"""A small hand-made plan directory (INTERFACES.md's ``plan --out`` files) for replay tests.
+"""A small hand-made plan directory (the ``plan --out`` files) for replay tests.
 
 An L-shaped plan in the Chicago Loop: east 400 m at 10 m/s, then north 200 m; one 250 m
 building 30 m north of the first leg; a ±20 m corridor of triangles; seed clearance 20 m.
