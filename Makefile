@@ -27,14 +27,16 @@ browser:
 	@(command -v chromium >/dev/null && command -v chromedriver >/dev/null) || \
 	  (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium chromium-driver)
 
+# --timeout is a hang guard, not a deadline: on a machine loaded ~20 on 2 cores the demo fixture
+# (both scenarios, figures and a SITL flight) alone takes ~15 minutes of wall time.
 test: $(STAMP) browser
 	$(VENV)/bin/ruff check gcs_planner sim tests bench
-	$(PY) -m pytest -n 2 --timeout 600 $(PYTEST_ARGS)
+	$(PY) -m pytest -n 2 --timeout 1800 $(PYTEST_ARGS)
 
 # The integration and simulator tests while 4 busy processes of the run's own load the machine
 # (tests/stress.py); they must pass as they do on a quiet machine.
 test-stress: $(STAMP) browser
-	$(PY) -m pytest -n 2 --timeout 900 --stress $(PYTEST_ARGS)
+	$(PY) -m pytest -n 2 --timeout 1800 --stress $(PYTEST_ARGS)
 
 # The fuzz suite at 50x its CI size (>= 100,000 cases per input surface); one JSON line per
 # surface (cases / crashes / hangs / wrong / clean errors / accepted) goes to $(FUZZ_REPORT).

@@ -76,13 +76,19 @@ class MavsdkAutopilot:
             if line.startswith("{"):
                 self.events.put(json.loads(line))
 
-    def next_event(self, kind: str, timeout_s: float = 10.0) -> dict:
+    def next_event(self, kind: str, timeout_s: float = 90.0) -> dict:
+        """The next ``kind`` event; a generous wall deadline (starting mavsdk_server and its
+        mission server takes seconds of CPU, longer on a loaded machine) that names it."""
         end = time.monotonic() + timeout_s
         while True:
             remaining = end - time.monotonic()
-            if remaining <= 0:
-                raise AssertionError(f"no {kind!r} event from the MAVSDK autopilot")
-            ev = self.events.get(timeout=remaining)
+            try:
+                if remaining <= 0:
+                    raise queue.Empty
+                ev = self.events.get(timeout=remaining)
+            except queue.Empty:
+                raise AssertionError(f"no {kind!r} event from the MAVSDK autopilot in "
+                                     f"{timeout_s:g} s") from None
             if ev["event"] == kind:
                 return ev
 
@@ -250,4 +256,4 @@ def test_uploads_to_mavsdk_at_20_percent_loss_both_ways_verify(lossy_mavsdk_peer
 
 
 if __name__ == "__main__":  # pragma: no cover
-    serve(int(sys.argv[1]), float(sys.argv[2]) if len(sys.argv) > 2 else 120.0)
+    serve(int(sys.argv[1]), float(sys.argv[2]) if len(sys.argv) > 2 else 900.0)
