@@ -68,21 +68,23 @@ def _length(text: str, flag: str, range_name: str, profile=None) -> float:
 
 
 def check_out_dir(path: Path, flag: str = "--out") -> Path:
-    """``path`` as an output directory: absent (created later) or an existing directory.
+    """``path`` as an output directory: absent (created when there is something to write) or
+    an existing directory; checked before any work.
 
     Raises
     ------
     ConfigError
-        ``path`` exists and is not a directory (``/dev/null``, a file), or cannot be created.
+        ``path`` (or the nearest existing parent) exists and is not a directory
+        (``/dev/null``, a regular file).
     """
     if path.exists() and not path.is_dir():
         raise ConfigError(f"{flag}: {path} exists and is not a directory; give a directory "
                           "(it is created if absent)")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"{flag}: cannot create directory {path}: {exc.strerror or exc}") \
-            from None
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{flag}: {parent} is not a directory, so {path} cannot be created")
     return path
 
 

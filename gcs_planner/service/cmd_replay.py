@@ -199,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
         from gcs_planner.service.cmd_plan import check_out_dir
 
         out = check_out_dir(Path(args.out))
+        out.mkdir(parents=True, exist_ok=True)
         (out / "replay.json").write_text(json.dumps(
             report_to_json(report, conformance, include_samples=True), indent=1))
         _write_track_csv(out / "track.csv", report)
