@@ -13,13 +13,13 @@ from replay_fixtures.plan_fixture import FRAME, write_plan_dir
 
 from gcs_planner.errors import PlanFileError
 from gcs_planner.link.dialect import new_mav
-from gcs_planner.link.logread import read_log
-from gcs_planner.mission.conformance import (
+from gcs_planner.replay.conformance import (
     FlownTrack,
     compare_flight,
     compare_track,
     load_planned_route,
 )
+from gcs_planner.replay.logread import read_log
 from gcs_planner.service import cli
 
 

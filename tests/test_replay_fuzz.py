@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.link.logread import LogFormat, LogReport, analyse_tlog_bytes, iter_tlog_records
+from gcs_planner.replay.logread import LogFormat, LogReport, analyse_tlog_bytes, iter_tlog_records
 
 TLOGS = (
     "brunoolivieri_mavlink-logs/2021-12-08-14-59-44.tlog",
@@ -121,7 +121,7 @@ ONBOARD = ("ArduPilot_pymavlink/test.BIN", "brunoolivieri_mavlink-logs/2021-12-0
 @pytest.mark.parametrize("name", ONBOARD)
 def test_damaged_onboard_logs_never_raise_and_print_nothing(shared_dir: Path, name: str,
                                                             tmp_path: Path, capfd) -> None:
-    from gcs_planner.link.logread import read_log
+    from gcs_planner.replay.logread import read_log
 
     data = (shared_dir / "mavlink_logs" / name).read_bytes()
     rng = random.Random(f"onboard:{name}")

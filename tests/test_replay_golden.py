@@ -16,7 +16,7 @@ from replay_fixtures.record import CLIENT_RETRIES, CLIENT_TIMEOUT_S, SESSIONS, f
 from gcs_planner.errors import LinkError
 from gcs_planner.link.mission_client import MissionClient
 from gcs_planner.link.replay import ReplayTransport, load_session
-from gcs_planner.mission.transfers import TransferDirection
+from gcs_planner.replay.transfers import TransferDirection
 
 FIXTURES = Path(__file__).resolve().parent / "replay_fixtures"
 
@@ -104,7 +104,7 @@ def test_replay_timing_follows_the_recording() -> None:
 
 
 def test_recordings_read_back_as_reports() -> None:
-    from gcs_planner.link.logread import read_log
+    from gcs_planner.replay.logread import read_log
 
     px4 = read_log(FIXTURES / "sitl_px4_copter.tlog")
     ap = read_log(FIXTURES / "sitl_ardupilot_copter.tlog")

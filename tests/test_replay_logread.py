@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.link.logread import LogFormat, read_log
-from gcs_planner.mission.transfers import TransferDirection, TransferEnd
+from gcs_planner.replay.logread import LogFormat, read_log
+from gcs_planner.replay.transfers import TransferDirection, TransferEnd
 from gcs_planner.service import cli
 
 LOGS = "mavlink_logs"

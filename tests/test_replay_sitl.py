@@ -15,11 +15,11 @@ import pytest
 from replay_fixtures.plan_fixture import CLEARANCE_M, CORNERS_XY_M, FRAME, ORIGIN, write_plan_dir
 from replay_fixtures.record import fixture_mission, record
 
-from gcs_planner.link.logread import read_log
 from gcs_planner.link.mission_client import MissionClient
 from gcs_planner.link.replay import ReplayTransport, load_session
-from gcs_planner.mission.conformance import compare_flight
 from gcs_planner.mission.items import MissionItem
+from gcs_planner.replay.conformance import compare_flight
+from gcs_planner.replay.logread import read_log
 from gcs_planner.service import cli
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]

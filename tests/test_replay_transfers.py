@@ -6,13 +6,13 @@ import pytest
 
 from gcs_planner.errors import ConfigError
 from gcs_planner.mission.items import MissionItem, MissionType
-from gcs_planner.mission.transfers import (
+from gcs_planner.replay.transfers import (
     MissionMessage,
     TransferEnd,
     reconstruct_transfers,
 )
-from gcs_planner.mission.transfers import MissionMsgKind as K
-from gcs_planner.mission.transfers import TransferDirection as D
+from gcs_planner.replay.transfers import MissionMsgKind as K
+from gcs_planner.replay.transfers import TransferDirection as D
 
 GCS, VEH = (255, 190), (1, 1)
 

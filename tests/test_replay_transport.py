@@ -13,7 +13,7 @@ from gcs_planner.link.memory import FakeClock
 from gcs_planner.link.mission_client import MissionClient
 from gcs_planner.link.replay import ReplayTransport, compare_messages, load_session
 from gcs_planner.link.transport import Transport
-from gcs_planner.mission.transfers import TransferDirection
+from gcs_planner.replay.transfers import TransferDirection
 
 ROVER = "ArduPilot_UAVLogViewer/pr437_flight_logs.tlog"
 MAVSDK = "local_peer_sessions/mavproxy_gcs_vs_mavsdk_autopilot.tlog"

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
 from gcs_planner.frames import LocalFrame  # noqa: E402
-from gcs_planner.mission.conformance import (  # noqa: E402
+from gcs_planner.replay.conformance import (  # noqa: E402
     ConformanceReport,
     FlownTrack,
     PlannedRoute,

@@ -29,10 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from gcs_planner.errors import ConfigError, InputError, LinkError
-from gcs_planner.link.logread import analyse_tlog_bytes, iter_tlog_records
 from gcs_planner.link.transport import Clock
 from gcs_planner.mission.items import MissionItem
-from gcs_planner.mission.transfers import MissionTransfer, TransferDirection
+from gcs_planner.replay.logread import analyse_tlog_bytes, iter_tlog_records
+from gcs_planner.replay.transfers import MissionTransfer, TransferDirection
 
 #: The messages a session is made of (and the only ones compared when the client sends).
 MISSION_PROTOCOL = frozenset({

@@ -18,9 +18,9 @@ import sys
 from pathlib import Path
 
 from gcs_planner.errors import InputError
-from gcs_planner.link.logread import LogReport, read_log
-from gcs_planner.mission.conformance import ConformanceReport, compare_flight, load_planned_route
-from gcs_planner.mission.transfers import MissionTransfer
+from gcs_planner.replay.conformance import ConformanceReport, compare_flight, load_planned_route
+from gcs_planner.replay.logread import LogReport, read_log
+from gcs_planner.replay.transfers import MissionTransfer
 
 _WARNINGS_SHOWN = 5
 

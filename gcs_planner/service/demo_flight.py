@@ -87,12 +87,12 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
 
     Returns a JSON-ready summary: items reached, max cross-track error, min obstacle distance.
     """
-    from gcs_planner.link.logread import read_log
     from gcs_planner.link.plan_source import load_plan
     from gcs_planner.link.session import VehicleSession
-    from gcs_planner.mission.conformance import compare_flight
     from gcs_planner.mission.items import Firmware, VehicleKind
     from gcs_planner.plan import read_bundle
+    from gcs_planner.replay.conformance import compare_flight
+    from gcs_planner.replay.logread import read_log
 
     say = progress or (lambda m: None)
     out_dir = Path(out_dir)
@@ -153,7 +153,7 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
     }
     (out_dir / "flight.json").write_text(json.dumps(summary, indent=2))
     from gcs_planner.figures.replay import plot_conformance
-    from gcs_planner.mission.conformance import load_planned_route
+    from gcs_planner.replay.conformance import load_planned_route
 
     plot_conformance(out_dir / "planned_vs_flown.png", load_planned_route(plan_dir), conf,
                      report.main_track(),

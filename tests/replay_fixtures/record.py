@@ -63,7 +63,7 @@ def fixture_mission(autopilot: str):
 
 
 def _filter_tlog(src: Path, dst: Path) -> int:
-    from gcs_planner.link.logread import iter_tlog_records
+    from gcs_planner.replay.logread import iter_tlog_records
 
     data = src.read_bytes()
     out = bytearray()

@@ -205,8 +205,8 @@ def _tile_reader(web):
 
 def _replay(daemon, path, plan_id: str | None, name: str) -> dict[str, Any]:
     """Read a log with the replay code; with a plan, compare planned and flown."""
-    from gcs_planner.link.logread import read_log
-    from gcs_planner.mission.conformance import compare_flight, load_planned_route
+    from gcs_planner.replay.conformance import compare_flight, load_planned_route
+    from gcs_planner.replay.logread import read_log
     from gcs_planner.service.cmd_replay import report_to_json
 
     report = read_log(path)

@@ -18,7 +18,7 @@ MODE the modes, EV arming, POS the track); ULogs with pyulog (``vehicle_status``
 ``mission_result``, ``vehicle_global_position``). Both are best effort: a failure stops the
 reading with a warning.
 
-The analysis of mission transfers is pure and lives in :mod:`gcs_planner.mission.transfers`.
+The analysis of mission transfers is pure and lives in :mod:`gcs_planner.replay.transfers`.
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs_planner.errors import InputError
 from gcs_planner.frames import GeoPoint
-from gcs_planner.link.log_report import (
+from gcs_planner.mission.items import GLOBAL_FRAMES, MavFrame, MissionItem, MissionType
+from gcs_planner.replay.conformance import FlownTrack
+from gcs_planner.replay.log_report import (
     AUTOPILOT_ARDUPILOT,
     AUTOPILOT_INVALID,
     AUTOPILOT_PX4,
@@ -49,9 +51,7 @@ from gcs_planner.link.log_report import (
     ModeChange,
     SystemSeen,
 )
-from gcs_planner.mission.conformance import FlownTrack
-from gcs_planner.mission.items import GLOBAL_FRAMES, MavFrame, MissionItem, MissionType
-from gcs_planner.mission.transfers import (
+from gcs_planner.replay.transfers import (
     MissionMessage,
     MissionMsgKind,
     reconstruct_transfers,
@@ -485,7 +485,7 @@ def read_log(path: str | Path) -> LogReport:
     if fmt is LogFormat.TLOG:
         report = analyse_tlog_bytes(data, path=str(p))
     else:
-        from gcs_planner.link import logread_onboard
+        from gcs_planner.replay import logread_onboard
 
         report = (logread_onboard.read_dataflash(p, data) if fmt is LogFormat.DATAFLASH
                   else logread_onboard.read_ulog(p, data))

@@ -1,9 +1,9 @@
 """What a recorded log holds: the :class:`LogReport` data model (pure data, frozen).
 
-Filled by :mod:`gcs_planner.link.logread` (``.tlog``) and :mod:`gcs_planner.link.logread_onboard`
+Filled by :mod:`gcs_planner.replay.logread` (``.tlog``) and :mod:`gcs_planner.replay.logread_onboard`
 (DataFlash ``.bin``, PX4 ``.ulg``); the transfers are
-:class:`~gcs_planner.mission.transfers.MissionTransfer` and the tracks
-:class:`~gcs_planner.mission.conformance.FlownTrack`.
+:class:`~gcs_planner.replay.transfers.MissionTransfer` and the tracks
+:class:`~gcs_planner.replay.conformance.FlownTrack`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from enum import Enum
 
 from gcs_planner.frames import GeoPoint
-from gcs_planner.mission.conformance import FlownTrack
-from gcs_planner.mission.transfers import MissionTransfer, TransferDirection
+from gcs_planner.replay.conformance import FlownTrack
+from gcs_planner.replay.transfers import MissionTransfer, TransferDirection
 
 AUTOPILOT_INVALID = 8
 AUTOPILOT_ARDUPILOT = 3

@@ -1,6 +1,6 @@
 """Mission-protocol transfers reconstructed from a recorded message sequence (pure core).
 
-The shell (``gcs_planner.link.logread``) turns recorded MAVLink packets into small
+The shell (``gcs_planner.replay.logread``) turns recorded MAVLink packets into small
 :class:`MissionMessage` records; :func:`reconstruct_transfers` walks them in log order and
 rebuilds every upload, download and clear it can see, from either direction and from logs that
 hold only one side of the conversation (vehicle-side-only logs are common).

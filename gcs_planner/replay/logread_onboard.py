@@ -1,9 +1,9 @@
-"""Onboard logs into a :class:`~gcs_planner.link.logread.LogReport`: ArduPilot DataFlash
+"""Onboard logs into a :class:`~gcs_planner.replay.logread.LogReport`: ArduPilot DataFlash
 ``.bin`` (pymavlink ``DFReader``) and PX4 ``.ulg`` (pyulog). Best effort, never raising on a
 damaged file: reading stops with a warning that gives the byte offset reached.
 
 * DataFlash: the first complete run of CMD records (``CNum`` 0..``CTot``-1) is the stored
-  mission (an :attr:`~gcs_planner.mission.transfers.TransferDirection.ONBOARD` transfer; item 0
+  mission (an :attr:`~gcs_planner.replay.transfers.TransferDirection.ONBOARD` transfer; item 0
   is home); later CMD records are items started; MODE gives mode changes (names from the
   vehicle type the log's banner implies); EV 10/11 arming; POS (else GPS) the track.
 * ULog: ``vehicle_status`` (nav_state -> mode names, arming_state), ``mission_result``
@@ -25,7 +25,9 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.frames import GeoPoint
-from gcs_planner.link.logread import (
+from gcs_planner.mission.items import GLOBAL_FRAMES, MissionItem
+from gcs_planner.replay.conformance import FlownTrack
+from gcs_planner.replay.logread import (
     ArmingChange,
     ItemEvent,
     LogFormat,
@@ -34,9 +36,7 @@ from gcs_planner.link.logread import (
     ModeChange,
     SystemSeen,
 )
-from gcs_planner.mission.conformance import FlownTrack
-from gcs_planner.mission.items import GLOBAL_FRAMES, MissionItem
-from gcs_planner.mission.transfers import (
+from gcs_planner.replay.transfers import (
     MissionTransfer,
     TransferDirection,
     TransferEnd,
