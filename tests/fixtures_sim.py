@@ -10,7 +10,13 @@ Fixtures
 sim_factory
     ``sim_factory(autopilot="ardupilot", vehicle="plane", **kwargs) -> SimProcess`` (started);
     kwargs as :class:`sim.testing.SimProcess` (speedup, seed, loss, dup, reorder, latency_ms,
-    tlog, sysid, home, extra_args).  Every sim started is stopped at teardown.
+    tlog, sysid, home, lockstep_lead_s, extra_args).  Every sim started is stopped at teardown.
+
+Deadlines in tests are simulated time: ``sim.wait_until(pred, sim_s=..., what=...)``,
+``sim.wait_sim_time(s)``, or for conditions seen elsewhere (HTTP, the GCS side)
+``sim.testing.wait_until(fn, sim=sim, sim_s=..., what=...)``; without a sim, a generous wall
+deadline that names what it waited for (``wait_until(fn, wall_s=..., what=...)``).  A GCS that
+streams (offboard) runs against ``lockstep_lead_s=0.3`` so a starved GCS pauses the vehicle.
 sim_ardupilot, sim_px4
     A started ArduPilot Plane / PX4 Plane at speedup 10.
 """
