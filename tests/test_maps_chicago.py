@@ -93,6 +93,6 @@ def test_small_radius_has_a_channel_the_big_one_lacks(om):
 
 
 def test_readme_documents_origin():
-    text = (Path(GEOJSON).parent / "README.md").read_text()
+    text = (Path(__file__).resolve().parents[1] / "geodata" / "README.md").read_text()
     assert f"{CHICAGO_PAPER.origin_lat_deg:.5f}" in text
     assert f"{CHICAGO_PAPER.origin_lon_deg:.5f}" in text
