@@ -77,7 +77,7 @@ def api(tmp_path: Path, map_file: Path):
         yield client, daemon, token, data_dir
 
 
-def wait_plan(client: TestClient, plan_id: str, timeout_s: float = 120.0) -> dict:
+def wait_plan(client: TestClient, plan_id: str, timeout_s: float = 180.0) -> dict:
     """The plan's body once it has ended (a generous wall deadline: workers are processes)."""
     def ended():
         body = client.get(f"/v1/plans/{plan_id}").json()
@@ -262,7 +262,7 @@ def test_inbox_moves_processed_files(api) -> None:
     wait_until(lambda: ((inbox / "done" / "good.json").exists()
                         and (inbox / "failed" / "nopath.json").exists()
                         and (inbox / "failed" / "invalid.json").exists()),
-               wall_s=120, poll_s=0.1, what="the three inbox files moved to done/ and failed/")
+               wall_s=180, poll_s=0.1, what="the three inbox files moved to done/ and failed/")
     result = json.loads((inbox / "done" / "good.result.json").read_text())
     assert client.get(f"/v1/plans/{result['plan_id']}").json()["state"] == "done"
     err = json.loads((inbox / "failed" / "invalid.error.json").read_text())

@@ -123,9 +123,10 @@ def fleet():
         v.stop()
 
 
-def wait_until(fn, timeout_s: float = 60.0, what: str = "condition"):
-    """A generous wall deadline (the scripted vehicles run on the wall clock) naming ``what``."""
-    return sim_wait_until(fn, wall_s=max(timeout_s, 60.0), what=what)
+def wait_until(fn, timeout_s: float = 180.0, what: str = "condition"):
+    """A generous wall deadline (the scripted vehicles run on the wall clock) naming ``what``:
+    the first plan waits for a spawned worker process to start, over a minute at load ~20."""
+    return sim_wait_until(fn, wall_s=max(timeout_s, 180.0), what=what)
 
 
 def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
