@@ -452,7 +452,8 @@ class Daemon:
                 if offboard:
                     result["offboard"] = self._fly_offboard(up, transport, tel, firmware)
                 else:
-                    result["start"] = start_mission(transport, tel, client, len(mission.items))
+                    result["start"] = start_mission(transport, tel, client, len(mission.items),
+                                                    mission=mission)
             return result
         finally:
             transport.close()

@@ -556,9 +556,15 @@ def vehicle_info(tel: VehicleTelemetry):
 
 
 def start_mission(transport: VehicleTransport, tel: VehicleTelemetry, client: Any,
-                  n_items: int) -> list[str]:
-    """Start the uploaded mission the way ``gcs-planner fly`` does: set the current item to the
-    first (ArduPilot: 1, after home), mission mode (AUTO / AUTO.MISSION), arm, MISSION_START.
+                  n_items: int, mission: Any = None) -> list[str]:
+    """Start the uploaded mission the way ``gcs-planner fly`` does.
+
+    With the ``mission`` (a :class:`~gcs_planner.mission.items.MissionPlan`) this is the link
+    layer's start flow per firmware (:meth:`gcs_planner.link.session.VehicleSession.
+    start_mission`: ArduCopter GUIDED → arm → takeoff → AUTO, ArduPlane AUTO, PX4 mission mode,
+    a vehicle already flying switched to the new mission or refused with a reason).  Without
+    it (older callers): set the current item to the first (ArduPilot: 1, after home), mission
+    mode, arm, MISSION_START.
 
     Returns the steps done; raises ``LinkError`` (``CommandRejected``) when one is refused.
     A refused MISSION_START is tolerated (in AUTO some firmwares run the mission anyway).
@@ -567,6 +573,16 @@ def start_mission(transport: VehicleTransport, tel: VehicleTelemetry, client: An
     from gcs_planner.mission.items import Firmware
 
     firmware, kind = firmware_of(tel)
+    if mission is not None:
+        from gcs_planner.link.session import VehicleSession
+        from gcs_planner.link.start import StartStepKind
+
+        session = VehicleSession.attach(transport, vehicle_info(tel), firmware=firmware,
+                                        vehicle=kind)
+        report = session.start_mission(mission)
+        shown = (StartStepKind.SET_CURRENT, StartStepKind.MODE, StartStepKind.ARM,
+                 StartStepKind.TAKEOFF, StartStepKind.MISSION_START)
+        return [st.kind.value for st in report.steps if st.kind in shown]
     cmd = VehicleCommander(transport, transport.system_id, tel.component_id,
                            firmware=firmware, vehicle=kind)
     first = 1 if firmware is Firmware.ARDUPILOT and n_items > 1 else 0
