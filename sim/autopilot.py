@@ -27,16 +27,17 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs_planner.frames import LocalFrame
 from gcs_planner.units import deg_to_dege7, signing_timestamp
-from sim.commands import CommandArgs, handle_command
+from sim.commands import CommandArgs, handle_command, on_global_setpoint, on_local_setpoint
 from sim.control import serve_control
 from sim.dynamics import VehicleProfile
 from sim.fence import FenceGeometry
+from sim.firmware_storage import px4_mission_check
 from sim.flight import FlightController
 from sim.link import Endpoint, LinkFaults, TlogWriter, UdpLink
 from sim.mission_server import FENCE, MISSION, MissionServer, StoredItem
 from sim.modes import Mode, ModeCodec
 from sim.params import ParamStore
-from sim.telemetry import MSG_IDS, Telemetry
+from sim.telemetry import MSG_IDS, Telemetry, autopilot_version_message
 
 log = logging.getLogger(__name__)
 FIRMWARE_VERSION = {"ardupilot": (4, 5, 7), "px4": (1, 15, 4)}
@@ -184,16 +185,11 @@ class Autopilot:
             self.statustext(mav.MAV_SEVERITY_INFO, f"Fence stored: {len(items)} items")
 
     def _px4_feasibility(self) -> None:
-        """PX4's navigator checks a new mission (MissionFeasibility/FeasibilityChecker.cpp);
-        an infeasible one stays stored but mission mode refuses it."""
-        from sim.firmware_storage import px4_feasibility
-
+        """PX4's navigator checks a new mission (``sim.firmware_storage.px4_feasibility``)."""
         lat, lon, _ = self.telemetry.geodetic()
-        why = px4_feasibility(self.mission_server.items(MISSION), vehicle=self.cfg.vehicle,
-                              position_deg=(lat, lon), landed=self.fc.state.on_ground,
-                              dist_1wp_m=self.params.get("MIS_DIST_1WP"),
-                              takeoff_land_req=int(self.params.get("MIS_TKO_LAND_REQ")))
-        self.fc.mission.invalid_reason = why
+        self.fc.mission.invalid_reason = why = px4_mission_check(
+            self.mission_server.items(MISSION), self.params, (lat, lon),
+            self.fc.state.on_ground)
         if why:
             self.statustext(mav.MAV_SEVERITY_CRITICAL, why)
 
@@ -215,19 +211,8 @@ class Autopilot:
         self.emit(mav.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
 
     def send_autopilot_version(self) -> None:
-        major, minor, patch = FIRMWARE_VERSION[self.cfg.autopilot]
-        version = (major << 24) | (minor << 16) | (patch << 8) | mav.FIRMWARE_VERSION_TYPE_OFFICIAL
-        caps = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
-        caps |= (mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if self.cfg.autopilot == "px4"
-                 else mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
-        self.emit(mav.MAVLink_autopilot_version_message(
-            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5349_4D00 + self.sysid,
-            [0] * 18))
+        self.emit(autopilot_version_message(self.cfg.autopilot, self.sysid,
+                                            FIRMWARE_VERSION[self.cfg.autopilot]))
 
     def send_requested_message(self, msg_id: int, a: CommandArgs) -> bool:
         if msg_id == 148:
@@ -292,9 +277,9 @@ class Autopilot:
         elif kind == "PARAM_SET":
             self._on_param_set(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            self._on_local_setpoint(msg)
+            on_local_setpoint(self, msg)
         elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
-            self._on_global_setpoint(msg)
+            on_global_setpoint(self, msg)
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self.emit(mav.MAVLink_timesync_message(int(self.t_s * 1e9), msg.ts1))
 
@@ -311,41 +296,6 @@ class Autopilot:
         if name in ("FW_AIRSPD_TRIM", "MPC_XY_CRUISE", "AIRSPEED_CRUISE", "WPNAV_SPEED"):
             self.fc.cruise_m_s = self.params.cruise_m_s()
         self._send_param(p)
-
-    def _on_local_setpoint(self, msg) -> None:
-        mask = msg.type_mask
-        frame = msg.coordinate_frame
-        s = self.fc.state
-        pos = vel = None
-        if not mask & 0b111:
-            if frame == mav.MAV_FRAME_LOCAL_OFFSET_NED or frame == mav.MAV_FRAME_BODY_OFFSET_NED:
-                pos = (s.x_m + msg.y, s.y_m + msg.x, s.alt_rel_m - msg.z)
-            else:
-                pos = (msg.y, msg.x, -msg.z)
-        if not mask & 0b111000:
-            if frame in (mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
-                c, sn = math.cos(s.heading_rad), math.sin(s.heading_rad)
-                vel = (msg.vx * c + msg.vy * sn, msg.vx * sn - msg.vy * c, -msg.vz)
-            else:
-                vel = (msg.vy, msg.vx, -msg.vz)
-        if pos is None and vel is None:
-            return
-        self.fc.set_setpoint(pos, vel)
-
-    def _on_global_setpoint(self, msg) -> None:
-        mask = msg.type_mask
-        pos = vel = None
-        if not mask & 0b111:
-            x, y = self.fc.latlon_to_xy(msg.lat_int / 1e7, msg.lon_int / 1e7)
-            if msg.coordinate_frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
-                alt = msg.alt - self.cfg.home_alt_m
-            else:
-                alt = msg.alt + self.fc.home_alt_rel_m
-            pos = (x, y, alt)
-        if not mask & 0b111000:
-            vel = (msg.vy, msg.vx, -msg.vz)
-        if pos is not None or vel is not None:
-            self.fc.set_setpoint(pos, vel)
 
     # --- faults --------------------------------------------------------------------------------
     def schedule_reboot(self, duration_s: float, keep_mission: bool | None = None) -> None:

@@ -158,3 +158,39 @@ def _reposition(ap: Autopilot, a: CommandArgs) -> int:
         ok, why = fc.set_mode(Mode.OFFBOARD)
         fc.set_setpoint((x, y, alt), None)
     return _result(ap, ok, why, DENIED)
+
+
+def on_local_setpoint(ap: Autopilot, msg) -> None:
+    mask = msg.type_mask
+    frame = msg.coordinate_frame
+    s = ap.fc.state
+    pos = vel = None
+    if not mask & 0b111:
+        if frame == mav.MAV_FRAME_LOCAL_OFFSET_NED or frame == mav.MAV_FRAME_BODY_OFFSET_NED:
+            pos = (s.x_m + msg.y, s.y_m + msg.x, s.alt_rel_m - msg.z)
+        else:
+            pos = (msg.y, msg.x, -msg.z)
+    if not mask & 0b111000:
+        if frame in (mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
+            c, sn = math.cos(s.heading_rad), math.sin(s.heading_rad)
+            vel = (msg.vx * c + msg.vy * sn, msg.vx * sn - msg.vy * c, -msg.vz)
+        else:
+            vel = (msg.vy, msg.vx, -msg.vz)
+    if pos is None and vel is None:
+        return
+    ap.fc.set_setpoint(pos, vel)
+
+def on_global_setpoint(ap: Autopilot, msg) -> None:
+    mask = msg.type_mask
+    pos = vel = None
+    if not mask & 0b111:
+        x, y = ap.fc.latlon_to_xy(msg.lat_int / 1e7, msg.lon_int / 1e7)
+        if msg.coordinate_frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
+            alt = msg.alt - ap.cfg.home_alt_m
+        else:
+            alt = msg.alt + ap.fc.home_alt_rel_m
+        pos = (x, y, alt)
+    if not mask & 0b111000:
+        vel = (msg.vy, msg.vx, -msg.vz)
+    if pos is not None or vel is not None:
+        ap.fc.set_setpoint(pos, vel)

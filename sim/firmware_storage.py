@@ -184,8 +184,13 @@ def _yaw_deg(value: float) -> float:
 def _store_px4(it: StoredItem) -> tuple[int, StoredItem]:
     c = it.frame
     if c in PX4_POSITION_FRAMES:
-        if it.command not in PX4_POSITION_COMMANDS:
+        # a mission list holds no fence or rally items (those are their own mission types)
+        if it.command not in PX4_POSITION_COMMANDS or it.command >= 5000:
             return mav.MAV_MISSION_UNSUPPORTED, it
+        if abs(it.x) > 900_000_000:
+            return mav.MAV_MISSION_INVALID_PARAM5_X, it
+        if abs(it.y) > 1_800_000_000:
+            return mav.MAV_MISSION_INVALID_PARAM6_Y, it
         p = [0.0, 0.0, 0.0, 0.0]
         cmd = it.command
         if cmd == 16:
@@ -287,3 +292,11 @@ def px4_feasibility(items: list[StoredItem], *, vehicle: str, position_deg: tupl
         return "Mission rejected: Takeoff waypoint required."
     del vehicle  # fixed-wing landing-pattern checks apply only to missions that land
     return ""
+
+
+def px4_mission_check(items: list[StoredItem], params, position_deg: tuple[float, float],
+                      landed: bool) -> str:
+    """:func:`px4_feasibility` with the vehicle's parameters (MIS_DIST_1WP, MIS_TKO_LAND_REQ)."""
+    return px4_feasibility(items, vehicle="", position_deg=position_deg, landed=landed,
+                           dist_1wp_m=params.get("MIS_DIST_1WP"),
+                           takeoff_land_req=int(params.get("MIS_TKO_LAND_REQ")))

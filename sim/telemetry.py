@@ -204,3 +204,19 @@ class Telemetry:
                 deg_to_dege7(lon), m_to_mm(alt_amsl), 80, 120, m_s_to_cm_s(s.speed_m_s),
                 int(round(compass * 100)) % 36000, 14)
         raise KeyError(name)
+
+
+def autopilot_version_message(autopilot: str, sysid: int, version: tuple[int, int, int]):
+    """AUTOPILOT_VERSION: capabilities (parameter encoding per flavour) and firmware version."""
+    major, minor, patch = version
+    sw = (major << 24) | (minor << 16) | (patch << 8) | mav.FIRMWARE_VERSION_TYPE_OFFICIAL
+    caps = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+            | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+    caps |= (mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if autopilot == "px4"
+             else mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+    return mav.MAVLink_autopilot_version_message(
+        caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5349_4D00 + sysid, [0] * 18)
