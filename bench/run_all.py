@@ -1,6 +1,6 @@
 """Run every benchmark and write one JSON with all their figures.
 
-Runs ``bench/seed.py``, ``bench/ocp.py`` (with ``--scaling``), ``bench/fresh.py`` and ``bench/upload.py`` (each prints one JSON document)
+Runs ``bench/seed.py``, ``bench/ocp.py`` (with ``--scaling``), ``bench/fresh.py``, ``bench/upload.py`` and ``bench/web.py`` (each prints one JSON document)
 as separate processes, so one's warm caches do not flatter another, and writes
 ``bench/results/all.json`` (or ``--out``) with the machine, versions and every figure.
 
@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHES = ("seed", "ocp", "fresh", "upload")
+BENCHES = ("seed", "ocp", "fresh", "upload", "web")
 
 
 def run_one(name: str, quick: bool) -> dict:

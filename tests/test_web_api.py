@@ -246,7 +246,7 @@ def test_basemap_specs(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no such file"):
         parse_basemap(str(tmp_path / "none.mbtiles"))
     with pytest.raises(ConfigError, match="expected a tile URL"):
-        parse_basemap(str(tmp_path / "tiles.pmtiles"))
+        parse_basemap(str(tmp_path / "tiles.tiff"))
     path = tmp_path / "base.mbtiles"
     db = sqlite3.connect(path)
     db.executescript("CREATE TABLE metadata (name text, value text);"
@@ -273,3 +273,54 @@ def test_basemap_specs(tmp_path: Path) -> None:
     db.close()
     with pytest.raises(ConfigError, match="pbf"):
         parse_basemap(str(bad))
+
+
+def write_pmtiles(path: Path, tiles: dict[tuple[int, int, int], bytes], tile_type: int = 2) -> None:
+    from pmtiles.tile import Compression, TileType, zxy_to_tileid
+    from pmtiles.writer import Writer
+
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        for (z, x, y), data in sorted(tiles.items(), key=lambda kv: zxy_to_tileid(*kv[0])):
+            w.write_tile(zxy_to_tileid(z, x, y), data)
+        zs = [k[0] for k in tiles]
+        w.finalize({"tile_type": TileType(tile_type), "tile_compression": Compression.NONE,
+                    "min_zoom": min(zs), "max_zoom": max(zs), "min_lon_e7": -1800000000,
+                    "min_lat_e7": -850000000, "max_lon_e7": 1800000000,
+                    "max_lat_e7": 850000000, "center_zoom": min(zs), "center_lon_e7": 0,
+                    "center_lat_e7": 0}, {"attribution": "test"})
+
+
+def test_pmtiles_basemap_served_behind_the_token(tmp_path: Path, city_file: Path) -> None:
+    path = tmp_path / "base.pmtiles"
+    tiles = {(0, 0, 0): b"\x89PNG-world", (2, 1, 3): b"\x89PNG-2-1-3", (2, 3, 1): b"\x89PNG-2-3-1"}
+    write_pmtiles(path, tiles)
+    bm = parse_basemap(str(path))
+    assert bm.kind == "pmtiles" and (bm.min_zoom, bm.max_zoom) == (0, 2)
+    assert bm.media_type == "image/png"
+    vector = tmp_path / "vector.pmtiles"
+    write_pmtiles(vector, {(0, 0, 0): b"mvt"}, tile_type=1)
+    with pytest.raises(ConfigError, match="not raster"):
+        parse_basemap(str(vector))
+    junk = tmp_path / "junk.pmtiles"
+    junk.write_bytes(b"not a pmtiles file at all" * 10)
+    with pytest.raises(ConfigError, match="not a readable PMTiles"):
+        parse_basemap(str(junk))
+    data_dir = tmp_path / "data"
+    data_dir.mkdir()
+    token, _ = load_or_create_token(data_dir)
+    settings = DaemonSettings(map_path=city_file, data_dir=data_dir, workers=1)
+    daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run, check_endpoints=False)
+    app = create_app(daemon, token)
+    install_web(app, daemon, token, basemap=bm)
+    auth = {"Authorization": f"Bearer {token}"}
+    with TestClient(app) as client:
+        assert client.get("/v1/basemap/2/1/3").status_code == 401
+        for (z, x, y), data in tiles.items():
+            r = client.get(f"/v1/basemap/{z}/{x}/{y}", headers=auth)
+            assert r.status_code == 200 and r.content == data, (z, x, y)
+            assert r.headers["content-type"] == "image/png"
+        assert client.get("/v1/basemap/2/0/0", headers=auth).status_code == 404
+        assert client.get("/v1/basemap/2/9/0", headers=auth).status_code == 404
+        cfg = client.get("/v1/ui/config", headers=auth).json()
+        assert cfg["basemap"]["kind"] == "pmtiles" and cfg["basemap"]["url"].startswith("v1/")

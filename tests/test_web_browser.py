@@ -211,6 +211,13 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
         events = b.js("return gcsApp.events.map(e => e.kind)")
         assert "upload.done" in events and "upload.starting" in events
 
+        # ------------------------------------------------ history: the plan and the flight
+        b.wait_for(lambda: b.js("return Array.from(document.querySelectorAll("
+                                "'#history-uploads li')).some(li => li.textContent.includes("
+                                "'flight of ' + arguments[0]))", plan_id), 20,
+                   "the flight in the history")
+        assert plan_id in b.js("return document.getElementById('history-plans').textContent")
+
         # ------------------------------------------------ replay the flight's tlog
         tlogs = sorted((d.data_dir / "tlogs").glob("*.tlog"))
         assert tlogs

@@ -59,9 +59,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="planning processes (default: up to 2)")
     p.add_argument("--link-timeout", type=float, default=5.0, metavar="S",
                    help="silence after which a link is reopened (s, default 5)")
-    p.add_argument("--basemap", default=None, metavar="URL|FILE.mbtiles",
+    p.add_argument("--basemap", default=None, metavar="URL|FILE.mbtiles|FILE.pmtiles",
                    help="basemap of the operator page: a tile URL with {z}/{x}/{y} or a local "
-                        "raster MBTiles file (default: none, fully usable offline)")
+                        "raster MBTiles/PMTiles file (default: none, fully usable offline)")
     p.add_argument("--plan-runner", default=None, metavar="MODULE", help=argparse.SUPPRESS)
     # (developer hook: a module with load_context(map_path, preset) and
     #  run_request(context, request, out_dir, progress), replacing the plan pipeline)

@@ -180,7 +180,7 @@ def add_routes(router: APIRouter, web) -> None:
             raise NotFound(f"tlog {tlog_name!r}: no such log")
         return _replay(daemon, path, plan_id, tlog_name)
 
-    @router.get("/v1/basemap/{z}/{x}/{y}", summary="One tile of the local MBTiles basemap")
+    @router.get("/v1/basemap/{z}/{x}/{y}", summary="One tile of the local MBTiles/PMTiles basemap")
     def basemap_tile(z: int, x: int, y: int) -> Response:
         reader = _tile_reader(web)
         data = None if reader is None else reader.tile(z, x, y)
@@ -191,13 +191,13 @@ def add_routes(router: APIRouter, web) -> None:
 
 
 def _tile_reader(web):
-    if web.basemap is None or web.basemap.kind != "mbtiles":
+    if web.basemap is None or web.basemap.path is None:
         return None
     reader = getattr(web, "_tiles", None)
     if reader is None:
-        from gcs_planner.service.daemon.web.basemap import MBTilesReader
+        from gcs_planner.service.daemon.web.basemap import open_tiles
 
-        reader = web._tiles = MBTilesReader(web.basemap.path)
+        reader = web._tiles = open_tiles(web.basemap)
     return reader
 
 

@@ -244,6 +244,7 @@
       $("plan-bar").value = 1;
       if (view.state !== "done") throw new Error(view.error || `plan ${view.state}`);
       await showPlan(view);
+      loadHistory().catch(() => {});
     } catch (e) {
       if (e.message !== "401") $("plan-error").textContent = e.message;
     } finally {
@@ -406,7 +407,7 @@
       const u = await apiJson(`v1/uploads/${up.id}`);
       const pr = u.progress || {};
       $("flight-state").textContent = `upload ${u.id}: ${u.state}${pr.stage ? ` (${pr.stage} ${pr.sent || 0}/${pr.total || 0})` : ""}${u.error ? " — " + u.error : ""}`;
-      if (["done", "failed", "interrupted"].includes(u.state)) { app.upload.state = u.state; break; }
+      if (["done", "failed", "interrupted"].includes(u.state)) { app.upload.state = u.state; loadHistory().catch(() => {}); break; }
       await new Promise(res => setTimeout(res, 250));
     }
   }
@@ -509,7 +510,21 @@
 
   /* -------------------------------------------------------------- history */
   async function loadHistory() {
-    const [plans, tlogs] = await Promise.all([apiJson("v1/plans?limit=200"), apiJson("v1/tlogs")]);
+    const [plans, tlogs, uploads] = await Promise.all([apiJson("v1/plans?limit=200"), apiJson("v1/tlogs"), apiJson("v1/uploads")]);
+    const uh = $("history-uploads"); uh.innerHTML = "";
+    for (const u of uploads.uploads.slice().reverse().slice(0, 30)) {
+      const li = document.createElement("li");
+      const flown = u.request && u.request.start;
+      li.textContent = `${u.id} ${flown ? "flight" : "upload"} of ${u.plan_id} to #${(u.request || {}).system_id} ${u.state}${u.verified ? " ✓" : ""}`;
+      const b = document.createElement("button"); b.type = "button"; b.textContent = "Open";
+      b.setAttribute("aria-label", `Open ${flown ? "flight" : "upload"} ${u.id}`);
+      b.addEventListener("click", async () => {
+        await showPlan(await apiJson(`v1/plans/${u.plan_id}`));
+        $("flight-state").textContent = `${u.id}: ${u.state}${u.error ? " — " + u.error : ""}${u.result && u.result.mission ? `, ${u.result.mission.count} mission items verified ${u.result.mission.verified}` : ""}`;
+      });
+      li.appendChild(b);
+      uh.appendChild(li);
+    }
     const ul = $("history-plans"); ul.innerHTML = "";
     for (const p of plans.plans.slice().reverse().slice(0, 50)) {
       const li = document.createElement("li");
