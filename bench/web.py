@@ -38,7 +38,9 @@ def main() -> int:
     if missing:
         print(json.dumps({"ok": False, "error": f"headless browser {missing}"}))
         return 1
-    chicago = ROOT / "geodata" / "chicago_loop.geojson"
+    from gcs_planner.maps import default_geodata_dir
+
+    chicago = default_geodata_dir() / "chicago_loop.geojson"
     with tempfile.TemporaryDirectory() as tmp, \
             DaemonProcess(chicago, Path(tmp) / "data", extra_args=["--preset", "chicago-paper"]) as d, \
             Browser() as b:

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from gcs_planner.frames import LocalFrame
+from gcs_planner.maps import default_geodata_dir
 from gcs_planner.service.daemon.testing import DaemonProcess, wait_state
 from gcs_planner.service.daemon.web.testing import Browser, browser_available, one_time_url
 
@@ -92,7 +93,7 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
     (s_lat, s_lon), (g_lat, g_lon) = (
         tuple(float(v) for v in frame.enu_to_geodetic(x, y)[:2]) for x, y in (start_xy, goal_xy))
     sim = sim_factory("ardupilot", "copter", speedup=20.0, home=(s_lat, s_lon, 180.0))
-    chicago = repo_dir / "geodata" / "chicago_loop.geojson"
+    chicago = default_geodata_dir() / "chicago_loop.geojson"
     out = artifacts_dir(repo_dir)
     with DaemonProcess(chicago, tmp_path / "data", connections=[sim.gcs_connection],
                        extra_args=["--preset", "chicago-paper"]) as d:
