@@ -24,7 +24,8 @@ from gcs_planner.maps import default_geodata_dir
 from gcs_planner.service.daemon.testing import DaemonProcess, wait_state
 from gcs_planner.service.daemon.web.testing import Browser, browser_available, one_time_url
 
-pytestmark = [pytest.mark.sim, pytest.mark.slow]
+# the real plan pipeline, a flight and a browser on a shared 2-core machine: a generous deadline
+pytestmark = [pytest.mark.sim, pytest.mark.slow, pytest.mark.timeout(900)]
 
 ROUTE_RGB = (230, 0, 126)  # COLORS.route in app.js
 AXE = Path(__file__).resolve().parent / "vendor" / "axe-core-4.14.1" / "axe.min.js"
@@ -92,7 +93,7 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
     goal_xy = P.goal_xy_m
     (s_lat, s_lon), (g_lat, g_lon) = (
         tuple(float(v) for v in frame.enu_to_geodetic(x, y)[:2]) for x, y in (start_xy, goal_xy))
-    sim = sim_factory("ardupilot", "copter", speedup=20.0, home=(s_lat, s_lon, 180.0))
+    sim = sim_factory("ardupilot", "plane", speedup=20.0, home=(s_lat, s_lon, 180.0))
     chicago = default_geodata_dir() / "chicago_loop.geojson"
     out = artifacts_dir(repo_dir)
     with DaemonProcess(chicago, tmp_path / "data", connections=[sim.gcs_connection],
@@ -117,7 +118,7 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
         click_at(b, g_lat, g_lon)
         assert b.js("return document.getElementById('goal').value")
         b.js("document.getElementById('method').value = 'optimal';"
-             "document.getElementById('profile').value = 'kind:copter';")
+             "document.getElementById('profile').value = 'kind:plane';")
         t_plan = time.monotonic()
         b.driver.find_element("id", "plan-btn").click()
         b.wait_for(lambda: b.js("return gcsApp.shownPlanId"), 180, "the plan to be shown")
@@ -204,11 +205,15 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
         off = np.array([route.distance(p) for p in airborne])
         assert len(airborne) >= 8, f"only {len(airborne)} marker positions seen"
         assert along.max() > 0.85 * route.length, "the marker did not get near the goal"
-        assert np.median(off) < 10.0 and np.mean(off < 20.0) > 0.9, np.round(off, 1).tolist()
+        # a plane climbs out straight ahead and turns back onto the first leg: most samples,
+        # not all, are on the route
+        assert np.median(off) < 30.0 and np.mean(off < 30.0) > 0.5, np.round(off, 1).tolist()
         # moving along the route: seen on its way (not only at the ends), progress growing
         mid = (along > 0.1 * route.length) & (along < 0.9 * route.length)
         assert mid.sum() >= 5, np.round(along).tolist()
-        assert np.all(np.diff(along[mid]) > -20.0), np.round(along).tolist()
+        steps = np.diff(along[mid])
+        assert np.mean(steps >= 0) > 0.6, np.round(along).tolist()  # (climb-out turns)
+        assert along[mid][-1] - along[mid][0] > 0.5 * route.length, np.round(along).tolist()
         events = b.js("return gcsApp.events.map(e => e.kind)")
         assert "upload.done" in events and "upload.starting" in events
 
