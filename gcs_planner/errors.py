@@ -13,8 +13,10 @@ endpoint.  The CLI maps each class to an exit code (``exit_code``), as INTERFACE
     ├── NoPathError                       exit 4  no channel wide enough / start or goal blocked
     ├── TrajectoryInfeasible              exit 5  solver failure or infeasibility (solver status)
     │   └── VerificationFailed                    solved, but independent verification failed
-    └── LinkError(ConnectionError)        exit 6  link or upload failure
-        └── UploadRejected                        the vehicle NACKed (result code, item index)
+    ├── LinkError(ConnectionError)        exit 6  link or upload failure
+    │   └── UploadRejected                        the vehicle NACKed (result code, item index)
+    ├── PreflightFailed                   exit 7  a pre-flight check refused the flight
+    └── FlightAborted                     exit 8  the flight watch took its safety action
 """
 
 from __future__ import annotations
@@ -144,3 +146,27 @@ class UploadRejected(LinkError):
         if item_index is not None:
             parts.append(f"at item {item_index}")
         super().__init__(" ".join(parts), endpoint=endpoint)
+
+
+class PreflightFailed(PlannerError):
+    """Pre-flight checks failed (``--force`` overrides); one line per failed check."""
+
+    exit_code = 7
+
+    def __init__(self, failures: list[str] | tuple[str, ...]) -> None:
+        self.failures = tuple(failures)
+        lines = "\n".join(f"  - {f}" for f in self.failures)
+        super().__init__(f"pre-flight checks failed ({len(self.failures)}); not flying "
+                         f"(--force overrides):\n{lines}")
+
+
+class FlightAborted(PlannerError):
+    """The flight watch saw a breach (clearance, fence, link) and commanded its safety action."""
+
+    exit_code = 8
+
+    def __init__(self, message: str, *, action: str | None = None,
+                 events: tuple = ()) -> None:
+        self.action = action
+        self.events = tuple(events)
+        super().__init__(message)

@@ -60,6 +60,8 @@ class SimConfig:
     max_wall_s: float = 0.0                    # 0: run until stopped
     exit_with_parent: bool = False
     max_items: int = 1000
+    max_fence_items: int = 256
+    gps_fix_type: int = 3                      # GPS_FIX_TYPE at boot (the "gps" fault changes it)
     profile: VehicleProfile | None = None
     signing_key: bytes | None = None           # MAVLink 2 signing: sign all, drop unsigned
 
@@ -109,7 +111,7 @@ class Autopilot:
         self.fc = self._new_vehicle()
         self.mission_server = MissionServer(
             cfg.autopilot, self.emit, self._home_item, self._on_stored,
-            max_items={MISSION: cfg.max_items, FENCE: 256, 2: 32})
+            max_items={MISSION: cfg.max_items, FENCE: cfg.max_fence_items, 2: 32})
         self.mission_server.current_seq = lambda: self.fc.mission.current
         self.telemetry = Telemetry(self.fc, cfg.speedup)
         self.rebooting_until: float | None = None
@@ -126,6 +128,8 @@ class Autopilot:
         fc = FlightController(self.profile, self.codec, self.params, self.frame,
                               self.cfg.home_alt_m, t0_s=self.t_s)
         fc.fence_action = self._fence_action_from_params()
+        fc.gps_fix_type = self.cfg.gps_fix_type
+        fc.gps_satellites = 14 if self.cfg.gps_fix_type >= 3 else 0
         return fc
 
     def _set_fence_action_param(self, action: str) -> None:

@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exit-with-parent", action="store_true",
                    help="exit when the parent process goes away (test fixtures)")
     p.add_argument("--max-items", type=int, default=1000, help="mission capacity")
+    p.add_argument("--max-fence-items", type=int, default=256, help="fence capacity (items)")
+    p.add_argument("--gps-fix-type", type=int, default=3, choices=range(0, 7), metavar="0..6",
+                   help="GPS_FIX_TYPE reported at boot (default 3, a 3D fix; 0/1: no fix)")
     p.add_argument("--cruise", default=None, help="cruise speed (e.g. 9, 30ft/s)")
     p.add_argument("--turn-rate", default=None, help="turn-rate limit (e.g. 25deg/s)")
     p.add_argument("--heading-accel", default=None, help="heading-acceleration limit (1deg/s2)")
@@ -142,7 +145,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         dt_s=args.dt, fence_action=args.fence_action, reboot_keeps_mission=keeps,
         reboot_at_s=args.reboot_at, reboot_duration_s=args.reboot_duration,
         control_port=args.control_port, max_wall_s=args.max_wall_s,
-        exit_with_parent=args.exit_with_parent, max_items=args.max_items, profile=profile,
+        exit_with_parent=args.exit_with_parent, max_items=args.max_items,
+        max_fence_items=args.max_fence_items, gps_fix_type=args.gps_fix_type, profile=profile,
         signing_key=key)
 
 

@@ -155,4 +155,6 @@ def _reposition(ap: Autopilot, a: CommandArgs) -> int:
     else:
         ok, why = fc.set_mode(Mode.OFFBOARD)
         fc.set_setpoint((x, y, alt), None)
+    if ok and math.isfinite(a.p3) and a.p3 != 0 and not fc.profile.can_hover:
+        fc.loiter_override = float(a.p3)  # plane loiter radius, m (negative: counter-clockwise)
     return _result(ap, ok, why, DENIED)

@@ -8,6 +8,11 @@ Each request is one JSON object; the reply (to the sender) is one JSON object wi
 - ``{"op": "fault", "kind": "reboot", "duration_s": 2.0, "keep_mission": null|true|false}``
 - ``{"op": "fault", "kind": "link", "direction": "in"|"out"|"both", "loss": p, "dup": p,
   "reorder": p, "latency_ms": n}`` (fields optional; they replace the current settings)
+- ``{"op": "fault", "kind": "gps", "fix_type": 0..6, "satellites": n}`` (GPS_FIX_TYPE; below 3
+  the GPS and AHRS health bits of SYS_STATUS clear and the EKF reports no absolute position)
+- ``{"op": "fault", "kind": "wind", "east_m_s": u, "north_m_s": v}``: a steady drift of the
+  airborne vehicle's position (guidance does not know it: an offset pushing the vehicle off its
+  path); ``0, 0`` ends it
 - ``{"op": "stop"}`` → the process exits cleanly.
 """
 
@@ -43,7 +48,15 @@ def control_request(self: Autopilot, req: dict) -> dict:
                        if k in req}
             self.link.set_faults(req.get("direction", "both"), **changes)
             return {"ok": True}
-        return {"ok": False, "error": f"unknown fault kind {kind!r} (reboot, link)"}
+        if kind == "gps":
+            self.fc.gps_fix_type = int(req.get("fix_type", 0))
+            self.fc.gps_satellites = int(req.get("satellites", 0 if self.fc.gps_fix_type < 3
+                                                 else 14))
+            return {"ok": True}
+        if kind == "wind":
+            self.fc.wind_m_s = (float(req.get("east_m_s", 0.0)), float(req.get("north_m_s", 0.0)))
+            return {"ok": True}
+        return {"ok": False, "error": f"unknown fault kind {kind!r} (reboot, link, gps, wind)"}
     return {"ok": False, "error": f"unknown op {op!r} (ping, state, fault, stop)"}
 
 def snapshot(self: Autopilot) -> dict:
@@ -69,6 +82,7 @@ def snapshot(self: Autopilot) -> dict:
         "dropped_in": self.link.inbound.dropped, "dropped_out": self.link.outbound.dropped,
         "gcs_connection": self.link.gcs_connection, "cruise_m_s": fc.cruise_m_s,
         "signing_rejected": self.parser.signing.reject_count,
+        "gps_fix_type": fc.gps_fix_type, "wind_m_s": list(fc.wind_m_s),
     }
 
 

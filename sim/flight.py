@@ -64,6 +64,10 @@ class FlightController:
         self.fence_breach_count = 0
         self.fence_breach_time_s = 0.0
         self.fence_action = "report"
+        self.gps_fix_type = 3  # GPS_FIX_TYPE_3D_FIX; the "gps" fault lowers it
+        self.gps_satellites = 14
+        self.loiter_override: float | None = None  # DO_REPOSITION param3 (m; < 0 CCW)
+        self.wind_m_s = (0.0, 0.0)  # the "wind" fault: position drift (east, north) while airborne
 
     # --- events and conversions ------------------------------------------------------------
     def emit(self, kind: str, *payload) -> None:
@@ -85,7 +89,13 @@ class FlightController:
         return max(self.params.acceptance_radius_m(), 0.5)
 
     def loiter_radius_m(self) -> float:
+        if self.loiter_override is not None:
+            return abs(self.loiter_override)
         return self.params.loiter_radius_m()
+
+    def loiter_direction(self) -> int:
+        """-1 clockwise (default), +1 counter-clockwise (a negative DO_REPOSITION radius)."""
+        return 1 if self.loiter_override is not None and self.loiter_override < 0 else -1
 
     @property
     def airborne(self) -> bool:
@@ -136,6 +146,7 @@ class FlightController:
             return False, "Offboard rejected: no setpoints received"
         previous = self.mode
         self.mode = mode
+        self.loiter_override = None
         if mode == Mode.MISSION:
             if self.armed:
                 self.mission.start()
@@ -187,7 +198,7 @@ class FlightController:
 
     def hold_steer(self) -> tuple[Steer, float]:
         steer = loiter_steer(self.state, self.profile, self.hold_xy[0], self.hold_xy[1],
-                             self.loiter_radius_m(), self.cruise_m_s)
+                             self.loiter_radius_m(), self.cruise_m_s, self.loiter_direction())
         return steer, self.hold_alt_rel_m
 
     # --- RTL and land --------------------------------------------------------------------------
@@ -275,7 +286,8 @@ class FlightController:
             return velocity_steer(self.state, self.profile, vx, vy, sp["ff"]), pos[2]
         if pos is not None:
             steer = loiter_steer(self.state, self.profile, pos[0], pos[1],
-                                 self.loiter_radius_m(), self.cruise_m_s)
+                                 self.loiter_radius_m(), self.cruise_m_s,
+                                 self.loiter_direction())
             return steer, pos[2]
         assert vel is not None
         alt = self.state.alt_rel_m + vel[2] / 0.8
@@ -366,6 +378,9 @@ class FlightController:
         was_ground = self.state.on_ground
         step(self.state, Command(steer.heading_rate_rad_s, steer.speed_m_s, alt), self.profile,
              dt_s, airborne_allowed=self.armed)
+        if not self.state.on_ground and self.wind_m_s != (0.0, 0.0):
+            self.state.x_m += self.wind_m_s[0] * dt_s
+            self.state.y_m += self.wind_m_s[1] * dt_s
         if was_ground and not self.state.on_ground:
             self.text(mav.MAV_SEVERITY_INFO, "Takeoff")
         if not was_ground and self.state.on_ground and self.mode not in (Mode.LAND, Mode.RTL) \

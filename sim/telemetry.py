@@ -2,7 +2,8 @@
 
 Default rates (Hz of simulated time): HEARTBEAT 1, SYS_STATUS 1, GPS_RAW_INT 1,
 GLOBAL_POSITION_INT 5, LOCAL_POSITION_NED 5, ATTITUDE 5, VFR_HUD 2, EXTENDED_SYS_STATE 1,
-MISSION_CURRENT 1, HOME_POSITION 0.2, FENCE_STATUS 1 (only with a fence).  MAV_CMD_SET_MESSAGE_
+MISSION_CURRENT 1, HOME_POSITION 0.2, FENCE_STATUS 1 (only with a fence), EKF_STATUS_REPORT
+(ArduPilot) / ESTIMATOR_STATUS (PX4) 1.  MAV_CMD_SET_MESSAGE_
 INTERVAL changes them.  Intervals are also floored so that no stream exceeds
 :data:`MAX_WALL_RATE_HZ` of wall time at high speedups.  HEARTBEAT additionally goes out at least
 once per wall second.
@@ -27,13 +28,21 @@ MAX_WALL_RATE_HZ = 100.0
 DEFAULT_INTERVALS_S = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "GPS_RAW_INT": 1.0, "GLOBAL_POSITION_INT": 0.2,
     "LOCAL_POSITION_NED": 0.2, "ATTITUDE": 0.2, "VFR_HUD": 0.5, "EXTENDED_SYS_STATE": 1.0,
-    "MISSION_CURRENT": 1.0, "HOME_POSITION": 5.0, "FENCE_STATUS": 1.0,
+    "MISSION_CURRENT": 1.0, "HOME_POSITION": 5.0, "FENCE_STATUS": 1.0, "EKF_STATUS": 1.0,
 }
 MSG_IDS = {
     "HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30,
     "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42, "VFR_HUD": 74,
     "FENCE_STATUS": 162, "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245,
+    "EKF_STATUS": 193,  # ArduPilot EKF_STATUS_REPORT (193); PX4 sends ESTIMATOR_STATUS (230)
 }
+#: EKF_STATUS_REPORT flags of a healthy ArduPilot EKF (attitude, velocities, positions).
+EKF_HEALTHY_FLAGS = (mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_VELOCITY_VERT
+                     | mav.EKF_POS_HORIZ_REL | mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS)
+#: ESTIMATOR_STATUS flags of a healthy PX4 estimator.
+ESTIMATOR_HEALTHY_FLAGS = (mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_VELOCITY_HORIZ
+                           | mav.ESTIMATOR_VELOCITY_VERT | mav.ESTIMATOR_POS_HORIZ_REL
+                           | mav.ESTIMATOR_POS_HORIZ_ABS | mav.ESTIMATOR_POS_VERT_ABS)
 SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
            | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_AHRS)
@@ -133,9 +142,22 @@ class Telemetry:
             return self.mission_current()
         if name == "HOME_POSITION":
             return self.home_position()
+        if name == "EKF_STATUS":
+            gps_ok = fc.gps_fix_type >= mav.GPS_FIX_TYPE_3D_FIX
+            if fc.codec.autopilot == "px4":
+                flags = ESTIMATOR_HEALTHY_FLAGS if gps_ok else (
+                    mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_GPS_GLITCH)
+                return mav.MAVLink_estimator_status_message(
+                    int((fc.t_s - fc.boot_t_s) * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1,
+                    0.5, 0.5)
+            flags = EKF_HEALTHY_FLAGS if gps_ok else mav.EKF_ATTITUDE
+            var = 0.1 if gps_ok else 1.2
+            return mav.MAVLink_ekf_status_report_message(flags, var, var, var, 0.1, 0.0)
         if name == "SYS_STATUS":
             present = SENSORS | (mav.MAV_SYS_STATUS_GEOFENCE if fc.fence else 0)
             health = SENSORS | (0 if fc.fence_breached else mav.MAV_SYS_STATUS_GEOFENCE)
+            if fc.gps_fix_type < mav.GPS_FIX_TYPE_3D_FIX:
+                health &= ~(mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_AHRS)
             remaining = max(0, 100 - int((fc.t_s - fc.boot_t_s) / 36.0))
             return mav.MAVLink_sys_status_message(present, present, health, 100, 12600,
                                                   500 if fc.armed else 50, remaining,
@@ -178,7 +200,8 @@ class Telemetry:
                                                throttle, alt_amsl, s.climb_m_s)
         if name == "GPS_RAW_INT":
             return mav.MAVLink_gps_raw_int_message(
-                int((fc.t_s - fc.boot_t_s) * 1e6), mav.GPS_FIX_TYPE_3D_FIX, deg_to_dege7(lat),
-                deg_to_dege7(lon), m_to_mm(alt_amsl), 80, 120, m_s_to_cm_s(s.speed_m_s),
-                int(round(compass * 100)) % 36000, 14)
+                int((fc.t_s - fc.boot_t_s) * 1e6), fc.gps_fix_type, deg_to_dege7(lat),
+                deg_to_dege7(lon), m_to_mm(alt_amsl), 80 if fc.gps_fix_type >= 3 else 9999,
+                120 if fc.gps_fix_type >= 3 else 9999, m_s_to_cm_s(s.speed_m_s),
+                int(round(compass * 100)) % 36000, fc.gps_satellites)
         raise KeyError(name)

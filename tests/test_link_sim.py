@@ -119,7 +119,7 @@ def test_cli_fly_mission_to_completion(sim_factory, tmp_path, capsys, autopilot,
     d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind(vehicle))
     tlog = tmp_path / "gcs.tlog"
     sim = sim_factory(autopilot, vehicle, home=HOME, speedup=SPEEDUP)
-    code = main(["fly", "--connect", sim.gcs_connection, "--mode", "mission", "--fence",
+    code = main(["fly", "--connect", sim.gcs_connection, "--yes", "--mode", "mission", "--fence",
                  "--tlog", str(tlog), str(d)])
     out = capsys.readouterr()
     assert code == 0, out.err
@@ -144,7 +144,7 @@ def test_cli_fly_mission_to_completion(sim_factory, tmp_path, capsys, autopilot,
 def test_cli_fly_offboard_follows_trajectory(sim_factory, tmp_path, capsys, autopilot, vehicle):
     d = _write_plan_dir(tmp_path / "plan", Firmware(autopilot), VehicleKind(vehicle), leg_m=150.0)
     sim = sim_factory(autopilot, vehicle, home=HOME, speedup=OFFBOARD_SPEEDUP)
-    code = main(["fly", "--connect", sim.gcs_connection, "--mode", "offboard",
+    code = main(["fly", "--connect", sim.gcs_connection, "--yes", "--mode", "offboard",
                  "--time-scale", str(OFFBOARD_SPEEDUP), str(d)])
     out = capsys.readouterr()
     assert code == 0, out.err
@@ -165,7 +165,7 @@ def test_cli_fly_offboard_refused_when_setpoints_too_slow(sim_factory, tmp_path,
     machine slows the sim enough for the stream to look fresh; 40x leaves a wide margin.)"""
     d = _write_plan_dir(tmp_path / "plan", Firmware.PX4, VehicleKind.COPTER, leg_m=150.0)
     sim = sim_factory("px4", "copter", home=HOME, speedup=40.0)
-    code = main(["fly", "--connect", sim.gcs_connection, "--mode", "offboard", "--rate-hz", "2",
+    code = main(["fly", "--connect", sim.gcs_connection, "--yes", "--mode", "offboard", "--rate-hz", "2",
                  str(d)])
     err = capsys.readouterr().err
     assert code == 6, err

@@ -55,7 +55,8 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
     speedup = MISSION_SPEEDUP if mode == "mission" else OFFBOARD_SPEEDUP
     tlog = tmp_path / "sim.tlog"
     sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog)
-    argv = ["fly", "--connect", sim.gcs_connection, "--mode", mode, "--fence", str(chicago_plan)]
+    argv = ["fly", "--connect", sim.gcs_connection, "--yes", "--mode", mode, "--fence",
+            str(chicago_plan)]
     if mode == "offboard":
         argv += ["--time-scale", str(speedup)]
         if autopilot == "px4":

@@ -32,7 +32,8 @@ def test_chicago_mission_flies_with_clearance(sim_factory, tmp_path, fw):
     tlog = tmp_path / "flight.tlog"
     sim = sim_factory(fw.value, "plane", home=(home.lat_deg, home.lon_deg, 0.0), speedup=40.0,
                       tlog=tlog)
-    assert main(["fly", "--connect", sim.gcs_connection, str(path), "--mode", "mission"]) == 0
+    assert main(["fly", "--connect", sim.gcs_connection, "--yes", str(path), "--mode",
+                 "mission"]) == 0
     sim.stop()
     log = pymavlink.mavlink_connection(str(tlog))
     reached, track = set(), []

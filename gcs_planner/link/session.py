@@ -156,8 +156,12 @@ class VehicleSession:
     # -- flights ------------------------------------------------------------------------------
     def fly_mission(self, mission: MissionPlan, *,
                     progress: Callable[[MissionProgressEvent], None] | None = None,
-                    stall_timeout_s: float = 60.0, total_timeout_s: float = 3600.0) -> list[int]:
-        """Arm, switch to the mission mode, MISSION_START, follow until the last item."""
+                    stall_timeout_s: float = 60.0, total_timeout_s: float = 3600.0,
+                    follow: bool = True, watch: Any = None) -> list[int]:
+        """Arm, switch to the mission mode, MISSION_START, follow until the last item (unless
+        ``follow`` is false: then return once started).  ``watch`` (a
+        :class:`gcs_planner.link.watch.FlightWatch`) sees every message while following and
+        may abort the flight (``FlightAborted``)."""
         if self.firmware is None:
             self.firmware = mission.firmware
         cmd = self.commander()
@@ -172,14 +176,23 @@ class VehicleSession:
             cmd.start_mission(first, last_seq)
         except CommandRejected as exc:  # in AUTO already: some firmwares refuse the restart
             log.info("MISSION_START refused (%s); the mission mode runs it", exc)
+        if not follow:
+            return []
+        if watch is not None:
+            watch.expect_mode(FlightMode.MISSION)
         follower = MissionFollower(self.transport, self.info.system_id, self.info.component_id,
-                                   last_seq=last_seq, stall_timeout_s=stall_timeout_s)
-        return follower.follow(progress, total_timeout_s=total_timeout_s)
+                                   last_seq=last_seq, stall_timeout_s=stall_timeout_s,
+                                   observer=watch.observe_and_check if watch else None)
+        reached = follower.follow(progress, total_timeout_s=total_timeout_s,
+                                  tick=watch.check if watch else None)
+        if watch is not None:
+            watch.stop()
+        return reached
 
     def fly_offboard(self, plan: LoadedPlan, *, rate_hz: float = 10.0, time_scale: float = 1.0,
                      progress: Callable[[float, float], None] | None = None,
-                     climb_fraction: float = 0.95, climb_timeout_s: float | None = None
-                     ) -> OffboardReport:
+                     climb_fraction: float = 0.95, climb_timeout_s: float | None = None,
+                     watch: Any = None) -> OffboardReport:
         """Stream the plan's trajectory (relative to the vehicle's home) in OFFBOARD/GUIDED.
 
         The first setpoint (start position at cruise altitude) is held until the vehicle has
@@ -194,20 +207,28 @@ class VehicleSession:
                                     self.info.component_id, schedule, rate_hz=rate_hz,
                                     time_scale=time_scale)
         alt = -float(schedule.position_ned_m[0, 2])
-        return fly_offboard(streamer, self.commander(), prestream_s=1.0, takeoff_alt_m=alt,
-                            progress=progress,
-                            before_begin=lambda: self.wait_altitude(
-                                climb_fraction * alt, timeout_s=climb_timeout_s),
-                            wait_step=self._watch_mode(FlightMode.OFFBOARD))
+        if watch is not None:
+            watch.before_action = streamer.stop
+        report = fly_offboard(streamer, self.commander(), prestream_s=1.0, takeoff_alt_m=alt,
+                              progress=progress,
+                              before_begin=lambda: self.wait_altitude(
+                                  climb_fraction * alt, timeout_s=climb_timeout_s),
+                              wait_step=self._watch_mode(FlightMode.OFFBOARD, watch))
+        if watch is not None:
+            watch.stop()
+        return report
 
-    def _watch_mode(self, mode: FlightMode) -> Callable[[float], None]:
+    def _watch_mode(self, mode: FlightMode, watch: Any = None) -> Callable[[float], None]:
         """A ``wait_step`` that reads the vehicle's heartbeats and raises :class:`LinkError` if
-        it reports another mode (a failsafe), naming the last STATUSTEXT seen."""
+        it reports another mode (a failsafe), naming the last STATUSTEXT seen; with a flight
+        ``watch`` every message goes through it (it may abort the flight)."""
         texts: list[str] = []
 
         def observe(msg) -> None:
             if msg.get_type() == "STATUSTEXT" and msg.get_srcSystem() == self.info.system_id:
                 texts.append(str(msg.text))
+            if watch is not None:
+                watch.observe_and_check(msg)
 
         rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id,
                             observer=observe)
@@ -217,6 +238,10 @@ class VehicleSession:
             deadline_s = self.transport.clock.monotonic() + dt_s
             while True:
                 hb = rx.wait_for(("HEARTBEAT",), deadline_s)
+                if watch is not None:
+                    if hb is not None:
+                        watch.observe(hb)
+                    watch.check()
                 if hb is None:
                     return
                 if not mode_matches(fw, self.vehicle, mode, hb.custom_mode):

@@ -37,16 +37,17 @@ class FlightMode(Enum):
     OFFBOARD = "offboard"  # PX4 OFFBOARD, ArduPilot GUIDED
     HOLD = "hold"  # PX4 AUTO.LOITER, ArduPilot LOITER
     RTL = "rtl"
+    LAND = "land"  # PX4 AUTO.LAND, ArduCopter LAND (ArduPlane has none: it lands by mission)
 
 
 #: PX4 custom main / sub modes (px4_custom_mode.h).
 PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 4, 6
-PX4_SUB_LOITER, PX4_SUB_MISSION, PX4_SUB_RTL = 3, 4, 5
+PX4_SUB_LOITER, PX4_SUB_MISSION, PX4_SUB_RTL, PX4_SUB_LAND = 3, 4, 5, 6
 #: ArduPilot mode numbers.
 ARDUPLANE_MODES = {FlightMode.MISSION: 10, FlightMode.OFFBOARD: 15, FlightMode.HOLD: 12,
                    FlightMode.RTL: 11}
 ARDUCOPTER_MODES = {FlightMode.MISSION: 3, FlightMode.OFFBOARD: 4, FlightMode.HOLD: 5,
-                    FlightMode.RTL: 6}
+                    FlightMode.RTL: 6, FlightMode.LAND: 9}
 
 
 def mode_parameters(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode
@@ -59,15 +60,21 @@ def mode_parameters(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode
             FlightMode.OFFBOARD: (PX4_MAIN_OFFBOARD, 0),
             FlightMode.HOLD: (PX4_MAIN_AUTO, PX4_SUB_LOITER),
             FlightMode.RTL: (PX4_MAIN_AUTO, PX4_SUB_RTL),
+            FlightMode.LAND: (PX4_MAIN_AUTO, PX4_SUB_LAND),
         }[mode]
         return base, float(main), float(sub)
     table = ARDUPLANE_MODES if vehicle is VehicleKind.PLANE else ARDUCOPTER_MODES
+    if mode not in table:
+        raise ConfigError(f"ArduPilot {vehicle.value} has no {mode.value} mode")
     return base, float(table[mode]), 0.0
 
 
 def mode_matches(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode,
                  custom_mode: int) -> bool:
     """True when a HEARTBEAT ``custom_mode`` is ``mode`` for this firmware."""
+    if firmware is not Firmware.PX4 and mode not in (
+            ARDUPLANE_MODES if vehicle is VehicleKind.PLANE else ARDUCOPTER_MODES):
+        return False
     _, main, sub = mode_parameters(firmware, vehicle, mode)
     if firmware is Firmware.PX4:
         got_main = (int(custom_mode) >> 16) & 0xFF

@@ -3,8 +3,18 @@
 ::
 
     gcs-planner upload --connect CONN PLAN [--firmware px4|ardupilot] [--fence] [--no-verify]
-                       [--timeout-s 1.5] [--retries 5]
-    gcs-planner fly --connect CONN PLAN [--mode mission|offboard] [--fence] ...
+                       [--timeout-s 1.5] [--retries 5] [--start [--yes] [--force]]
+    gcs-planner fly --connect CONN PLAN [--mode mission|offboard] [--fence] [--yes] [--force]
+                    [--home-limit 100m] [--on-breach hold|rtl|land] ...
+
+Before ``fly`` and ``upload --start`` the pre-flight checks run (vehicle and home position
+against the plan's start, GPS fix, EKF and sensor health, armed state and mode, battery,
+firmware and airframe, mission/fence sizes against the vehicle's capacity): each line is
+printed, and a failed check refuses the flight with exit 7 unless ``--force`` (the override
+is logged).  Arming asks for confirmation on a terminal; without a terminal ``--yes`` is
+required.  During ``fly`` the flight watch follows the vehicle: a breach of the planned
+clearance less the tracking tolerance, a fence breach or a lost link commands ``--on-breach``
+(hold by default) and exits 8.
 
 PLAN is a ``plan --out`` directory (its ``plan.json`` must not say the trajectory is unverified),
 a ``.plan`` file or a ``.waypoints`` file.  CONN is a pymavlink connection string
@@ -21,7 +31,8 @@ from gcs_planner.errors import ConfigError
 from gcs_planner.mission.items import Firmware, VehicleKind
 
 _EPILOG = ("exit codes: 0 ok, 2 usage, 3 bad plan file, 5 plan not verified, "
-           "6 link or upload failure")
+           "6 link or upload failure, 7 pre-flight check failed, 8 flight aborted by the "
+           "flight watch (safety action taken)")
 
 
 def _positive_float(text: str) -> float:
@@ -77,17 +88,45 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tlog", metavar="FILE", help="record the session to this .tlog")
 
 
+def _preflight_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--yes", action="store_true",
+                   help="arm without asking (required when not on a terminal)")
+    p.add_argument("--force", action="store_true",
+                   help="fly even if pre-flight checks fail (the override is logged)")
+    p.add_argument("--home-limit", default=None, metavar="LENGTH",
+                   help="largest distance of the vehicle and its home from the plan's start "
+                        "(default: the vehicle profile's, else 100m)")
+    p.add_argument("--fence-capacity", type=int, default=None, metavar="ITEMS",
+                   help="fence items the vehicle stores (default: the vehicle profile's)")
+    p.add_argument("--mission-capacity", type=int, default=None, metavar="ITEMS",
+                   help="mission items the vehicle stores (default: the vehicle profile's)")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     up = sub.add_parser("upload", help="upload a plan's mission (and fence) to a vehicle",
                         description=__doc__, epilog=_EPILOG,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(up)
+    up.add_argument("--start", action="store_true",
+                    help="after the upload: pre-flight checks, arm and start the mission")
+    _preflight_options(up)
     up.set_defaults(func=run_upload)
 
     fly = sub.add_parser("fly", help="upload or stream a plan, arm, start, follow to the end",
                          description=__doc__, epilog=_EPILOG,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(fly)
+    _preflight_options(fly)
+    fly.add_argument("--on-breach", choices=["hold", "rtl", "land"], default="hold",
+                     help="what the flight watch commands on a clearance or fence breach or a "
+                          "lost link (default hold: loiter where it is)")
+    fly.add_argument("--tracking-tolerance", default=None, metavar="LENGTH",
+                     help="allowed eating into the planned clearance before the watch acts "
+                          "(default: the vehicle profile's tracking error, else 3m)")
+    fly.add_argument("--link-timeout-s", type=_positive_float, default=5.0,
+                     help="no telemetry for this long (s of vehicle time) counts as a lost link")
+    fly.add_argument("--no-watch", action="store_true",
+                     help="do not watch the flight (not for real flights)")
     fly.add_argument("--mode", choices=["mission", "offboard"], default="mission",
                      help="fly the uploaded mission, or stream the trajectory offboard")
     fly.add_argument("--rate-hz", type=_positive_float, default=10.0,
@@ -159,43 +198,121 @@ def _upload(session, args, bar: _Bar):
     return plan, results
 
 
+def _preflight(session, plan, args, *, with_fence: bool):
+    """Run the pre-flight checks, print them, refuse (exit 7) unless ``--force``."""
+    import logging
+
+    from gcs_planner.link.preflight import plan_profile, run_preflight
+    from gcs_planner.units import parse_length_m
+
+    limit = parse_length_m(args.home_limit, "--home-limit") if args.home_limit else None
+    session.adopt_plan(plan)
+    report = run_preflight(session, plan, plan_profile(plan), home_distance_limit_m=limit,
+                           mission_capacity_items=args.mission_capacity,
+                           fence_capacity_items=args.fence_capacity, with_fence=with_fence)
+    print("pre-flight checks:")
+    for line in report.lines():
+        print(f"  {line}")
+    report = report.enforce(force=args.force)
+    if report.forced:
+        msg = ("pre-flight checks FAILED and were overridden with --force: "
+               + "; ".join(f"{c.name}: {c.message}" for c in report.failures))
+        logging.getLogger(__name__).warning(msg)
+        print(f"warning: {msg}", file=sys.stderr)
+    return report
+
+
+def _confirm_arm(session, args, what: str) -> None:
+    """Ask before arming on a terminal; without one, ``--yes`` is required (exit 2)."""
+    if args.yes:
+        return
+    if not sys.stdin.isatty():
+        raise ConfigError(f"{what} arms the vehicle: confirm on a terminal or pass --yes")
+    answer = input(f"Arm system {session.info.system_id} and {what}? [y/N] ")
+    if answer.strip().lower() not in ("y", "yes"):
+        raise ConfigError("arming not confirmed; nothing was armed")
+
+
 def run_upload(args: argparse.Namespace) -> int:
     bar = _Bar()
     session = _open(args)
     with session:
-        _upload(session, args, bar)
+        if not args.start:
+            _upload(session, args, bar)
+            return 0
+        from gcs_planner.link.plan_source import load_plan
+
+        plan = load_plan(args.plan, firmware=session.firmware, vehicle=session.vehicle)
+        _preflight(session, plan, args, with_fence=args.fence)
+        _confirm_arm(session, args, "start the mission")
+        plan, _ = _upload(session, args, bar)
+        session.fly_mission(plan.mission, follow=False)
+        print(f"mission started on system {session.info.system_id}")
     return 0
 
 
+def _watch_for(session, plan, args):
+    from gcs_planner.link.watch import FlightWatch, WatchAction, watch_settings
+
+    if args.no_watch:
+        print("warning: --no-watch: the flight is not watched", file=sys.stderr)
+        return None
+    settings = watch_settings(plan, action=WatchAction(args.on_breach),
+                              tracking_tolerance=args.tracking_tolerance,
+                              link_timeout_s=args.link_timeout_s)
+    watch = FlightWatch(session, plan, settings)
+    print(f"flight watch: {watch.describe()}")
+    return watch
+
+
+def _report_watch(watch) -> None:
+    if watch is None:
+        return
+    s = watch.summary()
+    print(f"flight watch: max cross-track {s.max_cross_track_m:.1f} m, min obstacle distance "
+          f"{s.min_obstacle_distance_m:.1f} m, {s.fence_breaches} fence breaches, "
+          f"{len(s.events)} events")
+
+
 def run_fly(args: argparse.Namespace) -> int:
+    from gcs_planner.errors import FlightAborted
     from gcs_planner.link.plan_source import load_plan
 
     bar = _Bar()
     session = _open(args)
     with session:
+        plan = load_plan(args.plan, firmware=session.firmware, vehicle=session.vehicle)
+        _preflight(session, plan, args, with_fence=args.fence)
+        _confirm_arm(session, args, f"fly {args.mode}")
         for name, value in args.param:
             got = session.commander().set_param(name, value)
             print(f"parameter {name} = {got:g}")
-        if args.mode == "mission":
-            plan, _ = _upload(session, args, bar)
-            last = len(plan.mission.items) - 1
+        watch = _watch_for(session, plan, args)
+        try:
+            if args.mode == "mission":
+                plan, _ = _upload(session, args, bar)
+                last = len(plan.mission.items) - 1
 
-            def on_progress(ev) -> None:
-                done = (ev.reached + 1) if ev.reached is not None else max(ev.current, 0)
-                bar.show("flight", done, last + 1, " items")
+                def on_progress(ev) -> None:
+                    done = (ev.reached + 1) if ev.reached is not None else max(ev.current, 0)
+                    bar.show("flight", done, last + 1, " items")
 
-            reached = session.fly_mission(plan.mission, progress=on_progress,
-                                          stall_timeout_s=args.stall_timeout_s)
-            print(f"mission complete: last item {last} reached ({len(reached)} items reported "
-                  "reached)")
-        else:
-            plan = load_plan(args.plan, firmware=session.firmware, vehicle=session.vehicle)
-            if args.fence:
-                session.upload(plan, fence=True, verify=not args.no_verify)
-            report = session.fly_offboard(
-                plan, rate_hz=args.rate_hz, time_scale=args.time_scale,
-                progress=lambda t, total: bar.show("offboard", round(t, 1), round(total, 1),
-                                                   " s"))
-            print(f"offboard trajectory complete: {report.setpoints_sent} setpoints over "
-                  f"{report.duration_s:.1f} s, largest gap {report.max_gap_s:.2f} s")
+                reached = session.fly_mission(plan.mission, progress=on_progress,
+                                              stall_timeout_s=args.stall_timeout_s, watch=watch)
+                _report_watch(watch)
+                print(f"mission complete: last item {last} reached ({len(reached)} items "
+                      "reported reached)")
+            else:
+                if args.fence:
+                    session.upload(plan, fence=True, verify=not args.no_verify)
+                report = session.fly_offboard(
+                    plan, rate_hz=args.rate_hz, time_scale=args.time_scale, watch=watch,
+                    progress=lambda t, total: bar.show("offboard", round(t, 1), round(total, 1),
+                                                       " s"))
+                _report_watch(watch)
+                print(f"offboard trajectory complete: {report.setpoints_sent} setpoints over "
+                      f"{report.duration_s:.1f} s, largest gap {report.max_gap_s:.2f} s")
+        except FlightAborted:
+            _report_watch(watch)
+            raise
     return 0
