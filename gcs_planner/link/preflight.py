@@ -10,7 +10,10 @@ check      fails when
 ========== ==================================================================================
 position   the vehicle is farther than ``home_distance_limit_m`` from the plan's start
 home       the vehicle's home is farther than that from the plan's start (mission altitudes
-           and offboard setpoints are relative to home)
+           and offboard setpoints are relative to home); the limit is ``--home-limit``, else
+           100 m
+range      a waypoint is farther from home than the profile's ``home_distance_limit_m`` (how
+           far from home the vehicle may fly)
 gps        GPS_RAW_INT reports less than a 3D fix
 ekf        SYS_STATUS has an enabled sensor that is unhealthy, or the EKF / estimator does not
            report attitude, horizontal velocity and an absolute horizontal position
@@ -124,6 +127,7 @@ class PreflightLimits:
     """Thresholds of the checks (SI; items for capacities)."""
 
     home_distance_limit_m: float = DEFAULT_HOME_DISTANCE_LIMIT_M
+    range_limit_m: float | None = None  # farthest plan point from home (profile's range)
     min_battery_pct: float = DEFAULT_MIN_BATTERY_PCT
     mission_capacity_items: int = DEFAULT_MISSION_CAPACITY_ITEMS
     fence_capacity_items: int = DEFAULT_FENCE_CAPACITY_ITEMS
@@ -144,11 +148,14 @@ class PreflightLimits:
         ``home_distance_limit_m``, ``mission_capacity_items``, ``fence_capacity_items``), with
         ``overrides`` (``None`` values ignored) on top."""
         kw: dict[str, Any] = {}
-        for name in ("home_distance_limit_m", "mission_capacity_items", "fence_capacity_items",
-                     "min_battery_pct"):
+        for name in ("mission_capacity_items", "fence_capacity_items", "min_battery_pct"):
             value = getattr(profile, name, None) if profile is not None else None
             if value is not None:
                 kw[name] = value
+        # the profile's home_distance_limit_m is how far from home the vehicle may fly: the
+        # plan's farthest point is checked against it; the start must be near home regardless
+        if getattr(profile, "home_distance_limit_m", None) is not None:
+            kw["range_limit_m"] = float(profile.home_distance_limit_m)
         kw.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**kw)
 
@@ -174,6 +181,7 @@ class PlanFacts:
     vehicle: VehicleKind
     mission_items: int
     fence_items: int
+    positions: tuple[GeoPoint, ...] = ()
 
     @classmethod
     def of(cls, plan: Any, *, with_fence: bool = True) -> PlanFacts:
@@ -186,8 +194,15 @@ class PlanFacts:
             vehicle = VehicleKind(pj.get("vehicle") or vehicle.value)
         except ValueError:
             pass
+        nav = {int(MavCmd.NAV_TAKEOFF), int(MavCmd.NAV_WAYPOINT), int(MavCmd.NAV_LOITER_UNLIM),
+               int(MavCmd.NAV_LAND)}
+        first = 1 if plan.mission.firmware is Firmware.ARDUPILOT else 0
+        positions = tuple(GeoPoint(it.x / 1e7, it.y / 1e7, 0.0)
+                          for it in plan.mission.items[first:]
+                          if int(it.command) in nav and (it.x or it.y))
         return cls(plan_start(plan), firmware, vehicle, len(plan.mission.items),
-                   len(plan.fence.items) if (with_fence and plan.fence is not None) else 0)
+                   len(plan.fence.items) if (with_fence and plan.fence is not None) else 0,
+                   positions)
 
 
 def plan_start(plan: Any) -> GeoPoint | None:
@@ -250,6 +265,16 @@ def evaluate(snap: VehicleSnapshot, plan: PlanFacts, limits: PreflightLimits) ->
             d = distance_m(plan.start, GeoPoint(lat, lon, 0.0))
             add(name, d <= limit, f"{what} is {d:.0f} m from the plan's start "
                                   f"(limit {limit:.0f} m)")
+
+    if limits.range_limit_m is not None:
+        if home is None or not plan.positions:
+            add("range", None, "no home or no mission positions to compare")
+        else:
+            hp = GeoPoint(home.latitude / 1e7, home.longitude / 1e7, 0.0)
+            far = max(distance_m(hp, p) for p in plan.positions)
+            add("range", far <= limits.range_limit_m,
+                f"farthest waypoint {far:.0f} m from home (the profile allows "
+                f"{limits.range_limit_m:.0f} m)")
 
     gps = m.get("GPS_RAW_INT")
     if gps is None:
@@ -404,21 +429,22 @@ def run_preflight(session: Any, plan: Any, profile: Any = None, *,
 
 
 def plan_profile(plan: Any) -> Any:
-    """The vehicle profile a plan directory names (``plan.json`` ``vehicle_profile``), loaded
-    with :func:`gcs_planner.vehicle.load_vehicle_profile`; ``None`` when it names none or the
-    profile module is not available."""
+    """The :class:`gcs_planner.vehicle.VehicleProfile` a plan directory was made for
+    (``plan.json`` ``vehicle_profile``: its fields, or a name); ``None`` when it has none."""
+    from gcs_planner.errors import PlannerError
+    from gcs_planner.vehicle import load_vehicle_profile, profile_from_mapping
+
     pj = getattr(plan, "plan_json", None) or {}
     spec = pj.get("vehicle_profile") if isinstance(pj, dict) else None
-    if isinstance(spec, dict):
-        spec = spec.get("name")
     if not spec:
         return None
     try:
-        from gcs_planner.vehicle import load_vehicle_profile
-    except ImportError:
-        return None
-    try:
+        if isinstance(spec, dict):
+            table = {k: v for k, v in spec.items()
+                     if k not in ("name", "turn_radius_m", "turn_radius_min_speed_m")
+                     and v is not None}
+            return profile_from_mapping(str(spec.get("name", "plan")), table, "plan.json")
         return load_vehicle_profile(str(spec))
-    except (ValueError, OSError) as exc:
-        log.warning("plan.json vehicle_profile %r: %s; using defaults", spec, exc)
+    except PlannerError as exc:
+        log.warning("plan.json vehicle_profile: %s; using the defaults", exc)
         return None

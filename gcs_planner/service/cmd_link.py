@@ -252,6 +252,7 @@ def run_upload(args: argparse.Namespace) -> int:
 
 
 def _watch_for(session, plan, args):
+    from gcs_planner.link.preflight import plan_profile
     from gcs_planner.link.watch import FlightWatch, WatchAction, watch_settings
 
     if args.no_watch:
@@ -259,7 +260,7 @@ def _watch_for(session, plan, args):
         return None
     settings = watch_settings(plan, action=WatchAction(args.on_breach),
                               tracking_tolerance=args.tracking_tolerance,
-                              link_timeout_s=args.link_timeout_s)
+                              link_timeout_s=args.link_timeout_s, profile=plan_profile(plan))
     watch = FlightWatch(session, plan, settings)
     print(f"flight watch: {watch.describe()}")
     return watch
