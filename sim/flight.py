@@ -88,14 +88,18 @@ class FlightController:
     def acceptance_radius_m(self) -> float:
         return max(self.params.acceptance_radius_m(), 0.5)
 
-    def loiter_radius_m(self) -> float:
+    def _signed_loiter_radius_m(self) -> float:
         if self.loiter_override is not None:
-            return abs(self.loiter_override)
+            return self.loiter_override
         return self.params.loiter_radius_m()
 
+    def loiter_radius_m(self) -> float:
+        return abs(self._signed_loiter_radius_m())
+
     def loiter_direction(self) -> int:
-        """-1 clockwise (default), +1 counter-clockwise (a negative DO_REPOSITION radius)."""
-        return 1 if self.loiter_override is not None and self.loiter_override < 0 else -1
+        """-1 clockwise (default), +1 counter-clockwise: a negative loiter radius (DO_REPOSITION
+        param3, or WP_LOITER_RAD / NAV_LOITER_RAD), as ArduPilot and PX4 use the sign."""
+        return 1 if self._signed_loiter_radius_m() < 0 else -1
 
     @property
     def airborne(self) -> bool:

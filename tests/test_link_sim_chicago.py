@@ -55,10 +55,16 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
     speedup = MISSION_SPEEDUP if mode == "mission" else OFFBOARD_SPEEDUP
     tlog = tmp_path / "sim.tlog"
     sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog)
+    # the paper's plan has no safety margin: the flight watch acts where this test's own bound
+    # (below) would fail: half the seed radius offboard, touching a building in mission mode
+    radius_m = pj["seed"]["radius_m"]
+    tolerance_m = radius_m / 2 if mode == "offboard" else radius_m
     argv = ["fly", "--connect", sim.gcs_connection, "--yes", "--mode", mode, "--fence",
-            str(chicago_plan)]
+            "--tracking-tolerance", f"{tolerance_m:.3f}m", str(chicago_plan)]
     if mode == "offboard":
-        argv += ["--time-scale", str(speedup)]
+        # the stream may pause 2 s of trajectory time (0.2 s of wall time at 10x) before the
+        # vehicle is told to hold
+        argv += ["--time-scale", str(speedup), "--max-lag-s", "2"]
         if autopilot == "px4":
             # PX4's stock setpoint-loss timeout (the sim defaults to a stricter 0.5 s): 100 ms of
             # wall time at 10x, a margin a loaded 2-core CI machine still keeps
@@ -79,5 +85,4 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
           f"fence breaches {state['fence_breaches']}")
     # offboard follows the trajectory itself (planned clearance: the seed radius, 68 ft); the
     # mission's legs are flown by the autopilot's own guidance, which cuts corners
-    radius_m = pj["seed"]["radius_m"]
     assert d_min > (radius_m / 2 if mode == "offboard" else 0.0)

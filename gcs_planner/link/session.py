@@ -153,6 +153,19 @@ class VehicleSession:
             return GeoPoint(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
         return GeoPoint(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
 
+    def set_loiter_radius(self, radius_m: float) -> str | None:
+        """A plane's loiter radius (ArduPlane WP_LOITER_RAD, PX4 NAV_LOITER_RAD) set to
+        ``radius_m`` rounded up, so holds (the offboard climb, a watch's hold) circle within
+        the planned turn radius instead of the firmware's default 60-80 m; returns the line to
+        report, ``None`` for copters."""
+        import math as _math
+
+        if self.vehicle is not VehicleKind.PLANE or not radius_m > 0:
+            return None
+        name = "NAV_LOITER_RAD" if self.firmware is Firmware.PX4 else "WP_LOITER_RAD"
+        got = self.commander().set_param(name, float(_math.ceil(radius_m)))
+        return f"parameter {name} = {got:g} (loiter within the planned turn radius)"
+
     # -- flights ------------------------------------------------------------------------------
     def fly_mission(self, mission: MissionPlan, *,
                     progress: Callable[[MissionProgressEvent], None] | None = None,
@@ -190,6 +203,7 @@ class VehicleSession:
         return reached
 
     def fly_offboard(self, plan: LoadedPlan, *, rate_hz: float = 10.0, time_scale: float = 1.0,
+                     max_lag_s: float = 1.0,
                      progress: Callable[[float, float], None] | None = None,
                      climb_fraction: float = 0.95, climb_timeout_s: float | None = None,
                      watch: Any = None) -> OffboardReport:
@@ -205,20 +219,48 @@ class VehicleSession:
         schedule = offboard_schedule(plan, home, rate_hz=rate_hz)
         streamer = OffboardStreamer(self.transport, self.info.system_id,
                                     self.info.component_id, schedule, rate_hz=rate_hz,
-                                    time_scale=time_scale)
+                                    time_scale=time_scale, max_lag_s=max_lag_s)
         alt = -float(schedule.position_ned_m[0, 2])
+        radius_m = 0.0
+        if self.vehicle is VehicleKind.PLANE:
+            radius_m = _plan_turn_radius_m(plan)
+            if radius_m > 0:
+                self._choose_join_circle(streamer, plan, home, radius_m, watch)
+
+        def observer(msg) -> None:
+            streamer.observe(msg)  # the trajectory runs on the vehicle's clock
+            if watch is not None:
+                watch.observe_and_check(msg)
+
+        on_fell_behind = None
         if watch is not None:
+            from gcs_planner.link.watch import WatchAction, WatchEventKind
+
             watch.before_action = streamer.stop
+
+            def on_fell_behind(why: str) -> None:
+                watch.abort(WatchEventKind.STREAM_LAG, f"offboard stream fell behind: {why}",
+                            action=WatchAction.HOLD)
+
+        def climb() -> None:
+            if watch is not None:
+                watch.expect_mode(FlightMode.OFFBOARD)
+            self.wait_altitude(climb_fraction * alt, timeout_s=climb_timeout_s,
+                               observer=observer)
+            if radius_m > 0:
+                self.wait_joined(streamer, radius_m, observer=observer)
+
         report = fly_offboard(streamer, self.commander(), prestream_s=1.0, takeoff_alt_m=alt,
-                              progress=progress,
-                              before_begin=lambda: self.wait_altitude(
-                                  climb_fraction * alt, timeout_s=climb_timeout_s),
-                              wait_step=self._watch_mode(FlightMode.OFFBOARD, watch))
+                              progress=progress, before_begin=climb,
+                              wait_step=self._watch_mode(FlightMode.OFFBOARD, watch,
+                                                         observer=observer),
+                              on_fell_behind=on_fell_behind)
         if watch is not None:
             watch.stop()
         return report
 
-    def _watch_mode(self, mode: FlightMode, watch: Any = None) -> Callable[[float], None]:
+    def _watch_mode(self, mode: FlightMode, watch: Any = None,
+                    observer: Callable[[Any], None] | None = None) -> Callable[[float], None]:
         """A ``wait_step`` that reads the vehicle's heartbeats and raises :class:`LinkError` if
         it reports another mode (a failsafe), naming the last STATUSTEXT seen; with a flight
         ``watch`` every message goes through it (it may abort the flight)."""
@@ -227,8 +269,8 @@ class VehicleSession:
         def observe(msg) -> None:
             if msg.get_type() == "STATUSTEXT" and msg.get_srcSystem() == self.info.system_id:
                 texts.append(str(msg.text))
-            if watch is not None:
-                watch.observe_and_check(msg)
+            if observer is not None:
+                observer(msg)
 
         rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id,
                             observer=observe)
@@ -251,8 +293,83 @@ class VehicleSession:
 
         return step
 
+    def _choose_join_circle(self, streamer: OffboardStreamer, plan: LoadedPlan, home: GeoPoint,
+                            radius_m: float, watch: Any) -> None:
+        """Put a plane's climb circle on the side of the start with more room from the
+        obstacles, and set the loiter radius with the matching sign (negative: CCW)."""
+        import shapely
+
+        from gcs_planner.frames import LocalFrame
+
+        clearance = {}
+        geometry = watch.geometry if watch is not None else None
+        if geometry is None:
+            try:
+                from gcs_planner.link.watch import plan_geometry
+
+                geometry = plan_geometry(plan)
+            except Exception as exc:  # no obstacles known: clockwise, as the firmwares default
+                log.info("join circle: no obstacle geometry (%s)", exc)
+        for cw in (True, False):
+            streamer.join_circle(radius_m, clockwise=cw)
+            n, e = streamer.join_centre_ne_m()
+            if geometry is None or not geometry.obstacles:
+                clearance[cw] = float("inf")
+                continue
+            lat, lon, _ = LocalFrame(home.lat_deg, home.lon_deg).enu_to_geodetic(e, n, 0.0)
+            x, y, _ = geometry.frame.geodetic_to_enu(lat, lon, 0.0)
+            ring = shapely.Point(float(x), float(y)).buffer(1.15 * radius_m).exterior
+            clearance[cw] = min(float(ring.distance(o)) for o in geometry.obstacles)
+        cw = clearance[True] >= clearance[False]
+        streamer.join_circle(radius_m, clockwise=cw)
+        import math as _math
+
+        name = "NAV_LOITER_RAD" if self.firmware is Firmware.PX4 else "WP_LOITER_RAD"
+        value = float(_math.ceil(radius_m)) * (1.0 if cw else -1.0)
+        self.commander().set_param(name, value)
+        self.notes.append(f"climb circle {'clockwise' if cw else 'counter-clockwise'} of "
+                          f"{radius_m:.0f} m ({name} {value:g}), "
+                          f"{clearance[cw]:.1f} m from the nearest obstacle")
+        log.info(self.notes[-1])
+
+    def wait_joined(self, streamer: OffboardStreamer, radius_m: float, *,
+                    observer: Callable[[Any], None] | None = None,
+                    laps: float = 3.0) -> bool:
+        """Wait until a plane circling its join circle passes the trajectory's start heading
+        along it (LOCAL_POSITION_NED within ``radius_m`` / 2 of the start, course within 45°),
+        so the trajectory begins where and as the plane already flies; gives up after
+        ``laps`` circles of vehicle time (then the trajectory begins anyway)."""
+        import math as _math
+
+        rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id,
+                            observer=observer)
+        clock = self.transport.clock
+        sp = streamer.setpoint_at(0.0)
+        course = _math.atan2(sp.ve_m_s, sp.vn_m_s)
+        lap_s = 2 * _math.pi * max(radius_m, 1.0) / max(_math.hypot(sp.vn_m_s, sp.ve_m_s), 1.0)
+        t0: float | None = None
+        wall_end = clock.monotonic() + 600.0
+        while clock.monotonic() < wall_end:
+            msg = rx.wait_for(("LOCAL_POSITION_NED",), clock.monotonic() + 1.0)
+            if msg is None:
+                continue
+            if observer is not None:
+                observer(msg)
+            t = msg.time_boot_ms / 1000.0
+            t0 = t if t0 is None else t0
+            d = _math.hypot(msg.x - sp.north_m, msg.y - sp.east_m)
+            err = abs((_math.atan2(msg.vy, msg.vx) - course + _math.pi) % (2 * _math.pi)
+                      - _math.pi)
+            if d <= radius_m / 2 and err <= _math.radians(45):
+                return True
+            if t - t0 > laps * lap_s:
+                break
+        log.warning("the plane did not join the trajectory's start within %.0f laps", laps)
+        return False
+
     def wait_altitude(self, alt_rel_home_m: float, *, timeout_s: float = 600.0,
-                      stall_s: float = 15.0) -> float:
+                      stall_s: float = 15.0, observer: Callable[[Any], None] | None = None
+                      ) -> float:
         """Wait until GLOBAL_POSITION_INT.relative_alt reaches ``alt_rel_home_m`` (m).
 
         Gives up when the altitude has not risen by 1 m for ``stall_s`` or after ``timeout_s``
@@ -263,7 +380,8 @@ class VehicleSession:
         LinkError
             Not reached.
         """
-        rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id)
+        rx = TargetReceiver(self.transport, self.info.system_id, self.info.component_id,
+                            observer=observer)
         clock = self.transport.clock
         start_s = clock.monotonic()
         best, best_s = -float("inf"), start_s
@@ -275,6 +393,8 @@ class VehicleSession:
             msg = rx.wait_for(("GLOBAL_POSITION_INT",), now_s + 1.0)
             if msg is None:
                 continue
+            if observer is not None:
+                observer(msg)
             alt = msg.relative_alt / 1000.0
             if alt >= alt_rel_home_m:
                 return alt
@@ -283,3 +403,12 @@ class VehicleSession:
         raise LinkError(f"the vehicle did not climb to {alt_rel_home_m:.1f} m above home "
                         f"(last {alt:.1f} m; no progress for {stall_s:g} s or over "
                         f"{timeout_s:g} s)", endpoint=self.transport.endpoint)
+
+
+def _plan_turn_radius_m(plan: LoadedPlan) -> float:
+    """The planned turn radius (plan.json limits: max speed over max turn rate), m; 0 unknown."""
+    lim = (plan.plan_json or {}).get("limits") or {}
+    try:
+        return float(lim["speed_max_m_s"]) / float(lim["turn_rate_max_rad_s"])
+    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return 0.0

@@ -59,6 +59,7 @@ class WatchEventKind(Enum):
     FENCE_BREACH = "fence_breach"
     MODE_CHANGE = "mode_change"
     LINK_LOST = "link_lost"
+    STREAM_LAG = "stream_lag"
     ACTION = "action"
 
 
@@ -272,8 +273,11 @@ class FlightWatch:
         return self._summary
 
     def expect_mode(self, mode: Any) -> None:
-        """The mode the GCS put the vehicle in (a :class:`FlightMode`); leaving it is a breach."""
+        """The mode the GCS put the vehicle in (a :class:`FlightMode`); leaving it is a breach.
+        Watching starts now (the link timer too)."""
         self._expected_mode = mode
+        self._custom_mode = None
+        self._last_rx_s = self.session.transport.clock.monotonic()
 
     # -- events --------------------------------------------------------------------------------
     def _event(self, kind: WatchEventKind, message: str, **kw: Any) -> WatchEvent:
@@ -382,6 +386,18 @@ class FlightWatch:
         self._event(WatchEventKind.ACTION, outcome)
         raise FlightAborted(f"flight aborted: {cause.message}; {outcome}", action=action.value,
                             events=tuple(self._summary.events))
+
+    def abort(self, kind: WatchEventKind, message: str, *,
+              action: WatchAction | None = None) -> None:
+        """Record ``message`` as a breach now and act (``action`` or the configured one);
+        raises :class:`FlightAborted`."""
+        self._pending = self._event(kind, message)
+        self._stopped = False
+        if action is not None:
+            from dataclasses import replace
+
+            self.settings = replace(self.settings, action=action)
+        self.check()
 
     def stop(self) -> None:
         """The flight ended normally: no more actions."""

@@ -129,6 +129,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="do not watch the flight (not for real flights)")
     fly.add_argument("--mode", choices=["mission", "offboard"], default="mission",
                      help="fly the uploaded mission, or stream the trajectory offboard")
+    fly.add_argument("--max-lag-s", type=_positive_float, default=1.0,
+                     help="offboard: hold when the stream falls behind by more than this many "
+                          "seconds of trajectory time (default 1)")
     fly.add_argument("--rate-hz", type=_positive_float, default=10.0,
                      help="offboard setpoint rate, Hz (default 10, at least 2)")
     fly.add_argument("--time-scale", type=_positive_float, default=1.0,
@@ -289,6 +292,10 @@ def run_fly(args: argparse.Namespace) -> int:
             got = session.commander().set_param(name, value)
             print(f"parameter {name} = {got:g}")
         watch = _watch_for(session, plan, args)
+        if watch is not None:
+            line = session.set_loiter_radius(watch.settings.hold_radius_m)
+            if line:
+                print(line)
         try:
             if args.mode == "mission":
                 plan, _ = _upload(session, args, bar)
@@ -308,6 +315,7 @@ def run_fly(args: argparse.Namespace) -> int:
                     session.upload(plan, fence=True, verify=not args.no_verify)
                 report = session.fly_offboard(
                     plan, rate_hz=args.rate_hz, time_scale=args.time_scale, watch=watch,
+                    max_lag_s=args.max_lag_s,
                     progress=lambda t, total: bar.show("offboard", round(t, 1), round(total, 1),
                                                        " s"))
                 _report_watch(watch)
