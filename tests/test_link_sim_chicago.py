@@ -16,7 +16,12 @@ from gcs_planner.service.cli import main
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 MISSION_SPEEDUP = 40.0
-OFFBOARD_SPEEDUP = 10.0  # PX4's 0.5 s setpoint-loss timeout is 50 ms of wall time at 10x
+OFFBOARD_SPEEDUP = 10.0
+#: Offboard flights run the sim in lockstep: it never gets more than this many simulated seconds
+#: ahead of the last packet from ``fly`` (setpoints every 0.1 s of schedule time), below PX4's
+#: 0.5 s setpoint-loss timeout, so a GCS process starved of CPU pauses the vehicle instead of
+#: losing it: the outcome does not depend on the machine's speed or load.
+OFFBOARD_LOCKSTEP_S = 0.3
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +59,8 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
     home = (pj["start"]["lat_deg"], pj["start"]["lon_deg"], 180.0)
     speedup = MISSION_SPEEDUP if mode == "mission" else OFFBOARD_SPEEDUP
     tlog = tmp_path / "sim.tlog"
-    sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog)
+    sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog,
+                      lockstep_lead_s=OFFBOARD_LOCKSTEP_S if mode == "offboard" else None)
     # the paper's plan has no safety margin: the flight watch acts where this test's own bound
     # (below) would fail: half the seed radius offboard, touching a building in mission mode
     radius_m = pj["seed"]["radius_m"]
@@ -67,13 +73,7 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
         # (README). This test keeps measuring the cruise part only, as before.
         argv.insert(1, "--no-watch")
     if mode == "offboard":
-        # the stream may pause 2 s of trajectory time (0.2 s of wall time at 10x) before the
-        # vehicle is told to hold
-        argv += ["--time-scale", str(speedup), "--max-lag-s", "2"]
-        if autopilot == "px4":
-            # PX4's stock setpoint-loss timeout (the sim defaults to a stricter 0.5 s): 100 ms of
-            # wall time at 10x, a margin a loaded 2-core CI machine still keeps
-            argv += ["--param", "COM_OF_LOSS_T=1.0"]
+        argv += ["--time-scale", str(speedup)]
     code = main(argv)
     out = capsys.readouterr()
     assert code == 0, out.err

@@ -257,8 +257,8 @@ class OffboardStreamer:
         if self._t0_traj_s is None or self.fell_behind is not None:
             return
         gap = 0.0
-        if self._last_send_s is not None:
-            gap = (self.transport.clock.monotonic() - self._last_send_s) * self.time_scale
+        if self._last_traj_s is not None:  # in vehicle time: a paused (lockstep) sim is no lag
+            gap = self.trajectory_clock_s()[0] - self._last_traj_s
         self.max_lag_seen_s = max(self.max_lag_seen_s, gap)
         if gap > self.max_lag_s:
             self.fell_behind = (f"the streaming loop sent nothing for {gap:.2f} s of "
@@ -280,6 +280,8 @@ class OffboardStreamer:
         self.transport.send(self.message_for(sp, position_only=not self.started))
         now_s = self.transport.clock.monotonic()
         self._last_send_s = now_s
+        if self.started:
+            self._last_traj_s = self.trajectory_clock_s()[0]
         self.send_times_s.append(now_s)
         return sp
 
