@@ -13,7 +13,12 @@ from gcs_planner.errors import ConfigError
 from gcs_planner.link.dialect import mavlink
 from gcs_planner.link.fake_vehicle import ScriptedVehicle
 from gcs_planner.link.memory import FakeClock, MemoryTransport
-from gcs_planner.link.offboard import TYPE_MASK_POS_VEL_YAW, OffboardStreamer, fly_offboard
+from gcs_planner.link.offboard import (
+    TYPE_MASK_POS_VEL_YAW,
+    TYPE_MASK_POS_YAW,
+    OffboardStreamer,
+    fly_offboard,
+)
 from gcs_planner.link.transport import SystemClock
 from gcs_planner.link.vehicle import PX4_MAIN_OFFBOARD, VehicleCommander
 from gcs_planner.mission.items import Firmware, VehicleKind
@@ -49,14 +54,16 @@ def test_tick_streams_at_rate_holds_first_until_begin_and_last_after_end():
     m = got[0]
     assert m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
     assert m.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
-    assert m.type_mask == TYPE_MASK_POS_VEL_YAW
+    # before begin the first setpoint is held as a position only (no velocity to chase)
+    assert m.type_mask == TYPE_MASK_POS_YAW
     assert (m.target_system, m.target_component) == (1, 1)
-    assert m.z == pytest.approx(-50.0) and m.vx == pytest.approx(10.0)
+    assert m.z == pytest.approx(-50.0)
     s.begin()
     got.clear()
     for _ in range(300):
         s.tick()
         clock.sleep(0.01)
+    assert got[0].type_mask == TYPE_MASK_POS_VEL_YAW and got[0].vx == pytest.approx(10.0)
     norths = [m.x for m in got]
     assert norths == sorted(norths)
     assert norths[-1] == pytest.approx(20.0)  # the last setpoint holds after the end

@@ -206,19 +206,22 @@ class PlanFacts:
 
 
 def plan_start(plan: Any) -> GeoPoint | None:
-    """The plan's start: ``plan.json`` ``start``, else the first position item of the mission
-    (ArduPilot's seq-0 home item excluded), else the mission's home."""
+    """The plan's start: ``plan.json`` ``start``, else the mission's planned home (a ``.plan``
+    file's ``plannedHomePosition``), else its first position item (ArduPilot's seq-0 home item
+    excluded)."""
     pj = getattr(plan, "plan_json", None) or {}
     start = pj.get("start") if isinstance(pj, dict) else None
     if isinstance(start, dict) and "lat_deg" in start and "lon_deg" in start:
         return GeoPoint(float(start["lat_deg"]), float(start["lon_deg"]), 0.0)
     mission = plan.mission
+    if mission.home is not None and (mission.home.lat_deg or mission.home.lon_deg):
+        return mission.home
     position_cmds = {int(MavCmd.NAV_TAKEOFF), int(MavCmd.NAV_WAYPOINT)}
     first = 1 if mission.firmware is Firmware.ARDUPILOT else 0
     for it in mission.items[first:]:
         if int(it.command) in position_cmds and (it.x or it.y):
             return GeoPoint(it.x / 1e7, it.y / 1e7, 0.0)
-    return mission.home
+    return None
 
 
 def distance_m(a: GeoPoint, b: GeoPoint) -> float:
@@ -377,15 +380,20 @@ def collect_snapshot(session: Any, *, wait_s: float = 5.0, settle_s: float = 1.5
 
     transport, info = session.transport, session.info
     clock = transport.clock
+    got: dict[str, Any] = {}
+
+    def keep(msg: Any) -> None:  # replies that arrive before the COMMAND_ACK
+        if msg.get_type() in _WANTED and is_from_target(msg, info.system_id, info.component_id):
+            got[msg.get_type()] = msg
+
     for msg_id in (mavlink.MAVLINK_MSG_ID_HOME_POSITION, mavlink.MAVLINK_MSG_ID_SYS_STATUS,
                    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT):
         try:
             send_command(transport, info.system_id, info.component_id,
                          mavlink.MAV_CMD_REQUEST_MESSAGE, (float(msg_id), 0, 0, 0, 0, 0, 0),
-                         timeout_s=min(session.timeout_s, 1.0), retries=0)
+                         timeout_s=min(session.timeout_s, 1.0), retries=0, observer=keep)
         except LinkError as exc:  # not every vehicle implements REQUEST_MESSAGE
             log.info("REQUEST_MESSAGE %d: %s", msg_id, exc)
-    got: dict[str, Any] = {}
     deadline_s = clock.monotonic() + wait_s
     complete_s: float | None = None
     while clock.monotonic() < deadline_s:
