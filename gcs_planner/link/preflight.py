@@ -186,14 +186,12 @@ class PlanFacts:
     @classmethod
     def of(cls, plan: Any, *, with_fence: bool = True) -> PlanFacts:
         """From a :class:`gcs_planner.link.plan_source.LoadedPlan` (or anything with
-        ``mission``, ``fence`` and ``plan_json``)."""
-        pj = getattr(plan, "plan_json", None) or {}
+        ``mission``, ``fence`` and ``bundle``)."""
         firmware, vehicle = plan.mission.firmware, plan.mission.vehicle
-        try:  # the plan directory says what it was planned for (the files follow the vehicle)
-            firmware = Firmware(pj.get("firmware") or firmware.value)
-            vehicle = VehicleKind(pj.get("vehicle") or vehicle.value)
-        except ValueError:
-            pass
+        query = getattr(getattr(plan, "bundle", None), "query", None)
+        if query is not None:  # what it was planned for (the files follow the vehicle)
+            firmware = query.firmware or firmware
+            vehicle = query.vehicle or vehicle
         nav = {int(MavCmd.NAV_TAKEOFF), int(MavCmd.NAV_WAYPOINT), int(MavCmd.NAV_LOITER_UNLIM),
                int(MavCmd.NAV_LAND)}
         first = 1 if plan.mission.firmware is Firmware.ARDUPILOT else 0
@@ -209,10 +207,9 @@ def plan_start(plan: Any) -> GeoPoint | None:
     """The plan's start: ``plan.json`` ``start``, else the mission's planned home (a ``.plan``
     file's ``plannedHomePosition``), else its first position item (ArduPilot's seq-0 home item
     excluded)."""
-    pj = getattr(plan, "plan_json", None) or {}
-    start = pj.get("start") if isinstance(pj, dict) else None
-    if isinstance(start, dict) and "lat_deg" in start and "lon_deg" in start:
-        return GeoPoint(float(start["lat_deg"]), float(start["lon_deg"]), 0.0)
+    query = getattr(getattr(plan, "bundle", None), "query", None)
+    if query is not None and query.start is not None:
+        return GeoPoint(float(query.start.lat_deg), float(query.start.lon_deg), 0.0)
     mission = plan.mission
     if mission.home is not None and (mission.home.lat_deg or mission.home.lon_deg):
         return mission.home
@@ -437,22 +434,6 @@ def run_preflight(session: Any, plan: Any, profile: Any = None, *,
 
 
 def plan_profile(plan: Any) -> Any:
-    """The :class:`gcs_planner.vehicle.VehicleProfile` a plan directory was made for
-    (``plan.json`` ``vehicle_profile``: its fields, or a name); ``None`` when it has none."""
-    from gcs_planner.errors import PlannerError
-    from gcs_planner.vehicle import load_vehicle_profile, profile_from_mapping
-
-    pj = getattr(plan, "plan_json", None) or {}
-    spec = pj.get("vehicle_profile") if isinstance(pj, dict) else None
-    if not spec:
-        return None
-    try:
-        if isinstance(spec, dict):
-            table = {k: v for k, v in spec.items()
-                     if k not in ("name", "turn_radius_m", "turn_radius_min_speed_m")
-                     and v is not None}
-            return profile_from_mapping(str(spec.get("name", "plan")), table, "plan.json")
-        return load_vehicle_profile(str(spec))
-    except PlannerError as exc:
-        log.warning("plan.json vehicle_profile: %s; using the defaults", exc)
-        return None
+    """The :class:`gcs_planner.vehicle.VehicleProfile` a plan directory was made for (its
+    bundle's ``profile``); ``None`` for a bare mission file."""
+    return getattr(getattr(plan, "bundle", None), "profile", None)

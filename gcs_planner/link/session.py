@@ -223,7 +223,9 @@ class VehicleSession:
         alt = -float(schedule.position_ned_m[0, 2])
         radius_m = 0.0
         if self.vehicle is VehicleKind.PLANE:
-            radius_m = _plan_turn_radius_m(plan)
+            from gcs_planner.link.watch import plan_turn_radius_m
+
+            radius_m = plan_turn_radius_m(plan)
             if radius_m > 0:
                 self._choose_join_circle(streamer, plan, home, radius_m, watch)
 
@@ -404,11 +406,3 @@ class VehicleSession:
                         f"(last {alt:.1f} m; no progress for {stall_s:g} s or over "
                         f"{timeout_s:g} s)", endpoint=self.transport.endpoint)
 
-
-def _plan_turn_radius_m(plan: LoadedPlan) -> float:
-    """The planned turn radius (plan.json limits: max speed over max turn rate), m; 0 unknown."""
-    lim = (plan.plan_json or {}).get("limits") or {}
-    try:
-        return float(lim["speed_max_m_s"]) / float(lim["turn_rate_max_rad_s"])
-    except (KeyError, TypeError, ValueError, ZeroDivisionError):
-        return 0.0

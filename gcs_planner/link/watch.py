@@ -4,8 +4,8 @@ While ``fly`` (or the daemon) follows a mission or streams offboard setpoints, e
 message the session reads goes through :meth:`FlightWatch.observe`; it computes live
 
 * the cross-track error to the planned path (``trajectory.csv``, else the mission's legs),
-* the distance to the nearest obstacle of the map (``path.geojson`` obstacles, else the fence's
-  exclusion polygons),
+* the distance to the nearest obstacle of the map (the plan bundle's obstacles from
+  ``path.geojson``, else the fence's exclusion polygons),
 * fence breaches (FENCE_STATUS), mode changes (HEARTBEAT) and link loss (no telemetry for
   ``link_timeout_s`` on the transport clock).
 
@@ -22,13 +22,11 @@ optional ``on_event`` callback (the daemon stores and serves them).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -116,23 +114,22 @@ class WatchSettings:
 
 
 def plan_geometry(plan: Any) -> WatchGeometry:
-    """The watch geometry of a ``LoadedPlan``: a plan directory's trajectory and map obstacles,
-    else the mission's legs and the fence's exclusion polygons."""
+    """The watch geometry of a ``LoadedPlan``: its bundle's trajectory and map obstacles
+    (``path.geojson``), else the mission's legs and the fence's exclusion polygons."""
     from gcs_planner.mission.fence import fence_shapes
     from gcs_planner.mission.items import MavCmd
 
-    pj = plan.plan_json or {}
-    frame = None
-    if isinstance(pj.get("origin"), dict):
-        frame = LocalFrame(float(pj["origin"]["lat_deg"]), float(pj["origin"]["lon_deg"]))
+    b = getattr(plan, "bundle", None)
+    frame = getattr(b, "frame", None)
     path_xy = None
-    if plan.plan_dir is not None and frame is not None:
-        csv = Path(plan.plan_dir) / "trajectory.csv"
-        if csv.is_file():
-            from gcs_planner.link.plan_source import read_trajectory_csv
+    traj = getattr(b, "trajectory", None)
+    if traj is None and b is not None and plan.plan_dir is not None:
+        from gcs_planner.plan import read_bundle
 
-            traj = read_trajectory_csv(csv)
-            path_xy = np.column_stack([traj.x_m, traj.y_m])
+        b = read_bundle(plan.plan_dir, mission=False)
+        traj = b.trajectory
+    if traj is not None and frame is not None:
+        path_xy = np.column_stack([traj.x_m, traj.y_m])
     nav = {int(MavCmd.NAV_WAYPOINT), int(MavCmd.NAV_TAKEOFF), int(MavCmd.NAV_LOITER_UNLIM),
            int(MavCmd.NAV_LAND)}
     first = 1 if plan.mission.firmware.value == "ardupilot" else 0
@@ -148,7 +145,9 @@ def plan_geometry(plan: Any) -> WatchGeometry:
         path_xy = np.column_stack([x, y])
         if len(path_xy) < 2:
             path_xy = np.vstack([path_xy, path_xy + 1e-3])
-    obstacles = _geojson_obstacles(plan, frame)
+    geometry = getattr(b, "geometry", None)
+    obstacles = list(geometry.obstacles) if geometry is not None and geometry.obstacles \
+        else None
     if obstacles is None:
         obstacles = []
         if plan.fence is not None and plan.fence.items:
@@ -161,34 +160,6 @@ def plan_geometry(plan: Any) -> WatchGeometry:
                 x, y, _ = frame.geodetic_to_enu(lat, lon, np.zeros(len(lat)))
                 obstacles.append(Polygon(np.column_stack([x, y])))
     return WatchGeometry.build(frame, path_xy, obstacles)
-
-
-def _geojson_obstacles(plan: Any, frame: LocalFrame) -> list[Polygon] | None:
-    if plan.plan_dir is None:
-        return None
-    p = Path(plan.plan_dir) / "path.geojson"
-    if not p.is_file():
-        return None
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        log.warning("flight watch: cannot read %s (%s); using the fence", p, exc)
-        return None
-    out = []
-    for feat in doc.get("features", []):
-        if (feat.get("properties") or {}).get("kind") != "obstacle":
-            continue
-        geom = feat.get("geometry") or {}
-        rings = geom.get("coordinates") or []
-        if geom.get("type") == "Polygon":
-            rings = [rings]
-        elif geom.get("type") != "MultiPolygon":
-            continue
-        for poly in rings:
-            ring = np.asarray(poly[0], float)
-            x, y, _ = frame.geodetic_to_enu(ring[:, 1], ring[:, 0], np.zeros(len(ring)))
-            out.append(Polygon(np.column_stack([x, y])).buffer(0))
-    return out
 
 
 def watch_settings(plan: Any, *, action: WatchAction = WatchAction.HOLD,
@@ -204,13 +175,21 @@ def watch_settings(plan: Any, *, action: WatchAction = WatchAction.HOLD,
         tol = parse_length_m(tracking_tolerance, "--tracking-tolerance")
     else:
         tol = float(tracking_tolerance)
-    pj = plan.plan_json or {}
-    lim = pj.get("limits") or {}
-    radius = 0.0
-    if lim.get("speed_max_m_s") and lim.get("turn_rate_max_rad_s"):
-        radius = float(lim["speed_max_m_s"]) / float(lim["turn_rate_max_rad_s"])
+    radius = plan_turn_radius_m(plan)
     return WatchSettings(plan_geometry(plan), WatchAction(action), float(tol),
                          float(link_timeout_s), radius)
+
+
+def plan_turn_radius_m(plan: Any) -> float:
+    """The planned turn radius (the bundle's limits: max speed over max turn rate), m; 0 when
+    the plan does not say (a bare mission file)."""
+    b = getattr(plan, "bundle", None)
+    lim = getattr(b, "limits", None)
+    try:
+        return float(lim.speed_max_m_s) / float(lim.turn_rate_max_rad_s)
+    except (AttributeError, TypeError, ZeroDivisionError):
+        prof = getattr(b, "profile", None)
+        return float(getattr(prof, "turn_radius_m", 0.0) or 0.0)
 
 
 @dataclass
