@@ -218,6 +218,13 @@ class OffboardStreamer:
             self._traj_out_s = value
             return value, since
 
+    def _reported_clock_s(self) -> float:
+        """Vehicle time as reported (no extrapolation); the local clock × scale without it."""
+        with self._lock:
+            if self._vehicle_s is not None:
+                return self._traj_acc_s
+        return self.transport.clock.monotonic() * self.time_scale
+
     def elapsed_s(self) -> float:
         """Schedule time since :meth:`begin` (0 before), clamped to the duration."""
         if self._t0_traj_s is None:
@@ -258,7 +265,7 @@ class OffboardStreamer:
             return
         gap = 0.0
         if self._last_traj_s is not None:  # in vehicle time: a paused (lockstep) sim is no lag
-            gap = self.trajectory_clock_s()[0] - self._last_traj_s
+            gap = self._reported_clock_s() - self._last_traj_s
         self.max_lag_seen_s = max(self.max_lag_seen_s, gap)
         if gap > self.max_lag_s:
             self.fell_behind = (f"the streaming loop sent nothing for {gap:.2f} s of "
@@ -281,7 +288,7 @@ class OffboardStreamer:
         now_s = self.transport.clock.monotonic()
         self._last_send_s = now_s
         if self.started:
-            self._last_traj_s = self.trajectory_clock_s()[0]
+            self._last_traj_s = self._reported_clock_s()
         self.send_times_s.append(now_s)
         return sp
 
