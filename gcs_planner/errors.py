@@ -3,7 +3,7 @@
 Everything the package raises derives from :class:`PlannerError` (and, where it fits, from the
 matching built-in exception so that generic handlers still work).  Each carries the context a
 user needs to act: the file and feature index, the solver status, the mission item index, the
-endpoint.  The CLI maps each class to an exit code (``exit_code``), as INTERFACES.md lists::
+endpoint.  The CLI maps each class to an exit code (``exit_code``), as the README's Command line section lists::
 
     PlannerError                          exit 1 (unexpected)
     ├── ConfigError(ValueError)           exit 2  usage or configuration error
@@ -26,6 +26,17 @@ class PlannerError(Exception):
     """Root of every error gcs-planner raises."""
 
     exit_code: int = 1
+
+
+#: Longest reason an input error carries: it names what and where, it never echoes a whole
+#: (possibly huge) input back.
+MAX_REASON_CHARS = 400
+
+
+def bounded(text: str, limit: int = MAX_REASON_CHARS) -> str:
+    """``text`` cut to ``limit`` characters (with "..." when cut)."""
+    text = str(text)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class ConfigError(PlannerError, ValueError):
@@ -63,6 +74,7 @@ class GeodataError(InputError):
         feature_index: int | None = None,
         field: str | None = None,
     ) -> None:
+        message = bounded(message)
         self.path = path
         self.feature_index = feature_index
         self.field = field
@@ -81,6 +93,7 @@ class PlanFileError(InputError):
     """A plan file (.plan, .waypoints, plan.json) that cannot be read; names file and item."""
 
     def __init__(self, message: str, *, path: str | None = None, item: int | None = None) -> None:
+        message = bounded(message)
         self.path = path
         self.item = item
         where = []

@@ -28,13 +28,13 @@ MAX_WALL_RATE_HZ = 100.0
 DEFAULT_INTERVALS_S = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "GPS_RAW_INT": 1.0, "GLOBAL_POSITION_INT": 0.2,
     "LOCAL_POSITION_NED": 0.2, "ATTITUDE": 0.2, "VFR_HUD": 0.5, "EXTENDED_SYS_STATE": 1.0,
-    "MISSION_CURRENT": 1.0, "HOME_POSITION": 5.0, "FENCE_STATUS": 1.0, "EKF_STATUS": 1.0,
+    "MISSION_CURRENT": 1.0, "HOME_POSITION": 5.0, "FENCE_STATUS": 1.0, "EKF_STATUS_REPORT": 1.0,
 }
 MSG_IDS = {
     "HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30,
     "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42, "VFR_HUD": 74,
     "FENCE_STATUS": 162, "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245,
-    "EKF_STATUS": 193,  # ArduPilot EKF_STATUS_REPORT (193); PX4 sends ESTIMATOR_STATUS (230)
+    "EKF_STATUS_REPORT": 193,  # PX4 flavour: ESTIMATOR_STATUS (230) in its place
 }
 #: EKF_STATUS_REPORT flags of a healthy ArduPilot EKF (attitude, velocities, positions).
 EKF_HEALTHY_FLAGS = (mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_VELOCITY_VERT
@@ -83,6 +83,8 @@ class Telemetry:
             if not math.isfinite(interval):
                 continue
             if name == "FENCE_STATUS" and not self.fc.fence:
+                continue
+            if name == "EKF_STATUS_REPORT" and self.fc.codec.autopilot != "ardupilot":
                 continue
             heartbeat_wall = name == "HEARTBEAT" and wall_s - self._last_heartbeat_wall >= 1.0
             if t + 1e-9 >= self._next_due[name] or heartbeat_wall:
@@ -149,7 +151,7 @@ class Telemetry:
             return self.mission_current()
         if name == "HOME_POSITION":
             return self.home_position()
-        if name == "EKF_STATUS":
+        if name == "EKF_STATUS_REPORT":
             gps_ok = fc.gps_fix_type >= mav.GPS_FIX_TYPE_3D_FIX
             if fc.codec.autopilot == "px4":
                 flags = ESTIMATOR_HEALTHY_FLAGS if gps_ok else (
@@ -157,14 +159,25 @@ class Telemetry:
                 return mav.MAVLink_estimator_status_message(
                     int((fc.t_s - fc.boot_t_s) * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1,
                     0.5, 0.5)
-            flags = EKF_HEALTHY_FLAGS if gps_ok else mav.EKF_ATTITUDE
+            # ArduPilot's EKF flags; the absolute position bits only once it has a position
+            flags = (mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_VELOCITY_VERT
+                     | mav.EKF_POS_HORIZ_REL | mav.EKF_POS_VERT_ABS | mav.EKF_PRED_POS_HORIZ_REL)
+            if not gps_ok:
+                flags = mav.EKF_ATTITUDE
+            elif fc.has_position_estimate:
+                flags |= mav.EKF_POS_HORIZ_ABS | mav.EKF_PRED_POS_HORIZ_ABS
             var = 0.1 if gps_ok else 1.2
-            return mav.MAVLink_ekf_status_report_message(flags, var, var, var, 0.1, 0.0)
+            return mav.MAVLink_ekf_status_report_message(flags, var, var, var, 0.05, 0.0, 0.0)
         if name == "SYS_STATUS":
             present = SENSORS | (mav.MAV_SYS_STATUS_GEOFENCE if fc.fence else 0)
             health = SENSORS | (0 if fc.fence_breached else mav.MAV_SYS_STATUS_GEOFENCE)
             if fc.gps_fix_type < mav.GPS_FIX_TYPE_3D_FIX:
                 health &= ~(mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_AHRS)
+            if fc.codec.autopilot == "ardupilot":
+                # the pre-arm bit can read healthy while arming is still refused (the EKF's
+                # position arrives later): a GCS must not take it as "ready to arm"
+                present |= mav.MAV_SYS_STATUS_PREARM_CHECK
+                health |= mav.MAV_SYS_STATUS_PREARM_CHECK
             remaining = max(0, 100 - int((fc.t_s - fc.boot_t_s) / 36.0))
             return mav.MAVLink_sys_status_message(present, present, health, 100, 12600,
                                                   500 if fc.armed else 50, remaining,

@@ -252,7 +252,8 @@ class FlightWatch:
         return self._summary
 
     def expect_mode(self, mode: Any) -> None:
-        """The mode the GCS put the vehicle in (a :class:`FlightMode`); leaving it is a breach.
+        """The mode the GCS put the vehicle in (a :class:`FlightMode`, or a tuple of them);
+        leaving it is a breach.
         Watching starts now (the link timer too)."""
         self._expected_mode = mode
         self._custom_mode = None
@@ -307,10 +308,11 @@ class FlightWatch:
         self._event(WatchEventKind.MODE_CHANGE, f"mode changed to {name}")
         exp = self._expected_mode
         fw = self.session.firmware
+        modes = exp if isinstance(exp, tuple) else (exp,)
         if exp is not None and fw is not None and not self._stopped and \
-                not mode_matches(fw, self.session.vehicle, exp, custom):
+                not any(mode_matches(fw, self.session.vehicle, m, custom) for m in modes):
             ev = self._event(WatchEventKind.MODE_CHANGE,
-                             f"the vehicle left {exp.value} mode for {name} (a failsafe?)")
+                             f"the vehicle left {modes[0].value} mode for {name} (a failsafe?)")
             self._pending = self._pending or ev
 
     def _position(self, msg: Any) -> None:

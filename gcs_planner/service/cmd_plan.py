@@ -68,21 +68,23 @@ def _length(text: str, flag: str, range_name: str, profile=None) -> float:
 
 
 def check_out_dir(path: Path, flag: str = "--out") -> Path:
-    """``path`` as an output directory: absent (created later) or an existing directory.
+    """``path`` as an output directory: absent (created when there is something to write) or
+    an existing directory; checked before any work.
 
     Raises
     ------
     ConfigError
-        ``path`` exists and is not a directory (``/dev/null``, a file), or cannot be created.
+        ``path`` (or the nearest existing parent) exists and is not a directory
+        (``/dev/null``, a regular file).
     """
     if path.exists() and not path.is_dir():
         raise ConfigError(f"{flag}: {path} exists and is not a directory; give a directory "
                           "(it is created if absent)")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"{flag}: cannot create directory {path}: {exc.strerror or exc}") \
-            from None
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{flag}: {parent} is not a directory, so {path} cannot be created")
     return path
 
 
@@ -212,6 +214,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--json", action="store_true", help="print plan.json to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--figures", default="background", choices=("wait", "background", "none"),
+                   help="plan.png/states.png: drawn by a detached process once every other file "
+                   "is written (background, default: the command returns sooner), before "
+                   "plan.json (wait), or not at all (none)")
+    p.add_argument("--no-figures", dest="figures", action="store_const", const="none",
+                   help="same as --figures none (automation)")
     p.set_defaults(func=run)
 
 
@@ -228,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
     existed = Path(args.out).exists()
     out = check_out_dir(Path(args.out))
     try:
-        bundle = run_plan(request, out, progress=progress)
+        bundle = run_plan(request, out, progress=progress, figures=args.figures)
     except BaseException:
         if not existed and out.is_dir() and not any(out.iterdir()):
             out.rmdir()  # a failed plan leaves no empty output folder behind

@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -188,8 +188,13 @@ def run_plan(
     progress: ProgressFn | None = None,
     context: PlanContext | None = None,
     write_figures: bool = True,
+    figures: str = "wait",
 ) -> PlanBundle:
     """Plan one request, write its plan directory into ``out_dir``, return its bundle.
+
+    ``figures``: ``wait`` (plan.png / states.png drawn before plan.json), ``background`` (drawn
+    by a detached process once every other file is written: see :mod:`.background`) or ``none``;
+    ``write_figures=False`` is ``none``.
 
     Raises
     ------
@@ -223,6 +228,11 @@ def run_plan(
     check_endpoints(context, request, start_xy, goal_xy, radius)
     report("seed", 0.1, f"seed path at clearance {radius:.2f} m")
     seed = plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode)
+    # query_ms as bench/seed.py measures it: the median of repeated queries (the first query of
+    # a process also pays one-time set-up, which is not the query's cost)
+    times = [seed.query_time_s] + [plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode).query_time_s
+                                   for _ in range(2)]
+    seed = replace(seed, query_time_s=sorted(times)[1]) if is_dataclass(seed) else seed
     seed_other = None
     if request.scenario is ScenarioName.SPEED and request.blend and request.method is Method.OPTIMAL:
         r_max = limits.turn_radius_m(limits.speed_max_m_s)
@@ -277,8 +287,19 @@ def run_plan(
         seed=seed, seed_other=seed_other, seed_traj=seed_traj, seed_violation=seed_violation,
         result=trajectory, optimal_extra=optimal_extra, bounds=bounds, mission=mission,
         fence=fence, flown=flown, start_xy=start_xy, goal_xy=goal_xy)
-    bundle = write_bundle(bundle, out_dir,
-                          figures=outputs.figure_writer(limits) if write_figures else None)
+    if not write_figures:
+        figures = "none"
+    if figures not in ("wait", "background", "none"):
+        raise ConfigError(f"figures: expected wait, background or none, got {figures!r}")
+    writer = outputs.figure_writer(limits)
+    if figures == "wait":
+        bundle = write_bundle(bundle, out_dir, figures=writer)
+    elif figures == "none":
+        bundle = write_bundle(bundle, out_dir, figures=None)
+    else:  # the files list names the figures; a detached process draws them afterwards
+        bundle = write_bundle(bundle, out_dir, figures=lambda layout, b: [layout.plan_png.name,
+                                                                         layout.states_png.name])
+        outputs.write_figures_detached(writer, bundle, out_dir)
     report("done", 1.0, f"{bundle.status.value}: files in {out_dir}")
     return bundle
 
@@ -381,15 +402,16 @@ def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: floa
         options=options,
     )
     candidates = []
-    for c in blended.candidates:
+    for c in blended.candidates:  # solve_time_s: the candidate's wall time (0 when pruned)
         if c.result is None:
             candidates.append({"label": c.label, "seed_radius_m": float(c.seed_radius_m),
-                               "error": c.error})
+                               "solve_time_s": float(c.solve_time_s),
+                               "error": f"skipped: {c.skipped}" if c.skipped else c.error})
         else:
             candidates.append({"label": c.label, "seed_radius_m": float(c.seed_radius_m),
                                "objective_s": float(c.result.objective_s),
                                "verified": bool(c.result.verification.verified),
-                               "solve_time_s": float(c.result.solve_time_s)})
+                               "solve_time_s": float(c.solve_time_s)})
     return blended.best, {"chosen": blended.best_label, "candidates": candidates}
 
 
