@@ -46,7 +46,7 @@ def test_fly_chicago_5m_plan_with_strict_firmware_rules(sim_factory, plans, caps
     home = (pj["start"]["lat_deg"], pj["start"]["lon_deg"], 180.0)
     extra = ["--ekf-delay", "15"] if autopilot == "ardupilot" else []
     sim = sim_factory(autopilot, vehicle, home=home, speedup=SPEEDUP, extra_args=extra)
-    code = main(["fly", "--connect", sim.gcs_connection, "--fence", str(plan_dir)])
+    code = main(["fly", "--connect", sim.gcs_connection, "--yes", "--fence", str(plan_dir)])
     out = capsys.readouterr()
     assert code == 0, out.err + out.out
     assert "mission: " in out.out and "uploaded and verified" in out.out

@@ -369,10 +369,20 @@ _WANTED = ("HEARTBEAT", "GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_RAW_INT", "
 _REQUIRED = ("HEARTBEAT", "GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_RAW_INT", "SYS_STATUS")
 
 
+def _estimator_ready(got: dict[str, Any]) -> bool:
+    ekf, est = got.get("EKF_STATUS_REPORT"), got.get("ESTIMATOR_STATUS")
+    if ekf is not None:
+        return int(ekf.flags) & _EKF_REQUIRED == _EKF_REQUIRED
+    if est is not None:
+        return int(est.flags) & _ESTIMATOR_REQUIRED == _ESTIMATOR_REQUIRED
+    return False
+
+
 def collect_snapshot(session: Any, *, wait_s: float = 5.0, settle_s: float = 1.5
                      ) -> VehicleSnapshot:
-    """Read the vehicle's telemetry until every wanted message arrived (plus ``settle_s`` for
-    the optional EKF/estimator status) or ``wait_s`` passed (transport clock)."""
+    """Read the vehicle's telemetry until every wanted message arrived and the EKF/estimator
+    reports a position solution (an estimator still converging is waited for), or ``wait_s``
+    passed (transport clock); a vehicle without estimator status gets ``settle_s`` more."""
     from gcs_planner.link.vehicle import send_command
 
     transport, info = session.transport, session.info
@@ -394,8 +404,9 @@ def collect_snapshot(session: Any, *, wait_s: float = 5.0, settle_s: float = 1.5
     deadline_s = clock.monotonic() + wait_s
     complete_s: float | None = None
     while clock.monotonic() < deadline_s:
-        if complete_s is not None and clock.monotonic() > complete_s + settle_s:
-            break
+        if complete_s is not None and clock.monotonic() > complete_s + settle_s and \
+                not ("EKF_STATUS_REPORT" in got or "ESTIMATOR_STATUS" in got):
+            break  # this vehicle reports no estimator status
         msg = transport.recv(min(0.2, max(0.0, deadline_s - clock.monotonic())))
         if msg is None or msg.get_type() not in _WANTED:
             continue
@@ -404,8 +415,8 @@ def collect_snapshot(session: Any, *, wait_s: float = 5.0, settle_s: float = 1.5
         got[msg.get_type()] = msg
         if complete_s is None and all(k in got for k in _REQUIRED):
             complete_s = clock.monotonic()
-            if "EKF_STATUS_REPORT" in got or "ESTIMATOR_STATUS" in got:
-                break
+        if complete_s is not None and _estimator_ready(got):
+            break  # an estimator still converging (no position yet) is waited for
     hb = got.get("HEARTBEAT")
     base_mode = int(hb.base_mode) if hb is not None else info.base_mode
     custom = int(hb.custom_mode) if hb is not None else info.custom_mode
