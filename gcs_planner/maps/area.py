@@ -147,8 +147,8 @@ def resolve_planning_area(
     margin = max(float(margin_m), MIN_MARGIN_M)
     from gcs_planner.maps.obstacles import to_enu
 
-    bounds = shapely.total_bounds(np.asarray(
-        [to_enu(b.footprint_lonlat, frame) for b in city.buildings], dtype=object))
+    bounds = shapely.total_bounds(to_enu(np.asarray(
+        [b.footprint_lonlat for b in city.buildings], dtype=object), frame))
     x0, y0, x1, y1 = (float(v) for v in bounds)
     for p in endpoints_geo:
         x, y, _ = frame.point_to_enu(p)

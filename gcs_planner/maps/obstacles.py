@@ -172,11 +172,19 @@ def _segments(polys: tuple[Polygon, ...] | list[Polygon]) -> int:
 
 
 def to_enu(geom: Any, frame: LocalFrame) -> Any:
-    """Project a lon/lat shapely geometry into ``frame`` ENU metres."""
+    """Project a lon/lat shapely geometry (or an array of them: one projection call for all)
+    into ``frame`` ENU metres."""
     def project(lonlat: np.ndarray) -> np.ndarray:
         x, y, _ = frame.geodetic_to_enu(lonlat[:, 1], lonlat[:, 0])
         return np.column_stack([x, y])
     return shapely.transform(geom, project)
+
+
+def to_enu_many(geoms: list, frame: LocalFrame) -> list:
+    """:func:`to_enu` of many geometries in one vectorised projection."""
+    if not geoms:
+        return []
+    return list(to_enu(np.asarray(geoms, dtype=object), frame))
 
 
 def _valid_in_frame(geom: Any) -> Any:
@@ -281,28 +289,35 @@ def build_obstacles(
             below += 1
             continue
         candidates.append((b.footprint_lonlat, h))
-    enu = [_valid_in_frame(to_enu(g, frame)) for g, _ in candidates] if candidates else []
+    enu = [_valid_in_frame(g) for g in to_enu_many([g for g, _ in candidates], frame)]
     if area_m is None:
         if not city.buildings:
             raise GeodataError("the map has no buildings; an area is needed", path=city.path,
                                field="features")
-        every = [to_enu(b.footprint_lonlat, frame) for b in city.buildings]
+        every = to_enu_many([b.footprint_lonlat for b in city.buildings], frame)
         area_m = shapely.box(*shapely.total_bounds(np.asarray(every, dtype=object)))
     if not isinstance(area_m, Polygon) or not area_m.is_valid or area_m.area <= 0:
         raise ConfigError("build_obstacles: area_m must be a valid Polygon with area")
     slivers = outside = 0
     kept: list[Polygon] = []
     kept_h: list[float] = []
-    for geom, (_, h) in zip(enu, candidates, strict=True):
-        filled = shapely.unary_union(_fill_parts(geom))
-        if filled.area < min_area_m2:
+    simple = [isinstance(g, Polygon) and not g.interiors for g in enu]
+    filled_all = [g if ok else shapely.unary_union(_fill_parts(g))
+                  for g, ok in zip(enu, simple, strict=True)]
+    arr = np.asarray(filled_all, dtype=object)
+    areas = shapely.area(arr) if len(arr) else np.zeros(0)
+    inside = shapely.intersects(arr, area_m) if len(arr) else np.zeros(0, bool)
+    for filled, ok, a, hit, (_, h) in zip(filled_all, simple, areas, inside, candidates,
+                                          strict=True):
+        if a < min_area_m2:
             slivers += 1
             continue
-        if not filled.intersects(area_m):
+        if not hit:
             outside += 1
             continue
-        kept.extend(_fill_parts(filled))
-        kept_h.extend([h] * len(_fill_parts(filled)))
+        parts = [filled] if ok else _fill_parts(filled)
+        kept.extend(parts)
+        kept_h.extend([h] * len(parts))
     before_merge = len(candidates) - slivers - outside
     obstacles, heights, fragments = _merge_and_clip(kept, kept_h, area_m, min_area_m2)
     slivers += fragments
@@ -322,29 +337,51 @@ def build_obstacles(
 def _merge_and_clip(
     polys: list[Polygon], heights: list[float], area: Polygon, min_area_m2: float
 ) -> tuple[list[Polygon], list[float], int]:
-    """Union, fill holes, clip to area, explode; heights = max over the source footprints."""
+    """Union, fill holes, clip to area, explode; heights = max over the source footprints.
+
+    Only footprints that touch or overlap others are united (connected components of the
+    "intersects" graph): a city of separate buildings costs one spatial query, not a union."""
     if not polys:
         return [], [], 0
-    merged = _fill_parts(shapely.unary_union(polys))
-    merged = _fill_parts(shapely.unary_union(merged))  # union of filled parts may touch again
-    tree = shapely.STRtree(polys)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    arr = np.asarray(polys, dtype=object)
+    tree = shapely.STRtree(arr)
+    i, j = tree.query(arr, predicate="intersects")
+    n = len(polys)
+    _, comp = connected_components(coo_matrix((np.ones(i.size), (i, j)), shape=(n, n)),
+                                   directed=False)
     h_arr = np.asarray(heights, float)
+    order = np.argsort(comp, kind="stable")
+    bounds = np.flatnonzero(np.diff(comp[order])) + 1
+    groups = np.split(order, bounds)
+    merged: list[Polygon] = []
+    merged_h: list[float] = []
+    for g in groups:
+        hs = h_arr[g]
+        finite = hs[np.isfinite(hs)]
+        h = float(finite.max()) if finite.size == hs.size and finite.size else math.nan
+        if g.size == 1:
+            parts = [polys[int(g[0])]]
+        else:
+            parts = _fill_parts(shapely.unary_union(arr[g]))
+            parts = _fill_parts(shapely.unary_union(parts))  # filled parts may touch again
+        merged.extend(parts)
+        merged_h.extend([h] * len(parts))
+    marr = np.asarray(merged, dtype=object)
+    within = shapely.contains(area, marr)
     out: list[Polygon] = []
     out_h: list[float] = []
     fragments = 0
-    for m in merged:
-        src = tree.query(m, predicate="intersects")
-        hs = h_arr[src]
-        finite = hs[np.isfinite(hs)]
-        h = float(finite.max()) if finite.size == hs.size and finite.size else math.nan
-        clipped = m if area.contains(m) else m.intersection(area)
-        for part in _fill_parts(clipped):
+    for m, h, ok in zip(merged, merged_h, within, strict=True):
+        clipped = m if ok else m.intersection(area)
+        for part in ([clipped] if ok else _fill_parts(clipped)):
             if part.area < min_area_m2:
                 fragments += 1
                 continue
             if not part.is_valid:
-                part = shapely.make_valid(part)
-                parts = _fill_parts(part)
+                parts = _fill_parts(shapely.make_valid(part))
             else:
                 parts = [part]
             for p in parts:

@@ -1,0 +1,254 @@
+"""Real-map benchmark: ``plan`` end to end (process already started) on user-style maps.
+
+Cases (each planned with ``--method seed`` and ``--method optimal``, heading scenario, the
+paper's aircraft, default area and origin, figures off):
+
+* ``city``: the shared City of Chicago footprint file
+  (``../shared/geodata/chicago_loop_city_footprints_2018.geojson``, heights as storeys);
+* ``city_no_heights``: the same file with every height property removed (every building an
+  obstacle under the default policy);
+* ``synthetic_60k_no_heights``: a seeded synthetic city cut to 60,000 obstacle segments with no
+  heights at all (every footprint an obstacle).
+
+Each run is one ``run_plan`` call from the file on disk (map loading, mesh, seed, bounds, OCP,
+mission, files) over a fixed list of seeded start/goal pairs in free space 300-2000 m apart;
+figures are not drawn (issue 17 takes them off the critical path).  Reported: min / median /
+max seconds per case and method, the outcome counts, and, with ``--baseline REV`` (default
+3ade494, the implementation before issue 12), the same plans with that revision's whole
+``gcs_planner`` package imported beside the current one and run in the same process, with a
+per-plan time limit (the old exact reference is all-pairs over the whole map: minutes).
+
+Usage: ``python bench/realmap.py [--quick] [--pairs N] [--optimal-pairs N] [--out FILE]
+[--baseline REV | --no-baseline] [--baseline-limit-s S]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED_CITY = REPO.parent / "shared" / "geodata" / "chicago_loop_city_footprints_2018.geojson"
+HEIGHT_KEYS = ("height", "height_m", "height_ft", "levels", "building:levels", "stories",
+               "floors", "height_m_est", "ref_height_m", "ref_floors", "render_height")
+
+
+def free_pairs(city_path: Path, n: int, seed: int, *, clearance_m: float = 25.0,
+               min_m: float = 300.0, max_m: float = 2000.0):
+    """``n`` seeded (start, goal) lat/lon pairs in free space: at least ``clearance_m`` from
+    every footprint (tall or not), ``min_m``..``max_m`` apart, inside the map's extent."""
+    import shapely
+
+    from gcs_planner.frames import LocalFrame
+    from gcs_planner.maps import load_map, to_enu
+
+    city = load_map(city_path)
+    w, s, e, nn = city.bbox_lonlat
+    frame = LocalFrame((s + nn) / 2, (w + e) / 2)
+    polys = [to_enu(b.footprint_lonlat, frame) for b in city.buildings]
+    tree = shapely.STRtree(polys)
+    x0, y0, x1, y1 = shapely.total_bounds(np.asarray(polys, dtype=object))
+    rng = np.random.default_rng(seed)
+
+    def free_point():
+        while True:
+            p = rng.uniform((x0, y0), (x1, y1))
+            if not tree.query(shapely.Point(p), predicate="dwithin", distance=clearance_m).size:
+                return p
+
+    out = []
+    while len(out) < n:
+        a = free_point()
+        b = free_point()
+        d = float(np.hypot(*(b - a)))
+        if min_m <= d <= max_m:
+            la, lo, _ = frame.enu_to_geodetic(a[0], a[1])
+            lb, lob, _ = frame.enu_to_geodetic(b[0], b[1])
+            out.append(((float(la), float(lo)), (float(lb), float(lob)), d))
+    return out
+
+
+def strip_heights(src: Path, dst: Path) -> Path:
+    doc = json.loads(src.read_text())
+    for f in doc["features"]:
+        props = f.get("properties") or {}
+        for k in HEIGHT_KEYS:
+            props.pop(k, None)
+    dst.write_text(json.dumps(doc))
+    return dst
+
+
+def synthetic_60k(dst: Path, seed: int = 7, segments: int = 60_000) -> Path:
+    """A synthetic city, no heights, cut to ``segments`` footprint segments (all obstacles)."""
+    from gcs_planner.maps.synthetic import synthetic_city_geojson
+
+    doc = synthetic_city_geojson(seed, n_segments=segments // 3, properties="none")
+    feats, total = [], 0
+    for f in doc["features"]:
+        n = len(f["geometry"]["coordinates"][0]) - 1
+        if total + n > segments:
+            break
+        feats.append(f)
+        total += n
+    doc["features"] = feats
+    dst.write_text(json.dumps(doc))
+    return dst
+
+
+def load_baseline_package(rev: str):
+    """The whole ``gcs_planner`` package at ``rev``, importable as ``_realmap_baseline``."""
+    tmp = Path(tempfile.mkdtemp(prefix="realmap-baseline-"))
+    tar = subprocess.run(["git", "-C", str(REPO), "archive", rev, "gcs_planner"], check=True,
+                         capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tmp)], input=tar, check=True)
+    name = "_realmap_baseline"
+    src = tmp / "gcs_planner"
+    for f in src.rglob("*.py"):
+        f.write_text(f.read_text().replace("gcs_planner", name))
+    src.rename(tmp / name)
+    sys.path.insert(0, str(tmp))
+    return name
+
+
+class _Timeout(Exception):
+    pass
+
+
+def _alarm(_sig, _frm):
+    raise _Timeout()
+
+
+def plan_once(pkg: str, map_path: Path, pair, method: str, out: Path, limit_s: float | None):
+    """One plan end to end with package ``pkg``; returns (seconds, outcome label)."""
+    req_mod = importlib.import_module(f"{pkg}.service.request")
+    pipe = importlib.import_module(f"{pkg}.service.pipeline")
+    frames = importlib.import_module(f"{pkg}.frames")
+    errors = importlib.import_module(f"{pkg}.errors")
+    (la, lo), (lb, lob), _ = pair
+    req = req_mod.PlanRequest(map_path=map_path,
+                              start=req_mod.Position(geo=frames.GeoPoint(la, lo)),
+                              goal=req_mod.Position(geo=frames.GeoPoint(lb, lob)),
+                              method=req_mod.Method(method))
+    if limit_s:
+        signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, limit_s)
+    t0 = time.perf_counter()
+    try:
+        res = pipe.run_plan(req, out, write_figures=False)
+        status = getattr(res, "status", None)
+        label = getattr(status, "value", status)
+    except _Timeout:
+        return None, f"timeout>{limit_s:.0f}s"
+    except errors.PlannerError as exc:
+        label = type(exc).__name__
+    finally:
+        if limit_s:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+    return time.perf_counter() - t0, str(label)
+
+
+def spread(xs):
+    xs = [x for x in xs if x is not None]
+    if not xs:
+        return None
+    return {"min": round(min(xs), 4), "median": round(float(np.median(xs)), 4),
+            "max": round(max(xs), 4), "n": len(xs)}
+
+
+def counts(labels):
+    out: dict = {}
+    for lab in labels:
+        out[lab] = out.get(lab, 0) + 1
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="3 pairs, 1 optimal pair")
+    ap.add_argument("--pairs", type=int, default=10, help="seed plans per case")
+    ap.add_argument("--optimal-pairs", type=int, default=5, help="optimal plans per case")
+    ap.add_argument("--baseline", default="3ade494", help="git revision to compare against")
+    ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--baseline-limit-s", type=float, default=120.0,
+                    help="time limit of one baseline plan (s)")
+    ap.add_argument("--baseline-pairs", type=int, default=2, help="baseline plans per case")
+    ap.add_argument("--out", type=Path, help="also write the JSON here")
+    args = ap.parse_args()
+    if not SHARED_CITY.is_file():
+        raise SystemExit(f"bench/realmap.py: {SHARED_CITY} not found (../shared absent)")
+    n_seed = 3 if args.quick else args.pairs
+    n_opt = 1 if args.quick else args.optimal_pairs
+    tmp = Path(tempfile.mkdtemp(prefix="realmap-"))
+    maps = {"city": SHARED_CITY,
+            "city_no_heights": strip_heights(SHARED_CITY, tmp / "city_no_heights.geojson"),
+            "synthetic_60k_no_heights": synthetic_60k(tmp / "synthetic_60k.geojson")}
+    baseline = None if args.no_baseline else load_baseline_package(args.baseline)
+    result: dict = {
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                    "load_avg_start": os.getloadavg()},
+        "notes": "seconds per plan, end to end from the file on disk (process already "
+                 "started, figures off); heading scenario, paper-group1 profile, default "
+                 "area; baseline = the same plans with the package at the baseline revision, "
+                 "same process, interleaved",
+        "cases": {}}
+    for case, path in maps.items():
+        pairs = free_pairs(path if case != "city_no_heights" else SHARED_CITY,
+                           max(n_seed, n_opt), seed=12)
+        entry: dict = {"map": str(path), "pairs": len(pairs),
+                       "pair_distances_m": [round(p[2], 1) for p in pairs]}
+        # warm the imports and caches of both packages once (not timed)
+        plan_once("gcs_planner", path, pairs[0], "seed", tmp / "warm", None)
+        for method, n in (("seed", n_seed), ("optimal", n_opt)):
+            cur_t, cur_l, old_t, old_l = [], [], [], []
+            for i, pair in enumerate(pairs[:n]):
+                t, lab = plan_once("gcs_planner", path, pair, method, tmp / f"{case}-{method}",
+                                   None)
+                cur_t.append(t)
+                cur_l.append(lab)
+                if baseline and i < args.baseline_pairs:
+                    t, lab = plan_once(baseline, path, pair, method, tmp / f"old-{case}",
+                                       args.baseline_limit_s)
+                    old_t.append(t)
+                    old_l.append(lab)
+            e = {"current_s": spread(cur_t), "current_outcomes": counts(cur_l)}
+            if baseline:
+                e["baseline_s"] = spread(old_t)
+                e["baseline_outcomes"] = counts(old_l)
+                k = min(len(old_t), len(cur_t))
+                ratios = [c / o for c, o in zip(cur_t[:k], old_t[:k], strict=True)
+                          if c is not None and o is not None and o > 0]
+                e["ratio_current_over_baseline"] = spread(ratios)
+            entry[method] = e
+            print(f"{case} {method}: {json.dumps(e)}", file=sys.stderr, flush=True)
+        result["cases"][case] = entry
+    result["machine"]["load_avg_end"] = os.getloadavg()
+    result["targets"] = {"city seed median <= 0.3 s": _ok(result, "city", "seed", 0.3),
+                         "city optimal median <= 1.5 s": _ok(result, "city", "optimal", 1.5),
+                         "60k no-heights seed median <= 1 s":
+                             _ok(result, "synthetic_60k_no_heights", "seed", 1.0)}
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
+
+
+def _ok(result, case, method, limit):
+    s = result["cases"][case][method]["current_s"]
+    return None if s is None else bool(s["median"] <= limit) if math.isfinite(s["median"]) \
+        else False
+
+
+if __name__ == "__main__":
+    main()
