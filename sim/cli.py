@@ -1,4 +1,4 @@
-"""Command line of ``python -m sim`` (INTERFACES.md), plus test-bench extras.
+"""Command line of ``python -m sim`` (README, Command line), plus test-bench extras.
 
 On start the process prints one line to stdout and flushes it::
 
@@ -97,6 +97,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heading-accel", default=None, help="heading-acceleration limit (1deg/s2)")
     p.add_argument("--signing-key", default=None, metavar="HEX",
                    help="MAVLink 2 signing key (64 hex digits): sign everything, drop unsigned")
+    p.add_argument("--ekf-delay", type=float, default=0.0, metavar="SIM_S",
+                   help="ArduCopter: no position estimate for this long after boot (sim s; a "
+                        "real SITL takes 10-20 s): arming in GUIDED/LOITER/AUTO is refused with "
+                        "'PreArm: Need Position Estimate' meanwhile")
+    p.add_argument("--auto-options", type=int, default=0,
+                   help="ArduCopter AUTO_OPTIONS (bit 0 allows arming in AUTO; default 0)")
     p.add_argument("--lockstep-lead", type=float, default=0.0, metavar="SIM_S",
                    help="lockstep: advance at most SIM_S simulated seconds past the last packet "
                         "from the GCS, then wait for it (0 = free-running)")
@@ -146,7 +152,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         reboot_at_s=args.reboot_at, reboot_duration_s=args.reboot_duration,
         control_port=args.control_port, max_wall_s=args.max_wall_s,
         exit_with_parent=args.exit_with_parent, max_items=args.max_items, profile=profile,
-        signing_key=key, lockstep_lead_s=args.lockstep_lead)
+        signing_key=key, ekf_delay_s=args.ekf_delay, auto_options=args.auto_options,
+        lockstep_lead_s=args.lockstep_lead)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -35,10 +35,11 @@ from gcs_planner.link.readback import (  # noqa: F401  (re-exported: part of thi
     ReadbackMismatch,
     Tolerances,
     compare_items,
+    storage_notes,
 )
 from gcs_planner.link.receive import TargetReceiver
 from gcs_planner.link.transport import Transport
-from gcs_planner.mission.items import GLOBAL_FRAMES, Firmware, MissionItem, MissionType
+from gcs_planner.mission.items import GLOBAL_FRAMES, Firmware, MissionItem, MissionType, VehicleKind
 
 log = logging.getLogger(__name__)
 
@@ -131,8 +132,9 @@ class MissionClient:
         Wait for each reply before re-sending (s); the spec's default 1.5 s.
     retries : int
         Re-sends in a row without progress before giving up (default 5).
-    firmware : Firmware, optional
-        Used by :meth:`upload_verified` to compare ArduPilot's home item loosely.
+    firmware, vehicle : Firmware, VehicleKind, optional
+        Used by :meth:`upload_verified` to compare the read-back within the firmware's storage
+        rules (:mod:`gcs_planner.link.firmware_rules`).
     max_restarts : int
         Times an upload may be restarted with MISSION_COUNT (see :meth:`upload`).
     rerequest_s : float, optional
@@ -150,6 +152,7 @@ class MissionClient:
         retries: int = 5,
         firmware: Firmware | None = None,
         observer: Callable[[object], None] | None = None,
+        vehicle: VehicleKind | None = None,
         max_restarts: int = 2,
         rerequest_s: float | None = None,
     ) -> None:
@@ -170,6 +173,7 @@ class MissionClient:
         if not self.rerequest_s > 0:
             raise ConfigError(f"rerequest_s: expected > 0 s, got {rerequest_s!r}")
         self.firmware = firmware
+        self.vehicle = vehicle
         #: True when the last download got legacy MISSION_ITEM replies (float32 x/y).
         self.last_download_legacy = False
         self._rx = TargetReceiver(transport, target_system, target_component, observer=observer)
@@ -398,8 +402,8 @@ class MissionClient:
             raise UploadUncertain(
                 f"{what}, and the read-back failed too ({exc}); what the vehicle holds is "
                 "unknown: check it before flying", endpoint=self.endpoint) from exc
-        mismatches = compare_items(items, readback, firmware=firmware,
-                                   tolerances=DEFAULT_TOLERANCES,
+        mismatches = compare_items(items, readback, firmware=firmware or self.firmware,
+                                   vehicle=self.vehicle, tolerances=DEFAULT_TOLERANCES,
                                    float32_xy=self.last_download_legacy)
         if mismatches:
             shown = "; ".join(str(m) for m in mismatches[:3])
@@ -538,6 +542,7 @@ class MissionClient:
         progress: ProgressCallback | None = None,
         *,
         firmware: Firmware | None = None,
+        vehicle: VehicleKind | None = None,
         tolerances: Tolerances = DEFAULT_TOLERANCES,
         normalize_current: bool = True,
     ) -> UploadResult:
@@ -555,8 +560,9 @@ class MissionClient:
         if result.verified and result.readback is not None:
             return result  # the final ACK was lost and the read-back already matched
         readback = self.download(result.mission_type)
+        fw, kind = firmware or self.firmware, vehicle or self.vehicle
         mismatches = compare_items(
-            result.items, readback, firmware=firmware or self.firmware, tolerances=tolerances,
+            result.items, readback, firmware=fw, vehicle=kind, tolerances=tolerances,
             float32_xy=self.last_download_legacy)
         if mismatches:
             shown = "; ".join(str(m) for m in mismatches[:5])
@@ -568,7 +574,8 @@ class MissionClient:
             )
         from dataclasses import replace
 
-        return replace(result, verified=True, readback=readback)
+        notes = result.notes + tuple(storage_notes(result.items, firmware=fw, vehicle=kind))
+        return replace(result, verified=True, readback=readback, notes=notes)
 
     # -- clear / set current ------------------------------------------------------------------
     def clear_all(self, mission_type: MissionType = MissionType.MISSION) -> None:

@@ -35,7 +35,9 @@ def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
     """Mission items along the flown path, and the obstacles/area as a fence plan."""
     from gcs_planner.mission import build_fence, build_mission
 
-    xy = np.column_stack([flown.x_m, flown.y_m])
+    # one sample per time (trajectory samples hold both sides of control jumps at one time)
+    keep = np.concatenate([[True], np.diff(np.asarray(flown.t_s, float)) > 0])
+    xy = np.column_stack([flown.x_m, flown.y_m])[keep]
     home = _home(request, om)
     clearance = min_distance_m(xy, om.obstacles)
     # A straight leg that cuts one of the path's arcs comes closer than the arc does: allow the
@@ -43,7 +45,7 @@ def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
     clearance = 0.0 if not math.isfinite(clearance) else max(0.0, clearance - CLEARANCE_SLACK_M)
     mission = build_mission(
         xy,
-        np.asarray(flown.speed_m_s, float),
+        np.asarray(flown.speed_m_s, float)[keep],
         frame=om.frame,
         obstacles=om.obstacles,
         clearance_m=clearance,
@@ -211,3 +213,29 @@ def figure_writer(limits):
         return [layout.plan_png.name, layout.states_png.name]
 
     return write
+
+
+def write_figures_detached(writer, bundle, out_dir) -> int | None:
+    """Draw ``writer``'s figures (plan.png, states.png) in a detached process, each under a
+    temporary name renamed into place when complete; draws them here when no detached process
+    can be started safely.  Returns the renderer's pid (None: drawn here)."""
+    import os
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from gcs_planner.plan.layout import PlanLayout
+    from gcs_planner.service.background import run_detached
+
+    final = PlanLayout(Path(out_dir))
+    tmp = SimpleNamespace(plan_png=final.root / f".{final.plan_png.name}.part.png",
+                          states_png=final.root / f".{final.states_png.name}.part.png")
+
+    def draw() -> None:
+        writer(tmp, bundle)
+        os.replace(tmp.plan_png, final.plan_png)
+        os.replace(tmp.states_png, final.states_png)
+
+    pid = run_detached(draw)
+    if pid is None:
+        writer(final, bundle)
+    return pid

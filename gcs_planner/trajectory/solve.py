@@ -12,27 +12,20 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import TrajectoryInfeasible, VerificationFailed
-from gcs_planner.trajectory.collocation import LGRTranscription, PhaseMesh, is_acceptable
-from gcs_planner.trajectory.guess import GuessPath, SeedTiming, guess_on_mesh, retime_seed
+from gcs_planner.trajectory.guess import GuessPath, SeedTiming, retime_seed
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
-from gcs_planner.trajectory.mesh import (
-    PositionBudget,
-    RefinementSettings,
-    interval_errors,
-    refine_phase,
-    switch_brackets,
-    transfer,
-    transfer_multipliers,
-)
 from gcs_planner.trajectory.problem import Corridor, OptimalControlProblem
 from gcs_planner.trajectory.result import SolveProgress, TrajectoryResult
 from gcs_planner.trajectory.verify import ControlHistory, verify
+
+if TYPE_CHECKING:  # the LGR modules import casadi: only when something is solved
+    from gcs_planner.trajectory.collocation import LGRTranscription, PhaseMesh
 
 log = logging.getLogger(__name__)
 
@@ -122,6 +115,10 @@ def build_problem(corridor: Corridor, timing: SeedTiming, limits: VehicleLimits,
 
 
 # ---------------------------------------------------------------------- post-processing
+#: Dense samples per collocation point of each mesh interval (trajectory.csv's resolution).
+DENSE_PER_POINT = 12
+
+
 def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[Polygon],
              options: SolveOptions, *, dense: bool = True,
              verification: Any = None, method: str = "solve_ivp", events_out: list[float] | None = None,
@@ -152,31 +149,35 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     breaks.append(starts[-1])
     lo = -problem.control_scale()
     hist = ControlHistory(np.asarray(breaks), coeffs, lo, -lo)
-    # dense samples: each phase on a grid fine enough for plots and missions
+    # dense samples: every mesh interval of every phase on a grid fine enough for plots and
+    # missions, both ends included, so the CSV holds both sides of every control jump (two rows
+    # at one time: the end of an interval, then the start of the next); states are the
+    # collocation interpolants, controls the polynomials the verification integrates; nothing is
+    # clipped but the controls, to the bounds the verification also applies
+    ulo, uhi = lo, -lo
     for p, ph in enumerate(phases if dense else ()):
         t0, T = starts[p], ph.duration_s
-        s, x = ph.dense_states(2)
-        if p < len(phases) - 1:
-            s, x = s[:-1], x[:, :-1]
-        if T <= 1e-9:
-            s, x = s[:1], x[:, :1]
-        phys = problem.to_physical(p, x)
-        tt = t0 + T * s
-        u = hist.evaluate(tt).reshape(len(tt), nu)
-        samples["t_s"].append(tt)
-        for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
-            samples[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
-        samples["u_heading_accel_rad_s2"].append(u[:, 0])
-        samples["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
-        samples["phase"].append(np.full(len(tt), p))
+        pieces = ph.control_pieces()
+        for k, (s0, s1, c) in enumerate(pieces):
+            if T * (s1 - s0) <= 1e-12 and (p or k):
+                continue
+            sig = np.linspace(0.0, 1.0, DENSE_PER_POINT * c.shape[1] + 1)
+            x, _ = ph.evaluate(s0 + (s1 - s0) * sig)
+            phys = problem.to_physical(p, x)
+            tt = t0 + T * (s0 + (s1 - s0) * sig)
+            tt[-1] = starts[p + 1] if k == len(pieces) - 1 else t0 + T * s1
+            cu = c * cscale[:, None]
+            u = np.stack([np.polyval(cu[i], sig) for i in range(nu)], -1)
+            u = np.clip(u, ulo, uhi)
+            samples["t_s"].append(tt)
+            for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
+                samples[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
+            samples["u_heading_accel_rad_s2"].append(u[:, 0])
+            samples["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
+            samples["phase"].append(np.full(len(tt), p))
     arrays = {k: np.concatenate(v) for k, v in samples.items()} if dense else {}
-    # the state interpolants may overshoot a bound slightly between collocation points; the
-    # flown (limited) trajectory does not, so the samples are clipped to the limits
-    w_max = lim.turn_rate_max_rad_s
-    if dense:
-        arrays["heading_rate_rad_s"] = np.clip(arrays["heading_rate_rad_s"], -w_max, w_max)
-        if problem.scenario is Scenario.SPEED:
-            arrays["speed_m_s"] = np.clip(arrays["speed_m_s"], lim.speed_min_m_s, lim.speed_max_m_s)
+    if dense:  # round-off at the joints must not make time go back
+        arrays["t_s"] = np.maximum.accumulate(arrays["t_s"])
     if verification is not None:
         return arrays, verification
     first = problem.to_physical(0, phases[0].x[:, :1])
@@ -195,8 +196,11 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
 def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimits, scenario: Scenario | str,
                    obstacles: Sequence[Polygon] = (), options: SolveOptions = SolveOptions(),
                    progress: Progress | None = None, seed_objective_s: float | None = None,
-                   lower_bound_s: float | None = None, label: str = "") -> TrajectoryResult:
+                   lower_bound_s: float | None = None, label: str = "",
+                   pass_hook: Callable[[int, float], None] | None = None) -> TrajectoryResult:
     """Minimum-time trajectory through ``corridor`` from the guess samples (see the module doc).
+
+    ``pass_hook(pass, objective_s)``, if given, is called after every mesh pass's NLP solve.
 
     Raises
     ------
@@ -230,7 +234,7 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
         from gcs_planner.trajectory.trapezoid import solve_trapezoid
         phases, outcome, passes = solve_trapezoid(problem, timing, options, progress, label)
     else:
-        phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label, check)
+        phases, outcome, passes = _solve_lgr(problem, timing, options, progress, label, check, pass_hook)
     # The verification reported (and required before any mission) is always recomputed with
     # scipy's solve_ivp, independent of the integrator the refinement loop used for speed.
     reuse = checked.get("phases") is phases and options.refine_check_method == options.verify_method
@@ -264,6 +268,8 @@ def solve_corridor(corridor: Corridor, guess: GuessPath, *, limits: VehicleLimit
 def initial_meshes(problem: OptimalControlProblem, timing: SeedTiming, options: SolveOptions) -> list[PhaseMesh]:
     """``initial_intervals`` per phase, or — with ``initial_interval_s`` — one interval per that
     many seconds of the guess's time in the phase (at least 1, at most 8)."""
+    from gcs_planner.trajectory.collocation import PhaseMesh
+
     if options.initial_interval_s is None:
         return [PhaseMesh.uniform(options.initial_intervals, options.initial_degree)
                 for _ in range(problem.n_phases)]
@@ -279,13 +285,26 @@ def _ipopt(options: SolveOptions) -> dict:
 
 def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: SolveOptions,
                progress: Progress | None, label: str,
-               check: Callable[[list], bool] | None = None) -> tuple[list, Any, int]:
+               check: Callable[[list], bool] | None = None,
+               pass_hook: Callable[[int, float], None] | None = None) -> tuple[list, Any, int]:
     """LGR solve with ph refinement to ``options.mesh_tolerance``; then, while ``check`` (the
     whole verification) fails, the tolerance is tightened (×0.05–0.3, by how far the error is off,
     see ``TIGHTEN_EXPONENT``) and refinement goes on (within ``max_refinements`` passes in all).
     ``check`` sets ``check.last_ratio`` = error / tolerance.  With ``options.warm_start`` every pass
     after the first starts from the previous solution *and* its multipliers mapped to the new mesh
     (:func:`.mesh.transfer_multipliers`), typically 1–7 IPOPT iterations a pass."""
+    from gcs_planner.trajectory.collocation import LGRTranscription, is_acceptable
+    from gcs_planner.trajectory.guess import guess_on_mesh
+    from gcs_planner.trajectory.mesh import (
+        PositionBudget,
+        RefinementSettings,
+        interval_errors,
+        refine_phase,
+        switch_brackets,
+        transfer,
+        transfer_multipliers,
+    )
+
     settings = RefinementSettings(options.mesh_tolerance, options.min_degree, options.max_degree,
                                   options.max_refinements)
     tol = settings.tolerance
@@ -324,6 +343,8 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
             raise TrajectoryInfeasible(
                 f"IPOPT failed on mesh pass {refinement} ({tr.n_w} variables, {problem.n_phases} phases)",
                 solver_status=out.status)
+        if pass_hook is not None:
+            pass_hook(refinement, out.objective_s)
         budget = None
         if options.position_budget_fraction > 0:
             budget = PositionBudget(options.position_budget_fraction * options.verify_tolerance_m,
@@ -383,12 +404,13 @@ def seed_objective_of(seed: Any, limits: VehicleLimits) -> float:
 def solve_optimal(seed: Any, *, limits: VehicleLimits, scenario: Scenario | str,
                   obstacles: Sequence[Polygon], options: SolveOptions = SolveOptions(),
                   progress: Progress | None = None, lower_bound_s: float | None = None,
-                  label: str = "") -> TrajectoryResult:
-    """Optimal trajectory through a planning ``SeedPath``'s corridor, seeded by its path."""
+                  label: str = "", pass_hook: Callable[[int, float], None] | None = None) -> TrajectoryResult:
+    """Optimal trajectory through a planning ``SeedPath``'s corridor, seeded by its path
+    (``pass_hook``: see :func:`solve_corridor`)."""
     return solve_corridor(corridor_from_seed(seed), guess_path_from_seed(seed, options.guess_spacing_m),
                           limits=limits, scenario=scenario, obstacles=obstacles, options=options,
                           progress=progress, seed_objective_s=seed_objective_of(seed, limits),
-                          lower_bound_s=lower_bound_s, label=label)
+                          lower_bound_s=lower_bound_s, label=label, pass_hook=pass_hook)
 
 
 def seed_trajectory(seed: Any, limits: VehicleLimits, scenario: Scenario | str, *,
