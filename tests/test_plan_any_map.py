@@ -17,7 +17,7 @@ from gcs_planner.service.cli import main, normalize_argv
 from gcs_planner.service.pipeline import PlanContext, run_plan
 from gcs_planner.service.request import Method, PlanRequest, Position, chicago_paper_request
 
-EMBEDDED = Path(__file__).resolve().parents[1] / "geodata" / "chicago_loop.geojson"
+EMBEDDED = Path(__file__).resolve().parents[1] / "gcs_planner" / "geodata" / "chicago_loop.geojson"
 CENTRE = GeoPoint(41.8840, -87.6280)
 
 
