@@ -183,7 +183,7 @@ def test_fuzz_kml_writer_output_is_well_formed() -> None:
 def test_fuzz_geojson_maps_from_the_real_map() -> None:
     from gcs_planner.maps import build_obstacles, parse_feature_collection
 
-    base = json.loads((REPO / "geodata" / "chicago_loop.geojson").read_text())
+    base = json.loads((REPO / "gcs_planner" / "geodata" / "chicago_loop.geojson").read_text())
     feats = base["features"]
     rng = random.Random("fuzz:geojson")
     tally = Tally("GeoJSON map reader")
