@@ -1,0 +1,119 @@
+"""The flight watch against the SITL over real UDP, both firmware flavours: a wind (offset) fault
+pushing the vehicle toward a building mid-flight makes ``fly`` command hold and exit 8, and the
+vehicle stops short of the building (clearance >= margin - 1 m); a lost link mid-flight is
+reported and the configured action requested (exit 8)."""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+from shapely.ops import nearest_points
+
+from gcs_planner.errors import FlightAborted
+from gcs_planner.service.cli import main
+
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
+
+SPEEDUP = 20.0
+MARGIN_M = 5.0
+
+
+@pytest.fixture(scope="module")
+def copter_plan(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("watch") / "plan"
+    assert main(["plan", "--preset", "chicago-paper", "--method", "seed", "--vehicle", "copter",
+                 "--safety-margin", f"{MARGIN_M:g}m", "--quiet", "--out", str(out)]) == 0
+    return out
+
+
+def _obstacles():
+    from gcs_planner.maps import chicago_paper_obstacles
+
+    om = chicago_paper_obstacles()
+    return om, shapely.union_all(list(om.obstacles))
+
+
+def _fly_in_thread(argv):
+    result = {}
+
+    def run():
+        result["code"] = main(argv)
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t, result
+
+
+def _track_min_distance_m(tlog: Path, om, union, after_alt_m: float) -> float:
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    pts = []
+    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        if m.relative_alt / 1000.0 >= after_alt_m:
+            pts.append((m.lat / 1e7, m.lon / 1e7))
+    log.close()
+    pts = np.asarray(pts)
+    x, y, _ = om.frame.geodetic_to_enu(pts[:, 0], pts[:, 1], np.zeros(len(pts)))
+    return float(np.min(shapely.distance(union, shapely.points(np.column_stack([x, y])))))
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_wind_toward_a_building_is_stopped_short_with_hold(sim_factory, copter_plan, tmp_path,
+                                                          capsys, autopilot):
+    from gcs_planner.plan import read_bundle
+
+    b = read_bundle(copter_plan, summary_only=True)
+    start = b.query.start
+    tlog = tmp_path / "sim.tlog"
+    sim = sim_factory(autopilot, "copter", home=(start.lat_deg, start.lon_deg, 180.0),
+                      speedup=SPEEDUP, tlog=tlog)
+    om, union = _obstacles()
+    t, result = _fly_in_thread(["fly", "--connect", sim.gcs_connection, "--yes", "--fence",
+                                str(copter_plan)])
+    # mid-route, at cruise altitude: push toward the nearest building at 3 m/s
+    st = sim.wait_for(lambda s: s["mission_current"] >= 5 and s["alt_rel_m"] > 100,
+                      timeout_s=300.0)
+    here = shapely.Point(st["x_m"] + start.x_m, st["y_m"] + start.y_m)
+    q = nearest_points(union, here)[0]
+    d = math.hypot(q.x - here.x, q.y - here.y)
+    sim.fault("wind", east_m_s=3.0 * (q.x - here.x) / d, north_m_s=3.0 * (q.y - here.y) / d)
+    t.join(timeout=300.0)
+    assert not t.is_alive(), "fly did not return within 300 s of wall time after the fault"
+    out = capsys.readouterr()
+    assert result["code"] == FlightAborted.exit_code == 8, out.err
+    assert "from an obstacle, below the limit" in out.err and "hold commanded" in out.err
+    sim.fault("wind", east_m_s=0.0, north_m_s=0.0)
+    st = sim.state()
+    assert st["mode"] in ("hold", "offboard"), st["mode"]  # PX4 LOITER / ArduPilot GUIDED hold
+    sim.stop()
+    d_min = _track_min_distance_m(tlog, om, union, after_alt_m=5.0)
+    print(f"{autopilot} copter wind fault: started {d:.1f} m from the building, min clearance "
+          f"{d_min:.2f} m")
+    assert d_min >= MARGIN_M - 1.0
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_link_loss_mid_flight_is_reported_and_acted_on(sim_factory, copter_plan, capsys,
+                                                       autopilot):
+    from gcs_planner.plan import read_bundle
+
+    b = read_bundle(copter_plan, summary_only=True)
+    start = b.query.start
+    sim = sim_factory(autopilot, "copter", home=(start.lat_deg, start.lon_deg, 180.0),
+                      speedup=SPEEDUP)
+    t, result = _fly_in_thread(["fly", "--connect", sim.gcs_connection, "--yes",
+                                "--link-timeout-s", "3", "--on-breach", "rtl",
+                                str(copter_plan)])
+    sim.wait_for(lambda s: s["mission_current"] >= 4, timeout_s=300.0)
+    sim.fault("link", direction="both", loss=1.0)
+    t.join(timeout=120.0)
+    assert not t.is_alive(), "fly did not notice the lost link within 120 s of wall time"
+    out = capsys.readouterr()
+    assert result["code"] == 8, out.err
+    assert "link lost" in out.err and "rtl commanded" in out.err.lower()
