@@ -117,3 +117,75 @@ def test_link_loss_mid_flight_is_reported_and_acted_on(sim_factory, copter_plan,
     out = capsys.readouterr()
     assert result["code"] == 8, out.err
     assert "link lost" in out.err and "rtl commanded" in out.err.lower()
+
+
+@pytest.fixture
+def busy_processes():
+    """Four CPU-bound processes, each ending by itself after 240 s (and killed at teardown)."""
+    import subprocess
+    import sys
+
+    code = "import time\nend = time.monotonic() + 240\nwhile time.monotonic() < end: pass\n"
+    procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(4)]
+    yield procs
+    for p in procs:
+        p.kill()
+        p.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def plane_plan(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("watch-plane") / "plan"
+    assert main(["plan", "--preset", "chicago-paper", "--method", "seed",
+                 "--safety-margin", f"{MARGIN_M:g}m", "--quiet", "--out", str(out)]) == 0
+    return out
+
+
+# PX4 is not parametrized here: without lockstep, four busy processes starve the sim's 0.5-1 s
+# setpoint-loss rule (50-100 ms of wall time at 10x) before the climb; PX4 offboard is flown
+# (lockstep) in tests/test_link_sim_chicago.py
+@pytest.mark.parametrize("autopilot", ["ardupilot"])
+def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
+        sim_factory, plane_plan, tmp_path, capsys, monkeypatch, busy_processes, autopilot):
+    """Machine loaded (4 busy processes), every send slowed by 2 ms, and one 0.6 s stall of the
+    streaming thread 40 s into the trajectory (6 s of vehicle time at 10x): the vehicle is
+    told to hold instead of chasing the jumped setpoint (or PX4's own setpoint-loss failsafe
+    holds first); the flown track keeps margin - 1 m."""
+    import time
+
+    from gcs_planner.link import offboard
+    from gcs_planner.plan import read_bundle
+
+    real_send = offboard.OffboardStreamer.send_now
+
+    def slow_send(self):
+        time.sleep(0.002)
+        if self.started and not getattr(self, "_stalled", False) and self.elapsed_s() > 40.0:
+            self._stalled = True
+            time.sleep(0.6)
+        return real_send(self)
+
+    monkeypatch.setattr(offboard.OffboardStreamer, "send_now", slow_send)
+    b = read_bundle(plane_plan, summary_only=True)
+    start = b.query.start
+    tlog = tmp_path / "sim.tlog"
+    sim = sim_factory(autopilot, "plane", home=(start.lat_deg, start.lon_deg, 180.0),
+                      speedup=10.0, tlog=tlog)
+    argv = ["fly", "--connect", sim.gcs_connection, "--yes", "--mode", "offboard", "--fence",
+            "--time-scale", "10", str(plane_plan)]
+    if autopilot == "px4":
+        # PX4's stock setpoint-loss timeout (the sim's default is a stricter 0.5 s): 100 ms of
+        # wall time at 10x, which four busy processes on two cores must not eat up at arming
+        argv += ["--param", "COM_OF_LOSS_T=1.0"]
+    code = main(argv)
+    out = capsys.readouterr()
+    assert code == 8, out.err
+    # either the streamer's own lag bound, or PX4's stricter setpoint-loss failsafe (0.5 s)
+    # first, which the watch sees as leaving offboard: hold either way
+    assert ("offboard stream fell behind" in out.err or "left offboard mode" in out.err)
+    assert "hold commanded" in out.err
+    sim.stop()
+    om, union = _obstacles()
+    d_min = _track_min_distance_m(tlog, om, union, after_alt_m=0.95 * 182.88)
+    print(f"{autopilot} plane offboard under load: min clearance {d_min:.2f} m")
+    assert d_min >= MARGIN_M - 1.0
