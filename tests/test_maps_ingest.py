@@ -189,7 +189,8 @@ def test_bowtie_is_repaired_and_counted():
     om = build_obstacles(city, frame=FRAME, area_m=shapely.box(-10, -10, 200, 100),
                          alt_cap_m=CAP_M, vertical_margin_m=MARGIN_M)
     assert om.summary.repaired == 1
-    assert sum(p.area for p in om.obstacles) == pytest.approx(800 + 400, rel=1e-3)
+    # never shrunk: the bow-tie's hull (1600 m2), not its two lobes (800 m2), plus the square
+    assert sum(p.area for p in om.obstacles) == pytest.approx(1600 + 400, rel=1e-3)
 
 
 def test_unclosed_ring_is_closed():

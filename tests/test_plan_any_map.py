@@ -193,3 +193,35 @@ def test_frame_round_trip_is_exact_far_from_the_origin():
     _, _, d = Geod(ellps="WGS84").inv(np.full(200, -87.63), np.full(200, 41.88), lon, lat)
     assert np.allclose(d, np.hypot(x, y), rtol=1e-9, atol=1e-6)  # exact distance from origin
     assert math.isclose(float(frame.geodetic_to_enu(41.88, -87.63, 12.0)[2]), 12.0)
+
+
+def test_repair_never_shrinks_a_building(tmp_path):
+    """Two swapped vertices of a tower's ring: make_valid kept the two lobes (half the area);
+    the repair keeps at least the hull, and a route never starts inside the tower."""
+    from gcs_planner.maps import load_map
+
+    f = _square(CENTRE.lat_deg, CENTRE.lon_deg, 40, {"name": "Swapped", "height": 250})
+    ring = f["geometry"]["coordinates"][0]
+    ring[1], ring[2] = ring[2], ring[1]  # bow-tie
+    ring[-1] = ring[0]
+    hole = {"type": "Feature", "properties": {"height": 250}, "geometry": {
+        "type": "Polygon", "coordinates": [
+            _square(CENTRE.lat_deg + 0.003, CENTRE.lon_deg, 40, {})["geometry"]["coordinates"][0],
+            _square(CENTRE.lat_deg + 0.003, CENTRE.lon_deg + 0.0004, 20,
+                    {})["geometry"]["coordinates"][0]]}}  # a hole crossing the shell
+    path = _write(tmp_path, [f, hole])
+    city = load_map(path)
+    assert city.repaired_count == 2
+    frame = LocalFrame(CENTRE.lat_deg, CENTRE.lon_deg)
+    from gcs_planner.maps import to_enu
+
+    tower = to_enu(city.buildings[0].footprint_lonlat, frame)
+    assert tower.area >= 80 * 80 * 0.999  # the whole square, not two triangles
+    holed = to_enu(city.buildings[1].footprint_lonlat, frame)
+    assert holed.area >= 80 * 80 * 0.999
+    req = PlanRequest(map_path=path, start=Position(geo=GeoPoint(CENTRE.lat_deg,
+                                                                 CENTRE.lon_deg + 0.0003)),
+                      goal=Position(geo=GeoPoint(CENTRE.lat_deg + 0.008, CENTRE.lon_deg)),
+                      method=Method.SEED)
+    with pytest.raises(InputError, match="inside building 'Swapped'"):
+        run_plan(req, tmp_path / "o", write_figures=False)

@@ -12,8 +12,9 @@
 * an unreadable height property (see :mod:`gcs_planner.maps.heights`).
 
 Invalid but repairable rings (self-intersections, unclosed rings, wrong orientation, duplicate
-points) are repaired with shapely's ``make_valid`` and counted; a ring that repairs to no area is
-rejected with its feature index.
+points) are repaired and counted, never shrinking the building: a self-intersecting shell
+becomes its convex hull, crossing holes are dropped, parts are united; a ring that repairs to
+no area is rejected with its feature index.
 """
 
 from __future__ import annotations
@@ -246,7 +247,7 @@ def _parse_feature(feature: Any, *, index: int, path: str | None,
         geom: Polygon | MultiPolygon | None = (
             parts[0] if len(parts) == 1 else MultiPolygon(parts))
         if not geom.is_valid:
-            geom = _polygonal(shapely.make_valid(geom))
+            geom = _repair_never_shrinking(parts)
             repaired = True
     except shapely.errors.GEOSException as exc:
         raise GeodataError(f"geometry cannot be repaired: {exc}", field="geometry.coordinates",
@@ -314,6 +315,26 @@ def _ring(ring: Any, *, where: dict, what: str) -> tuple[list[tuple[float, float
     if not closed:
         points.append(points[0])
     return points, not closed
+
+
+def _repair_never_shrinking(parts: list[Polygon]) -> Polygon | MultiPolygon | None:
+    """A valid footprint that covers at least what the invalid one meant: each part's shell as
+    a polygon (its holes dropped: obstacles fill holes anyway, and a crossing hole must not
+    cut the building), a self-intersecting shell (a bow-tie, two swapped vertices) replaced by
+    its convex hull (``make_valid`` would keep only the lobes and lose area), and the parts
+    united.  Never smaller than any reading of the ring."""
+    out = []
+    for part in parts:
+        shell = Polygon(part.exterior)
+        if not shell.is_valid:
+            hull = shell.convex_hull
+            lobes = _polygonal(shapely.make_valid(shell))
+            shell = hull if lobes is None else _polygonal(shapely.union_all([hull, lobes]))
+        if shell is not None and not shell.is_empty:
+            out.append(shell)
+    if not out:
+        return None
+    return _polygonal(shapely.union_all(out))
 
 
 def _polygonal(geom: Any) -> Polygon | MultiPolygon | None:
