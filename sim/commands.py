@@ -64,7 +64,9 @@ def handle_command(ap: Autopilot, a: CommandArgs) -> int:
     c = a.command
     if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
         ok, why = fc.arm(_i(a.p1) >= 1 or a.p1 >= 0.5, force=_i(a.p2) == FORCE_MAGIC)
-        return _result(ap, ok, why, DENIED)
+        # ArduPilot answers a failed arming check with MAV_RESULT_FAILED
+        # (GCS_Common.cpp handle_command_component_arm_disarm)
+        return _result(ap, ok, why, FAILED if ap.cfg.autopilot == "ardupilot" else DENIED)
     if c == mav.MAV_CMD_NAV_TAKEOFF:
         alt = a.p7
         if ap.cfg.autopilot == "px4":
@@ -155,4 +157,6 @@ def _reposition(ap: Autopilot, a: CommandArgs) -> int:
     else:
         ok, why = fc.set_mode(Mode.OFFBOARD)
         fc.set_setpoint((x, y, alt), None)
+    if ok and math.isfinite(a.p3) and a.p3 != 0 and not fc.profile.can_hover:
+        fc.loiter_override = float(a.p3)  # plane loiter radius, m (negative: counter-clockwise)
     return _result(ap, ok, why, DENIED)

@@ -15,11 +15,11 @@ import pytest
 from replay_fixtures.plan_fixture import CLEARANCE_M, CORNERS_XY_M, FRAME, ORIGIN, write_plan_dir
 from replay_fixtures.record import fixture_mission, record
 
-from gcs_planner.link.logread import read_log
 from gcs_planner.link.mission_client import MissionClient
 from gcs_planner.link.replay import ReplayTransport, load_session
-from gcs_planner.mission.conformance import compare_flight
 from gcs_planner.mission.items import MissionItem
+from gcs_planner.replay.conformance import compare_flight
+from gcs_planner.replay.logread import read_log
 from gcs_planner.service import cli
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
@@ -55,7 +55,8 @@ def test_sitl_flight_of_a_plan_replays_with_plan(tmp_path: Path, capsys) -> None
     tlog = tmp_path / "flight.tlog"
     items = _plan_mission(60.0)
     with SimProcess(autopilot="ardupilot", vehicle="copter", home=(ORIGIN[0], ORIGIN[1], 180.0),
-                    speedup=25.0, tlog=tlog) as sim:
+                    speedup=25.0, tlog=tlog,
+                    extra_args=["--auto-options", "1"]) as sim:  # arms in AUTO (AUTO_OPTIONS)
         transport = open_transport(sim.gcs_connection)
         try:
             with HeartbeatSender(transport):

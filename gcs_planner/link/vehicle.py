@@ -37,16 +37,17 @@ class FlightMode(Enum):
     OFFBOARD = "offboard"  # PX4 OFFBOARD, ArduPilot GUIDED
     HOLD = "hold"  # PX4 AUTO.LOITER, ArduPilot LOITER
     RTL = "rtl"
+    LAND = "land"  # PX4 AUTO.LAND, ArduCopter LAND (ArduPlane has none: it lands by mission)
 
 
 #: PX4 custom main / sub modes (px4_custom_mode.h).
 PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 4, 6
-PX4_SUB_LOITER, PX4_SUB_MISSION, PX4_SUB_RTL = 3, 4, 5
+PX4_SUB_LOITER, PX4_SUB_MISSION, PX4_SUB_RTL, PX4_SUB_LAND = 3, 4, 5, 6
 #: ArduPilot mode numbers.
 ARDUPLANE_MODES = {FlightMode.MISSION: 10, FlightMode.OFFBOARD: 15, FlightMode.HOLD: 12,
                    FlightMode.RTL: 11}
 ARDUCOPTER_MODES = {FlightMode.MISSION: 3, FlightMode.OFFBOARD: 4, FlightMode.HOLD: 5,
-                    FlightMode.RTL: 6}
+                    FlightMode.RTL: 6, FlightMode.LAND: 9}
 
 
 def mode_parameters(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode
@@ -59,15 +60,21 @@ def mode_parameters(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode
             FlightMode.OFFBOARD: (PX4_MAIN_OFFBOARD, 0),
             FlightMode.HOLD: (PX4_MAIN_AUTO, PX4_SUB_LOITER),
             FlightMode.RTL: (PX4_MAIN_AUTO, PX4_SUB_RTL),
+            FlightMode.LAND: (PX4_MAIN_AUTO, PX4_SUB_LAND),
         }[mode]
         return base, float(main), float(sub)
     table = ARDUPLANE_MODES if vehicle is VehicleKind.PLANE else ARDUCOPTER_MODES
+    if mode not in table:
+        raise ConfigError(f"ArduPilot {vehicle.value} has no {mode.value} mode")
     return base, float(table[mode]), 0.0
 
 
 def mode_matches(firmware: Firmware, vehicle: VehicleKind, mode: FlightMode,
                  custom_mode: int) -> bool:
     """True when a HEARTBEAT ``custom_mode`` is ``mode`` for this firmware."""
+    if firmware is not Firmware.PX4 and mode not in (
+            ARDUPLANE_MODES if vehicle is VehicleKind.PLANE else ARDUCOPTER_MODES):
+        return False
     _, main, sub = mode_parameters(firmware, vehicle, mode)
     if firmware is Firmware.PX4:
         got_main = (int(custom_mode) >> 16) & 0xFF
@@ -111,6 +118,17 @@ class VehicleInfo:
 
 _NON_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                       mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_CAMERA}
+
+
+def mode_name(msg: Any) -> str:
+    """A HEARTBEAT's flight mode as the firmware names it (pymavlink's mode tables), or
+    ``custom-N`` when the tables do not know it."""
+    try:
+        from pymavlink import mavutil
+
+        return str(mavutil.mode_string_v10(msg))
+    except (KeyError, AttributeError, ValueError):
+        return f"custom-{msg.custom_mode}"
 
 
 def carries_signature(msg: Any) -> bool:
@@ -269,13 +287,16 @@ class VehicleCommander:
         self.timeout_s = timeout_s
         self.retries = retries
 
-    def command(self, command: int, *params: float) -> None:
+    def command(self, command: int, *params: float,
+                observer: Callable[[Any], None] | None = None) -> None:
         send_command(self.transport, self.target_system, self.target_component, command, params,
-                     timeout_s=self.timeout_s, retries=self.retries)
+                     timeout_s=self.timeout_s, retries=self.retries, observer=observer)
 
-    def arm(self, *, force: bool = False) -> None:
-        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 1 (param2 21196 forces)."""
-        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0 if force else 0.0)
+    def arm(self, *, force: bool = False, observer: Callable[[Any], None] | None = None) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 1 (param2 21196 forces).  ``observer``
+        sees the messages read while waiting for the ACK (the STATUSTEXT saying why not)."""
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0 if force else 0.0,
+                     observer=observer)
 
     def disarm(self, *, force: bool = False) -> None:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0)
@@ -324,8 +345,14 @@ class MissionFollower:
 
     def __init__(self, transport: Transport, target_system: int, target_component: int = 1, *,
                  last_seq: int, stall_timeout_s: float = 30.0,
-                 observer: Callable[[Any], None] | None = None) -> None:
+                 observer: Callable[[Any], None] | None = None,
+                 rtl_end: Callable[[int], bool] | None = None) -> None:
         self.rx = TargetReceiver(transport, target_system, target_component, observer=observer)
+        #: the mission ends with NAV_RETURN_TO_LAUNCH on a firmware whose RTL item switches the
+        #: mode (ArduPlane): ``rtl_end(custom_mode)`` says a HEARTBEAT is in RTL; the mission is
+        #: then done once the item before it is reached and RTL is seen, in either order
+        self.rtl_end = rtl_end
+        self.rtl_seen = False
         self.transport = transport
         self.last_seq = int(last_seq)
         self.stall_timeout_s = float(stall_timeout_s)
@@ -359,9 +386,16 @@ class MissionFollower:
                     endpoint=self.transport.endpoint)
             if tick is not None:
                 tick()
-            msg = self.rx.wait_for(("MISSION_CURRENT", "MISSION_ITEM_REACHED"),
-                                   min(end_s, now_s + 0.5))
+            types = ("MISSION_CURRENT", "MISSION_ITEM_REACHED") + (
+                ("HEARTBEAT",) if self.rtl_end is not None else ())
+            msg = self.rx.wait_for(types, min(end_s, now_s + 0.5))
             if msg is None:
+                continue
+            if msg.get_type() == "HEARTBEAT":
+                if self.rtl_end is not None and self.rtl_end(int(msg.custom_mode)):
+                    self.rtl_seen = True
+                    if self.last_seq - 1 in self.reached:
+                        return list(self.reached)
                 continue
             if msg.get_type() == "MISSION_ITEM_REACHED":
                 seq = int(msg.seq)
@@ -371,7 +405,7 @@ class MissionFollower:
                     if progress is not None:
                         progress(MissionProgressEvent(self.current, seq, self.last_seq,
                                                       clock.monotonic()))
-                if seq >= self.last_seq:
+                if seq >= self.last_seq or (self.rtl_seen and seq == self.last_seq - 1):
                     return list(self.reached)
             else:
                 seq = int(msg.seq)

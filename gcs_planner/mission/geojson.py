@@ -1,4 +1,4 @@
-"""GeoJSON (RFC 7946, lon/lat) of a plan: the ``path.geojson`` INTERFACES.md describes.
+"""GeoJSON (RFC 7946, lon/lat) of a plan: the ``path.geojson`` of a plan directory.
 
 Features carry ``properties.kind``: ``seed`` / ``optimal`` (LineString), ``corridor`` (Polygon
 per triangle, ``phase``), ``obstacle`` (Polygon, ``height_m``), ``waypoint`` (Point, ``seq``,
@@ -22,7 +22,7 @@ POSITION_COMMANDS = frozenset({
     int(MavCmd.NAV_WAYPOINT), int(MavCmd.NAV_TAKEOFF), int(MavCmd.NAV_LOITER_UNLIM),
     int(MavCmd.NAV_LOITER_TURNS), int(MavCmd.NAV_LOITER_TIME), int(MavCmd.NAV_LAND),
 })
-DECIMALS = 8
+DECIMALS = 9
 
 
 def _lonlat(frame: LocalFrame, xy: ArrayLike) -> list[list[float]]:

@@ -89,13 +89,15 @@ def add_routes(router: APIRouter, web) -> None:
         rec = daemon.store.get_plan(plan_id)
         if rec is None:
             raise NotFound(f"plan {plan_id}: no such plan")
+        from gcs_planner.plan import read_bundle, read_path_geojson
+
         try:
-            doc = json.loads(daemon.plan_file(plan_id, "path.geojson").read_text())
-            kind, route = route_of_geojson(doc)
+            kind, route = route_of_geojson(read_path_geojson(daemon.plan_dir(plan_id)))
+            cruise = read_bundle(daemon.plan_dir(plan_id),
+                                 summary_only=True).query.cruise_alt_rel_home_m
         except (PlannerError, ValueError) as exc:
             raise NotFound(f"plan {plan_id}: no route ({exc})") from None
-        plan = rec.plan_json or {}
-        cruise = plan.get("cruise_alt_rel_home_m") or web.layers().cruise_alt_m
+        cruise = cruise or web.layers().cruise_alt_m
         out = web.layers().route_profile(route, cruise_alt_m=float(cruise), step_m=step_m,
                                          beside_m=beside_m)
         out["route"] = kind
@@ -203,8 +205,8 @@ def _tile_reader(web):
 
 def _replay(daemon, path, plan_id: str | None, name: str) -> dict[str, Any]:
     """Read a log with the replay code; with a plan, compare planned and flown."""
-    from gcs_planner.link.logread import read_log
-    from gcs_planner.mission.conformance import compare_flight, load_planned_route
+    from gcs_planner.replay.conformance import compare_flight, load_planned_route
+    from gcs_planner.replay.logread import read_log
     from gcs_planner.service.cmd_replay import report_to_json
 
     report = read_log(path)
