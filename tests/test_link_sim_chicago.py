@@ -62,7 +62,17 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
     tlog = tmp_path / "sim.tlog"
     sim = sim_factory(autopilot, "plane", home=home, speedup=speedup, tlog=tlog,
                       lockstep_lead_s=OFFBOARD_LOCKSTEP_S if mode == "offboard" else None)
-    argv = ["fly", "--connect", sim.gcs_connection, "--mode", mode, "--fence", str(chicago_plan)]
+    # the paper's plan has no safety margin: the flight watch acts where this test's own bound
+    # (below) would fail: half the seed radius offboard, touching a building in mission mode
+    radius_m = plan.seed.radius_m
+    tolerance_m = radius_m / 2 if mode == "offboard" else radius_m
+    argv = ["fly", "--connect", sim.gcs_connection, "--yes", "--mode", mode, "--fence",
+            "--tracking-tolerance", f"{tolerance_m:.3f}m", str(chicago_plan)]
+    if mode == "mission":
+        # known limitation: a fixed-wing mission climbs straight ahead on its launch heading to
+        # cruise altitude (~550 m here), across buildings; the flight watch aborts that flight
+        # (README). This test keeps measuring the cruise part only, as before.
+        argv.insert(1, "--no-watch")
     if mode == "offboard":
         argv += ["--time-scale", str(speedup)]
     code = main(argv)
@@ -81,5 +91,4 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
           f"fence breaches {state['fence_breaches']}")
     # offboard follows the trajectory itself (planned clearance: the seed radius, 68 ft); the
     # mission's legs are flown by the autopilot's own guidance, which cuts corners
-    radius_m = plan.seed.radius_m
     assert d_min > (radius_m / 2 if mode == "offboard" else 0.0)
