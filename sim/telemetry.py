@@ -2,7 +2,8 @@
 
 Default rates (Hz of simulated time): HEARTBEAT 1, SYS_STATUS 1, GPS_RAW_INT 1,
 GLOBAL_POSITION_INT 5, LOCAL_POSITION_NED 5, ATTITUDE 5, VFR_HUD 2, EXTENDED_SYS_STATE 1,
-MISSION_CURRENT 1, HOME_POSITION 0.2, FENCE_STATUS 1 (only with a fence).  MAV_CMD_SET_MESSAGE_
+MISSION_CURRENT 1, HOME_POSITION 0.2, FENCE_STATUS 1 (only with a fence), EKF_STATUS_REPORT
+(ArduPilot) / ESTIMATOR_STATUS (PX4) 1.  MAV_CMD_SET_MESSAGE_
 INTERVAL changes them.  Intervals are also floored so that no stream exceeds
 :data:`MAX_WALL_RATE_HZ` of wall time at high speedups.  HEARTBEAT additionally goes out at least
 once per wall second.
@@ -33,8 +34,15 @@ MSG_IDS = {
     "HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30,
     "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42, "VFR_HUD": 74,
     "FENCE_STATUS": 162, "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245,
-    "EKF_STATUS_REPORT": 193,
+    "EKF_STATUS_REPORT": 193,  # PX4 flavour: ESTIMATOR_STATUS (230) in its place
 }
+#: EKF_STATUS_REPORT flags of a healthy ArduPilot EKF (attitude, velocities, positions).
+EKF_HEALTHY_FLAGS = (mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_VELOCITY_VERT
+                     | mav.EKF_POS_HORIZ_REL | mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS)
+#: ESTIMATOR_STATUS flags of a healthy PX4 estimator.
+ESTIMATOR_HEALTHY_FLAGS = (mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_VELOCITY_HORIZ
+                           | mav.ESTIMATOR_VELOCITY_VERT | mav.ESTIMATOR_POS_HORIZ_REL
+                           | mav.ESTIMATOR_POS_HORIZ_ABS | mav.ESTIMATOR_POS_VERT_ABS)
 SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
            | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_AHRS)
@@ -144,15 +152,27 @@ class Telemetry:
         if name == "HOME_POSITION":
             return self.home_position()
         if name == "EKF_STATUS_REPORT":
+            gps_ok = fc.gps_fix_type >= mav.GPS_FIX_TYPE_3D_FIX
+            if fc.codec.autopilot == "px4":
+                flags = ESTIMATOR_HEALTHY_FLAGS if gps_ok else (
+                    mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_GPS_GLITCH)
+                return mav.MAVLink_estimator_status_message(
+                    int((fc.t_s - fc.boot_t_s) * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1,
+                    0.5, 0.5)
             # ArduPilot's EKF flags; the absolute position bits only once it has a position
             flags = (mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_VELOCITY_VERT
                      | mav.EKF_POS_HORIZ_REL | mav.EKF_POS_VERT_ABS | mav.EKF_PRED_POS_HORIZ_REL)
-            if fc.has_position_estimate:
+            if not gps_ok:
+                flags = mav.EKF_ATTITUDE
+            elif fc.has_position_estimate:
                 flags |= mav.EKF_POS_HORIZ_ABS | mav.EKF_PRED_POS_HORIZ_ABS
-            return mav.MAVLink_ekf_status_report_message(flags, 0.1, 0.1, 0.1, 0.05, 0.0, 0.0)
+            var = 0.1 if gps_ok else 1.2
+            return mav.MAVLink_ekf_status_report_message(flags, var, var, var, 0.05, 0.0, 0.0)
         if name == "SYS_STATUS":
             present = SENSORS | (mav.MAV_SYS_STATUS_GEOFENCE if fc.fence else 0)
             health = SENSORS | (0 if fc.fence_breached else mav.MAV_SYS_STATUS_GEOFENCE)
+            if fc.gps_fix_type < mav.GPS_FIX_TYPE_3D_FIX:
+                health &= ~(mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_AHRS)
             if fc.codec.autopilot == "ardupilot":
                 # the pre-arm bit can read healthy while arming is still refused (the EKF's
                 # position arrives later): a GCS must not take it as "ready to arm"
@@ -200,9 +220,10 @@ class Telemetry:
                                                throttle, alt_amsl, s.climb_m_s)
         if name == "GPS_RAW_INT":
             return mav.MAVLink_gps_raw_int_message(
-                int((fc.t_s - fc.boot_t_s) * 1e6), mav.GPS_FIX_TYPE_3D_FIX, deg_to_dege7(lat),
-                deg_to_dege7(lon), m_to_mm(alt_amsl), 80, 120, m_s_to_cm_s(s.speed_m_s),
-                int(round(compass * 100)) % 36000, 14)
+                int((fc.t_s - fc.boot_t_s) * 1e6), fc.gps_fix_type, deg_to_dege7(lat),
+                deg_to_dege7(lon), m_to_mm(alt_amsl), 80 if fc.gps_fix_type >= 3 else 9999,
+                120 if fc.gps_fix_type >= 3 else 9999, m_s_to_cm_s(s.speed_m_s),
+                int(round(compass * 100)) % 36000, fc.gps_satellites)
         raise KeyError(name)
 
 

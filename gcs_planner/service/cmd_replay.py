@@ -18,9 +18,9 @@ import sys
 from pathlib import Path
 
 from gcs_planner.errors import InputError
-from gcs_planner.link.logread import LogReport, read_log
-from gcs_planner.mission.conformance import ConformanceReport, compare_flight, load_planned_route
-from gcs_planner.mission.transfers import MissionTransfer
+from gcs_planner.replay.conformance import ConformanceReport, compare_flight, load_planned_route
+from gcs_planner.replay.logread import LogReport, read_log
+from gcs_planner.replay.transfers import MissionTransfer
 
 _WARNINGS_SHOWN = 5
 
@@ -199,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
         from gcs_planner.service.cmd_plan import check_out_dir
 
         out = check_out_dir(Path(args.out))
+        out.mkdir(parents=True, exist_ok=True)
         (out / "replay.json").write_text(json.dumps(
             report_to_json(report, conformance, include_samples=True), indent=1))
         _write_track_csv(out / "track.csv", report)
