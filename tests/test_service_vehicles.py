@@ -72,6 +72,7 @@ class MemoryVehicle:
         self._thread = threading.Thread(target=self._beat, daemon=True)
         self.end: MemoryTransport | None = None
         self.opens = 0
+        self._t0 = time.monotonic()
 
     def open(self) -> MemoryTransport:
         gcs, vehicle = MemoryTransport.pair(SystemClock(), vehicle_system=self.system_id)
@@ -108,8 +109,11 @@ class MemoryVehicle:
                 self.end.send(self.end.mav.heartbeat_encode(
                     mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mode,
                     sv.custom_mode, mavlink.MAV_STATE_ACTIVE))
+                # time_boot_ms advances as a real autopilot's does (the offboard streamer
+                # runs the trajectory on the vehicle's clock)
+                boot_ms = int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
                 self.end.send(self.end.mav.global_position_int_encode(
-                    0, 418_800_000, -876_300_000, 200_000, 100_000, 0, 0, 0, 9000))
+                    boot_ms, 418_800_000, -876_300_000, 200_000, 100_000, 0, 0, 0, 9000))
 
     def stop(self) -> None:
         self._stop.set()

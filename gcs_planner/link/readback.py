@@ -114,7 +114,8 @@ def compare_items(
             continue
         exp = expected_readback(rules, a)
         want = exp.item
-        if b.frame not in exp.frames:
+        # the frame the firmware stores, or exactly the one sent (as for every other field)
+        if b.frame not in exp.frames and b.frame != a.frame:
             out.append(ItemMismatch(a.seq, "frame", a.frame, b.frame))
         if exp.home:
             continue
