@@ -334,6 +334,20 @@ def build_obstacles(
                        summary=summary)
 
 
+def _component_labels(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Connected-component labels (the smallest member index) of the undirected graph with
+    edges ``i[k]–j[k]`` on ``n`` nodes: min-label propagation with pointer jumping, in numpy
+    (keeps scipy out of ``map info``'s imports)."""
+    labels = np.arange(n)
+    while True:
+        before = labels.copy()
+        np.minimum.at(labels, i, labels[j])
+        np.minimum.at(labels, j, labels[i])
+        labels = labels[labels]
+        if np.array_equal(labels, before):
+            return labels
+
+
 def _merge_and_clip(
     polys: list[Polygon], heights: list[float], area: Polygon, min_area_m2: float
 ) -> tuple[list[Polygon], list[float], int]:
@@ -343,15 +357,10 @@ def _merge_and_clip(
     "intersects" graph): a city of separate buildings costs one spatial query, not a union."""
     if not polys:
         return [], [], 0
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     arr = np.asarray(polys, dtype=object)
     tree = shapely.STRtree(arr)
     i, j = tree.query(arr, predicate="intersects")
-    n = len(polys)
-    _, comp = connected_components(coo_matrix((np.ones(i.size), (i, j)), shape=(n, n)),
-                                   directed=False)
+    comp = _component_labels(len(polys), i, j)
     h_arr = np.asarray(heights, float)
     order = np.argsort(comp, kind="stable")
     bounds = np.flatnonzero(np.diff(comp[order])) + 1
