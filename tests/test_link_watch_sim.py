@@ -180,9 +180,11 @@ def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
     code = main(argv)
     out = capsys.readouterr()
     assert code == 8, out.err
-    # either the streamer's own lag bound, or PX4's stricter setpoint-loss failsafe (0.5 s)
-    # first, which the watch sees as leaving offboard: hold either way
-    assert ("offboard stream fell behind" in out.err or "left offboard mode" in out.err)
+    # the streamer's own lag bound, PX4's stricter setpoint-loss failsafe (0.5 s) first (the
+    # watch sees it as leaving offboard), or the watch's clearance limit when the stall lets
+    # the vehicle drift toward a building before the lag bound trips: hold in every case
+    assert ("offboard stream fell behind" in out.err or "left offboard mode" in out.err
+            or "from an obstacle, below the limit" in out.err), out.err
     assert "hold commanded" in out.err
     sim.stop()
     om, union = _obstacles()
