@@ -11,6 +11,8 @@ endpoint.  The CLI maps each class to an exit code (``exit_code``), as the READM
     │   ├── GeodataError                          a bad city map (file, feature index, field)
     │   └── PlanFileError                         a bad .plan / .waypoints / plan directory
     ├── NoPathError                       exit 4  no channel wide enough / start or goal blocked
+    │   └── BudgetExceeded                        a stage's work budget (corners, expansions)
+    │       └── StageBudgetExceeded               a plan stage's time budget (service.stages)
     ├── TrajectoryInfeasible              exit 5  solver failure or infeasibility (solver status)
     │   └── VerificationFailed                    solved, but independent verification failed
     ├── LinkError(ConnectionError)        exit 6  link or upload failure
@@ -123,6 +125,17 @@ class BudgetExceeded(NoPathError):
         self.size = size
         self.budget = budget
         super().__init__(message)
+
+
+class StageBudgetExceeded(BudgetExceeded):
+    """A stage of ``plan`` ran past its time budget (the message names the stage, the time it
+    ran, its budget and how to raise it); nothing was planned."""
+
+    def __init__(self, message: str, *, stage: str = "", ran_s: float = 0.0,
+                 budget_s: float = 0.0) -> None:
+        self.ran_s = ran_s
+        self.budget_s = budget_s
+        super().__init__(message, stage=stage)
 
 
 class TrajectoryInfeasible(PlannerError):

@@ -21,6 +21,7 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
+from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import ConfigError, GeodataError
 from gcs_planner.frames import LocalFrame
 from gcs_planner.maps.citymap import CityMap, load_map
@@ -266,7 +267,9 @@ def build_obstacles(
     by_source = {s.value: 0 for s in HeightSource}
     unknown_obstacle = unknown_ignored = below = 0
     candidates: list[tuple[Any, float]] = []
-    for b in city.buildings:
+    for k, b in enumerate(city.buildings):
+        if not k & 1023:
+            checkpoint("heights")
         by_source[b.height.source.value] += 1
         h = b.height.resolve_m(level_height_m)
         if h is None and assumed_m is not None:
@@ -340,6 +343,7 @@ def _component_labels(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     (keeps scipy out of ``map info``'s imports)."""
     labels = np.arange(n)
     while True:
+        checkpoint("merging footprints")
         before = labels.copy()
         np.minimum.at(labels, i, labels[j])
         np.minimum.at(labels, j, labels[i])

@@ -310,6 +310,11 @@ class PlanSummary:
     fence_items: int = 0
     mission_source: MissionSource | None = None
     files: tuple[str, ...] = ()
+    #: what the map gave: features read, buildings, footprints repaired (never shrunk),
+    #: buildings without a readable height (plan.json ``map_input``)
+    map_input: Mapping[str, Any] | None = None
+    #: stage → {time_s, budget_s, status[, reused]} (plan.json ``stages``; service.stages)
+    stages: Mapping[str, Any] | None = None
 
 
 @dataclass(frozen=True)

@@ -167,6 +167,10 @@ def bundle_to_json(b: PlanBundle) -> dict[str, Any]:
         },
         "files": list(b.summary.files),
     }
+    if b.summary.map_input is not None:
+        out["map_input"] = dict(b.summary.map_input)
+    if b.summary.stages is not None:
+        out["stages"] = {k: dict(v) for k, v in b.summary.stages.items()}
     if b.other_seed is not None:
         s = b.other_seed
         out["seed_max_speed_radius"] = {"radius_m": s.radius_m, "length_m": s.length_m,
@@ -368,6 +372,8 @@ def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
         fence_items=int(mission.get("fence_items") or 0),
         mission_source=_enum(MissionSource, mission.get("source"), "mission.source", where),
         files=tuple(str(f) for f in doc.get("files") or ()),
+        map_input=_get(doc, "map_input", where),
+        stages=_get(doc, "stages", where),
     )
     return PlanBundle(
         status=status, query=query, profile=profile, limits=limits, frame=frame, seed=seed, optimal=optimal,

@@ -19,6 +19,8 @@ import numpy as np
 import pythoncdt
 from numpy.typing import NDArray
 
+from gcs_planner.checkpoints import checkpoint
+
 __all__ = ["constrained_edges", "insert_split_points", "triangulate"]
 
 _NONE = pythoncdt.NO_NEIGHBOR
@@ -187,6 +189,7 @@ def insert_split_points(
     front_p, front_t = pid, start
     Ptri = V[tri]
     while front_p.size:
+        checkpoint("inserting split points")
         cand_p = np.repeat(front_p, 3)
         cand_t = nb[front_t].reshape(-1)
         m = cand_t >= 0

@@ -26,6 +26,7 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry import Polygon
 
+from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import InputError
 from gcs_planner.planning.cdt import constrained_edges, insert_split_points, triangulate
 from gcs_planner.planning.clearance import (
@@ -265,6 +266,7 @@ class NavMesh:
         res_vert = np.zeros(0, np.int64)
         res_dist = np.zeros(0)
         while True:
+            checkpoint(f"clearance refinement round {rounds}")
             seg_a, seg_b = Vm[fixed[:, 0]], Vm[fixed[:, 1]]
             # a grid join of all triangles at first; a grid lookup for the few re-checked ones
             seg_grid = None if todo is None else _segment_grid(seg_a, seg_b)

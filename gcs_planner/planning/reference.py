@@ -26,6 +26,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import Polygon
 
+from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import BudgetExceeded, ConfigError, InputError, NoPathError
 
 __all__ = ["ExactReference", "bounded_shortest_length_m", "exact_shortest_length_m"]
@@ -142,6 +143,7 @@ class ExactReference:
 
             for sa in (1.0, -1.0):
                 for sb in (1.0, -1.0):
+                    checkpoint("exact reference, tangents")
                     k = (sb - sa) * r
                     possible = dist > abs(k)
                     turn = np.arcsin(np.clip(k / np.where(possible, dist, 1.0), -1.0, 1.0))
@@ -409,6 +411,7 @@ def bounded_shortest_length_m(
     rounds = 0
     while True:
         rounds += 1
+        checkpoint(f"exact reference, ellipse round {rounds}")
         region = _ellipse_polygon(S, G, L, r + 1e-3)
         idx = np.sort(tree.query(region, predicate="intersects")) if tree is not None else []
         kept = [obs[i] for i in idx]

@@ -28,6 +28,8 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
+from gcs_planner.checkpoints import checkpoint
+
 __all__ = ["Channel", "MeshTables", "iter_channels_first", "iter_channels_bounded"]
 
 _LOOP_CHECK_DEPTH = 24
@@ -182,6 +184,8 @@ def iter_channels_first(
         expansions += 1
         if expansions > max_expansions:
             return
+        if not expansions & 4095:
+            checkpoint("channel search")
         base = 3 * t
         e_next = (e_in + 1) % 3
         rx = gx - px
@@ -291,6 +295,8 @@ def iter_channels_bounded(
         expansions += 1
         if expansions > max_expansions:
             return
+        if not expansions & 4095:
+            checkpoint("channel search")
         g = nodes_g[k]
         e_prev = nodes_edge[k]
         # triangles already on this channel (short walk up the parents)

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 
 import shapely
 
+from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import ConfigError, InputError, NoPathError
 from gcs_planner.planning.funnel import (
     FunnelError,
@@ -253,6 +254,7 @@ def plan_seed(
     rejected = 0
     for channel in iter_channels_first(tb, ts, tg, start, goal, r):
         rejected += 1
+        checkpoint("funnel")
         res = _evaluate(mesh, channel, start, goal, r)
         if res is not None:
             best = (res, channel)
@@ -266,6 +268,7 @@ def plan_seed(
         ):
             if len(set(channel[0])) != len(channel[0]):
                 continue
+            checkpoint("funnel")
             res = _evaluate(mesh, channel, start, goal, r)
             if res is not None:
                 best = (res, channel)
@@ -285,6 +288,7 @@ def plan_seed(
         for _f, channel in iter_channels_bounded(tb, ts, tg, start, goal, r, upper_bound=ub):
             if len(set(channel[0])) != len(channel[0]):
                 continue
+            checkpoint("funnel")
             res = _evaluate(mesh, channel, start, goal, r)
             if res is not None and res[1] < holder[0][0][1]:
                 holder[0] = (res, channel)

@@ -57,6 +57,10 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--safety-margin", default=None,
                    help="distance kept from every building on top of the clearance radius, "
                    "e.g. 5m (default 0, as the paper)")
+    p.add_argument("--stage-budget", action="append", default=None, metavar="STAGE=SECONDS",
+                   help="time budget of one stage of the plan, repeatable (stages: load, mesh, "
+                   "seed, optimal, bounds, outputs; defaults 120, 120, 30, 300, 60, 120 s); a "
+                   "stage past its budget stops with a clear error")
     p.add_argument("--no-blend", action="store_true",
                    help="speed scenario: do not also solve from the max-speed-radius corridor")
 
@@ -192,6 +196,10 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
         text = args.unknown_height.strip().lower()
         changes["unknown_height"] = text if text in ("obstacle", "ignore", "error") else \
             parse_length_m(args.unknown_height, "--unknown-height")
+    if getattr(args, "stage_budget", None):
+        from gcs_planner.service.stages import parse_stage_budgets
+
+        changes["stage_budgets_s"] = parse_stage_budgets(args.stage_budget)
     if args.safety_margin:
         changes["safety_margin_m"] = _length(args.safety_margin, "--safety-margin",
                                              "safety_margin", profile)
@@ -297,5 +305,17 @@ def format_summary(bundle) -> str:
         lines.append(f"mission    {s.mission_items} items, {s.fence_polygons} fence polygons")
     else:
         lines.append("mission    none")
+    mi = s.map_input or {}
+    if mi:
+        unknown = mi.get("unknown_heights") or 0
+        lines.append(f"map        {mi.get('buildings', 0)} buildings from "
+                     f"{mi.get('features_read', 0)} features, {mi.get('repaired', 0)} "
+                     f"footprint(s) repaired (never shrunk), {unknown} without a readable "
+                     f"height")
+    if s.stages:
+        lines.append("stages     " + ", ".join(
+            f"{k} {v.get('time_s', 0.0):.2f}/{v.get('budget_s', 0.0):g} s"
+            + ("" if v.get("status") == "ok" else f" {v.get('status')}")
+            + (" (reused)" if v.get("reused") else "") for k, v in s.stages.items()))
     lines.append(f"files      {', '.join(s.files)}")
     return "\n".join(lines)

@@ -164,11 +164,11 @@ def build_bundle(*, request, status, error, om, context, limits, seed, seed_othe
     summary = summary_with_mission(
         PlanSummary(obstacles_count=len(om.obstacles), mesh_build_s=float(context.build_time_s),
                     mission_source=MissionSource.OPTIMAL if kept is not None
-                    else MissionSource.SEED),
+                    else MissionSource.SEED, map_input=context.map_report() or None),
         mission, fence)
     if mission is None:
         summary = PlanSummary(obstacles_count=summary.obstacles_count,
-                              mesh_build_s=summary.mesh_build_s)
+                              mesh_build_s=summary.mesh_build_s, map_input=summary.map_input)
     return PlanBundle(
         status=status, query=query, profile=request.profile, limits=limits, frame=om.frame,
         seed=seed_summary(seed, limits, request, seed_traj, seed_violation),

@@ -19,7 +19,12 @@ from dataclasses import dataclass, field, is_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from gcs_planner.errors import ConfigError, PlannerError, TrajectoryInfeasible
+from gcs_planner.errors import (
+    ConfigError,
+    PlannerError,
+    StageBudgetExceeded,
+    TrajectoryInfeasible,
+)
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.service.request import (
     Method,
@@ -29,6 +34,7 @@ from gcs_planner.service.request import (
     area_fits,
     request_planning_area,
 )
+from gcs_planner.service.stages import StageClock
 
 if TYPE_CHECKING:
     from gcs_planner.plan import PlanBundle
@@ -74,6 +80,8 @@ class PlanContext:
     references: dict = field(default_factory=dict)
     #: the frame and area of interest, and how they were chosen (gcs_planner.maps.area)
     planning_area: Any = None
+    #: the ``load`` and ``mesh`` stages' records (service.stages) of the build
+    stage_record: dict = field(default_factory=dict)
 
     def reference(self, radius_m: float):
         """The exact shortest-path reference at clearance ``radius_m`` (cached)."""
@@ -101,35 +109,56 @@ class PlanContext:
         )
 
     @classmethod
-    def load(cls, request: PlanRequest) -> PlanContext:
-        """Read the map, keep the obstacles above the cap less the margin, build the mesh."""
+    def load(cls, request: PlanRequest, stages: StageClock | None = None) -> PlanContext:
+        """Read the map, keep the obstacles above the cap less the margin, build the mesh:
+        stages ``load`` and ``mesh`` of ``stages`` (a fresh :class:`StageClock` with the
+        request's budgets when None), each within its time budget."""
         from gcs_planner.maps import build_obstacles, load_map
         from gcs_planner.planning import NavMesh
 
+        if stages is None:
+            stages = StageClock(dict(request.stage_budgets_s))
         t0 = time.perf_counter()
-        city = load_map(request.map_path, height_fields=request.height_fields)
-        planning_area = request_planning_area(request, city)
-        frame, area = planning_area.frame, planning_area.area_m
-        obstacle_map = build_obstacles(
-            city,
-            frame=frame,
-            area_m=area,
-            alt_cap_m=request.obstacle_cap_m,
-            vertical_margin_m=request.vertical_margin_m,
-            level_height_m=request.level_height_m,
-            unknown_height=request.unknown_height,
-        )
-        report = city.height_report()
-        if report:
-            log.warning("%s: %s", request.map_path, report)
-        planning = grow_obstacles(obstacle_map.obstacles, obstacle_map.area,
-                                  request.safety_margin_m)
-        mesh = NavMesh.build(obstacle_map.area, planning)
+        with stages.stage("load", 0.0, f"reading {request.map_path}"):
+            city = load_map(request.map_path, height_fields=request.height_fields)
+            planning_area = request_planning_area(request, city)
+            frame, area = planning_area.frame, planning_area.area_m
+            obstacle_map = build_obstacles(
+                city,
+                frame=frame,
+                area_m=area,
+                alt_cap_m=request.obstacle_cap_m,
+                vertical_margin_m=request.vertical_margin_m,
+                level_height_m=request.level_height_m,
+                unknown_height=request.unknown_height,
+            )
+            report = city.height_report()
+            if report:
+                log.warning("%s: %s", request.map_path, report)
+            if city.repaired_count:
+                log.warning("%s: %d footprint(s) repaired (never shrunk: hull or union of "
+                            "their parts)", request.map_path, city.repaired_count)
+            planning = grow_obstacles(obstacle_map.obstacles, obstacle_map.area,
+                                      request.safety_margin_m)
+        with stages.stage("mesh", 0.05, f"navigation mesh of {len(planning)} obstacles"):
+            mesh = NavMesh.build(obstacle_map.area, planning)
         dt = time.perf_counter() - t0
         log.info("plan context for %s built in %.3f s", request.map_path, dt)
         return cls(Path(request.map_path), cls.key_for(request), obstacle_map, mesh, dt, city,
                    planning_obstacles=tuple(planning),
-                   safety_margin_m=request.safety_margin_m, planning_area=planning_area)
+                   safety_margin_m=request.safety_margin_m, planning_area=planning_area,
+                   stage_record={k: dict(stages.record[k]) for k in ("load", "mesh")})
+
+    def map_report(self) -> dict:
+        """What the map gave (plan.json ``map_input``): features read, buildings, footprints
+        repaired (never shrunk), buildings without a readable height, the height warning."""
+        city = self.city
+        if city is None:
+            return {}
+        return {"features_read": int(city.features_read), "buildings": len(city.buildings),
+                "repaired": int(city.repaired_count),
+                "unknown_heights": int(city.unknown_height_count),
+                "height_report": city.height_report()}
 
     def matches(self, request: PlanRequest) -> bool:
         """Same map parameters, and (default area) the request's endpoints fit this area."""
@@ -213,9 +242,12 @@ def run_plan(
     report = progress or _noop_progress
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    stages = StageClock(dict(request.stage_budgets_s), progress=report)
     if context is None or not context.matches(request):
         report("map", 0.0, f"loading {request.map_path}")
-        context = PlanContext.load(request)
+        context = PlanContext.load(request, stages)
+    else:  # built before (the daemon's worker): its build stages, marked as reused
+        stages.record.update({k: {**v, "reused": True} for k, v in context.stage_record.items()})
     om = context.obstacle_map
     frame: LocalFrame = om.frame
     limits = resolve_limits(request)
@@ -225,22 +257,27 @@ def run_plan(
     radius = seed_radius_m(request, limits)
     mode = SearchMode.BEST if request.search is SearchName.BEST else SearchMode.FIRST
 
-    check_endpoints(context, request, start_xy, goal_xy, radius)
     report("seed", 0.1, f"seed path at clearance {radius:.2f} m")
-    seed = plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode)
-    # query_ms as bench/seed.py measures it: the median of repeated queries (the first query of
-    # a process also pays one-time set-up, which is not the query's cost)
-    times = [seed.query_time_s] + [plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode).query_time_s
-                                   for _ in range(2)]
-    seed = replace(seed, query_time_s=sorted(times)[1]) if is_dataclass(seed) else seed
-    seed_other = None
-    if request.scenario is ScenarioName.SPEED and request.blend and request.method is Method.OPTIMAL:
-        r_max = limits.turn_radius_m(limits.speed_max_m_s)
-        if r_max > radius + 1e-9:
-            try:
-                seed_other = plan_seed(context.mesh, start_xy, goal_xy, r_max, mode=mode)
-            except PlannerError as exc:
-                log.info("no max-speed-radius seed for blending: %s", exc)
+    with stages.stage("seed", 0.1, "seed path"):
+        check_endpoints(context, request, start_xy, goal_xy, radius)
+        seed = plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode)
+        # query_ms as bench/seed.py measures it: the median of repeated queries (the first
+        # query of a process also pays one-time set-up, which is not the query's cost)
+        times = [seed.query_time_s] + [
+            plan_seed(context.mesh, start_xy, goal_xy, radius, mode=mode).query_time_s
+            for _ in range(2)]
+        seed = replace(seed, query_time_s=sorted(times)[1]) if is_dataclass(seed) else seed
+        seed_other = None
+        if (request.scenario is ScenarioName.SPEED and request.blend
+                and request.method is Method.OPTIMAL):
+            r_max = limits.turn_radius_m(limits.speed_max_m_s)
+            if r_max > radius + 1e-9:
+                try:
+                    seed_other = plan_seed(context.mesh, start_xy, goal_xy, r_max, mode=mode)
+                except StageBudgetExceeded:
+                    raise
+                except PlannerError as exc:
+                    log.info("no max-speed-radius seed for blending: %s", exc)
     seed_traj = seed_trajectory(seed, limits, scenario)
     seed_violation = dynamic_violation(seed_traj, limits)
     trajectory = None
@@ -249,44 +286,60 @@ def run_plan(
     if request.method is Method.OPTIMAL:
         report("optimal", 0.3, f"optimal control, {scenario.value} scenario")
         t0 = time.perf_counter()
-        try:
-            trajectory, optimal_extra = _solve(seed, seed_other, limits, scenario, om, report,
-                                               request.safety_margin_m)
-        except TrajectoryInfeasible as exc:
-            status, error = PlanStatus.SEED_ONLY, str(exc)
-            optimal_extra = {"solver_status": getattr(exc, "solver_status", None)}
-            log.warning("optimal solve failed, keeping the seed: %s", exc)
-        else:
-            if not trajectory.verification.verified:
-                status = PlanStatus.SEED_ONLY
-                error = ("optimal trajectory failed independent verification: "
-                         + describe_verification(trajectory.verification))
-                log.warning("%s; keeping the seed", error)
+        with stages.stage("optimal", 0.3, "optimal control", fatal=False):
+            try:
+                trajectory, optimal_extra = _solve(seed, seed_other, limits, scenario, om,
+                                                   report, request.safety_margin_m,
+                                                   wall_time_s=stages.budget_s("optimal"))
+            except TrajectoryInfeasible as exc:
+                status, error = PlanStatus.SEED_ONLY, str(exc)
+                optimal_extra = {"solver_status": getattr(exc, "solver_status", None)}
+                log.warning("optimal solve failed, keeping the seed: %s", exc)
+            else:
+                if not trajectory.verification.verified:
+                    status = PlanStatus.SEED_ONLY
+                    error = ("optimal trajectory failed independent verification: "
+                             + describe_verification(trajectory.verification))
+                    log.warning("%s; keeping the seed", error)
+        if stages.record["optimal"]["status"] == "exceeded":
+            over = (f"stage 'optimal' exceeded its time budget of "
+                    f"{stages.budget_s('optimal'):g} s ({stages.elapsed_s('optimal'):.1f} s); "
+                    f"raise it with --stage-budget optimal=SECONDS")
+            status, error = PlanStatus.SEED_ONLY, over + (f" (and: {error})" if error else "")
+            log.warning("%s; keeping the seed", over)
         optimal_extra["compute_time_s"] = time.perf_counter() - t0
     flown = trajectory if (trajectory is not None and status is PlanStatus.OK) else seed_traj
     kept_seed = _seed_of(trajectory, seed, seed_other) if flown is trajectory else seed
     report("bounds", 0.8, "exact shortest paths near the route (lower bounds)")
-    bounds = _bounds(context, start_xy, goal_xy, radius, limits.speed_max_m_s, kept_seed,
-                     upper_bound_m=float(seed.length_m), method=request.method)
+    with stages.stage("bounds", 0.8, "exact references and bounds", fatal=False):
+        bounds = _bounds(context, start_xy, goal_xy, radius, limits.speed_max_m_s, kept_seed,
+                         upper_bound_m=float(seed.length_m), method=request.method)
 
     report("mission", 0.85, "mission, fence and files")
-    mission = fence = None
-    try:
-        mission, fence = outputs.build_mission_and_fence(request, om, flown, seed, limits, radius)
-    except PlannerError as exc:
-        if flown is not seed_traj:
+    with stages.stage("outputs", 0.85, "mission, fence and plan"):
+        mission = fence = None
+        try:
+            mission, fence = outputs.build_mission_and_fence(request, om, flown, seed, limits,
+                                                             radius)
+        except StageBudgetExceeded:
             raise
-        why = (f"the seed is not dynamically feasible ({seed_violation.describe()}) and "
-               if seed_violation is not None else "")
-        error = (f"{why}no mission with fly-by turns at the profile's turn radius keeps its "
-                 f"clearance: {exc}") + (f" (after: {error})" if error else "")
-        status = PlanStatus.FAILED
-        log.warning("plan refused: %s", error)
-    bundle = outputs.build_bundle(
-        request=request, status=status, error=error, om=om, context=context, limits=limits,
-        seed=seed, seed_other=seed_other, seed_traj=seed_traj, seed_violation=seed_violation,
-        result=trajectory, optimal_extra=optimal_extra, bounds=bounds, mission=mission,
-        fence=fence, flown=flown, start_xy=start_xy, goal_xy=goal_xy)
+        except PlannerError as exc:
+            if flown is not seed_traj:
+                raise
+            why = (f"the seed is not dynamically feasible ({seed_violation.describe()}) and "
+                   if seed_violation is not None else "")
+            error = (f"{why}no mission with fly-by turns at the profile's turn radius keeps its "
+                     f"clearance: {exc}") + (f" (after: {error})" if error else "")
+            status = PlanStatus.FAILED
+            log.warning("plan refused: %s", error)
+        bundle = outputs.build_bundle(
+            request=request, status=status, error=error, om=om, context=context,
+            limits=limits, seed=seed, seed_other=seed_other, seed_traj=seed_traj,
+            seed_violation=seed_violation, result=trajectory, optimal_extra=optimal_extra,
+            bounds=bounds, mission=mission, fence=fence, flown=flown, start_xy=start_xy,
+            goal_xy=goal_xy)
+    # the files themselves are written after the record closes (plan.json holds the record)
+    bundle = replace(bundle, summary=replace(bundle.summary, stages=dict(stages.record)))
     if not write_figures:
         figures = "none"
     if figures not in ("wait", "background", "none"):
@@ -378,9 +431,12 @@ def _bounds(context: PlanContext, start_xy, goal_xy, radius_m: float, speed_max_
         computation=computation)
 
 
-def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: float = 0.0):
+def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: float = 0.0,
+           wall_time_s: float | None = None):
     """Solve the optimal-control problem (blended over two seeds in the speed scenario).
 
+    ``wall_time_s`` bounds each NLP solve (IPOPT's ``max_wall_time``: a solve past it stops,
+    and the plan keeps the seed); the stage's total is checked by the caller.
     Returns the kept result and the blend's description (``chosen``, ``candidates``)."""
     from gcs_planner import trajectory as traj
 
@@ -390,7 +446,8 @@ def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: floa
                f"{label}mesh pass {p.refinement}, iteration {p.iteration}, objective "
                f"{float(p.objective_s):.2f} s, infeasibility {float(p.infeasibility):.1e}")
 
-    options = traj.SolveOptions(safety_margin_m=safety_margin_m)
+    ipopt = () if wall_time_s is None else (("max_wall_time", float(wall_time_s)),)
+    options = traj.SolveOptions(safety_margin_m=safety_margin_m, ipopt_options=ipopt)
     if seed_other is None:
         result = traj.solve_optimal(
             seed, limits=limits, scenario=scenario, obstacles=om.obstacles, progress=on_progress,

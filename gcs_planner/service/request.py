@@ -158,6 +158,9 @@ class PlanRequest:
     height_fields: tuple = ()
     #: buildings without a readable height: "obstacle" (default), "ignore", or a height in m
     unknown_height: str | float = "obstacle"
+    #: per-stage time budgets overriding the defaults, ((stage, seconds), ...)
+    #: (gcs_planner.service.stages; ``--stage-budget STAGE=SECONDS``)
+    stage_budgets_s: tuple = ()
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -174,7 +177,13 @@ class PlanRequest:
                 f"altitude cap ({self.alt_cap_m:.1f} m)"
             )
         from gcs_planner.maps.heights import HeightField
+        from gcs_planner.service.stages import parse_stage_budgets
 
+        object.__setattr__(self, "stage_budgets_s", parse_stage_budgets(
+            [f"{k}={v}" for k, v in (self.stage_budgets_s.items()
+                                     if isinstance(self.stage_budgets_s, dict)
+                                     else self.stage_budgets_s)],
+            "PlanRequest.stage_budgets_s"))
         object.__setattr__(self, "height_fields", tuple(
             f if isinstance(f, HeightField) else HeightField.parse(f) for f in self.height_fields))
         if isinstance(self.unknown_height, str):
