@@ -45,39 +45,14 @@ HEIGHT_KEYS = ("height", "height_m", "height_ft", "levels", "building:levels", "
                "floors", "height_m_est", "ref_height_m", "ref_floors", "render_height")
 
 
-def free_pairs(city_path: Path, n: int, seed: int, *, clearance_m: float = 25.0,
-               min_m: float = 300.0, max_m: float = 2000.0):
-    """``n`` seeded (start, goal) lat/lon pairs in free space: at least ``clearance_m`` from
-    every footprint (tall or not), ``min_m``..``max_m`` apart, inside the map's extent."""
-    import shapely
+def free_pairs(city_path: Path, n: int, seed: int):
+    """``n`` seeded (start, goal, distance) pairs in free space (the acceptance tests' pairs:
+    gcs_planner.maps.synthetic.free_space_pairs) as ((lat, lon), (lat, lon), m)."""
+    from gcs_planner.maps import load_map
+    from gcs_planner.maps.synthetic import free_space_pairs
 
-    from gcs_planner.frames import LocalFrame
-    from gcs_planner.maps import load_map, to_enu
-
-    city = load_map(city_path)
-    w, s, e, nn = city.bbox_lonlat
-    frame = LocalFrame((s + nn) / 2, (w + e) / 2)
-    polys = [to_enu(b.footprint_lonlat, frame) for b in city.buildings]
-    tree = shapely.STRtree(polys)
-    x0, y0, x1, y1 = shapely.total_bounds(np.asarray(polys, dtype=object))
-    rng = np.random.default_rng(seed)
-
-    def free_point():
-        while True:
-            p = rng.uniform((x0, y0), (x1, y1))
-            if not tree.query(shapely.Point(p), predicate="dwithin", distance=clearance_m).size:
-                return p
-
-    out = []
-    while len(out) < n:
-        a = free_point()
-        b = free_point()
-        d = float(np.hypot(*(b - a)))
-        if min_m <= d <= max_m:
-            la, lo, _ = frame.enu_to_geodetic(a[0], a[1])
-            lb, lob, _ = frame.enu_to_geodetic(b[0], b[1])
-            out.append(((float(la), float(lo)), (float(lb), float(lob)), d))
-    return out
+    return [((p.start.lat_deg, p.start.lon_deg), (p.goal.lat_deg, p.goal.lon_deg), p.distance_m)
+            for p in free_space_pairs(load_map(city_path), n, seed)]
 
 
 def strip_heights(src: Path, dst: Path) -> Path:
@@ -90,11 +65,16 @@ def strip_heights(src: Path, dst: Path) -> Path:
     return dst
 
 
-def synthetic_60k(dst: Path, seed: int = 7, segments: int = 60_000) -> Path:
-    """A synthetic city, no heights, cut to ``segments`` footprint segments (all obstacles)."""
+def synthetic_60k(dst: Path, seed: int = 7, segments: int = 60_000, *,
+                  heights: bool = False) -> Path:
+    """A synthetic city cut to ``segments`` footprint segments, every footprint an obstacle:
+    no heights at all (``heights=False``), or every building 250 m tall (``heights=True``)."""
     from gcs_planner.maps.synthetic import synthetic_city_geojson
 
     doc = synthetic_city_geojson(seed, n_segments=segments // 3, properties="none")
+    if heights:
+        for f in doc["features"]:
+            f["properties"] = {"name": f["properties"].get("name"), "height_m": 250.0}
     feats, total = [], 0
     for f in doc["features"]:
         n = len(f["geometry"]["coordinates"][0]) - 1
@@ -149,8 +129,8 @@ def plan_once(pkg: str, map_path: Path, pair, method: str, out: Path, limit_s: f
         res = pipe.run_plan(req, out, write_figures=False)
         status = getattr(res, "status", None)
         label = getattr(status, "value", status)
-    except _Timeout:
-        return None, f"timeout>{limit_s:.0f}s"
+    except _Timeout:  # the time limit is a lower bound of this plan's time
+        return limit_s, f"timeout>{limit_s:.0f}s"
     except errors.PlannerError as exc:
         label = type(exc).__name__
     finally:
@@ -193,6 +173,8 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="realmap-"))
     maps = {"city": SHARED_CITY,
             "city_no_heights": strip_heights(SHARED_CITY, tmp / "city_no_heights.geojson"),
+            "synthetic_60k_all_tall": synthetic_60k(tmp / "synthetic_60k_tall.geojson",
+                                                    heights=True),
             "synthetic_60k_no_heights": synthetic_60k(tmp / "synthetic_60k.geojson")}
     baseline = None if args.no_baseline else load_baseline_package(args.baseline)
     result: dict = {
@@ -224,20 +206,29 @@ def main() -> None:
                     old_l.append(lab)
             e = {"current_s": spread(cur_t), "current_outcomes": counts(cur_l)}
             if baseline:
+                timed_out = [lab.startswith("timeout") for lab in old_l]
                 e["baseline_s"] = spread(old_t)
                 e["baseline_outcomes"] = counts(old_l)
+                e["baseline_s_is_lower_bound"] = any(timed_out)
                 k = min(len(old_t), len(cur_t))
-                ratios = [c / o for c, o in zip(cur_t[:k], old_t[:k], strict=True)
-                          if c is not None and o is not None and o > 0]
-                e["ratio_current_over_baseline"] = spread(ratios)
+                speedups = [o / c for c, o in zip(cur_t[:k], old_t[:k], strict=True)
+                            if c is not None and o is not None and c > 0]
+                # a baseline plan stopped at its time limit: the speed-up is at least this
+                e["speedup_baseline_over_current"] = spread(speedups)
+                e["speedup_is_lower_bound"] = any(timed_out[:k])
             entry[method] = e
             print(f"{case} {method}: {json.dumps(e)}", file=sys.stderr, flush=True)
         result["cases"][case] = entry
     result["machine"]["load_avg_end"] = os.getloadavg()
-    result["targets"] = {"city seed median <= 0.3 s": _ok(result, "city", "seed", 0.3),
-                         "city optimal median <= 1.5 s": _ok(result, "city", "optimal", 1.5),
-                         "60k no-heights seed median <= 1 s":
-                             _ok(result, "synthetic_60k_no_heights", "seed", 1.0)}
+    result["targets"] = {
+        "city seed median <= 0.3 s": _ok(result, "city", "seed", 0.3),
+        "city optimal median <= 1.5 s": _ok(result, "city", "optimal", 1.5),
+        "city without heights seed median <= 0.3 s": _ok(result, "city_no_heights", "seed", 0.3),
+        "city without heights optimal median <= 1.5 s":
+            _ok(result, "city_no_heights", "optimal", 1.5),
+        "60k all-obstacle seed median <= 1 s": _ok(result, "synthetic_60k_all_tall", "seed", 1.0),
+        "60k without heights seed median <= 1 s":
+            _ok(result, "synthetic_60k_no_heights", "seed", 1.0)}
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:

@@ -2,7 +2,9 @@
 apart, seed (heading and speed radii) on 30 pairs, optimal on a few (all 30 run in
 ``bench/realmap.py --acceptance``).  Every result is independently verified (clearance from the
 original footprints, by shapely) or fails with a documented reason: no path at that clearance
-(NoPathError) or an endpoint closer than the clearance to a building (InputError)."""
+(NoPathError) or an endpoint closer than the clearance to a building (InputError).  No run
+exceeds its stage budget: every stage the product ran reports ``ok`` against its own budget
+(gcs_planner.service.stages; a stage past it would stop with StageBudgetExceeded)."""
 
 from __future__ import annotations
 
@@ -13,12 +15,13 @@ import numpy as np
 import pytest
 import shapely
 
-from gcs_planner.errors import InputError, NoPathError
-from gcs_planner.frames import GeoPoint, LocalFrame
-from gcs_planner.maps import load_map, to_enu
+from gcs_planner.errors import BudgetExceeded, InputError, NoPathError
+from gcs_planner.maps import load_map
+from gcs_planner.maps.synthetic import free_space_pairs
 from gcs_planner.plan import PlanStatus
 from gcs_planner.service.pipeline import PlanContext, run_plan, seed_radius_m
 from gcs_planner.service.request import Method, PlanRequest, Position, ScenarioName
+from gcs_planner.service.stages import StageClock
 
 SHARED_CITY = (Path(__file__).resolve().parents[2] / "shared" / "geodata"
                / "chicago_loop_city_footprints_2018.geojson")
@@ -27,29 +30,17 @@ needs_shared = pytest.mark.skipif(not SHARED_CITY.is_file(),
 N_PAIRS = 30
 
 
-def free_pairs(city_path: Path, n: int, seed: int, clearance_m: float = 25.0):
-    """Seeded lat/lon pairs at least ``clearance_m`` from every footprint, 300-2000 m apart."""
-    city = load_map(city_path)
-    w, s, e, nn = city.bbox_lonlat
-    frame = LocalFrame((s + nn) / 2, (w + e) / 2)
-    polys = [to_enu(b.footprint_lonlat, frame) for b in city.buildings]
-    tree = shapely.STRtree(polys)
-    x0, y0, x1, y1 = shapely.total_bounds(np.asarray(polys, dtype=object))
-    rng = np.random.default_rng(seed)
+def free_pairs(city_path: Path, n: int, seed: int):
+    """Seeded lat/lon pairs at least 25 m from every footprint, 300-2000 m apart."""
+    return [(p.start, p.goal) for p in free_space_pairs(load_map(city_path), n, seed)]
 
-    def point():
-        while True:
-            p = rng.uniform((x0, y0), (x1, y1))
-            if not tree.query(shapely.Point(p), predicate="dwithin", distance=clearance_m).size:
-                return p
 
-    out = []
-    while len(out) < n:
-        a, b = point(), point()
-        if 300.0 <= float(np.hypot(*(b - a))) <= 2000.0:
-            (la, lo), (lb, lob) = (frame.enu_to_geodetic(*a)[:2], frame.enu_to_geodetic(*b)[:2])
-            out.append((GeoPoint(float(la), float(lo)), GeoPoint(float(lb), float(lob))))
-    return out
+def assert_within_budgets(record: dict) -> None:
+    """Every stage the product ran reports ``ok`` against its own budget (service.stages:
+    a stage past its budget stops with StageBudgetExceeded, or is recorded ``exceeded``)."""
+    assert record, record
+    bad = {k: v for k, v in record.items() if v["status"] != "ok"}
+    assert not bad, bad
 
 
 def run_seeds(path: Path, scenario: ScenarioName):
@@ -63,14 +54,20 @@ def run_seeds(path: Path, scenario: ScenarioName):
     for a, b in pairs:
         req = PlanRequest(map_path=path, start=Position(geo=a), goal=Position(geo=b),
                           method=Method.SEED, scenario=scenario)
+        stages = StageClock()
         if ctx is None or not ctx.matches(req):
-            ctx = PlanContext.load(req)
+            ctx = PlanContext.load(req, stages)
+            assert_within_budgets(stages.record)
         om = ctx.obstacle_map
         s, g = req.start.to_enu(om.frame), req.goal.to_enu(om.frame)
         r = seed_radius_m(req, req.profile.limits())
         try:
-            check_endpoints(ctx, req, s, g, r)
-            seed = plan_seed(ctx.mesh, s, g, r, mode=SearchMode.BEST)
+            with stages.stage("seed"):  # the pipeline's seed stage, with its budget
+                check_endpoints(ctx, req, s, g, r)
+                seed = plan_seed(ctx.mesh, s, g, r, mode=SearchMode.BEST)
+            assert_within_budgets(stages.record)
+        except BudgetExceeded:  # a stage past its budget is a failure, never "no path"
+            raise
         except NoPathError:
             counts["no_path"] += 1
             continue
@@ -126,8 +123,10 @@ def _optimal_pairs(path: Path, scenario: ScenarioName, n: int, tmp_path: Path):
         try:
             bundle = run_plan(req, tmp_path / f"p{i}", write_figures=False)
         except (NoPathError, InputError) as exc:
+            assert not isinstance(exc, BudgetExceeded), exc
             out.append(type(exc).__name__)
             continue
+        assert_within_budgets(bundle.summary.stages)
         if bundle.status is PlanStatus.OK:
             v = bundle.verification
             assert v is not None and v.verified
@@ -146,4 +145,11 @@ def _optimal_pairs(path: Path, scenario: ScenarioName, n: int, tmp_path: Path):
 @pytest.mark.parametrize("scenario", [ScenarioName.HEADING, ScenarioName.SPEED])
 def test_shared_city_optimal_subset(tmp_path, scenario):
     outcomes = _optimal_pairs(SHARED_CITY, scenario, 2, tmp_path)
+    assert outcomes.count("verified") >= 1, outcomes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", [ScenarioName.HEADING, ScenarioName.SPEED])
+def test_osm_synthetic_city_optimal_subset(tmp_path, scenario):
+    outcomes = _optimal_pairs(_osm_city(tmp_path), scenario, 2, tmp_path)
     assert outcomes.count("verified") >= 1, outcomes

@@ -23,7 +23,8 @@ import shapely
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import ConfigError
-from gcs_planner.frames import LocalFrame
+from gcs_planner.frames import GeoPoint, LocalFrame
+from gcs_planner.maps.citymap import CityMap
 from gcs_planner.maps.heights import HeightSource
 from gcs_planner.maps.obstacles import ObstacleMap, ObstacleSummary
 from gcs_planner.presets import CHICAGO_PAPER
@@ -284,3 +285,56 @@ def synthetic_city_geojson(
             "origin_lat_deg": city.frame.origin_lat_deg,
             "origin_lon_deg": city.frame.origin_lon_deg,
             "width_m": maxx - minx, "height_m": maxy - miny, "features": features}
+
+
+@dataclass(frozen=True)
+class EndpointPair:
+    """A start/goal pair in free space (:func:`free_space_pairs`)."""
+
+    start: GeoPoint
+    goal: GeoPoint
+    distance_m: float
+
+
+def free_space_pairs(city: CityMap, n: int, seed: int, *, clearance_m: float = 25.0,
+                     min_m: float = 300.0, max_m: float = 2000.0,
+                     max_draws: int = 1_000_000) -> list[EndpointPair]:
+    """``n`` seeded start/goal pairs in the free space of ``city``: each endpoint at least
+    ``clearance_m`` from every footprint (tall or not) and inside the footprints' extent, the
+    two ``min_m``..``max_m`` apart (straight line, in the frame at the extent's centre).
+    The acceptance tests and ``bench/realmap.py`` draw their pairs here.
+
+    Raises
+    ------
+    ConfigError
+        Fewer than ``n`` pairs found in ``max_draws`` draws (the map has too little free space).
+    """
+    from gcs_planner.maps.obstacles import to_enu_many
+
+    w, s, e, nn = city.bbox_lonlat
+    frame = LocalFrame((s + nn) / 2, (w + e) / 2)
+    polys = to_enu_many([b.footprint_lonlat for b in city.buildings], frame)
+    tree = shapely.STRtree(polys)
+    x0, y0, x1, y1 = shapely.total_bounds(np.asarray(polys, dtype=object))
+    rng = np.random.default_rng(seed)
+    draws = 0
+
+    def free_point() -> np.ndarray:
+        nonlocal draws
+        while draws < max_draws:
+            draws += 1
+            p = rng.uniform((x0, y0), (x1, y1))
+            if not tree.query(shapely.Point(p), predicate="dwithin", distance=clearance_m).size:
+                return p
+        raise ConfigError(f"free_space_pairs: fewer than {n} pairs {min_m:g}-{max_m:g} m apart "
+                          f"at {clearance_m:g} m from every footprint in {max_draws} draws")
+
+    out: list[EndpointPair] = []
+    while len(out) < n:
+        a, b = free_point(), free_point()
+        d = float(np.hypot(*(b - a)))
+        if min_m <= d <= max_m:
+            (la, lo, _), (lb, lob, _) = frame.enu_to_geodetic(*a), frame.enu_to_geodetic(*b)
+            out.append(EndpointPair(GeoPoint(float(la), float(lo)),
+                                    GeoPoint(float(lb), float(lob)), d))
+    return out
