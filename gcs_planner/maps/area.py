@@ -66,7 +66,18 @@ class MapExtent:
         return self.south <= lat <= self.north and self.west <= lon <= self.east
 
     def span_m(self) -> float:
-        return float(haversine_m(self.south, self.west, self.north, self.east))
+        """The box's diagonal (m), its longitude width never wrapped across lon ±180 (a map
+        on both sides of the antimeridian spans the whole globe here: it is refused)."""
+        diag = float(haversine_m(self.south, self.west, self.north, self.east))
+        lat = min(abs(self.south), abs(self.north)) if self.south * self.north > 0 else 0.0
+        width = math.radians(self.east - self.west) * EARTH_RADIUS_M * math.cos(
+            math.radians(lat))
+        return max(diag, width)
+
+    @property
+    def crosses_antimeridian(self) -> bool:
+        """Footprints on both sides of lon ±180 (the box then spans more than 180 degrees)."""
+        return self.east - self.west > 180.0
 
     def text(self) -> str:
         return (f"lat {self.south:.6f} to {self.north:.6f}, lon {self.west:.6f} to "
@@ -84,6 +95,11 @@ def check_map_span(city, extent: MapExtent) -> None:
     span = extent.span_m()
     if span <= MAP_SPAN_LIMIT_M:
         return
+    if extent.crosses_antimeridian:
+        raise GeodataError(
+            f"the map has footprints on both sides of the antimeridian (lon -180/180: "
+            f"{extent.text()}); planning across it is not supported: split the map, or shift "
+            f"its longitudes into one range", path=city.path, field="features")
     centroids = shapely.centroid([b.footprint_lonlat for b in city.buildings])
     lon, lat = shapely.get_x(centroids), shapely.get_y(centroids)
     mlat, mlon = float(np.median(lat)), float(np.median(lon))
@@ -130,6 +146,11 @@ def resolve_planning_area(
     are local x/y, which pins the default origin to the map's south-west corner).
     """
     extent = map_extent(city)
+    lons = [p.lon_deg for p in endpoints_geo]
+    if lons and max(lons) - min(lons) > 180.0:
+        raise ConfigError(
+            f"start and goal lie on both sides of the antimeridian (lon {min(lons):.6f} and "
+            f"{max(lons):.6f}); planning across lon -180/180 is not supported")
     if area_size_m is not None:
         for side, what in zip(area_size_m, ("width", "height"), strict=True):
             if not (math.isfinite(side) and 0 < side <= AREA_SIDE_LIMIT_M):
@@ -153,6 +174,11 @@ def resolve_planning_area(
     for p in endpoints_geo:
         x, y, _ = frame.point_to_enu(p)
         x0, y0, x1, y1 = min(x0, x), min(y0, y), max(x1, x), max(y1, y)
+    if max(x1 - x0, y1 - y0) + 2 * margin > AREA_SIDE_LIMIT_M:
+        raise ConfigError(
+            f"the map and the endpoints span {max(x1 - x0, y1 - y0) / 1000:.0f} km in the "
+            f"local frame at {origin.lat_deg:.6f},{origin.lon_deg:.6f}, more than "
+            f"{AREA_SIDE_LIMIT_M / 1000:.0f} km (a map over a pole?); give --origin and --area")
     area = shapely.box(x0 - margin, y0 - margin, x1 + margin, y1 + margin)
     return PlanningArea(frame, area, origin_source,
                         f"map extent and endpoints grown by {margin:.1f} m", extent)

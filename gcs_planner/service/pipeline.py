@@ -278,8 +278,8 @@ def run_plan(
                     raise
                 except PlannerError as exc:
                     log.info("no max-speed-radius seed for blending: %s", exc)
-    seed_traj = seed_trajectory(seed, limits, scenario)
-    seed_violation = dynamic_violation(seed_traj, limits)
+        seed_traj = seed_trajectory(seed, limits, scenario)
+        seed_violation = dynamic_violation(seed_traj, limits)
     trajectory = None
     status, error = PlanStatus.OK, None
     optimal_extra: dict = {}
