@@ -45,7 +45,7 @@ FUZZ_REPORT ?= fuzz-report.jsonl
 fuzz: $(STAMP)
 	rm -f $(FUZZ_REPORT)
 	GCS_FUZZ_SCALE=$(FUZZ_SCALE) GCS_FUZZ_REPORT=$(abspath $(FUZZ_REPORT)) $(PY) -m pytest -n 2 \
-		--timeout 7200 -q tests/test_fuzz_inputs.py tests/test_fuzz_mavlink.py $(PYTEST_ARGS)
+		--timeout 7200 -q tests/test_fuzz_inputs.py tests/test_fuzz_mavlink.py tests/test_fuzz_planner.py $(PYTEST_ARGS)
 
 bench: $(STAMP) browser
 	$(PY) bench/run_all.py
