@@ -156,3 +156,29 @@ def test_a_vehicle_that_keeps_going_silent_gives_up_without_claiming_nothing(lin
     text = str(info.value)
     assert "3/8 items sent" in text and "did not receive the whole mission" in text
     assert "nothing was uploaded" not in text
+
+
+def test_a_vehicle_that_keeps_re_requesting_is_followed_past_our_retry_count(link):
+    """Our item 3 is lost four times in a row; the vehicle re-requests it every 1.5 s.  Its
+    re-requests keep the transfer alive although they outlast our 4 x 0.5 s of retries (a
+    duplicate request is not progress, but it is a live vehicle asking)."""
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh, request_timeout_s=1.5, request_retries=5)
+    gcs.faults.drop(lambda m: m.get_type() == "MISSION_ITEM_INT" and m.seq == 3, times=4)
+    result = MissionClient(gcs, 1, timeout_s=0.5, retries=3).upload(items())
+    assert result.duplicate_requests >= 4
+    assert not any("restarted" in n for n in result.notes)
+    assert len(vehicle.mission) == 8 and tuple(vehicle.mission) == items()
+
+
+def test_a_vehicle_waiting_for_its_re_request_is_not_restarted_by_a_short_timeout(link):
+    """With a 0.5 s timeout, one lost request of the vehicle's (it re-requests after 1.5 s) is
+    no reason to restart the transfer: silence is measured in seconds (``silence_s``)."""
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh, request_timeout_s=1.5, request_retries=5)
+    veh.faults.drop(lambda m: m.get_type() == "MISSION_REQUEST_INT" and m.seq == 2, times=1)
+    client = MissionClient(gcs, 1, timeout_s=0.5, retries=10)
+    assert client.silence_s >= 3.0
+    result = client.upload(items())
+    assert not any("restarted" in n for n in result.notes), result.notes
+    assert len(vehicle.mission) == 8

@@ -30,7 +30,7 @@ def daemon(repo_dir: Path, tmp_path_factory):
                       extra_args=["--preset", "chicago-paper", "--workers", "2"])
     with d:
         yield d
-    assert not d.children(), "daemon left processes behind"
+    assert d.wait_group_gone(10), f"daemon left processes behind: {d.children()}"
 
 
 def raw_get(d: DaemonProcess, path: str, token: str | None) -> tuple[int, bytes]:

@@ -18,8 +18,13 @@ Download::
 
 Timeouts: every wait is ``timeout_s`` (default 1.5 s); after a timeout the last message is re-sent,
 at most ``retries`` times in a row (default 5) without progress, then :class:`LinkError`.  Each
-request the vehicle sends is answered once (a re-sent request gets the item again but is not
-progress).  Replies are taken only from the target system/component and addressed to us.
+request the vehicle sends is answered once.  During an upload the vehicle drives the transfer: its
+re-request of an item already sent is answered and shows the link is alive, so it restarts the
+``retries`` count (at most :data:`MAX_REREQUESTS_PER_ITEM` times per item); the vehicle's own
+timers end a transfer it gives up on (MAV_MISSION_OPERATION_CANCELLED, then a restart).  Silence is
+measured in seconds, not in our timeouts: only :attr:`MissionClient.silence_s` without any
+transfer message (longer than ArduPilot's 1 s and PX4's 0.25 s re-request intervals) counts as a
+vehicle gone quiet.  Replies are taken only from the target system/component and addressed to us.
 """
 
 from __future__ import annotations
@@ -49,6 +54,16 @@ DEFAULT_TOLERANCES = Tolerances()
 #: new request and count each re-request against those 5, so a re-request every 0.4 s gets
 #: four chances where the spec's 1.5 s gets one; ArduPilot and PX4 answer every request.
 RE_REQUEST_S = 0.4
+
+#: Silence (s) after which a vehicle mid-upload is taken to have forgotten the transfer (or the
+#: final ACK to be lost): at least this, or two timeouts.  The vehicle re-requests the item it
+#: waits for every 1 s (ArduPilot ``MissionItemProtocol::update``, plus stream slowdown) or 0.25 s
+#: (PX4 ``MavlinkMissionManager``, ``_retry_timeout``); our simulator every 1.5 s.  A shorter wait
+#: restarts transfers that were merely waiting for a re-request.
+SILENCE_S = 3.0
+
+#: A vehicle's re-requests of one item restart the retry count at most this many times.
+MAX_REREQUESTS_PER_ITEM = 20
 
 
 class UploadUncertain(LinkError):
@@ -167,6 +182,8 @@ class MissionClient:
         self.retries = int(retries)
         #: Transfers restarted with MISSION_COUNT at most this often per upload.
         self.max_restarts = int(max_restarts)
+        #: Silence (s) that ends a transfer's wait for the vehicle (see :data:`SILENCE_S`).
+        self.silence_s = max(SILENCE_S, 2.0 * self.timeout_s)
         #: Download re-request interval (default ``min(timeout_s, RE_REQUEST_S)``).
         self.rerequest_s = (min(self.timeout_s, RE_REQUEST_S) if rerequest_s is None
                             else float(rerequest_s))
@@ -256,8 +273,9 @@ class MissionClient:
         seq_nack: int | None = None
         early_ack = False
         retries_total = 0
-        misses = 0       # timeouts in a row without progress
-        silent = 0       # timeouts in a row without any transfer message from the vehicle
+        misses = 0       # timeouts in a row without progress (or a re-request)
+        heard_s = self._now()   # last transfer message from the vehicle
+        rerequests: dict[int, int] = {}
         restarts = 0
         duplicates = 0
         legacy = False
@@ -266,12 +284,13 @@ class MissionClient:
             self.transport.send(mav.mission_count_encode(ts, tc, count, int(mtype)))
 
         def restart(why: str) -> None:
-            nonlocal last_seq, silent, restarts, seq_nack, early_ack
+            nonlocal last_seq, heard_s, restarts, seq_nack, early_ack, misses
             restarts += 1
             log.info("restarting the %s upload with MISSION_COUNT: %s", mtype.name, why)
             notes.append(f"transfer restarted with MISSION_COUNT ({why})")
             sent.clear()
-            last_seq, silent, seq_nack, early_ack = None, 0, None, False
+            last_seq, seq_nack, early_ack, misses = None, None, False, 0
+            heard_s = self._now()
             send_count()
 
         log.info("uploading %d %s items to %d/%d", count, mtype.name, ts, tc)
@@ -284,15 +303,18 @@ class MissionClient:
             )
             if msg is None:
                 misses += 1
-                silent += 1
                 retries_total += 1
+                silent = self._now() - heard_s >= self.silence_s
                 all_sent = count > 0 and len(sent) == count
-                if all_sent and (silent >= 2 or misses > self.retries):
+                if (all_sent or early_ack) and (silent or misses > self.retries):
+                    # An early ACCEPTED (after a restart, the vehicle finished the earlier
+                    # transfer of these same items) also leaves what it holds to the read-back.
                     # every item went out and the vehicle went quiet: the final ACK was lost,
                     # or the vehicle is gone.  Find out what it holds.
                     return self._outcome_without_ack(items, mtype, notes, start_s,
                                                      retries_total, duplicates, legacy,
-                                                     firmware or self.firmware)
+                                                     firmware or self.firmware,
+                                                     sent=len(sent) if not all_sent else None)
                 if misses > self.retries and seq_nack is not None:
                     code = mavlink.MAV_MISSION_INVALID_SEQUENCE
                     raise UploadRejected(
@@ -304,11 +326,6 @@ class MissionClient:
                         item_index=seq_nack, endpoint=self.endpoint,
                     )
                 if misses > self.retries:
-                    if early_ack:
-                        raise LinkError(
-                            f"vehicle acknowledged the {mtype.name.lower()} upload after only "
-                            f"{len(sent)}/{count} items and stopped requesting; treating it as "
-                            "failed", endpoint=self.endpoint)
                     if not sent and last_seq is None:
                         raise self._give_up("MISSION_REQUEST", f" ({restarts} restarts); nothing "
                                             "was uploaded (the vehicle never requested an item)"
@@ -327,7 +344,7 @@ class MissionClient:
                     log.info("no MISSION_ACK: re-sending the last item %d (retry %d)",
                              count - 1, misses)
                     self.transport.send(_item_to_msg(mav, items[count - 1], ts, tc))
-                elif silent >= 2 and restarts < self.max_restarts:
+                elif silent and restarts < self.max_restarts:
                     restart(f"the vehicle went silent after {len(sent)}/{count} items, "
                             "e.g. it rebooted")
                 else:
@@ -335,7 +352,7 @@ class MissionClient:
                              "waiting for the vehicle to re-request", last_seq, misses)
                 deadline_s = self._now() + self.timeout_s
                 continue
-            silent = 0
+            heard_s = self._now()
             mtype_name = msg.get_type()
             if mtype_name == "MISSION_ACK":
                 code = int(msg.type)
@@ -376,6 +393,11 @@ class MissionClient:
             last_seq = seq
             if seq in sent:
                 duplicates += 1
+                rerequests[seq] = rerequests.get(seq, 0) + 1
+                if rerequests[seq] <= MAX_REREQUESTS_PER_ITEM:
+                    # the vehicle is alive and asking: our answer (or its request) was lost
+                    misses = 0
+                    deadline_s = self._now() + self.timeout_s
                 continue
             sent.add(seq)
             misses = 0
@@ -389,13 +411,18 @@ class MissionClient:
         )
 
     def _outcome_without_ack(self, items, mtype, notes, start_s, retries_total, duplicates,
-                             legacy, firmware) -> UploadResult:
-        """Every item was sent, no final MISSION_ACK: read back and say what the vehicle holds."""
+                             legacy, firmware, *, sent: int | None = None) -> UploadResult:
+        """The transfer's end is unknown: read back and say what the vehicle holds.
+
+        Either every item was sent and no final MISSION_ACK came (``sent`` None), or the vehicle
+        ACKed MAV_MISSION_ACCEPTED after only ``sent`` items of a restarted transfer (it finished
+        the earlier transfer of these same items) and then stopped requesting."""
         count = len(items)
-        log.info("no MISSION_ACK after all %d %s items: reading back what the vehicle holds",
-                 count, mtype.name)
+        log.info("%s upload's end unknown: reading back what the vehicle holds", mtype.name)
         what = (f"no MISSION_ACK after all {count}/{count} {mtype.name.lower()} items were "
-                "sent")
+                "sent" if sent is None else
+                f"the vehicle acknowledged the {mtype.name.lower()} upload after only "
+                f"{sent}/{count} items of a restarted transfer and stopped requesting")
         try:
             readback = self.download(mtype)
         except LinkError as exc:
@@ -411,8 +438,9 @@ class MissionClient:
                 f"{what}; the read-back shows the vehicle holds {len(readback)} items that "
                 f"differ from the upload ({shown}): the upload did not take effect",
                 endpoint=self.endpoint, readback=readback)
-        notes.append("the final MISSION_ACK was lost; the read-back shows the vehicle holds "
-                     "exactly the uploaded items")
+        notes.append(("the final MISSION_ACK was lost" if sent is None else
+                      "the vehicle completed an earlier transfer of these items") +
+                     "; the read-back shows the vehicle holds exactly the uploaded items")
         return UploadResult(
             mission_type=mtype, count=count, verified=True, items=items, readback=readback,
             retries=retries_total, duplicate_requests=duplicates, legacy_requests=legacy,

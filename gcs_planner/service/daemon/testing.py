@@ -225,7 +225,7 @@ class DaemonProcess:
         return self.proc.returncode
 
     def close(self) -> None:
-        """Kill whatever is left of the process group."""
+        """Kill whatever is left of the process group, and wait (bounded) until it is gone."""
         if self.proc is None:
             return
         try:
@@ -241,6 +241,8 @@ class DaemonProcess:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             pass
+        # SIGKILL is delivered asynchronously: a worker can still show as running for a moment.
+        self.wait_group_gone(10)
 
     def __enter__(self) -> DaemonProcess:
         return self.start()
