@@ -128,3 +128,49 @@ def test_solve_ivp_restarted_at_exact_events_agrees_and_is_not_worse(scenario) -
     bogus = reintegrate(hist, start, hist.t_end, t_eval, scenario, PAPER, method="solve_ivp",
                         events_s=[-1.0, 0.37 * hist.t_end, hist.t_end + 5.0])
     assert np.abs(bogus[:2] - plain[:2]).max() < 1e-3
+
+
+def test_control_bound_is_checked_between_collocation_points() -> None:
+    """A control that is 0 at both ends of its interval (where a collocation check would look)
+    but peaks at 1.2 × the limit in the middle: the bounds check sees the peak, says when, and
+    refuses; the same shape at 0.995 × the limit passes."""
+    from gcs_planner.trajectory.verify import CONTROL_REL_TOL, verify
+
+    cap = PAPER.heading_accel_max_rad_s2
+    start = [0.0, 0.0, 0.0, 0.0, PAPER.speed_max_m_s]
+
+    def check(peak: float):
+        c = np.array([[-4.0 * peak * cap, 4.0 * peak * cap, 0.0]])  # 4 peak σ(1 - σ)
+        hist = ControlHistory(np.array([0.0, 2.0]), [c], np.array([-cap]), np.array([cap]))
+        ver = verify(control=hist, start_state=start, duration_s=2.0, state_t_s=np.array([0.0]),
+                     state_xy_m=np.array([[0.0, 0.0]]), limits=PAPER, scenario=Scenario.HEADING,
+                     obstacles=())
+        return ver, dict(ver.details)
+
+    ver, d = check(1.2)
+    assert not ver.bounds_ok and not ver.verified
+    assert d["control_violation_rel"] == pytest.approx(0.2, rel=1e-9)
+    assert d["control_violation_t_s"] == pytest.approx(1.0, abs=0.01)
+    ver, d = check(1.0 + 0.5 * CONTROL_REL_TOL)
+    assert ver.bounds_ok and d["control_violation_rel"] == pytest.approx(0.5 * CONTROL_REL_TOL)
+
+
+def test_each_phase_is_reintegrated_from_its_own_start() -> None:
+    """With anchors, the error is each phase's own: integrated from the start alone, the second
+    phase's end is 3 m off (the drift a long route accumulates); re-started from the second
+    phase's own start state, nothing is off."""
+    from gcs_planner.trajectory.verify import verify
+
+    v = PAPER.speed_max_m_s
+    zero = [np.zeros((1, 1))]
+    hist = ControlHistory(np.array([0.0, 5.0, 10.0]), zero * 2, np.array([-1.0]), np.array([1.0]))
+    t = np.array([0.0, 5.0, 10.0])
+    xy = np.array([[0.0, 0.0], [5 * v, 0.0], [10 * v, 3.0]])
+    start = [0.0, 0.0, 0.0, 0.0, v]
+    kw = dict(control=hist, start_state=start, duration_s=10.0, state_t_s=t, state_xy_m=xy,
+              limits=PAPER, scenario=Scenario.HEADING, obstacles=())
+    whole = verify(**kw)
+    assert whole.max_reintegration_error_m == pytest.approx(3.0, abs=1e-6)
+    anchored = verify(**kw, anchors=[(0.0, start), (5.0, [5 * v, 3.0, 0.0, 0.0, v])])
+    assert anchored.max_reintegration_error_m == pytest.approx(0.0, abs=1e-6)
+    assert dict(anchored.details)["reintegrated_segments"] == 2

@@ -198,6 +198,10 @@ class PlanVerification:
     min_obstacle_distance_m: float | None = None
     bounds_ok: bool | None = None
     error: str | None = None
+    #: the largest excess of a control polynomial over its limit where it interpolates (between
+    #: the collocation points too), and beyond an interval's last collocation point, relative
+    control_violation_rel: float | None = None
+    control_extrapolated_excess_rel: float | None = None
 
 
 @dataclass(frozen=True)

@@ -149,7 +149,9 @@ def build_bundle(*, request, status, error, om, context, limits, seed, seed_othe
             verification = PlanVerification(
                 verified=bool(v.verified), max_reintegration_error_m=float(v.max_reintegration_error_m),
                 min_obstacle_distance_m=float(v.min_obstacle_distance_m), bounds_ok=bool(v.bounds_ok),
-                error=error if status is not PlanStatus.OK else None)
+                error=error if status is not PlanStatus.OK else None,
+                control_violation_rel=dict(v.details).get("control_violation_rel"),
+                control_extrapolated_excess_rel=dict(v.details).get("control_extrapolated_excess_rel"))
         else:
             optimal = OptimalSummary(solver_status=extra.get("solver_status"),
                                      compute_time_s=extra.get("compute_time_s"))

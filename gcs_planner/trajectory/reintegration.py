@@ -40,11 +40,15 @@ class ControlHistory:
         Interval boundaries, absolute time, non-decreasing.
     coeffs : sequence of ndarray (nu, d+1)
         Per interval, power-basis coefficients (highest first) in σ = (t − b_k)/(b_{k+1} − b_k).
+    last_points : sequence of float, optional
+        Per interval, the σ of its last collocation point (LGR: below 1, the interval's end is
+        not one); beyond it the polynomial is extrapolated.  Default 1 (every σ interpolated).
     """
 
     def __init__(self, breaks_s: np.ndarray, coeffs: Sequence[np.ndarray], lower: np.ndarray,
-                 upper: np.ndarray) -> None:
+                 upper: np.ndarray, last_points: Sequence[float] | None = None) -> None:
         keep = [k for k in range(len(coeffs)) if breaks_s[k + 1] - breaks_s[k] > 1e-12]
+        self.last_points = [1.0 if last_points is None else float(last_points[k]) for k in keep]
         self.starts = [float(breaks_s[k]) for k in keep]
         self.widths = [float(breaks_s[k + 1] - breaks_s[k]) for k in keep]
         self.coeffs = [[list(map(float, row)) for row in np.asarray(coeffs[k])] for k in keep]
@@ -84,6 +88,43 @@ class ControlHistory:
         for j in range(deg):
             acc = acc * sig[:, None] + c[k, :, j]
         return np.clip(acc, np.asarray(self.lower), np.asarray(self.upper))
+
+    def window(self, t0_s: float, t1_s: float) -> ControlHistory:
+        """The pieces that lie in [``t0_s``, ``t1_s``] (a phase's), as a history of their own."""
+        eps = 1e-9 * max(1.0, abs(t1_s))
+        keep = [k for k, (a, w) in enumerate(zip(self.starts, self.widths, strict=True))
+                if a >= t0_s - eps and a + w <= t1_s + eps]
+        return ControlHistory(np.array([self.starts[k] for k in keep] + [float(t1_s)]),
+                              [self.coeffs[k] for k in keep], np.asarray(self.lower),
+                              np.asarray(self.upper), [self.last_points[k] for k in keep])
+
+    def max_violation(self) -> tuple[float, float, float]:
+        """How far the *unclipped* polynomials leave their limits, relative to the limit.
+
+        Returns (excess, t_s, extrapolated): the largest excess where a piece interpolates (at
+        and between its collocation points: σ ∈ [0, last point], exact — end points and real
+        critical points, :func:`poly_range`) and when; and the largest excess beyond a piece's
+        last collocation point, where the polynomial is only extrapolated (reported: the
+        re-integration applies it clipped, and the position error covers the difference).
+        """
+        worst, t_worst, extra = 0.0, self.starts[0] if self.starts else 0.0, 0.0
+        for a, w, rows, last in zip(self.starts, self.widths, self.coeffs, self.last_points,
+                                    strict=True):
+            for row, lo, hi in zip(rows, self.lower, self.upper, strict=True):
+                c = np.asarray(row, float)
+                cap = max(abs(lo), abs(hi))
+                inner = _compose_affine(c, last, 0.0) if last < 1.0 else c
+                umin, umax = poly_range(inner, lo, hi)
+                excess = max(umax - hi, lo - umin, 0.0) / cap
+                if excess > worst:
+                    sig = np.linspace(0.0, 1.0, 201)
+                    t_worst = a + w * last * float(sig[np.argmax(np.abs(np.polyval(inner, sig)))])
+                    worst = excess
+                if last < 1.0:
+                    tail = _compose_affine(c, 1.0 - last, last)
+                    umin, umax = poly_range(tail, lo, hi)
+                    extra = max(extra, max(umax - hi, lo - umin, 0.0) / cap)
+        return worst, t_worst, extra
 
     def eval_in(self, k: int, t: float) -> list[float]:
         """u(t) from interval ``k``'s polynomial (also at its right end, where u may jump)."""
@@ -130,7 +171,7 @@ def _polyval(c: np.ndarray, x: np.ndarray) -> np.ndarray:
     return y
 
 
-def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
+def poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
     """Min and max of the polynomial ``c`` (highest first) over σ ∈ [0, 1] — exact (end points and
     real critical points) unless a cheaper rigorous bound already shows it inside (lo, hi), in
     which case values inside (lo, hi) that enclose the range are returned (callers only compare
@@ -206,7 +247,7 @@ def _clipped_subpieces(control: ControlHistory, k: int) -> list[tuple[float, flo
     rows = [np.asarray(r, float) for r in control.coeffs[k]]
     cuts = {0.0, 1.0}
     for c, lo, hi in zip(rows, control.lower, control.upper, strict=True):
-        umin, umax = _poly_range(c, lo, hi)
+        umin, umax = poly_range(c, lo, hi)
         if umin >= lo and umax <= hi:
             continue
         for bound in (lo, hi):
@@ -248,7 +289,7 @@ def _limited_state_event(u: np.ndarray, width: float, s0: float, x0: float, lo: 
     Returns (2.0, held) when nothing happens before σ = 1."""
     if held:
         # held at a bound until the rate turns inward
-        umin, umax = _poly_range(u, 0.0 if held > 0 else -np.inf, np.inf if held > 0 else 0.0)
+        umin, umax = poly_range(u, 0.0 if held > 0 else -np.inf, np.inf if held > 0 else 0.0)
         if (held > 0 and umin > 0) or (held < 0 and umax < 0):
             return 2.0, held
         for r in _first_root_after(u, s0, 1.0):
@@ -258,7 +299,7 @@ def _limited_state_event(u: np.ndarray, width: float, s0: float, x0: float, lo: 
     prim = _polyint(u * width)
     base = x0 - _horner(prim, s0)
     state = _plus_const(prim, base)
-    xmin, xmax = _poly_range(state, lo, hi)  # over all of [0, 1] ⊇ [s0, 1]: a cheap sufficient test
+    xmin, xmax = poly_range(state, lo, hi)  # over all of [0, 1] ⊇ [s0, 1]: a cheap sufficient test
     if xmin > lo and xmax < hi:
         return 2.0, 0
     best, which = 2.0, 0

@@ -133,28 +133,28 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     starts = np.concatenate([[0.0], np.cumsum([ph.duration_s for ph in phases])])
     breaks, coeffs = [], []
     st_t, st_xy = [], []
+    last_points: list[float] = []
     samples: dict[str, list] = {k: [] for k in ("t_s", "x_m", "y_m", "heading_rad", "heading_rate_rad_s",
                                               "speed_m_s", "u_heading_accel_rad_s2", "u_accel_m_s2", "phase")}
-    ctrl_coll = []
     for p, ph in enumerate(phases):
         t0, T = starts[p], ph.duration_s
         for s0, _s1, c in ph.control_pieces():
             breaks.append(t0 + T * s0)
             coeffs.append(c * cscale[:, None])
+        last_points.extend(ph.control_last_points())
         s_pts = ph.state_points()
         phys = problem.to_physical(p, ph.x)
         st_t.append(t0 + T * s_pts)
         st_xy.append(np.stack([phys["x_m"], phys["y_m"]], -1))
-        ctrl_coll.append(ph.u * cscale[:, None])
     breaks.append(starts[-1])
     lo = -problem.control_scale()
-    hist = ControlHistory(np.asarray(breaks), coeffs, lo, -lo)
+    hist = ControlHistory(np.asarray(breaks), coeffs, lo, -lo, last_points)
     # dense samples: every mesh interval of every phase on a grid fine enough for plots and
     # missions, both ends included, so the CSV holds both sides of every control jump (two rows
     # at one time: the end of an interval, then the start of the next); states are the
-    # collocation interpolants, controls the polynomials the verification integrates; nothing is
-    # clipped but the controls, to the bounds the verification also applies
-    ulo, uhi = lo, -lo
+    # collocation interpolants, controls the polynomials the verification integrates, unclipped
+    # (the verification's bounds check holds them within CONTROL_REL_TOL of their limits over
+    # each whole interval; where they exceed a limit the integrator clips, as a vehicle does)
     for p, ph in enumerate(phases if dense else ()):
         t0, T = starts[p], ph.duration_s
         pieces = ph.control_pieces()
@@ -168,7 +168,6 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
             tt[-1] = starts[p + 1] if k == len(pieces) - 1 else t0 + T * s1
             cu = c * cscale[:, None]
             u = np.stack([np.polyval(cu[i], sig) for i in range(nu)], -1)
-            u = np.clip(u, ulo, uhi)
             samples["t_s"].append(tt)
             for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
                 samples[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
@@ -180,15 +179,20 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
         arrays["t_s"] = np.maximum.accumulate(arrays["t_s"])
     if verification is not None:
         return arrays, verification
-    first = problem.to_physical(0, phases[0].x[:, :1])
-    start_state = [float(first[k][0]) for k in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s")]
+    keys = ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s")
+    # every phase is re-integrated from its own collocated start state (the drift measured is
+    # the phase's and does not grow with the route: see verify's ``anchors``)
+    anchors = []
+    for p, ph in enumerate(phases):
+        first = problem.to_physical(p, ph.x[:, :1])
+        anchors.append((float(starts[p]), [float(first[k][0]) for k in keys]))
+    start_state = anchors[0][1]
     t_all = np.concatenate(st_t)
     xy_all = np.concatenate(st_xy)
     ver = verify(control=hist, start_state=start_state, duration_s=float(starts[-1]), state_t_s=t_all,
                  state_xy_m=xy_all, limits=lim, scenario=problem.scenario, obstacles=obstacles,
                  tolerance_m=options.verify_tolerance_m, safety_margin_m=options.safety_margin_m,
-                 collocated_controls=np.concatenate(ctrl_coll, axis=1), method=method,
-                 events_out=events_out, events_s=events_s)
+                 method=method, events_out=events_out, events_s=events_s, anchors=anchors)
     return arrays, ver
 
 
