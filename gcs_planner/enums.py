@@ -5,6 +5,10 @@ Enums that the CLI, config files or the daemon's API name by string derive from
 ``-`` for ``_``) and otherwise raises :class:`~gcs_planner.errors.ConfigError` listing the
 valid names, e.g. ``firmware: unknown 'apm'; valid: px4, ardupilot``.  The label before the
 colon is the class's ``__label__`` (default: the class name in lower case).
+
+The closed sets the core and the service share live here too (one definition each, light to
+import): :class:`Scenario` (the optimal-control problem) and :class:`SearchMode` (the seed's
+channel search); ``trajectory`` and ``planning`` re-export them.
 """
 
 from __future__ import annotations
@@ -49,3 +53,30 @@ class ParseableEnum(Enum):
     @classmethod
     def parse(cls, value: Any, what: str | None = None):
         return parse_enum(cls, value, what)
+
+
+class Scenario(ParseableEnum):
+    """Which optimal-control problem is solved.
+
+    ``HEADING``: speed fixed at the maximum, one control (heading acceleration ψ), five states.
+    ``SPEED``: controls ψ and the speed rate a, six states, speed between the limits.
+    """
+
+    __label__ = "scenario"
+
+    HEADING = "heading"
+    SPEED = "speed"
+
+
+class SearchMode(ParseableEnum):
+    """Channel search mode of the seed.
+
+    FIRST: the first channel A* finds (the paper's Triplanner; locally shortest).
+    BEST: branch and bound over channels until no channel can be shorter by more than the
+    tolerance (within 1 % of the exact shortest path with clearance on test maps).
+    """
+
+    __label__ = "search"
+
+    FIRST = "first"
+    BEST = "best"

@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from gcs_planner.enums import Scenario
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import LocalFrame
 from gcs_planner.service.cli import main
@@ -15,7 +16,6 @@ from gcs_planner.service.request import (
     Method,
     PlanRequest,
     Position,
-    ScenarioName,
     chicago_paper_request,
     parse_position,
 )
@@ -74,7 +74,7 @@ def test_plan_request_validates_fields():
         base.with_(vertical_margin_m=500.0)
     with pytest.raises(ConfigError, match="cruise_alt_m"):
         base.with_(cruise_alt_m=base.alt_cap_m + 10)
-    assert base.with_(method=Method.SEED, scenario=ScenarioName.SPEED).method is Method.SEED
+    assert base.with_(method=Method.SEED, scenario=Scenario.SPEED).method is Method.SEED
     assert math.isclose(base.cruise_alt_rel_home_m, base.alt_cap_m)
     assert isinstance(base, PlanRequest)
 

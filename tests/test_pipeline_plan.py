@@ -143,9 +143,9 @@ def test_cli_exit_codes_for_bad_map_and_no_path(tmp_path, capsys):
 def test_safety_margin_is_kept_from_the_original_footprints(tmp_path):
     """With --safety-margin 5m the seed keeps r + 5 m and the optimum keeps 5 m from the
     original footprints (planning avoids grown footprints; verification uses the originals)."""
-    from gcs_planner.service.request import ScenarioName
+    from gcs_planner.enums import Scenario
 
-    req = chicago_paper_request(scenario=ScenarioName.SPEED, safety_margin_m=5.0)
+    req = chicago_paper_request(scenario=Scenario.SPEED, safety_margin_m=5.0)
     ctx = PlanContext.load(req)
     assert len(ctx.planning_obstacles) > 0
     outcome = run_plan(req, tmp_path, context=ctx, write_figures=False)
@@ -161,3 +161,9 @@ def test_safety_margin_is_kept_from_the_original_footprints(tmp_path):
     assert outcome.query.safety_margin_m == 5.0
     assert outcome.verification.min_obstacle_distance_m >= 5.0
     assert outcome.objective_s >= outcome.bounds.corridor_bound_s >= outcome.bounds.lower_bound_s
+    # compute time in full: both blended candidates are listed with their own times, and the
+    # plan's compute time covers them all (pruned candidates cost 0 s)
+    opt = outcome.optimal
+    assert len(opt.blend_candidates) == 2 and opt.blend_chosen in {c.label for c in opt.blend_candidates}
+    times = [c.solve_time_s or 0.0 for c in opt.blend_candidates]
+    assert opt.compute_time_s >= sum(times) - 1e-9 and opt.compute_time_s >= opt.solve_time_s

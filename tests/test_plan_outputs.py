@@ -8,10 +8,11 @@ import pytest
 import shapely
 from shapely.geometry import LineString
 
+from gcs_planner.enums import Scenario
 from gcs_planner.plan import PlanStatus, read_bundle
 from gcs_planner.plan.feasibility import dynamic_violation
 from gcs_planner.service.pipeline import PlanContext, run_plan
-from gcs_planner.service.request import Method, ScenarioName, chicago_paper_request
+from gcs_planner.service.request import Method, chicago_paper_request
 from gcs_planner.trajectory import VehicleLimits
 
 
@@ -20,7 +21,7 @@ def context():
     return PlanContext.load(chicago_paper_request())
 
 
-@pytest.fixture(scope="module", params=[ScenarioName.HEADING, ScenarioName.SPEED])
+@pytest.fixture(scope="module", params=[Scenario.HEADING, Scenario.SPEED])
 def seed_plan(request, tmp_path_factory, context):
     out = tmp_path_factory.mktemp(f"seed-{request.param.value}")
     bundle = run_plan(chicago_paper_request(method=Method.SEED, scenario=request.param), out,

@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs_planner.enums import Scenario
 from gcs_planner.service.pipeline import run_plan
-from gcs_planner.service.request import Method, ScenarioName, chicago_paper_request
+from gcs_planner.service.request import Method, chicago_paper_request
 
 pytestmark = pytest.mark.slow
 
@@ -54,7 +55,7 @@ def integrate(c: dict[str, np.ndarray], substeps: int = 8) -> np.ndarray:
     return np.array(out)
 
 
-@pytest.mark.parametrize("scenario", [ScenarioName.HEADING, ScenarioName.SPEED])
+@pytest.mark.parametrize("scenario", [Scenario.HEADING, Scenario.SPEED])
 def test_trajectory_csv_reproduces_its_states_from_its_controls(tmp_path, scenario):
     bundle = run_plan(chicago_paper_request(method=Method.OPTIMAL, scenario=scenario), tmp_path,
                       write_figures=False)

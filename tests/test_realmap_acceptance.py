@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 import shapely
 
+from gcs_planner.enums import Scenario
 from gcs_planner.errors import InputError, NoPathError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.maps import load_map, to_enu
 from gcs_planner.plan import PlanStatus
 from gcs_planner.service.pipeline import PlanContext, run_plan, seed_radius_m
-from gcs_planner.service.request import Method, PlanRequest, Position, ScenarioName
+from gcs_planner.service.request import Method, PlanRequest, Position
 
 SHARED_CITY = (Path(__file__).resolve().parents[2] / "shared" / "geodata"
                / "chicago_loop_city_footprints_2018.geojson")
@@ -52,7 +53,7 @@ def free_pairs(city_path: Path, n: int, seed: int, clearance_m: float = 25.0):
     return out
 
 
-def run_seeds(path: Path, scenario: ScenarioName):
+def run_seeds(path: Path, scenario: Scenario):
     """Plan the seed of every pair; returns outcome counts, checking each success."""
     from gcs_planner.planning import SearchMode, plan_seed
     from gcs_planner.service.pipeline import check_endpoints
@@ -93,7 +94,7 @@ def run_seeds(path: Path, scenario: ScenarioName):
 
 @needs_shared
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", [ScenarioName.HEADING, ScenarioName.SPEED])
+@pytest.mark.parametrize("scenario", [Scenario.HEADING, Scenario.SPEED])
 def test_shared_city_seeds_verified_or_documented(scenario):
     counts = run_seeds(SHARED_CITY, scenario)
     # measured: heading 30/30, speed 30/30 verified (pairs keep 25 m from every footprint)
@@ -111,13 +112,13 @@ def _osm_city(tmp_path: Path) -> Path:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", [ScenarioName.HEADING, ScenarioName.SPEED])
+@pytest.mark.parametrize("scenario", [Scenario.HEADING, Scenario.SPEED])
 def test_osm_synthetic_city_seeds_verified_or_documented(tmp_path, scenario):
     counts = run_seeds(_osm_city(tmp_path), scenario)
     assert counts["verified"] >= 0.8 * N_PAIRS, counts
 
 
-def _optimal_pairs(path: Path, scenario: ScenarioName, n: int, tmp_path: Path):
+def _optimal_pairs(path: Path, scenario: Scenario, n: int, tmp_path: Path):
     pairs = free_pairs(path, n, seed=12)
     out = []
     for i, (a, b) in enumerate(pairs):
@@ -143,7 +144,7 @@ def _optimal_pairs(path: Path, scenario: ScenarioName, n: int, tmp_path: Path):
 
 @needs_shared
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", [ScenarioName.HEADING, ScenarioName.SPEED])
+@pytest.mark.parametrize("scenario", [Scenario.HEADING, Scenario.SPEED])
 def test_shared_city_optimal_subset(tmp_path, scenario):
     outcomes = _optimal_pairs(SHARED_CITY, scenario, 2, tmp_path)
     assert outcomes.count("verified") >= 1, outcomes

@@ -84,7 +84,7 @@ def test_auth_validation_and_traversal(daemon: DaemonProcess) -> None:
     r = c.post("/v1/plans", json={"preset": "chicago-paper", "goal": "-500m,-500m"})
     assert r.status_code == 422, r.text
     assert r.json()["detail"][0]["loc"] == ["body", "goal"]
-    assert "outside the planning area by 707.1 m" in r.json()["detail"][0]["msg"]
+    assert "outside the area of interest by 707.11 m" in r.json()["detail"][0]["msg"]
     tower = tower_point(daemon)
     r = c.post("/v1/plans", json={"preset": "chicago-paper", "start": tower})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "start"]

@@ -169,14 +169,15 @@ def test_daemon_options_take_the_profile_fields():
 @pytest.fixture(scope="module")
 def profile_plans(tmp_path_factory):
     """The paper's query planned (seed) with each builtin profile, both scenarios."""
+    from gcs_planner.enums import Scenario
     from gcs_planner.errors import NoPathError
     from gcs_planner.service.pipeline import PlanContext, run_plan
-    from gcs_planner.service.request import Method, ScenarioName, chicago_paper_request
+    from gcs_planner.service.request import Method, chicago_paper_request
 
     out = {}
     ctx = None
     for name, profile in BUILTIN_PROFILES.items():
-        for scenario in ScenarioName:
+        for scenario in Scenario:
             req = chicago_paper_request(method=Method.SEED, profile=profile, scenario=scenario)
             if ctx is None:
                 ctx = PlanContext.load(req)

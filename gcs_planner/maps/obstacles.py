@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import asdict, dataclass
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
+from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError, GeodataError
 from gcs_planner.frames import LocalFrame
 from gcs_planner.maps.citymap import CityMap, load_map
@@ -29,23 +29,14 @@ from gcs_planner.maps.heights import DEFAULT_LEVEL_HEIGHT_M, HeightSource
 log = logging.getLogger(__name__)
 
 
-class UnknownHeight(Enum):
-    """What to do with a building whose height is unknown."""
+class UnknownHeight(ParseableEnum):
+    """What to do with a building whose height is unknown (``UnknownHeight.parse("ignore")``)."""
+
+    __label__ = "unknown-height"
 
     OBSTACLE = "obstacle"  #: treat it as taller than the cap (the safe side; default)
     IGNORE = "ignore"      #: leave it out
     ERROR = "error"        #: raise GeodataError naming the feature
-
-    @classmethod
-    def parse(cls, text: str | UnknownHeight) -> UnknownHeight:
-        """From a CLI/config string; the error lists the valid names."""
-        if isinstance(text, cls):
-            return text
-        try:
-            return cls(str(text).strip().lower())
-        except ValueError:
-            valid = ", ".join(m.value for m in cls)
-            raise ConfigError(f"unknown-height: {text!r} is not one of {valid}") from None
 
 
 @dataclass(frozen=True)

@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.enums import SearchMode
 from gcs_planner.errors import InputError, VerificationFailed
 from gcs_planner.frames import LocalFrame
 from gcs_planner.mission.items import Firmware, MissionPlan, VehicleKind
 from gcs_planner.plan.status import Method, PlanStatus
-from gcs_planner.planning.path import SearchMode
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
 from gcs_planner.vehicle import VehicleProfile
 

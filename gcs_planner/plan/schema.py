@@ -38,6 +38,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from gcs_planner.enums import SearchMode
 from gcs_planner.errors import ConfigError, PlanFileError
 from gcs_planner.frames import LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
@@ -57,7 +58,6 @@ from gcs_planner.plan.bundle import (
     PlanVerification,
     SeedSummary,
 )
-from gcs_planner.planning.path import SearchMode
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
 
 LIMIT_FIELDS = ("speed_max_m_s", "speed_min_m_s", "turn_rate_max_rad_s",

@@ -32,7 +32,7 @@ from gcs_planner.planning.path import (
     SeedPath,
 )
 from gcs_planner.planning.reference import ExactReference, exact_shortest_length_m
-from gcs_planner.planning.seed import plan_seed
+from gcs_planner.planning.seed import check_endpoint, plan_seed
 
 __all__ = [
     "ArcElement",
@@ -43,6 +43,7 @@ __all__ = [
     "PathSamples",
     "SearchMode",
     "SeedPath",
+    "check_endpoint",
     "exact_shortest_length_m",
     "plan_seed",
 ]

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum
 
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs_planner.enums import SearchMode
 from gcs_planner.errors import ConfigError
 
 __all__ = [
@@ -23,18 +23,6 @@ __all__ = [
     "SearchMode",
     "SeedPath",
 ]
-
-
-class SearchMode(Enum):
-    """Channel search mode.
-
-    FIRST: the first channel A* finds (the paper's Triplanner; locally shortest).
-    BEST: branch and bound over channels until no channel can be shorter by more than the
-    tolerance (within 1 % of the exact shortest path with clearance on test maps).
-    """
-
-    FIRST = "first"
-    BEST = "best"
 
 
 def _pt(v) -> tuple[float, float]:

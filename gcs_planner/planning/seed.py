@@ -39,7 +39,7 @@ from gcs_planner.planning.search import (
 )
 from gcs_planner.planning.verify import SegmentTable, path_clearance_m
 
-__all__ = ["plan_seed", "channel_path"]
+__all__ = ["plan_seed", "channel_path", "check_endpoint"]
 
 log = logging.getLogger(__name__)
 
@@ -65,27 +65,62 @@ def _segment_table(mesh: NavMesh) -> SegmentTable:
     return st
 
 
-def _check_endpoint(mesh: NavMesh, name: str, xy: tuple[float, float], r: float) -> int:
-    t = mesh.locate(xy)
+def check_endpoint(name: str, xy: tuple[float, float], r: float, *, area, obstacles,
+                   tree=None, in_free_space: bool | None = None,
+                   distance_m: float | None = None) -> None:
+    """The seed's rule for a start or goal: inside the area, in no obstacle, and at least the
+    clearance radius ``r`` from every obstacle *and from the area's boundary* (a disk of radius
+    r must fit there).  The one implementation: the seed search and the daemon's up-front
+    checks both call it.
+
+    ``area=None``: the area is not known to the caller (it depends on the request), so only
+    the obstacles are checked.  ``tree`` (an STRtree of ``obstacles``), ``in_free_space``
+    (known from a mesh lookup) and ``distance_m`` (the distance to the nearest obstacle or
+    boundary, known from the mesh) only save work.
+
+    Raises
+    ------
+    InputError
+        Naming ``name`` and the position: outside the area (by how much), inside obstacle i
+        (how deep), or closer than r (how close).
+    """
     where = f"({xy[0]:.2f}, {xy[1]:.2f})"
-    if t < 0:
-        pt = shapely.Point(xy)
-        if not mesh.area.covers(pt):
-            d = mesh.area.exterior.distance(pt)
+    pt = shapely.Point(xy)
+    if in_free_space is not True:
+        if area is not None and not area.covers(pt):
+            d = area.exterior.distance(pt)
             raise InputError(f"{name} {where} m is outside the area of interest by {d:.2f} m")
+        tree = tree if tree is not None else shapely.STRtree(list(obstacles))
+        for i in tree.query(pt, predicate="covered_by").tolist():
+            depth = obstacles[i].exterior.distance(pt)
+            raise InputError(f"{name} {where} m is inside obstacle {i} ({depth:.2f} m from its edge)")
+        if in_free_space is False:
+            raise InputError(f"{name} {where} m is not in the free space of the map")
+    if distance_m is None:
+        distance_m = float("inf") if area is None else float(area.boundary.distance(pt))
+        if len(obstacles):
+            tree = tree if tree is not None else shapely.STRtree(list(obstacles))
+            i = tree.query_nearest(pt)
+            if len(i):
+                distance_m = min(distance_m, float(obstacles[int(i[0])].distance(pt)))
+    if distance_m < r:
+        raise InputError(
+            f"{name} {where} m is {distance_m:.2f} m from the nearest obstacle or area boundary, "
+            f"less than the clearance radius {r:.2f} m"
+        )
+
+
+def _check_endpoint(mesh: NavMesh, name: str, xy: tuple[float, float], r: float) -> int:
+    """:func:`check_endpoint` with the mesh's point location and distances; the triangle."""
+    t = mesh.locate(xy)
+    if t < 0:
         tree = mesh._cache.get("obstacle_tree")
         if tree is None:
             tree = mesh._cache["obstacle_tree"] = shapely.STRtree(list(mesh.obstacles))
-        for i in tree.query(pt, predicate="covered_by").tolist():
-            depth = mesh.obstacles[i].exterior.distance(pt)
-            raise InputError(f"{name} {where} m is inside obstacle {i} ({depth:.2f} m from its edge)")
-        raise InputError(f"{name} {where} m is not in the free space of the map")
-    d = mesh.obstacle_distance_m(xy, search_m=r)
-    if d < r:
-        raise InputError(
-            f"{name} {where} m is {d:.2f} m from the nearest obstacle or area boundary, "
-            f"less than the clearance radius {r:.2f} m"
-        )
+        check_endpoint(name, xy, r, area=mesh.area, obstacles=mesh.obstacles, tree=tree,
+                       in_free_space=False)
+    check_endpoint(name, xy, r, area=mesh.area, obstacles=mesh.obstacles, in_free_space=True,
+                   distance_m=mesh.obstacle_distance_m(xy, search_m=r))
     return t
 
 

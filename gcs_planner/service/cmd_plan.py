@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from gcs_planner.enums import Scenario, SearchMode
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint
 from gcs_planner.limits import check_range
@@ -15,8 +16,6 @@ from gcs_planner.service.request import (
     PRESETS,
     Method,
     PlanRequest,
-    ScenarioName,
-    SearchName,
     parse_position,
 )
 from gcs_planner.units import parse_length_m
@@ -152,8 +151,8 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
     if args.goal:
         changes["goal"] = parse_position(args.goal, "--goal")
     changes["method"] = Method.parse(args.method)
-    changes["scenario"] = ScenarioName.parse(args.scenario)
-    changes["search"] = SearchName.parse(args.search)
+    changes["scenario"] = Scenario.parse(args.scenario)
+    changes["search"] = SearchMode.parse(args.search)
     profile = profile_from_args(args)
     changes["profile"] = profile
     if args.radius:

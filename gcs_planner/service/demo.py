@@ -18,10 +18,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gcs_planner.enums import Scenario, SearchMode
 from gcs_planner.mission.items import VehicleKind
 from gcs_planner.plan import PlanBundle, PlanStatus, plan_document
 from gcs_planner.service.pipeline import PlanContext, run_plan
-from gcs_planner.service.request import Method, ScenarioName, SearchName, chicago_paper_request
+from gcs_planner.service.request import Method, chicago_paper_request
 from gcs_planner.units import m_to_ft
 
 log = logging.getLogger(__name__)
@@ -105,7 +106,7 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
     # The paper's Triplanner takes the first channel A* finds (SearchMode.FIRST).  The paper's
     # limits (3-9 m/s, 25 deg/s) fit a small multirotor, which also takes off vertically at the
     # start point: the SITL flight uses ArduPilot's copter conventions.
-    base = chicago_paper_request(search=SearchName.FIRST, vehicle=VehicleKind.COPTER)
+    base = chicago_paper_request(search=SearchMode.FIRST, vehicle=VehicleKind.COPTER)
     progress("map", f"loading {base.map_path.name}, triangulating free space")
     context = PlanContext.load(base)
     om = context.obstacle_map
@@ -118,7 +119,7 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
 
     outcomes: dict[str, PlanBundle] = {}
     method = Method.OPTIMAL
-    for key, scenario in (("scenario1", ScenarioName.HEADING), ("scenario2", ScenarioName.SPEED)):
+    for key, scenario in (("scenario1", Scenario.HEADING), ("scenario2", Scenario.SPEED)):
         progress(key, f"{scenario.value} scenario: seed and optimal")
         req = base.with_(method=method, scenario=scenario)
         outcomes[key] = run_plan(req, out_dir / key, progress=stage_progress(key),
@@ -135,7 +136,7 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
         # a margin larger than the tracking error, as an operator would.
         progress("flight", f"re-planning scenario 2 with a {FLIGHT_SAFETY_MARGIN_M:g} m safety "
                  "margin for the flight")
-        flight_req = base.with_(method=method, scenario=ScenarioName.SPEED,
+        flight_req = base.with_(method=method, scenario=Scenario.SPEED,
                                 safety_margin_m=FLIGHT_SAFETY_MARGIN_M)
         outcomes["flight_plan"] = run_plan(flight_req, out_dir / "flight_plan",
                                            progress=stage_progress("flight plan"))

@@ -89,7 +89,6 @@ def seed_polyline_xy(seed) -> np.ndarray:
 def seed_summary(seed, limits, request, seed_traj, violation):
     """The :class:`~gcs_planner.plan.SeedSummary` of a seed path and its re-timed trajectory."""
     from gcs_planner.plan import SeedSummary
-    from gcs_planner.planning import SearchMode
     from gcs_planner.trajectory import seed_objective_of
 
     return SeedSummary(
@@ -97,7 +96,7 @@ def seed_summary(seed, limits, request, seed_traj, violation):
         objective_s=seed_objective_of(seed, limits),
         retimed_objective_s=None if seed_traj is None else float(seed_traj.t_s[-1]),
         query_ms=float(seed.query_time_s * 1e3), corridor_triangles=len(seed.corridor),
-        search=SearchMode(request.search.value) if request is not None else None,
+        search=request.search if request is not None else None,
         dynamically_feasible=None if seed_traj is None else violation is None,
         worst_violation=violation)
 
@@ -121,13 +120,12 @@ def build_bundle(*, request, status, error, om, context, limits, seed, seed_othe
         TrajectorySamples,
     )
     from gcs_planner.plan.files import summary_with_mission
-    from gcs_planner.planning import SearchMode
     from gcs_planner.trajectory import Scenario
 
     status = PlanStatus.parse(status)
     query = PlanQuery(
         method=Method.parse(request.method.value), scenario=Scenario.parse(request.scenario.value),
-        search=SearchMode(request.search.value), firmware=request.firmware,
+        search=request.search, firmware=request.firmware,
         vehicle=request.vehicle, preset=request.preset, map_path=str(request.map_path),
         start=_point(om, *start_xy), goal=_point(om, *goal_xy),
         alt_cap_m=float(request.alt_cap_m),

@@ -19,13 +19,12 @@ from dataclasses import dataclass, field, is_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from gcs_planner.enums import Scenario
 from gcs_planner.errors import ConfigError, PlannerError, TrajectoryInfeasible
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.service.request import (
     Method,
     PlanRequest,
-    ScenarioName,
-    SearchName,
     area_fits,
     request_planning_area,
 )
@@ -176,7 +175,7 @@ def seed_radius_m(request: PlanRequest, limits) -> float:
     """The seed's clearance radius: the request's, or the scenario's turn radius."""
     if request.radius_m is not None:
         return request.radius_m
-    if request.scenario is ScenarioName.SPEED:
+    if request.scenario is Scenario.SPEED:
         return limits.turn_radius_m(limits.speed_min_m_s)
     return limits.turn_radius_m(limits.speed_max_m_s)
 
@@ -206,9 +205,9 @@ def run_plan(
     """
     from gcs_planner.plan import PlanStatus, write_bundle
     from gcs_planner.plan.feasibility import dynamic_violation
-    from gcs_planner.planning import SearchMode, plan_seed
+    from gcs_planner.planning import plan_seed
     from gcs_planner.service import outputs
-    from gcs_planner.trajectory import Scenario, seed_trajectory
+    from gcs_planner.trajectory import seed_trajectory
 
     report = progress or _noop_progress
     out_dir = Path(out_dir)
@@ -219,11 +218,11 @@ def run_plan(
     om = context.obstacle_map
     frame: LocalFrame = om.frame
     limits = resolve_limits(request)
-    scenario = Scenario(request.scenario.value)
+    scenario = request.scenario
     start_xy = request.start.to_enu(frame)
     goal_xy = request.goal.to_enu(frame)
     radius = seed_radius_m(request, limits)
-    mode = SearchMode.BEST if request.search is SearchName.BEST else SearchMode.FIRST
+    mode = request.search
 
     check_endpoints(context, request, start_xy, goal_xy, radius)
     report("seed", 0.1, f"seed path at clearance {radius:.2f} m")
@@ -234,7 +233,7 @@ def run_plan(
                                    for _ in range(2)]
     seed = replace(seed, query_time_s=sorted(times)[1]) if is_dataclass(seed) else seed
     seed_other = None
-    if request.scenario is ScenarioName.SPEED and request.blend and request.method is Method.OPTIMAL:
+    if request.scenario is Scenario.SPEED and request.blend and request.method is Method.OPTIMAL:
         r_max = limits.turn_radius_m(limits.speed_max_m_s)
         if r_max > radius + 1e-9:
             try:

@@ -11,31 +11,13 @@ import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from gcs_planner.enums import ParseableEnum
+from gcs_planner.enums import Scenario, SearchMode
 from gcs_planner.errors import ConfigError, PlannerError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.plan.status import Method
 from gcs_planner.units import parse_length_m
 from gcs_planner.vehicle import DEFAULT_PROFILE, AltitudeDatum, VehicleProfile
-
-
-class ScenarioName(ParseableEnum):
-    """The paper's two scenarios: heading-rate control only, or heading-rate and speed control."""
-
-    __label__ = "scenario"
-
-    HEADING = "heading"
-    SPEED = "speed"
-
-
-class SearchName(ParseableEnum):
-    """Channel search: ``first`` is the paper's Triplanner; ``best`` is within 1 % of exact."""
-
-    __label__ = "search"
-
-    FIRST = "first"
-    BEST = "best"
 
 
 @dataclass(frozen=True)
@@ -111,7 +93,7 @@ class PlanRequest:
         GeoJSON city map.
     start, goal : Position
     method : Method
-    scenario : ScenarioName
+    scenario : Scenario
     radius_m : float or None
         Seed clearance radius; ``None`` → the scenario's turn radius (v_max/ω_max for heading,
         v_min/ω_max for speed).
@@ -138,8 +120,8 @@ class PlanRequest:
     start: Position
     goal: Position
     method: Method = Method.OPTIMAL
-    scenario: ScenarioName = ScenarioName.HEADING
-    search: SearchName = SearchName.BEST
+    scenario: Scenario = Scenario.HEADING
+    search: SearchMode = SearchMode.BEST
     radius_m: float | None = None
     alt_cap_m: float = parse_length_m("600ft")
     vertical_margin_m: float = parse_length_m("50ft")

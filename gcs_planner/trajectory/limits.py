@@ -9,21 +9,10 @@ import math
 from dataclasses import dataclass
 
 from gcs_planner import presets
-from gcs_planner.enums import ParseableEnum
+from gcs_planner.enums import Scenario
 from gcs_planner.errors import ConfigError
 
-
-class Scenario(ParseableEnum):
-    """Which optimal-control problem is solved.
-
-    ``HEADING``: speed fixed at the maximum, one control (heading acceleration ψ), five states.
-    ``SPEED``: controls ψ and the speed rate a, six states, speed between the limits.
-    """
-
-    __label__ = "scenario"
-
-    HEADING = "heading"
-    SPEED = "speed"
+__all__ = ["Scenario", "VehicleLimits"]
 
 
 @dataclass(frozen=True)

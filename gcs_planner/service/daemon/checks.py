@@ -1,9 +1,11 @@
 """Up-front checks of a plan request's endpoints in the daemon process (fast 422s).
 
 The planning workers would reject a start or goal outside the area, inside a tower or closer
-than the clearance radius to one, but only after the request has queued.  The daemon keeps the
-obstacles of its default context (map ingestion only, ~20 ms; no mesh) and answers such requests
-at once with 422 naming ``start`` or ``goal`` and the distance.  Requests with other map
+than the clearance radius to one or to the area's boundary, but only after the request has
+queued.  The daemon keeps the obstacles of its default context (map ingestion only, ~20 ms; no
+mesh) and answers such requests at once with 422 naming ``start`` or ``goal`` and the distance,
+by the seed's own rule (:func:`gcs_planner.planning.check_endpoint`, on the same obstacles the
+seed plans around: the footprints grown by the safety margin).  Requests with other map
 parameters (their own origin, cap or margin) are left to the workers.
 """
 
@@ -13,7 +15,7 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
-from gcs_planner.errors import PlannerError
+from gcs_planner.errors import InputError, PlannerError
 
 log = logging.getLogger(__name__)
 
@@ -36,12 +38,13 @@ class EndpointChecker:
     """
 
     def __init__(self, map_path: str, preset: str | None) -> None:
+        from shapely import STRtree
         from shapely.geometry import box
 
         from gcs_planner.frames import LocalFrame
         from gcs_planner.maps import build_obstacles, load_map
         from gcs_planner.service.daemon.planwork import base_request
-        from gcs_planner.service.pipeline import PlanContext
+        from gcs_planner.service.pipeline import PlanContext, grow_obstacles
 
         self.map_path = map_path
         self.preset = preset
@@ -58,12 +61,16 @@ class EndpointChecker:
             city, frame=LocalFrame(origin.lat_deg, origin.lon_deg), area_m=area,
             alt_cap_m=base.obstacle_cap_m, vertical_margin_m=base.vertical_margin_m,
             level_height_m=base.level_height_m)
+        om = self.obstacle_map
+        self.planning_obstacles = tuple(grow_obstacles(om.obstacles, om.area, base.safety_margin_m))
+        self._tree = STRtree(list(self.planning_obstacles))
+        # without a preset's fixed origin and size the planning area depends on the request's
+        # endpoints (gcs_planner.maps.area): then only the obstacles are checked here
+        self.area = om.area if base.origin is not None and base.area_size_m is not None else None
 
     def problems(self, req: dict[str, Any]) -> list[EndpointProblem]:
         """Problems of a normalised request (empty when fine or not checkable here)."""
-        import shapely
-        from shapely.geometry import Point
-
+        from gcs_planner.planning import check_endpoint
         from gcs_planner.service.daemon.planwork import to_plan_request
         from gcs_planner.service.pipeline import PlanContext, resolve_limits, seed_radius_m
 
@@ -77,26 +84,11 @@ class EndpointChecker:
         radius = seed_radius_m(request, resolve_limits(request))
         out = []
         for name, pos in (("start", request.start), ("goal", request.goal)):
-            x, y = pos.to_enu(om.frame)
-            p = Point(x, y)
-            where = f"{pos.as_text()} (ENU {x:.1f} m, {y:.1f} m)"
-            if not om.area.covers(p):
-                d = om.area.exterior.distance(p)
-                out.append(EndpointProblem(
-                    name, f"{where} is outside the planning area by {d:.1f} m"))
-                continue
-            if om.obstacles:
-                dists = shapely.distance(p, list(om.obstacles))
-                i = int(dists.argmin())
-                d = float(dists[i])
-                if d <= 0.0:
-                    out.append(EndpointProblem(
-                        name, f"{where} is inside obstacle {i} "
-                              f"(height {om.heights_m[i]:.0f} m)"))
-                elif d < radius - 1e-6:
-                    out.append(EndpointProblem(
-                        name, f"{where} is {d:.1f} m from obstacle {i}, closer than the "
-                              f"clearance radius {radius:.1f} m"))
+            try:
+                check_endpoint(name, pos.to_enu(om.frame), radius, area=self.area,
+                               obstacles=self.planning_obstacles, tree=self._tree)
+            except InputError as exc:
+                out.append(EndpointProblem(name, f"{exc} ({pos.as_text()})"))
         return out
 
 

@@ -25,8 +25,11 @@ from pydantic import (
     model_validator,
 )
 
+from gcs_planner.enums import Scenario
 from gcs_planner.errors import ConfigError
 from gcs_planner.limits import RANGES
+from gcs_planner.mission.items import Firmware, VehicleKind
+from gcs_planner.plan.status import Method
 from gcs_planner.units import parse_length_m
 
 #: Longest string accepted in any field (positions, quantities).
@@ -36,6 +39,18 @@ _STRICT = ConfigDict(extra="forbid", strict=True)
 Text = Annotated[str, StringConstraints(max_length=MAX_TEXT_CHARS)]
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 PRESETS = ("chicago-paper",)
+
+
+def _choice(enum_cls: type) -> Any:
+    """A field holding a member of the core's ``enum_cls``, given by its value (``"speed"``):
+    the one place these models are not strict, as JSON has no enum type."""
+    return Annotated[enum_cls, Field(strict=False)]
+
+
+MethodChoice = _choice(Method)
+ScenarioChoice = _choice(Scenario)
+FirmwareChoice = _choice(Firmware)
+VehicleChoice = _choice(VehicleKind)
 
 
 def _finite(value: float, what: str) -> float:
@@ -134,8 +149,8 @@ class PlanOptions(BaseModel):
         default=None, description="distance kept from every building, e.g. '5m' (default 0)")
     origin: Text | dict[Text, Number] | None = Field(default=None,
                                                      description="ENU origin 'LAT,LON'")
-    firmware: Literal["px4", "ardupilot"] | None = None
-    vehicle: Literal["plane", "copter"] | None = None
+    firmware: FirmwareChoice | None = None
+    vehicle: VehicleChoice | None = None
     figures: bool = Field(default=True, description="write plan.png and states.png")
     vehicle_profile: Literal["paper-group1", "multirotor-small", "fixedwing-small"] | None = \
         Field(default=None, description="builtin vehicle profile (default paper-group1)")
@@ -215,9 +230,9 @@ class PlanOptions(BaseModel):
         if self.origin is not None:
             out["origin"] = normalize_position(self.origin)
         if self.firmware is not None:
-            out["firmware"] = self.firmware
+            out["firmware"] = self.firmware.value
         if self.vehicle is not None:
-            out["vehicle"] = self.vehicle
+            out["vehicle"] = self.vehicle.value
         if not self.figures:
             out["figures"] = False
         if self.vehicle_profile is not None:
@@ -237,8 +252,8 @@ class PlanRequestBody(BaseModel):
         default=None, description="'LAT,LON', 'X,Y' with units, {lat_deg, lon_deg} or {x_m, y_m}"
     )
     goal: Text | dict[Text, Text | Number] | None = Field(default=None, description="as start")
-    method: Literal["seed", "optimal"] = "optimal"
-    scenario: Literal["heading", "speed"] = "heading"
+    method: MethodChoice = Method.OPTIMAL
+    scenario: ScenarioChoice = Scenario.HEADING
     preset: Literal["chicago-paper"] | None = None
     options: PlanOptions = Field(default_factory=PlanOptions)
 
@@ -263,8 +278,8 @@ class PlanRequestBody(BaseModel):
         return {
             "start": None if self.start is None else normalize_position(self.start),
             "goal": None if self.goal is None else normalize_position(self.goal),
-            "method": self.method,
-            "scenario": self.scenario,
+            "method": self.method.value,
+            "scenario": self.scenario.value,
             "preset": self.preset,
             "options": self.options.normalized(),
         }

@@ -68,15 +68,16 @@ def load_context(map_path: str, preset: str | None) -> WorkerContexts:
 
 def to_plan_request(map_path: str, default_preset: str | None, req: dict[str, Any]):
     """A stored request (``PlanRequestBody.normalized()``) → ``PlanRequest``."""
+    from gcs_planner.enums import Scenario
     from gcs_planner.frames import GeoPoint
     from gcs_planner.mission.items import Firmware, VehicleKind
-    from gcs_planner.service.request import Method, Position, ScenarioName
+    from gcs_planner.service.request import Method, Position
 
     preset = req.get("preset") or default_preset
     base = base_request(map_path, preset)
     changes: dict[str, Any] = {
         "method": Method.parse(req.get("method", "optimal")),
-        "scenario": ScenarioName.parse(req.get("scenario", "heading")),
+        "scenario": Scenario.parse(req.get("scenario", "heading")),
     }
     for name in ("start", "goal"):
         pos = req.get(name)
