@@ -1,7 +1,7 @@
 """A long route verifies to within 1 m (issue 14, item 6): on a synthetic city, a ~2 km route in
 both scenarios.  Each corridor phase is re-integrated from its own collocated start state, so the
 re-integration error is the phase's own and does not grow with the route; and the control
-polynomials stay within their limits between the collocation points too."""
+polynomials are checked between the collocation points too."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from gcs_planner.errors import PlannerError
 from gcs_planner.maps.synthetic import synthetic_city
 from gcs_planner.planning import NavMesh, plan_seed
 from gcs_planner.trajectory import Scenario, VehicleLimits, solve_optimal
-from gcs_planner.trajectory.verify import CONTROL_REL_TOL
 
 pytestmark = pytest.mark.slow
 
@@ -54,11 +53,12 @@ def test_two_km_route_verifies_within_one_metre(city, scenario):
     d = dict(ver.details)
     print(f"{scenario.value}: route {seed.length_m:.0f} m, {len(seed.corridor)} phases, "
           f"objective {res.objective_s:.2f} s, error {ver.max_reintegration_error_m:.4f} m, "
-          f"control excess {d['control_violation_rel']:.4f}, {res.mesh_refinements} passes")
+          f"control peak excess {d['control_peak_excess_rel']:.4f} (changes ω/v by "
+          f"{d['control_violation_rel']:.1e} of its limit), {res.mesh_refinements} passes")
     assert ver.verified, ver
     assert ver.max_reintegration_error_m < 1.0
     assert d["reintegrated_segments"] == len(seed.corridor)
-    assert d["control_violation_rel"] <= CONTROL_REL_TOL
+    assert d["control_violation_rel"] <= 1e-3
     assert ver.min_obstacle_distance_m >= 0.0
     # no faster than the straight line at max speed
     assert res.objective_s >= np.hypot(*np.subtract(seed.goal_xy_m, seed.start_xy_m)) / lim.speed_max_m_s

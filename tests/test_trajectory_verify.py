@@ -131,13 +131,15 @@ def test_solve_ivp_restarted_at_exact_events_agrees_and_is_not_worse(scenario) -
 
 
 def test_control_bound_is_checked_between_collocation_points() -> None:
-    """A control that is 0 at both ends of its interval (where a collocation check would look)
-    but peaks at 1.2 × the limit in the middle: the bounds check sees the peak, says when, and
-    refuses; the same shape at 0.995 × the limit passes."""
-    from gcs_planner.trajectory.verify import CONTROL_REL_TOL, verify
+    """A control that is 0 at both ends of its 2 s interval (where a check at collocation points
+    could look) but peaks above the limit in the middle: the check sees the peak and when, and
+    integrates the excess (what clipping changes in ω).  At 1.2 × the limit that change is 0.1 %
+    of ω_max or more: refused; at 1.01 × it is far below: accepted, the peak still reported."""
+    from gcs_planner.trajectory.verify import verify
 
     cap = PAPER.heading_accel_max_rad_s2
     start = [0.0, 0.0, 0.0, 0.0, PAPER.speed_max_m_s]
+    sig = np.linspace(0.0, 1.0, 200_001)
 
     def check(peak: float):
         c = np.array([[-4.0 * peak * cap, 4.0 * peak * cap, 0.0]])  # 4 peak σ(1 - σ)
@@ -145,14 +147,20 @@ def test_control_bound_is_checked_between_collocation_points() -> None:
         ver = verify(control=hist, start_state=start, duration_s=2.0, state_t_s=np.array([0.0]),
                      state_xy_m=np.array([[0.0, 0.0]]), limits=PAPER, scenario=Scenario.HEADING,
                      obstacles=())
-        return ver, dict(ver.details)
+        excess = np.maximum(np.polyval(c[0], sig) - cap, 0.0)
+        d_omega = 2.0 * float(np.sum(excess[1:] + excess[:-1]) / 2 * (sig[1] - sig[0]))
+        return ver, dict(ver.details), d_omega
 
-    ver, d = check(1.2)
+    ver, d, d_omega = check(1.2)
     assert not ver.bounds_ok and not ver.verified
-    assert d["control_violation_rel"] == pytest.approx(0.2, rel=1e-9)
-    assert d["control_violation_t_s"] == pytest.approx(1.0, abs=0.01)
-    ver, d = check(1.0 + 0.5 * CONTROL_REL_TOL)
-    assert ver.bounds_ok and d["control_violation_rel"] == pytest.approx(0.5 * CONTROL_REL_TOL)
+    assert d["control_peak_excess_rel"] == pytest.approx(0.2, rel=1e-9)
+    assert d["control_peak_excess_t_s"] == pytest.approx(1.0, abs=0.01)
+    assert d["control_violation_rel"] == pytest.approx(d_omega / PAPER.turn_rate_max_rad_s, rel=1e-6)
+    assert d["control_violation_rel"] > 1e-3
+    ver, d, d_omega = check(1.01)
+    assert ver.bounds_ok and ver.verified
+    assert d["control_peak_excess_rel"] == pytest.approx(0.01, rel=1e-6)
+    assert d["control_violation_rel"] == pytest.approx(d_omega / PAPER.turn_rate_max_rad_s, rel=1e-4)
 
 
 def test_each_phase_is_reintegrated_from_its_own_start() -> None:

@@ -198,10 +198,12 @@ class PlanVerification:
     min_obstacle_distance_m: float | None = None
     bounds_ok: bool | None = None
     error: str | None = None
-    #: the largest excess of a control polynomial over its limit where it interpolates (between
-    #: the collocation points too), and beyond an interval's last collocation point, relative
+    #: the control polynomials checked over whole intervals (between the collocation points
+    #: too): the largest change clipping them makes to ω or v within an interval, relative to
+    #: that state's limit (bounds hold up to 1e-3), and the largest pointwise excess, relative
+    #: to the control's limit
     control_violation_rel: float | None = None
-    control_extrapolated_excess_rel: float | None = None
+    control_peak_excess_rel: float | None = None
 
 
 @dataclass(frozen=True)

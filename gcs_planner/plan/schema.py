@@ -17,7 +17,7 @@ Every key is SI with the unit in its name.  Top level:
   ``compute_time_s`` (all solves, both blended candidates included), ``iterations``,
   ``mesh_refinements``, ``solver_status``, the verification (``verified``,
   ``max_reintegration_error_m``, ``min_obstacle_distance_m``, ``bounds_ok``, ``error``,
-  ``control_violation_rel``, ``control_extrapolated_excess_rel``) and, in
+  ``control_violation_rel``, ``control_peak_excess_rel``) and, in
   the speed scenario, ``blend`` (``chosen``, ``candidates``);
 - bounds: ``lower_bound_s`` (shortest obstacle-free path over max speed), ``corridor_bound_s``
   (shortest zero-clearance path inside the optimum's corridor over max speed),
@@ -114,7 +114,7 @@ def _optimal_json(o: OptimalSummary, v: PlanVerification | None) -> dict:
                     "max_reintegration_error_m": v.max_reintegration_error_m,
                     "min_obstacle_distance_m": v.min_obstacle_distance_m,
                     "bounds_ok": v.bounds_ok})
-        for key in ("control_violation_rel", "control_extrapolated_excess_rel"):
+        for key in ("control_violation_rel", "control_peak_excess_rel"):
             if getattr(v, key) is not None:
                 out[key] = getattr(v, key)
         if v.error:
@@ -275,7 +275,7 @@ def _read_optimal(o: Mapping | None, status: PlanStatus, version: int, where: st
         min_obstacle_distance_m=_num(o.get("min_obstacle_distance_m")),
         bounds_ok=o.get("bounds_ok"), error=o.get("error"),
         control_violation_rel=_num(o.get("control_violation_rel")),
-        control_extrapolated_excess_rel=_num(o.get("control_extrapolated_excess_rel")))
+        control_peak_excess_rel=_num(o.get("control_peak_excess_rel")))
     return opt, verification
 
 

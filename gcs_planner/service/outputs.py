@@ -149,7 +149,7 @@ def build_bundle(*, request, status, error, om, context, limits, seed, seed_othe
                 min_obstacle_distance_m=float(v.min_obstacle_distance_m), bounds_ok=bool(v.bounds_ok),
                 error=error if status is not PlanStatus.OK else None,
                 control_violation_rel=dict(v.details).get("control_violation_rel"),
-                control_extrapolated_excess_rel=dict(v.details).get("control_extrapolated_excess_rel"))
+                control_peak_excess_rel=dict(v.details).get("control_peak_excess_rel"))
         else:
             optimal = OptimalSummary(solver_status=extra.get("solver_status"),
                                      compute_time_s=extra.get("compute_time_s"))

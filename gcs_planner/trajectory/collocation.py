@@ -207,11 +207,6 @@ class PhaseSolution:
         xs.append(self.x[:, -1:])
         return np.concatenate(ss), np.hstack(xs)
 
-    def control_last_points(self) -> list[float]:
-        """Per interval, the σ ∈ [0, 1) of its last collocation point (beyond it, up to the
-        interval's end, :meth:`control_pieces` is the polynomial extrapolated)."""
-        return [0.5 * (float(lgr_points(n)[-1]) + 1.0) for n in self.mesh.degrees]
-
     def control_pieces(self) -> list[tuple[float, float, np.ndarray]]:
         """(s_start, s_end, coefficients (nu, N) in σ ∈ [0, 1], highest first) per interval:
         the Lagrange polynomial through the collocated controls."""

@@ -30,15 +30,12 @@ from gcs_planner.trajectory.collocation import (
     LGRTranscription,
     PhaseMesh,
     PhaseSolution,
-    _control_fit_matrix,
     lagrange_matrix,
     lgr_diff_matrix,
     lgr_points,
     lgr_quadrature_weights,
 )
 from gcs_planner.trajectory.problem import OptimalControlProblem
-from gcs_planner.trajectory.reintegration import ControlHistory
-from gcs_planner.trajectory.verify import CONTROL_REL_TOL
 
 
 @dataclass(frozen=True)
@@ -52,23 +49,8 @@ class RefinementSettings:
 #: Overshoot of the scaled ω̂ / v̂ interpolant beyond its bound that is tolerated (= the
 #: verification's relative bound tolerance); more counts as interval error.
 OVERSHOOT_TOL = 1e-3
-#: Excess of the scaled control polynomial over ±1 (anywhere in its interval) that refinement
-#: tolerates: half the verification's control tolerance (:data:`.verify.CONTROL_REL_TOL`).
-#: Smaller is not reachable by refinement: in intervals of a few hundredths of a second the
-#: collocated controls next to a bound carry noise at the NLP tolerance (values such as 0.976,
-#: 0.999, 0.985, 0.993), and the polynomial through them overshoots by up to ~1 %.
-CONTROL_OVERSHOOT_TOL = 0.5 * CONTROL_REL_TOL
 #: Flagged (switch) intervals are cut at their switch once their error exceeds this × tolerance.
 SWITCH_FACTOR = 0.1
-
-
-def control_overshoot(coeffs: np.ndarray, last_point: float) -> float:
-    """Largest excess over ±1 of the scaled control polynomials ``coeffs`` (nu, N) where they
-    interpolate, σ ∈ [0, ``last_point``] (the last collocation point), exact
-    (:meth:`~gcs_planner.trajectory.reintegration.ControlHistory.max_violation`'s measure)."""
-    hist = ControlHistory(np.array([0.0, 1.0]), [coeffs], -np.ones(len(coeffs)),
-                          np.ones(len(coeffs)), [last_point])
-    return hist.max_violation()[0]
 
 
 @lru_cache(maxsize=64)
@@ -127,12 +109,8 @@ def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolutio
         err = np.abs(xhat - xi[:, 1:]).max(axis=1) / denom
         over = max(0.0, float(np.max(xi[4:] - hi[4:, None])), float(np.max(lo[4:, None] - xi[4:])))
         over = over if over > OVERSHOOT_TOL else 0.0
-        # the control polynomial between (and beyond the last of) the collocation points: an
-        # excess over its bound is error too (the verification's bounds check sees it there)
-        over_u = control_overshoot(uk @ _control_fit_matrix(n), 0.5 * (lgr_points(n)[-1] + 1.0))
-        over_u = over_u if over_u > CONTROL_OVERSHOOT_TOL else 0.0
-        clipped = bool(np.any(np.abs(raw) > 1.0 + 1e-6)) or over_u > 0
-        e = max(float(err.max()), over, over_u)
+        clipped = bool(np.any(np.abs(raw) > 1.0 + 1e-6))
+        e = max(float(err.max()), over)
         if position is not None and position.total_s > 0:
             d = np.abs(xhat - xi[:, 1:]).max(axis=1)          # absolute, scaled units
             t_left = max(position.total_s - (t0_s + b[k + 1] * ph.duration_s), 0.0)

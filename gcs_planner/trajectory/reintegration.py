@@ -40,15 +40,11 @@ class ControlHistory:
         Interval boundaries, absolute time, non-decreasing.
     coeffs : sequence of ndarray (nu, d+1)
         Per interval, power-basis coefficients (highest first) in σ = (t − b_k)/(b_{k+1} − b_k).
-    last_points : sequence of float, optional
-        Per interval, the σ of its last collocation point (LGR: below 1, the interval's end is
-        not one); beyond it the polynomial is extrapolated.  Default 1 (every σ interpolated).
     """
 
     def __init__(self, breaks_s: np.ndarray, coeffs: Sequence[np.ndarray], lower: np.ndarray,
-                 upper: np.ndarray, last_points: Sequence[float] | None = None) -> None:
+                 upper: np.ndarray) -> None:
         keep = [k for k in range(len(coeffs)) if breaks_s[k + 1] - breaks_s[k] > 1e-12]
-        self.last_points = [1.0 if last_points is None else float(last_points[k]) for k in keep]
         self.starts = [float(breaks_s[k]) for k in keep]
         self.widths = [float(breaks_s[k + 1] - breaks_s[k]) for k in keep]
         self.coeffs = [[list(map(float, row)) for row in np.asarray(coeffs[k])] for k in keep]
@@ -96,35 +92,32 @@ class ControlHistory:
                 if a >= t0_s - eps and a + w <= t1_s + eps]
         return ControlHistory(np.array([self.starts[k] for k in keep] + [float(t1_s)]),
                               [self.coeffs[k] for k in keep], np.asarray(self.lower),
-                              np.asarray(self.upper), [self.last_points[k] for k in keep])
+                              np.asarray(self.upper))
 
-    def max_violation(self) -> tuple[float, float, float]:
-        """How far the *unclipped* polynomials leave their limits, relative to the limit.
+    def excess(self) -> tuple[float, float, list[float]]:
+        """How far the *unclipped* polynomials leave their limits, over every whole piece
+        (between the collocation points and beyond the last one, not only at them).
 
-        Returns (excess, t_s, extrapolated): the largest excess where a piece interpolates (at
-        and between its collocation points: σ ∈ [0, last point], exact — end points and real
-        critical points, :func:`poly_range`) and when; and the largest excess beyond a piece's
-        last collocation point, where the polynomial is only extrapolated (reported: the
-        re-integration applies it clipped, and the position error covers the difference).
+        Returns (peak, t_s, impulses): the largest excess over a limit relative to that limit
+        (exact: end points and real critical points, :func:`poly_range`) and when it happens;
+        and per control, the largest excess integrated over one piece, ∫ (|u| − limit)⁺ dt
+        (exact, between the polynomial's crossings of the limit): by how much clipping the
+        control to its limit changes the state it drives (ω for ψ, v for a) within a piece.
         """
-        worst, t_worst, extra = 0.0, self.starts[0] if self.starts else 0.0, 0.0
-        for a, w, rows, last in zip(self.starts, self.widths, self.coeffs, self.last_points,
-                                    strict=True):
-            for row, lo, hi in zip(rows, self.lower, self.upper, strict=True):
+        peak, t_peak = 0.0, self.starts[0] if self.starts else 0.0
+        impulses = [0.0] * len(self.lower)
+        for a, w, rows in zip(self.starts, self.widths, self.coeffs, strict=True):
+            for i, (row, lo, hi) in enumerate(zip(rows, self.lower, self.upper, strict=True)):
                 c = np.asarray(row, float)
-                cap = max(abs(lo), abs(hi))
-                inner = _compose_affine(c, last, 0.0) if last < 1.0 else c
-                umin, umax = poly_range(inner, lo, hi)
-                excess = max(umax - hi, lo - umin, 0.0) / cap
-                if excess > worst:
+                umin, umax = poly_range(c, lo, hi)
+                if umin >= lo and umax <= hi:
+                    continue
+                rel = max(umax - hi, lo - umin) / max(abs(lo), abs(hi))
+                if rel > peak:
                     sig = np.linspace(0.0, 1.0, 201)
-                    t_worst = a + w * last * float(sig[np.argmax(np.abs(np.polyval(inner, sig)))])
-                    worst = excess
-                if last < 1.0:
-                    tail = _compose_affine(c, 1.0 - last, last)
-                    umin, umax = poly_range(tail, lo, hi)
-                    extra = max(extra, max(umax - hi, lo - umin, 0.0) / cap)
-        return worst, t_worst, extra
+                    peak, t_peak = rel, a + w * float(sig[np.argmax(np.abs(np.polyval(c, sig)))])
+                impulses[i] = max(impulses[i], w * _outside_integral(c, lo, hi))
+        return peak, t_peak, impulses
 
     def eval_in(self, k: int, t: float) -> list[float]:
         """u(t) from interval ``k``'s polynomial (also at its right end, where u may jump)."""
@@ -209,6 +202,26 @@ def poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[
         pts.extend(float(z.real) for z in r if abs(z.imag) < 1e-9 and 0.0 < z.real < 1.0)
     vals = np.polyval(c, np.asarray(pts))
     return float(vals.min()), float(vals.max())
+
+
+def _outside_integral(c: np.ndarray, lo: float, hi: float) -> float:
+    """∫₀¹ of the part of polynomial ``c`` outside [lo, hi]: (p − hi)⁺ + (lo − p)⁺, exactly."""
+    cuts = {0.0, 1.0}
+    for bound in (lo, hi):
+        if len(c) > 1:
+            r = np.roots(np.polysub(c, [bound]))
+            cuts.update(float(z.real) for z in r if abs(z.imag) < 1e-9 and 0.0 < z.real < 1.0)
+    prim = np.polyint(c)
+    edges = sorted(cuts)
+    total = 0.0
+    for s0, s1 in zip(edges[:-1], edges[1:], strict=True):
+        mid = _horner(c, 0.5 * (s0 + s1))
+        area = _horner(prim, s1) - _horner(prim, s0)
+        if mid > hi:
+            total += area - hi * (s1 - s0)
+        elif mid < lo:
+            total += lo * (s1 - s0) - area
+    return total
 
 
 def _compose_affine(c: np.ndarray, d: float, s0: float) -> np.ndarray:

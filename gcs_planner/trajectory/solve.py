@@ -133,7 +133,6 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     starts = np.concatenate([[0.0], np.cumsum([ph.duration_s for ph in phases])])
     breaks, coeffs = [], []
     st_t, st_xy = [], []
-    last_points: list[float] = []
     samples: dict[str, list] = {k: [] for k in ("t_s", "x_m", "y_m", "heading_rad", "heading_rate_rad_s",
                                               "speed_m_s", "u_heading_accel_rad_s2", "u_accel_m_s2", "phase")}
     for p, ph in enumerate(phases):
@@ -141,20 +140,19 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
         for s0, _s1, c in ph.control_pieces():
             breaks.append(t0 + T * s0)
             coeffs.append(c * cscale[:, None])
-        last_points.extend(ph.control_last_points())
         s_pts = ph.state_points()
         phys = problem.to_physical(p, ph.x)
         st_t.append(t0 + T * s_pts)
         st_xy.append(np.stack([phys["x_m"], phys["y_m"]], -1))
     breaks.append(starts[-1])
     lo = -problem.control_scale()
-    hist = ControlHistory(np.asarray(breaks), coeffs, lo, -lo, last_points)
+    hist = ControlHistory(np.asarray(breaks), coeffs, lo, -lo)
     # dense samples: every mesh interval of every phase on a grid fine enough for plots and
     # missions, both ends included, so the CSV holds both sides of every control jump (two rows
     # at one time: the end of an interval, then the start of the next); states are the
     # collocation interpolants, controls the polynomials the verification integrates, unclipped
-    # (the verification's bounds check holds them within CONTROL_REL_TOL of their limits over
-    # each whole interval; where they exceed a limit the integrator clips, as a vehicle does)
+    # (where they cross a limit between collocation points the verification's integrator clips,
+    # as a vehicle does, and its bounds check measures by how much: ControlHistory.excess)
     for p, ph in enumerate(phases if dense else ()):
         t0, T = starts[p], ph.duration_s
         pieces = ph.control_pieces()

@@ -46,10 +46,6 @@ class TrapPhase:
         s = np.linspace(0.0, 1.0, per_point * (self.x.shape[1] - 1) + 1)
         return s, self.evaluate(s)[0]
 
-    def control_last_points(self) -> list[float]:
-        """Every piece interpolates its nodes up to its end (σ = 1)."""
-        return [1.0] * (len(self.state_points()) - 1)
-
     def control_pieces(self) -> list[tuple[float, float, np.ndarray]]:
         nodes = self.state_points()
         return [(float(nodes[i]), float(nodes[i + 1]),

@@ -28,13 +28,6 @@ from gcs_planner.trajectory.reintegration import ControlHistory, reintegrate
 log = logging.getLogger(__name__)
 
 
-#: Relative excess of a control polynomial over its limit that the bounds check accepts
-#: (states: ``bounds_rel_tol``, 0.1 %).  Checked on the whole polynomial of every interval, not
-#: only at the collocation points; mesh refinement keeps it below half this
-#: (:data:`.mesh.CONTROL_OVERSHOOT_TOL`, where the reason it cannot be 0.1 % is given).
-CONTROL_REL_TOL = 1e-2
-
-
 @dataclass(frozen=True)
 class Verification:
     """Outcome of the independent check (SI).
@@ -102,15 +95,19 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
            state_t_s: np.ndarray, state_xy_m: np.ndarray, limits: VehicleLimits,
            scenario: Scenario, obstacles: Sequence[Polygon], tolerance_m: float = 1.0,
            safety_margin_m: float = 0.0, dense_dt_s: float = 0.1,
-           bounds_rel_tol: float = 1e-3, control_rel_tol: float = CONTROL_REL_TOL,
+           bounds_rel_tol: float = 1e-3,
            method: str = "solve_ivp", events_out: list[float] | None = None,
            events_s: Sequence[float] | None = None,
            anchors: Sequence[tuple[float, Sequence[float]]] | None = None) -> Verification:
     """Re-integrate ``control`` and check error, clearance and bounds (see the module docstring).
 
     ``state_t_s`` / ``state_xy_m`` (n,), (n, 2) are the collocated positions to compare with;
-    The control bound is checked on ``control``'s unclipped polynomials over every whole piece
-    (:meth:`.ControlHistory.max_violation`), relative tolerance ``control_rel_tol``.
+    The control bounds are checked on ``control``'s unclipped polynomials over every whole piece
+    (:meth:`.ControlHistory.excess`): a polynomial may cross its limit between collocation
+    points only where the excess, integrated over the piece, changes the state it drives (ω
+    for ψ, v for a) by at most ``bounds_rel_tol`` of that state's limit — the tolerance of the
+    state bounds; ``control_violation_rel`` is that change over the tolerance's base, and
+    ``control_peak_excess_rel`` / ``_t_s`` the largest pointwise excess and when.
     ``method``: ``"solve_ivp"`` (default: the independent verification, scipy's DOP853) or
     ``"auto"`` (the piecewise-exact integrator, used inside mesh refinement for speed).
     ``events_out`` / ``events_s``: see :func:`.reintegration.reintegrate` (an exact run's kink and
@@ -149,16 +146,20 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
         viol_v = max(0.0, float(traj[4].max()) - v_hi, v_lo - float(traj[4].min()))
     else:
         viol_v = 0.0
-    # the control polynomials everywhere (between the collocation points, and from the last
-    # point to each interval's end), not only at the points where the NLP holds them
-    viol_u, t_viol_u, extrapolated_u = control.max_violation()
+    # the control polynomials over every whole interval (between the collocation points and
+    # beyond the last one), not only at the points where the NLP holds them: the integrated
+    # excess over a limit is what clipping it changes in ω (ψ) or v (a), held to the same
+    # tolerance as ω and v themselves; the peak excess is reported
+    peak_u, t_peak_u, impulses = control.excess()
+    state_caps = [w_max, v_hi][:len(impulses)]
+    viol_u = max([imp / cap for imp, cap in zip(impulses, state_caps, strict=True)], default=0.0)
     bounds_ok = (viol_w <= bounds_rel_tol * w_max and viol_v <= bounds_rel_tol * v_hi
-                 and viol_u <= control_rel_tol)
+                 and viol_u <= bounds_rel_tol)
     verified = bool(max_err < tolerance_m and clearance >= safety_margin_m and bounds_ok
                     and np.all(np.isfinite(traj)))
     details = (("turn_rate_violation_rad_s", viol_w), ("speed_violation_m_s", viol_v),
-               ("control_violation_rel", viol_u), ("control_violation_t_s", t_viol_u),
-               ("control_extrapolated_excess_rel", extrapolated_u),
+               ("control_violation_rel", viol_u), ("control_peak_excess_rel", peak_u),
+               ("control_peak_excess_t_s", t_peak_u),
                ("tolerance_m", float(tolerance_m)),
                ("safety_margin_m", float(safety_margin_m)),
                ("final_position_error_m", float(err[-1]) if err.size else 0.0),
