@@ -26,6 +26,7 @@ from gcs_planner.frames import LocalFrame
 from gcs_planner.mission.items import Firmware, MissionPlan, VehicleKind
 from gcs_planner.plan.status import Method, PlanStatus
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
+from gcs_planner.trajectory.result import TrajectorySamples
 from gcs_planner.vehicle import VehicleProfile
 
 #: plan.json schema version this package writes (1 = files without ``schema_version``).
@@ -239,58 +240,6 @@ class PlanBounds:
         if objective_s is None or bound_s is None or bound_s <= 0:
             return None
         return float(objective_s) / float(bound_s) - 1.0
-
-
-#: Columns of a trajectory's samples, in order (SI, ENU, heading CCW from +x, unwrapped).
-SAMPLE_FIELDS = ("t_s", "x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s",
-                 "u_heading_accel_rad_s2", "u_accel_m_s2", "phase")
-
-
-@dataclass(frozen=True)
-class TrajectorySamples:
-    """A trajectory as samples in time (arrays of one length; SI, ENU).
-
-    Controls are piecewise: at a control discontinuity two samples share one time, the first
-    holding the value before and the second the value after (see ``trajectory.csv`` in the
-    README for the interpolation rule).
-    """
-
-    t_s: np.ndarray
-    x_m: np.ndarray
-    y_m: np.ndarray
-    heading_rad: np.ndarray
-    heading_rate_rad_s: np.ndarray
-    speed_m_s: np.ndarray
-    u_heading_accel_rad_s2: np.ndarray
-    u_accel_m_s2: np.ndarray
-    phase: np.ndarray
-
-    def __post_init__(self) -> None:
-        n = len(np.asarray(self.t_s))
-        for name in SAMPLE_FIELDS:
-            arr = np.array(getattr(self, name), dtype=int if name == "phase" else float)
-            if arr.shape != (n,):
-                raise InputError(f"TrajectorySamples.{name}: expected shape ({n},), got "
-                                 f"{arr.shape}")
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        if n < 2:
-            raise InputError(f"TrajectorySamples: needs at least two samples, got {n}")
-        if np.any(np.diff(self.t_s) < 0):
-            raise InputError("TrajectorySamples.t_s must be non-decreasing")
-
-    @classmethod
-    def of(cls, traj: Any) -> TrajectorySamples:
-        """The samples of anything with the :data:`SAMPLE_FIELDS` arrays (a TrajectoryResult)."""
-        return cls(**{name: getattr(traj, name) for name in SAMPLE_FIELDS})
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.t_s[-1] - self.t_s[0])
-
-    @property
-    def xy_m(self) -> np.ndarray:
-        return np.column_stack([self.x_m, self.y_m])
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,67 @@ from gcs_planner.errors import InputError
 from gcs_planner.trajectory.limits import Scenario
 from gcs_planner.trajectory.verify import Verification
 
+#: Columns of a trajectory's samples, in order (SI, ENU, heading CCW from +x, unwrapped).
 ARRAY_FIELDS = ("t_s", "x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s",
                 "u_heading_accel_rad_s2", "u_accel_m_s2", "phase")
+SAMPLE_FIELDS = ARRAY_FIELDS
+
+
+def _set_sample_arrays(obj: object, owner: str, *, read_only: bool) -> int:
+    """Coerce ``obj``'s :data:`ARRAY_FIELDS` to arrays of one length (``phase`` int, the rest
+    float; read-only copies with ``read_only``), check ``t_s`` never decreases; the length."""
+    n = len(np.asarray(obj.t_s))
+    for name in ARRAY_FIELDS:
+        value = getattr(obj, name)
+        dtype = int if name == "phase" else float
+        arr = np.array(value, dtype=dtype) if read_only else np.asarray(value, dtype=dtype)
+        if arr.shape != (n,):
+            raise InputError(f"{owner}.{name}: expected shape ({n},), got {arr.shape}")
+        if read_only:
+            arr.setflags(write=False)
+        object.__setattr__(obj, name, arr)
+    if n and np.any(np.diff(obj.t_s) < 0):
+        raise InputError(f"{owner}.t_s must be non-decreasing")
+    return n
+
+
+@dataclass(frozen=True)
+class TrajectorySamples:
+    """A trajectory as samples in time (arrays of one length; SI, ENU; read-only): what a plan
+    keeps of a :class:`TrajectoryResult` and what ``trajectory.csv`` holds.
+
+    Controls are piecewise: at a control discontinuity two samples share one time, the first
+    holding the value before and the second the value after (see ``trajectory.csv`` in the
+    README for the interpolation rule).
+    """
+
+    t_s: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    heading_rate_rad_s: np.ndarray
+    speed_m_s: np.ndarray
+    u_heading_accel_rad_s2: np.ndarray
+    u_accel_m_s2: np.ndarray
+    phase: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = _set_sample_arrays(self, "TrajectorySamples", read_only=True)
+        if n < 2:
+            raise InputError(f"TrajectorySamples: needs at least two samples, got {n}")
+
+    @classmethod
+    def of(cls, traj: object) -> TrajectorySamples:
+        """The samples of anything with the :data:`SAMPLE_FIELDS` arrays (a TrajectoryResult)."""
+        return cls(**{name: getattr(traj, name) for name in SAMPLE_FIELDS})
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0])
+
+    @property
+    def xy_m(self) -> np.ndarray:
+        return np.column_stack([self.x_m, self.y_m])
 
 
 @dataclass(frozen=True)
@@ -78,14 +137,7 @@ class TrajectoryResult:
     label: str = ""
 
     def __post_init__(self) -> None:
-        n = len(np.asarray(self.t_s))
-        for name in ARRAY_FIELDS:
-            arr = np.asarray(getattr(self, name), dtype=int if name == "phase" else float)
-            if arr.shape != (n,):
-                raise InputError(f"TrajectoryResult.{name} must have shape ({n},), got {arr.shape}")
-            object.__setattr__(self, name, arr)
-        if n and np.any(np.diff(self.t_s) < 0):
-            raise InputError("TrajectoryResult.t_s must be non-decreasing")
+        _set_sample_arrays(self, "TrajectoryResult", read_only=False)
 
     @property
     def verified(self) -> bool:
