@@ -194,7 +194,7 @@ def test_fuzz_upload_client_port() -> None:
 def test_fuzz_daemon_vehicle_link_port() -> None:
     """Datagrams at the daemon's vehicle link: its thread keeps running and what
     ``/v1/vehicles`` serves stays plain JSON (no NaN/Infinity, no exception)."""
-    from gcs_planner.service.daemon.vehicles import VehicleManager
+    from gcs_planner.link.fleet import VehicleManager
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -101,7 +101,7 @@ def test_without_system_ids_any_vehicle_is_heard() -> None:
 
 
 def test_daemon_vehicle_manager_ignores_unconfigured_system_ids() -> None:
-    from gcs_planner.service.daemon.vehicles import VehicleManager
+    from gcs_planner.link.fleet import VehicleManager
 
     port = _free_port()
     manager = VehicleManager([f"udpin:127.0.0.1:{port}"], tlog_dir=None, system_ids=(1,))

@@ -112,18 +112,34 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
         r = c.post(f"/v1/plans/{plan_id}/upload",
                    json={"system_id": 1, "mode": "mission", "fence": True, "start": True})
         assert r.status_code == 202, r.text
-        up = wait_state(c, f"/v1/uploads/{r.json()['id']}", UP_FINAL, 60)
-        assert up["state"] == "done" and up["verified"], up
+        up_url = f"/v1/uploads/{r.json()['id']}"
+        # pre-flight checks, verified upload, the start flow: then the job follows the flight
+        up = wait_state(c, up_url, ("flying", *UP_FINAL), 120)
+        assert up["state"] in ("flying", "done"), up  # (a fast sim may finish in seconds)
+        assert up["result"]["preflight"]["ok"] and up["result"]["verified"], up["result"]
         assert up["result"]["mission"]["verified"] and up["result"]["fence"]["verified"]
         assert up["result"]["mission"]["count"] == n_items
-        assert up["result"]["start"][-1].startswith("mission_start")
+        assert up["result"]["start"][-1] == "started" and "arm" in up["result"]["start"]
         # the flight takes ~130 s of sim time: the deadline is on the sim's clock
-        v = wait_until(lambda: (lambda v: v if v["mission"]["complete"] else None)(
-            vehicle(c, 1)), sim=sim, sim_s=900, poll_s=0.25,
-            what="GET /v1/vehicles reporting the Chicago mission complete")
+        try:
+            v = wait_until(lambda: (lambda v: v if v["mission"]["complete"] else None)(
+                vehicle(c, 1)), sim=sim, sim_s=900, poll_s=0.25,
+                what="GET /v1/vehicles reporting the Chicago mission complete")
+        except TimeoutError as exc:  # say what the job saw (a watch action, an error)
+            raise AssertionError(f"{exc}; the job: {c.get(up_url).json()}") from exc
         assert v["mission"]["last_reached_seq"] == n_items - 1
         assert v["mission"]["plan_id"] == plan_id and v["armed"] and v["mode"] == "AUTO"
         assert v["last_heartbeat_age_s"] < 3
+        # the job ends with the mission, under the flight watch the whole way (no breach)
+        up = wait_state(c, up_url, UP_FINAL, 60)
+        assert up["state"] == "done", up
+        watch = up["result"]["watch"]
+        assert watch["action_taken"] is None and watch["fence_breaches"] == 0, watch
+        assert watch["min_obstacle_distance_m"] is not None and watch["max_cross_track_m"] > 0
+        assert up["result"]["reached"][-1] == n_items - 1
+        kinds = [e["kind"] for e in c.get("/v1/events",
+                                          params={"upload_id": up["id"]}).json()["events"]]
+        assert "flight.preflight" in kinds and "upload.flying" in kinds and "flight.step" in kinds
         # a tlog of the vehicle session and structured log lines with the ids
         tlogs = list((d.data_dir / "tlogs").glob("*.tlog"))
         assert tlogs and tlogs[0].stat().st_size > 10_000

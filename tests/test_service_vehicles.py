@@ -18,6 +18,7 @@ from fastapi.testclient import TestClient
 
 from gcs_planner.link.dialect import mavlink
 from gcs_planner.link.fake_vehicle import ScriptedVehicle
+from gcs_planner.link.fleet import VehicleManager
 from gcs_planner.link.memory import MemoryTransport
 from gcs_planner.link.transport import SystemClock
 from gcs_planner.mission.items import MissionItem, MissionPlan, MissionType
@@ -25,7 +26,6 @@ from gcs_planner.service.daemon.app import create_app
 from gcs_planner.service.daemon.auth import load_or_create_token
 from gcs_planner.service.daemon.core import Daemon
 from gcs_planner.service.daemon.settings import DaemonSettings
-from gcs_planner.service.daemon.vehicles import VehicleManager
 from sim.testing import wait_until as sim_wait_until
 
 pytestmark = pytest.mark.integration
@@ -38,24 +38,27 @@ def standin_init(map_path: str, preset: str | None) -> dict:
 
 
 def standin_run(context: dict, request: dict, out_dir: Path, progress) -> dict:
-    """A verified plan whose mission is a few waypoints offset by the request's start x."""
+    """A verified plan (real plan files) whose mission is a few waypoints offset by the
+    request's start x, and a square inclusion fence."""
+    from gcs_planner.frames import GeoPoint
+    from gcs_planner.mission import write_qgc_plan
+
     x0 = int(request["start"]["x_m"])
-    items = [{"seq": i, "frame": 6, "command": 16, "current": int(i == 0),
-              "x": 418_800_000 + 1000 * i + x0, "y": -876_300_000 - 1000 * i, "z": 100.0 + x0}
-             for i in range(4)]
-    (out_dir / "mission.plan").write_text(json.dumps({"mission": items, "fence": items[:2]}))
+    xs = [418_800_000 + 1000 * i + x0 for i in range(4)]
+    home = GeoPoint(xs[0] / 1e7, -87.63, 180.0)
+    items = [MissionItem(seq=0, frame=0, command=16, x=xs[0], y=-876_300_000, z=180.0)] + [
+        MissionItem(seq=i, frame=6, command=16, x=xs[i], y=-876_300_000 - 1000 * i,
+                    z=100.0 + x0) for i in range(1, 4)]
+    square = ((-1, -1), (-1, 1), (1, 1), (1, -1))
+    fence = MissionPlan(tuple(
+        MissionItem(seq=k, frame=0, command=5001, param1=4.0, x=418_800_000 + 30_000 * a,
+                    y=-876_300_000 + 30_000 * b, mission_type=MissionType.FENCE)
+        for k, (a, b) in enumerate(square)), mission_type=MissionType.FENCE)
+    write_qgc_plan(out_dir / "mission.plan", MissionPlan(tuple(items)), fence, home)
     plan_json = {"status": "ok", "method": "seed", "x0": x0}
     (out_dir / "plan.json").write_text(json.dumps(plan_json))
     return {"status": "ok", "verified": True, "plan_json": plan_json,
             "files": ["plan.json", "mission.plan"]}
-
-
-def standin_reader(path: Path, firmware=None):
-    data = json.loads(Path(path).read_text())
-    mission = MissionPlan(tuple(MissionItem(**d) for d in data["mission"]))
-    fence = MissionPlan(tuple(MissionItem(**{**d, "command": 5003, "mission_type": 1})
-                              for d in data["fence"]), mission_type=MissionType.FENCE)
-    return mission, fence
 
 
 class MemoryVehicle:
@@ -81,7 +84,7 @@ class MemoryVehicle:
             vehicle.mav.signing.sign_outgoing = True
             vehicle.mav.signing.link_id = 1
             vehicle.mav.signing.timestamp = int(time.time() * 1e5)
-        sv = ScriptedVehicle(vehicle)
+        sv = ScriptedVehicle(vehicle, home=(418_800_000, -876_300_000, 180.0))
         inner = vehicle.handler
 
         def handler(msg, inner=inner):
@@ -114,6 +117,14 @@ class MemoryVehicle:
                 boot_ms = int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
                 self.end.send(self.end.mav.global_position_int_encode(
                     boot_ms, 418_800_000, -876_300_000, 200_000, 100_000, 0, 0, 0, 9000))
+                # what the pre-flight checks read: a 3D fix, healthy sensors, a full battery
+                self.end.send(self.end.mav.gps_raw_int_encode(
+                    boot_ms * 1000, 3, 418_800_000, -876_300_000, 200_000, 100, 100, 0, 0,
+                    12))
+                sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
+                self.end.send(self.end.mav.sys_status_encode(
+                    sensors, sensors, sensors, 100, 12_600, 0, 90, 0, 0, 0, 0, 0, 0))
 
     def stop(self) -> None:
         self._stop.set()
@@ -139,8 +150,7 @@ def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
                               connections=tuple(fleet), workers=1, link_timeout_s=10.0,
                               vehicle_wait_s=1.5)
     daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run,
-                    transport_factory=lambda conn: fleet[conn].open(),
-                    plan_reader=standin_reader)
+                    transport_factory=lambda conn: fleet[conn].open())
     token, _ = load_or_create_token(settings.data_dir)
     with TestClient(create_app(daemon, token)) as client:
         client.headers["Authorization"] = f"Bearer {token}"
@@ -166,29 +176,44 @@ def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
                             json={"system_id": sysid, "fence": True, "start": sysid == 1})
             assert r.status_code == 202, r.text
             uploads[sysid] = r.json()["id"]
+        # vehicle 1's job is followed to the mission's end under the flight watch: "flying"
+        wait_until(lambda: client.get(f"/v1/uploads/{uploads[1]}").json()["state"] == "flying",
+                   what="vehicle 1 flying")
+        end = fleet["memory:1"].end
+        for seq in range(4):  # the scripted vehicle reaches every item
+            end.send(end.mav.mission_item_reached_encode(seq))
         for uid in uploads.values():
             body = wait_until(lambda uid=uid: (lambda b: b if b["state"] in ("done", "failed")
                                                else None)(client.get(f"/v1/uploads/{uid}").json()),
                               what="upload end")
             assert body["state"] == "done", body
             assert body["verified"] is True and body["result"]["mission"]["count"] == 4
-            assert body["progress"]["stage"] == "fence" and body["progress"]["sent"] == 2
+            assert body["result"]["fence"]["count"] == 4
         # no crossing: each vehicle stores its own plan's items (x offset = its start x)
         for sysid, x0 in ((1, 10), (2, 20)):
             sv = fleet[f"memory:{sysid}"].current
             assert [it.x for it in sv.mission] == [418_800_000 + 1000 * i + x0 for i in range(4)]
-            assert len(sv.stores[MissionType.FENCE]) == 2
-        cmds1 = [c for c, _ in fleet["memory:1"].current.commands]
+            assert len(sv.stores[MissionType.FENCE]) == 4
+        # vehicle 1 was started the way fly starts an ArduPlane: pre-flight checks (they ask
+        # for HOME_POSITION, SYS_STATUS, GPS_RAW_INT), AUTO, arm, MISSION_START
+        cmds1 = [c for c, _ in fleet["memory:1"].current.commands
+                 if c != mavlink.MAV_CMD_REQUEST_MESSAGE]
         assert cmds1 == [mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
                          mavlink.MAV_CMD_MISSION_START]
         assert fleet["memory:2"].current.commands == []
-        assert client.get(f"/v1/uploads/{uploads[1]}").json()["result"]["start"] == [
-            "set_current", "mode", "arm", "mission_start"]
+        flown = client.get(f"/v1/uploads/{uploads[1]}").json()["result"]
+        assert flown["start"] == ["state", "set_current", "mode", "arm", "mission_start",
+                                  "started"]
+        assert flown["preflight"]["ok"] and flown["reached"][-1] == 3
+        assert flown["watch"]["action_taken"] is None
+        names = {c["name"]: c["status"] for c in flown["preflight"]["checks"]}
+        assert names["gps"] == names["position"] == names["home"] == "passed", names
+        kinds = [e["kind"] for e in client.get(
+            "/v1/events", params={"upload_id": uploads[1]}).json()["events"]]
+        assert "flight.preflight" in kinds and kinds.count("flight.step") == 6
+        assert kinds.index("upload.flying") < kinds.index("upload.done")
         assert fleet["memory:1"].current.current_seq == 1  # ArduPilot: first item after home
         # mission progress is reported against the uploaded count
-        end = fleet["memory:1"].end
-        for seq in range(4):
-            end.send(end.mav.mission_item_reached_encode(seq))
         veh = wait_until(lambda: next(x for x in client.get("/v1/vehicles").json()["vehicles"]
                                       if x["system_id"] == 1 and x["mission"]["complete"]),
                          what="mission complete")
@@ -271,7 +296,7 @@ def test_auto_upload_only_verified_plans(tmp_path: Path) -> None:
     settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
                               connections=("memory:1",), workers=1, auto_upload_system_id=1)
     daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run_flagged,
-                    transport_factory=lambda conn: veh.open(), plan_reader=standin_reader)
+                    transport_factory=lambda conn: veh.open())
     token, _ = load_or_create_token(settings.data_dir)
     try:
         with TestClient(create_app(daemon, token)) as client:

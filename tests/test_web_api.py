@@ -217,10 +217,9 @@ def test_profile_preflight_and_replay_endpoints(web_api, shared_dir: Path) -> No
     assert client.get(f"/v1/plans/{plan_id}/profile?step_m=0", headers=auth).status_code == 422
     assert client.get("/v1/plans/p-nope/profile", headers=auth).status_code == 404
     pf = client.get(f"/v1/plans/{plan_id}/preflight?system_id=7", headers=auth).json()
-    checks = {c["name"]: c for c in pf["checks"]}
-    assert not pf["ok"] and not checks["vehicle heard"]["ok"]
-    assert "system 7" in checks["vehicle heard"]["detail"]
-    assert checks["trajectory verified"]["ok"] and checks["plan finished"]["ok"]
+    # the link layer's pre-flight checks (run_preflight); no vehicle 7: one failed check
+    assert not pf["ok"] and [c["name"] for c in pf["checks"]] == ["vehicle"], pf
+    assert pf["checks"][0]["status"] == "failed" and "vehicle 7" in pf["checks"][0]["message"]
     assert client.get(f"/v1/plans/{plan_id}/preflight", headers=auth).status_code == 422
     # a recorded log, sent as bytes: the replay code reads it and returns its track
     log = shared_dir / "mavlink_logs" / "ArduPilot_UAVLogViewer" / "vtol.tlog"

@@ -219,11 +219,12 @@ class VehicleSession:
                     stall_timeout_s: float = 60.0, total_timeout_s: float = 3600.0,
                     on_step: Callable[[StartStep], None] | None = None,
                     arm_wait_s: float = 60.0, follow: bool = True,
-                    watch: Any = None) -> list[int]:
+                    watch: Any = None, tick: Callable[[], None] | None = None) -> list[int]:
         """:meth:`start_mission`, then follow until the mission's end (unless ``follow`` is
         false: then return once started); the seqs reached.  ``watch`` (a
         :class:`gcs_planner.link.watch.FlightWatch`) sees every message while following and
-        may abort the flight (``FlightAborted``)."""
+        may abort the flight (``FlightAborted``); ``tick`` is called between reads (it may
+        raise to stop following: the daemon stopping)."""
         if not mission.items:
             raise LinkError("the mission is empty", endpoint=self.transport.endpoint)
         follower = self.mission_follower(mission, stall_timeout_s=stall_timeout_s)
@@ -235,8 +236,13 @@ class VehicleSession:
             watch.expect_mode((FlightMode.MISSION, FlightMode.RTL) if ends_rtl
                               else FlightMode.MISSION)
             follower.rx.observer = watch.observe_and_check
-        reached = follower.follow(progress, total_timeout_s=total_timeout_s,
-                                  tick=watch.check if watch is not None else None)
+        def each_tick() -> None:
+            if watch is not None:
+                watch.check()
+            if tick is not None:
+                tick()
+
+        reached = follower.follow(progress, total_timeout_s=total_timeout_s, tick=each_tick)
         if watch is not None:
             watch.stop()
         return reached

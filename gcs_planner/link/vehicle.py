@@ -115,9 +115,25 @@ class VehicleInfo:
     def armed(self) -> bool:
         return bool(self.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
+    @classmethod
+    def from_heartbeat(cls, msg: Any) -> VehicleInfo:
+        """The vehicle a HEARTBEAT describes (the one home of firmware and airframe detection:
+        :attr:`firmware` from MAV_AUTOPILOT, :attr:`vehicle` from MAV_TYPE)."""
+        return cls(msg.get_srcSystem(), msg.get_srcComponent(), int(msg.autopilot),
+                   int(msg.type), int(msg.base_mode), int(msg.custom_mode),
+                   signed=carries_signature(msg))
+
 
 _NON_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                       mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_CAMERA}
+
+
+def is_vehicle_heartbeat(msg: Any, own_system: int | None = None) -> bool:
+    """A HEARTBEAT from an autopilot (not a ground station, companion, gimbal or camera, and
+    not one of ours)."""
+    return (msg.get_type() == "HEARTBEAT" and msg.type not in _NON_VEHICLE_TYPES
+            and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+            and (own_system is None or msg.get_srcSystem() != own_system))
 
 
 def mode_name(msg: Any) -> str:
@@ -162,17 +178,11 @@ def wait_vehicle(transport: Transport, *, timeout_s: float = 10.0, system_id: in
             heartbeat()
             next_hb_s = clock.monotonic() + 1.0
         msg = transport.recv(min(0.5, max(0.0, deadline_s - clock.monotonic())))
-        if msg is None or msg.get_type() != "HEARTBEAT":
-            continue
-        if msg.type in _NON_VEHICLE_TYPES or msg.get_srcSystem() == own_sys:
-            continue
-        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+        if msg is None or not is_vehicle_heartbeat(msg, own_sys):
             continue
         if system_id is not None and msg.get_srcSystem() != system_id:
             continue
-        return VehicleInfo(msg.get_srcSystem(), msg.get_srcComponent(), int(msg.autopilot),
-                           int(msg.type), int(msg.base_mode), int(msg.custom_mode),
-                           signed=carries_signature(msg))
+        return VehicleInfo.from_heartbeat(msg)
     hint = ""
     if getattr(transport, "signing_key", None) is not None:
         hint = (" (with a signing key only messages signed with that key are accepted: is it "

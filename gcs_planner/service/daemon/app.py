@@ -151,8 +151,10 @@ def create_app(
                           for lk in daemon.vehicles.links]}
 
     @app.get("/v1/events", summary="Recent events (newest last)")
-    def get_events(plan_id: str | None = None, limit: int = 200) -> dict[str, Any]:
-        return {"events": daemon.store.list_events(plan_id=plan_id, limit=max(1, min(limit, 5000)))}
+    def get_events(plan_id: str | None = None, upload_id: str | None = None,
+                   limit: int = 200) -> dict[str, Any]:
+        return {"events": daemon.store.list_events(plan_id=plan_id, upload_id=upload_id,
+                                                   limit=max(1, min(limit, 5000)))}
 
     @app.get("/v1/health", summary="Liveness and a few counters")
     def health() -> dict[str, Any]:

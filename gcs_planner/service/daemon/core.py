@@ -17,7 +17,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gcs_planner.errors import LinkError, PlanFileError, PlannerError
+from gcs_planner.errors import FlightAborted, PlanFileError, PlannerError, PreflightFailed
+from gcs_planner.link.fleet import TransportFactory, VehicleManager, default_transport_factory
 from gcs_planner.service.daemon.datadir import private_dir
 from gcs_planner.service.daemon.jobs import PlanRunner, _jsonable
 from gcs_planner.service.daemon.settings import DaemonSettings
@@ -28,14 +29,6 @@ from gcs_planner.service.daemon.store import (
     Store,
     UploadRecord,
     UploadState,
-)
-from gcs_planner.service.daemon.vehicles import (
-    TransportFactory,
-    VehicleManager,
-    default_transport_factory,
-    firmware_of,
-    start_mission,
-    vehicle_info,
 )
 
 log = logging.getLogger(__name__)
@@ -62,23 +55,6 @@ def new_id(prefix: str) -> str:
     return f"{prefix}-{secrets.token_hex(6)}"
 
 
-MissionClientFactory = Callable[..., Any]
-
-
-def default_mission_client(transport, target_system: int, *, target_component: int = 1,
-                           firmware=None):
-    from gcs_planner.link.mission_client import MissionClient
-
-    return MissionClient(transport, target_system, target_component, firmware=firmware)
-
-
-def default_plan_reader(path: Path, firmware=None):
-    """``mission.plan`` → (mission, fence), in the vehicle's firmware convention."""
-    from gcs_planner.mission import read_qgc_plan
-
-    return read_qgc_plan(path, firmware=firmware)
-
-
 class Daemon:
     """Everything ``gcs-planner serve`` runs besides the HTTP server.
 
@@ -89,11 +65,6 @@ class Daemon:
         Planning worker functions (default: the plan pipeline; tests inject stand-ins).
     transport_factory : callable, optional
         Connection string → transport (default: the link layer's ``open_transport``).
-    mission_client_factory : callable, optional
-        ``(transport, target_system)`` → an object with ``upload_verified(items, mission_type=,
-        progress=)`` (default: the link layer's ``MissionClient``).
-    plan_reader : callable, optional
-        ``(mission.plan path, firmware)`` → (mission, fence).
     check_endpoints : bool
         Reject start/goal outside the area or too close to an obstacle at once (422).
     """
@@ -105,8 +76,6 @@ class Daemon:
         init_fn: Callable[..., Any] | None = None,
         run_fn: Callable[..., dict[str, Any]] | None = None,
         transport_factory: TransportFactory = default_transport_factory,
-        mission_client_factory: MissionClientFactory = default_mission_client,
-        plan_reader: Callable[[Path], Any] = default_plan_reader,
         check_endpoints: bool = True,
     ) -> None:
         self.settings = settings
@@ -117,20 +86,22 @@ class Daemon:
             map_path=settings.map_path, workers=settings.workers, sink=self._on_worker_report,
             init_fn=init_fn, run_fn=run_fn, preset=settings.preset,
         )
+        if settings.tlog_dir is not None:
+            private_dir(settings.tlog_dir)
         self.vehicles = VehicleManager(
             settings.connections, tlog_dir=settings.tlog_dir, signing_key=settings.signing_key,
             heartbeat_period_s=settings.heartbeat_period_s, link_timeout_s=settings.link_timeout_s,
             transport_factory=transport_factory, on_event=self._on_vehicle_event,
             system_ids=settings.vehicle_system_ids or None,
         )
-        self._mission_client_factory = mission_client_factory
-        self._plan_reader = plan_reader
         self._uploads = cf.ThreadPoolExecutor(max_workers=4, thread_name_prefix="upload")
         self._futures: dict[str, cf.Future] = {}
         self._resubmits: dict[str, int] = {}
         self._futures_lock = threading.Lock()
         self._stopping = threading.Event()
         self._plan_listeners: list[Callable[[PlanRecord], None]] = []
+        #: system id → the job running on that vehicle (a newer upload supersedes its flight)
+        self._active_jobs: dict[int, Any] = {}
         self.inbox = None
         self.started_s: float | None = None
         self.checker = None
@@ -169,6 +140,11 @@ class Daemon:
             if mission and mission.get("count"):
                 known[int(up.request["system_id"])] = (int(mission["count"]), up.plan_id)
         return known
+
+    @property
+    def stopping(self) -> bool:
+        """True once :meth:`stop` began (a followed flight detaches)."""
+        return self._stopping.is_set()
 
     def stop(self) -> None:
         """Graceful stop: no new work; queued plans stay queued (resumed on the next start)."""
@@ -383,10 +359,17 @@ class Daemon:
         up = self.store.insert_upload(upload_id, plan_id, body, source=source)
         self._log("upload.queued", plan_id=plan_id, upload_id=upload_id,
                   system_id=body.get("system_id"), data={"source": source})
+        running = self._active_jobs.get(int(body["system_id"]))
+        if running is not None:  # stop following the old flight; the new job takes the vehicle
+            running.supersede(upload_id)
         self._uploads.submit(self._run_upload, upload_id)
         return up
 
     def _run_upload(self, upload_id: str) -> None:
+        """One upload job (:class:`~gcs_planner.service.daemon.flights.VehicleJob`): upload,
+        and with ``start`` pre-flight checks, start and the watched flight to its end."""
+        from gcs_planner.service.daemon.flights import FlightDetached, VehicleJob
+
         up = self.store.get_upload(upload_id)
         if up is None or up.state is not UploadState.QUEUED:
             return
@@ -397,84 +380,29 @@ class Daemon:
                 return
             self.store.set_upload_state(upload_id, UploadState.UPLOADING)
             self._log("upload.uploading", **ids)
+            job = self._active_jobs[sysid] = VehicleJob(self, up)
             try:
-                result = self._upload(up, sysid)
+                result = job.run()
+            except FlightDetached as exc:
+                self.store.set_upload_state(upload_id, UploadState.INTERRUPTED,
+                                            result=job.result, error=str(exc))
+                self._log("upload.interrupted", **ids, data={"error": str(exc)},
+                          level=logging.WARNING)
+                return
             except (PlannerError, OSError) as exc:
-                self.store.set_upload_state(upload_id, UploadState.FAILED,
-                                            error=f"{type(exc).__name__}: {exc}")
+                kind = ("flight aborted by the watch" if isinstance(exc, FlightAborted) else
+                        "pre-flight checks refused" if isinstance(exc, PreflightFailed) else
+                        type(exc).__name__)
+                self.store.set_upload_state(upload_id, UploadState.FAILED, result=job.result,
+                                            error=f"{kind}: {exc}")
                 self._log("upload.failed", **ids, data={"error": str(exc)},
                           level=logging.WARNING)
                 return
+            finally:
+                self._active_jobs.pop(sysid, None)
             self.store.set_upload_state(upload_id, UploadState.DONE, result=result)
-            self._log("upload.done", **ids, data=result)
-
-    def _upload(self, up: UploadRecord, sysid: int) -> dict[str, Any]:
-        from gcs_planner.mission.items import MissionType
-        from gcs_planner.plan import mission_file_of
-
-        plan_path, _ = mission_file_of(self.plan_dir(up.plan_id))
-        tel = self.vehicles.wait_for_vehicle(sysid, self.settings.vehicle_wait_s)
-        firmware, _ = firmware_of(tel)
-        mission, fence = self._plan_reader(plan_path, firmware)
-        offboard = up.request.get("mode") == "offboard"
-        transport = self.vehicles.transport_for(sysid)
-        progress: dict[str, Any] = {"stage": "mission", "sent": 0, "total": len(mission.items)}
-
-        def on_progress(sent: int, total: int, stage: str) -> None:
-            progress.update(stage=stage, sent=int(sent), total=int(total))
-            self.store.set_upload_progress(up.id, dict(progress))
-
-        try:
-            client = self._mission_client_factory(transport, sysid,
-                                                  target_component=tel.component_id,
-                                                  firmware=firmware)
-            result: dict[str, Any] = {"system_id": sysid, "mode": up.request.get("mode"),
-                                      "verified": False}
-            if not offboard:
-                res = client.upload_verified(mission.items, mission_type=MissionType.MISSION,
-                                             progress=lambda s, t: on_progress(s, t, "mission"))
-                result["mission"] = _upload_result_json(res, len(mission.items))
-            n_fence = len(fence.items) if fence is not None else 0
-            if up.request.get("fence") and n_fence:
-                res_f = client.upload_verified(fence.items, mission_type=MissionType.FENCE,
-                                               progress=lambda s, t: on_progress(s, t, "fence"))
-                result["fence"] = _upload_result_json(res_f, n_fence)
-            parts = [result[k]["verified"] for k in ("mission", "fence") if k in result]
-            result["verified"] = all(parts) if parts else True
-            if not result["verified"]:
-                raise LinkError("upload read back differs from the plan (not verified)",
-                                endpoint=transport.endpoint)
-            if not offboard:
-                self.vehicles.note_mission(sysid, len(mission.items), up.plan_id)
-            if up.request.get("start"):
-                self.store.set_upload_state(up.id, UploadState.STARTING)
-                self._log("upload.starting", plan_id=up.plan_id, upload_id=up.id, system_id=sysid)
-                if offboard:
-                    result["offboard"] = self._fly_offboard(up, transport, tel, firmware)
-                else:
-                    result["start"] = start_mission(transport, tel, client, len(mission.items),
-                                                    mission=mission)
-            return result
-        finally:
-            transport.close()
-
-    def _fly_offboard(self, up: UploadRecord, transport, tel, firmware) -> dict[str, Any]:
-        """Stream the plan's trajectory (the link layer's offboard flight) until it ends."""
-        from gcs_planner.link.plan_source import load_plan
-        from gcs_planner.link.session import VehicleSession
-
-        _, kind = firmware_of(tel)
-        plan = load_plan(self.plan_dir(up.plan_id), firmware=firmware)
-        session = VehicleSession.attach(transport, vehicle_info(tel), firmware=firmware,
-                                        vehicle=kind)
-
-        def on_progress(t_s: float, total_s: float) -> None:
-            self.store.set_upload_progress(up.id, {"stage": "offboard", "t_s": round(t_s, 2),
-                                                   "duration_s": round(total_s, 2)})
-
-        report = session.fly_offboard(plan, time_scale=float(up.request.get("time_scale", 1.0)),
-                                      progress=on_progress)
-        return _jsonable(report)
+            self._log("upload.done", **ids, data={k: v for k, v in result.items()
+                                                   if k not in ("watch", "preflight")})
 
     def upload_view(self, up: UploadRecord) -> dict[str, Any]:
         return {
@@ -490,14 +418,3 @@ class Daemon:
             "verified": bool(up.result and up.result.get("verified")),
             "error": up.error,
         }
-
-
-def _upload_result_json(res: Any, n_items: int) -> dict[str, Any]:
-    """The link layer's UploadResult as JSON (whatever fields it carries)."""
-    out = _jsonable(res)
-    if not isinstance(out, dict):
-        out = {"result": out}
-    out.setdefault("items", n_items)
-    verified = getattr(res, "verified", None)
-    out["verified"] = bool(verified) if verified is not None else True
-    return {k: v for k, v in out.items() if k not in ("items", "readback")}

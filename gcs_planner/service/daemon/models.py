@@ -278,7 +278,13 @@ class UploadRequestBody(BaseModel):
     system_id: int = Field(ge=1, le=255, description="MAVLink system id of the vehicle")
     mode: Literal["mission", "offboard"] = "mission"
     fence: bool = Field(default=False, description="also upload the obstacle fence")
-    start: bool = Field(default=False, description="arm and start the mission after upload")
+    start: bool = Field(default=False, description="after the pre-flight checks: arm, start the "
+                        "mission and follow it under the flight watch to its end")
+    force: bool = Field(default=False, description="start although pre-flight checks failed "
+                        "(the override is logged)")
+    on_breach: Literal["hold", "rtl", "land"] = Field(
+        default="hold", description="what the flight watch commands on a clearance or fence "
+        "breach or a lost link")
     time_scale: Number = Field(
         default=1.0, gt=RANGES["time_scale"].lo, le=RANGES["time_scale"].hi,
         description="offboard only: schedule seconds per wall second (a SITL's --speedup)",

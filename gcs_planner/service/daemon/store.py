@@ -43,6 +43,7 @@ class UploadState(Enum):
     QUEUED = "queued"
     UPLOADING = "uploading"
     STARTING = "starting"
+    FLYING = "flying"  # started and followed by the flight watch until the mission's end
     DONE = "done"
     FAILED = "failed"
     INTERRUPTED = "interrupted"
@@ -359,17 +360,18 @@ class Store:
             (self._clock(), kind, plan_id, upload_id, system_id, _dump(data)),
         )
 
-    def list_events(self, *, plan_id: str | None = None, limit: int = 1000) -> list[dict[str, Any]]:
+    def list_events(self, *, plan_id: str | None = None, upload_id: str | None = None,
+                    limit: int = 1000) -> list[dict[str, Any]]:
+        """Recent events (oldest of them first), of one plan and/or one upload job."""
+        where, args = [], []
+        for column, value in (("plan_id", plan_id), ("upload_id", upload_id)):
+            if value is not None:
+                where.append(f"{column} = ?")
+                args.append(value)
+        sql = ("SELECT * FROM events" + (" WHERE " + " AND ".join(where) if where else "")
+               + " ORDER BY seq DESC LIMIT ?")
         with self._lock:
-            if plan_id is None:
-                rows = self._db.execute(
-                    "SELECT * FROM events ORDER BY seq DESC LIMIT ?", (limit,)
-                ).fetchall()
-            else:
-                rows = self._db.execute(
-                    "SELECT * FROM events WHERE plan_id = ? ORDER BY seq DESC LIMIT ?",
-                    (plan_id, limit),
-                ).fetchall()
+            rows = self._db.execute(sql, (*args, limit)).fetchall()
         return [
             {
                 "seq": r["seq"],
@@ -387,7 +389,7 @@ class Store:
     def recover(self) -> tuple[list[PlanRecord], list[UploadRecord]]:
         """Make states truthful after an unclean stop.
 
-        Plans that were ``planning`` and uploads that were ``uploading``/``starting`` are marked
+        Plans that were ``planning`` and uploads that were ``uploading``/``starting``/``flying`` are marked
         ``interrupted`` (their outcome is unknown, so they are never reported done).  Returns the
         plans and uploads still ``queued``, which the daemon resumes.
         """
@@ -399,8 +401,9 @@ class Store:
                     row["id"], PlanState.INTERRUPTED, error="daemon stopped while planning"
                 )
             for row in self._db.execute(
-                "SELECT id FROM uploads WHERE state IN (?, ?)",
-                (UploadState.UPLOADING.value, UploadState.STARTING.value),
+                "SELECT id FROM uploads WHERE state IN (?, ?, ?)",
+                (UploadState.UPLOADING.value, UploadState.STARTING.value,
+                 UploadState.FLYING.value),
             ).fetchall():
                 self.set_upload_state(
                     row["id"], UploadState.INTERRUPTED, error="daemon stopped during the upload"

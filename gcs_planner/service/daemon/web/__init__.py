@@ -7,7 +7,8 @@ under ``/v1/`` behind the app's bearer-token dependency like every other API rou
 * ``GET /v1/ui/config`` — methods, scenarios, vehicle profiles, defaults, basemap;
 * ``GET /v1/map`` — buildings with heights and the obstacle flag, obstacle outlines, area;
 * ``GET /v1/plans/{id}/profile`` — building heights under and beside the route;
-* ``GET /v1/plans/{id}/preflight?system_id=N`` — the checks run before an upload or a flight;
+* ``GET /v1/plans/{id}/preflight?system_id=N`` — the pre-flight checks against the vehicle
+  (the link layer's ``run_preflight``, as ``fly`` and a started upload job run them);
 * ``GET /v1/stream`` — server-sent events: vehicle telemetry and every daemon event;
 * ``POST /v1/replay`` (a log's bytes) and ``GET /v1/tlogs`` — planned-vs-flown replay;
 * ``GET /v1/basemap/{z}/{x}/{y}`` — tiles of a local MBTiles basemap.

@@ -106,12 +106,11 @@ def add_routes(router: APIRouter, web) -> None:
     @router.get("/v1/plans/{plan_id}/preflight",
                 summary="Checks before uploading or flying a plan to a vehicle")
     def get_preflight(plan_id: str, system_id: int = Query(..., ge=1, le=255)) -> dict[str, Any]:
-        from gcs_planner.service.daemon.web.preflight import preflight_checks
+        from gcs_planner.service.daemon.flights import preflight_report
 
-        rec = daemon.store.get_plan(plan_id)
-        if rec is None:
+        if daemon.store.get_plan(plan_id) is None:
             raise NotFound(f"plan {plan_id}: no such plan")
-        return preflight_checks(daemon, rec, system_id)
+        return preflight_report(daemon, plan_id, system_id)
 
     @router.get("/v1/stream", summary="Server-sent events: vehicles and daemon events")
     def stream(since: int | None = None) -> StreamingResponse:

@@ -9,7 +9,7 @@
   const $ = id => document.getElementById(id);
   const app = window.gcsApp = {
     ready: false, config: null, city: null, plan: null, planId: null, layers: {},
-    vehicles: {}, vehicleMarkers: {}, tracks: {}, events: [], replay: null, firstPaintMs: null,
+    vehicles: {}, vehicleMarkers: {}, tracks: {}, events: [], watchEvents: [], replay: null, firstPaintMs: null,
   };
 
   /* ------------------------------------------------------------------ auth */
@@ -378,10 +378,11 @@
     const sysid = parseInt($("vehicle").value, 10);
     const pf = await apiJson(`v1/plans/${app.planId}/preflight?system_id=${sysid}`);
     const ul = $("confirm-checks"); ul.innerHTML = "";
+    const cls = {passed: "ok", warning: "warn", skipped: "skip", failed: "fail"};
     for (const c of pf.checks) {
       const li = document.createElement("li");
-      li.className = c.ok ? "ok" : "fail";
-      li.textContent = `${c.name}: ${c.detail}`;
+      li.className = cls[c.status] || "fail";
+      li.textContent = `${c.name} (${c.status}): ${c.message}`;
       ul.appendChild(li);
     }
     $("confirm-title").textContent = `Pre-flight checks: ${fly ? "fly" : "upload"} ${app.planId} to vehicle ${sysid}`;
@@ -406,7 +407,11 @@
     for (;;) {
       const u = await apiJson(`v1/uploads/${up.id}`);
       const pr = u.progress || {};
-      $("flight-state").textContent = `upload ${u.id}: ${u.state}${pr.stage ? ` (${pr.stage} ${pr.sent || 0}/${pr.total || 0})` : ""}${u.error ? " — " + u.error : ""}`;
+      const stage = pr.stage === "flight"
+        ? ` (item ${pr.current == null ? "?" : pr.current} of ${pr.total}, cross-track max ${num(pr.max_cross_track_m, 1, "m")}, clearance min ${num(pr.min_obstacle_distance_m, 1, "m")})`
+        : pr.stage === "offboard" ? ` (offboard ${num(pr.t_s, 1, "s")} of ${num(pr.duration_s, 1, "s")})`
+        : pr.stage ? ` (${pr.stage} ${pr.sent || 0}/${pr.total || 0})` : "";
+      $("flight-state").textContent = `upload ${u.id}: ${u.state}${stage}${u.error ? " — " + u.error : ""}`;
       if (["done", "failed", "interrupted"].includes(u.state)) { app.upload.state = u.state; loadHistory().catch(() => {}); break; }
       await new Promise(res => setTimeout(res, 250));
     }
@@ -459,6 +464,12 @@
 
   function onDaemonEvent(ev) {
     app.events.push(ev);
+    if (ev.kind.startsWith("watch.")) {  // the flight watch: shown the moment it happens
+      app.watchEvents.push(ev);
+      const d = ev.data || {};
+      $("watch-state").textContent = `flight watch: ${ev.kind.slice(6).replace(/_/g, " ")} — ${d.message || ""}`;
+      $("watch-state").className = ev.kind === "watch.mode_change" ? "" : "warn";
+    }
     const li = document.createElement("li");
     const warn = /^(watch|flight|fence|preflight)\.|lost|failed|breach|cross_track|clearance/.test(ev.kind);
     if (warn) li.className = "warn";

@@ -1,11 +1,18 @@
-"""Vehicle sessions: MAVLink links kept up, vehicles told apart by system id, telemetry cache.
+"""Links kept up for a long-running ground station (the daemon): vehicles told apart by system
+id, a telemetry cache, and a :class:`~gcs_planner.link.session.VehicleSession` per job.
 
-One :class:`VehicleLink` per ``--connect`` string runs a thread that opens the link (through the
-link layer's transport), sends the GCS heartbeat at 1 Hz, records every message both ways to a
-tlog in the data dir, reopens the link after a silence of ``link_timeout_s`` (or an error), and
-dispatches what it receives by source system id: into the per-vehicle telemetry cache and to the
-:class:`VehicleTransport` of any job talking to that vehicle (the mission client runs on such a
-transport, so several vehicles on one link never see each other's traffic).
+One :class:`VehicleLink` per connection string runs a thread that opens the link (a
+:class:`~gcs_planner.link.transport.Transport` from a factory: pymavlink's by default), sends the
+GCS heartbeat at 1 Hz (:func:`~gcs_planner.link.pymavlink_transport.send_gcs_heartbeat`),
+records every message both ways to a tlog (:class:`~gcs_planner.link.pymavlink_transport.
+TlogWriter`), reopens the link after a silence of ``link_timeout_s`` (or an error), and dispatches
+what it receives by source system id: into the per-vehicle :class:`VehicleTelemetry` and to the
+:class:`VehicleTransport` of any job talking to that vehicle.  A job gets a whole
+``VehicleSession`` on such a transport (:meth:`VehicleManager.session_for`): uploads, the start
+flow, pre-flight checks, the flight watch and offboard streaming are the same code as
+``gcs-planner fly``, and several vehicles on one link never see each other's traffic.
+
+Firmware and airframe come from :meth:`VehicleInfo.from_heartbeat` (the one detection).
 
 Optional MAVLink 2 signing: with a key, everything sent is signed and unsigned messages from the
 vehicle are dropped.
@@ -16,7 +23,6 @@ from __future__ import annotations
 import logging
 import queue
 import re
-import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -25,32 +31,19 @@ from typing import Any
 
 from gcs_planner.errors import LinkError
 from gcs_planner.link.transport import GCS_COMPONENT_ID, GCS_SYSTEM_ID, SystemClock, Transport
-from gcs_planner.link.vehicle import mode_name
-from gcs_planner.service.daemon.datadir import private_dir
+from gcs_planner.link.vehicle import VehicleInfo, is_vehicle_heartbeat, mode_name
 from gcs_planner.units import dege7_to_deg, mm_to_m
 
 log = logging.getLogger(__name__)
-
-# MAVLink enum values used here (common dialect).
-MAV_TYPE_GCS = 6
-MAV_AUTOPILOT_INVALID = 8
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
-MAV_STATE_ACTIVE = 4
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-_MAV_TYPE_NAMES = {1: "plane", 2: "copter", 3: "copter", 4: "copter", 10: "rover", 13: "copter",
-                   14: "copter", 15: "copter", 19: "plane", 20: "plane", 21: "plane", 22: "plane"}
-_AUTOPILOT_NAMES = {MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV_AUTOPILOT_PX4: "px4"}
-
 
 TransportFactory = Callable[[str], Transport]
 
 
 def default_transport_factory(conn: str, *, system_ids: tuple[int, ...] | None = None
                               ) -> Transport:
-    """The link layer's :func:`gcs_planner.link.open_transport` (GCS ids 255/190); with
-    ``system_ids`` only those vehicles are heard, from the address their first HEARTBEAT
-    came from."""
+    """The link layer's :func:`~gcs_planner.link.pymavlink_transport.open_transport` (GCS ids
+    255/190); with ``system_ids`` only those vehicles are heard, from the address their first
+    HEARTBEAT came from."""
     from gcs_planner.link.pymavlink_transport import open_transport
 
     return open_transport(conn, source_system=GCS_SYSTEM_ID, source_component=GCS_COMPONENT_ID,
@@ -58,20 +51,12 @@ def default_transport_factory(conn: str, *, system_ids: tuple[int, ...] | None =
 
 
 class VehicleTelemetry:
-    """What the daemon knows of one vehicle (updated by its link thread)."""
+    """What is known of one vehicle (updated by its link thread)."""
 
-    def __init__(self, system_id: int, component_id: int, link_name: str) -> None:
-        self.system_id = system_id
-        self.component_id = component_id
+    def __init__(self, info: VehicleInfo, link_name: str) -> None:
+        self.info = info
         self.link_name = link_name
-        self.autopilot: str | None = None
-        self.vehicle_type: str | None = None
-        self.autopilot_id = 0  # MAV_AUTOPILOT
-        self.mav_type = 0  # MAV_TYPE
-        self.base_mode = 0
-        self.custom_mode = 0
         self.mode: str | None = None
-        self.armed = False
         self.system_status: int | None = None
         self.position: dict[str, float] | None = None
         self.mission_current_seq: int | None = None
@@ -84,18 +69,27 @@ class VehicleTelemetry:
         self.messages_received = 0
         self.statustext: list[str] = []
 
+    @property
+    def system_id(self) -> int:
+        return self.info.system_id
+
+    @property
+    def armed(self) -> bool:
+        return self.info.armed
+
     def snapshot(self, now_mono: float, stale_after_s: float) -> dict[str, Any]:
         age = None if self.last_heartbeat_mono is None else max(0.0, now_mono - self.last_heartbeat_mono)
         total = self.mission_uploaded_total or self.mission_total
         reached = self.mission_last_reached_seq
+        fw = self.info.firmware
         return {
-            "system_id": self.system_id,
-            "component_id": self.component_id,
+            "system_id": self.info.system_id,
+            "component_id": self.info.component_id,
             "link": self.link_name,
-            "autopilot": self.autopilot,
-            "vehicle_type": self.vehicle_type,
+            "autopilot": fw.value if fw is not None else f"autopilot-{self.info.autopilot}",
+            "vehicle_type": self.info.vehicle.value,
             "mode": self.mode,
-            "armed": self.armed,
+            "armed": self.info.armed,
             "system_status": self.system_status,
             "position": self.position,
             "mission": {
@@ -111,30 +105,36 @@ class VehicleTelemetry:
             "statustext": self.statustext[-5:],
         }
 
-
-class _Tlog:
-    """A telemetry log: each message as an 8-byte big-endian µs timestamp then its bytes."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._fh = open(path, "ab")  # noqa: SIM115 - closed in close()
-        self._lock = threading.Lock()
-
-    def write(self, msg: Any) -> None:
-        try:
-            buf = msg.get_msgbuf()
-        except (AttributeError, TypeError):
-            return
-        if not buf:
-            return
-        with self._lock:
-            if not self._fh.closed:
-                self._fh.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
-
-    def close(self) -> None:
-        with self._lock:
-            if not self._fh.closed:
-                self._fh.close()
+    def update(self, msg: Any, mtype: str, now: float, link: str) -> None:
+        self.messages_received += 1
+        self.last_message_mono = now
+        if mtype == "HEARTBEAT":
+            self.link_name = link
+            self.last_heartbeat_mono = now
+            self.info = VehicleInfo.from_heartbeat(msg)
+            self.system_status = int(msg.system_status)
+            self.mode = mode_name(msg)
+        elif mtype == "GLOBAL_POSITION_INT":
+            self.position = {
+                "lat_deg": dege7_to_deg(msg.lat),
+                "lon_deg": dege7_to_deg(msg.lon),
+                "alt_amsl_m": mm_to_m(msg.alt),
+                "alt_rel_home_m": mm_to_m(msg.relative_alt),
+                "heading_deg": None if msg.hdg == 65535 else msg.hdg / 100.0,
+            }
+        elif mtype == "MISSION_CURRENT":
+            self.mission_current_seq = int(msg.seq)
+            total = getattr(msg, "total", 0)
+            if total and total != 65535:
+                self.mission_total = int(total)
+        elif mtype == "MISSION_ITEM_REACHED":
+            seq = int(msg.seq)
+            if self.mission_last_reached_seq is None or seq > self.mission_last_reached_seq:
+                self.mission_last_reached_seq = seq
+        elif mtype == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii",
+                                                                                     "replace")
+            self.statustext = (self.statustext + [text.rstrip("\x00")])[-20:]
 
 
 class VehicleTransport:
@@ -219,7 +219,7 @@ class VehicleLink:
         self._stop = threading.Event()
         self._opened = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"vehicle-{self.name}", daemon=True)
-        self._tlog: _Tlog | None = None
+        self._tlog: Any = None
         self.sessions = 0
         #: system id → (item count, plan id) of the last verified upload (shared, see manager)
         self.known_missions: dict[int, tuple[int, str]] = {}
@@ -245,6 +245,10 @@ class VehicleLink:
             raise LinkError("link is not open", endpoint=self.conn)
         return transport.mav
 
+    @property
+    def endpoint(self) -> str:
+        return self.conn
+
     def send(self, msg: Any) -> None:
         with self._send_lock:
             transport = self._transport
@@ -254,8 +258,18 @@ class VehicleLink:
                 transport.send(msg)
             except OSError as exc:
                 raise LinkError(f"send failed: {exc}", endpoint=self.conn) from exc
-            if self._tlog is not None:
-                self._tlog.write(msg)
+            self._record(msg)
+
+    def _record(self, msg: Any) -> None:
+        tlog = self._tlog
+        if tlog is None:
+            return
+        try:
+            buf = msg.get_msgbuf()
+        except (AttributeError, TypeError):
+            return
+        if buf:
+            tlog.write(bytes(buf))
 
     # ------------------------------------------------------------ subscribers
     def _subscribe(self, system_id: int, q: queue.Queue) -> None:
@@ -270,26 +284,27 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ thread
     def _open(self) -> None:
+        from gcs_planner.link.pymavlink_transport import TlogWriter, enable_signing
+
         if self.system_ids is not None and self._factory is default_transport_factory:
             transport = self._factory(self.conn, system_ids=tuple(sorted(self.system_ids)))
         else:
             transport = self._factory(self.conn)
         if self._signing_key is not None:
-            from gcs_planner.link.pymavlink_transport import enable_signing
-
             enable_signing(transport, self._signing_key)
         self.sessions += 1
+        tlog = None
         if self._tlog_dir is not None:
             stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
             safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.conn)
-            path = self._tlog_dir / f"{stamp}-{self.name}-{safe}-s{self.sessions}.tlog"
-            self._tlog = _Tlog(path)
-            self.tlog_paths.append(path)
+            tlog = TlogWriter(self._tlog_dir / f"{stamp}-{self.name}-{safe}-s{self.sessions}.tlog")
+            self.tlog_paths.append(tlog.path)
         with self._send_lock:
             self._transport = transport
+            self._tlog = tlog
         self._opened.set()
         self._on_event("link.open", link=self.name, conn=self.conn, session=self.sessions,
-                       tlog=str(self._tlog.path) if self._tlog else None)
+                       tlog=str(tlog.path) if tlog else None)
 
     def _close_transport(self) -> None:
         with self._send_lock:
@@ -304,10 +319,10 @@ class VehicleLink:
             tlog.close()
 
     def _send_heartbeat(self) -> None:
-        mav = self.mav
-        msg = mav.heartbeat_encode(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE)
+        from gcs_planner.link.pymavlink_transport import send_gcs_heartbeat
+
         try:
-            self.send(msg)
+            send_gcs_heartbeat(self)
             self.heartbeats_sent += 1
         except LinkError as exc:  # udpin before the first peer packet has nowhere to send
             log.debug("heartbeat not sent: %s", exc)
@@ -357,76 +372,34 @@ class VehicleLink:
             if self._signing_key is not None and not getattr(msg, "_signed", False):
                 continue  # signed link: drop unsigned traffic
             last_rx = now
-            if self._tlog is not None:
-                self._tlog.write(msg)
+            self._record(msg)
             self._dispatch(msg, now)
         return None
 
     def _dispatch(self, msg: Any, now: float) -> None:
         sysid = msg.get_srcSystem()
-        compid = msg.get_srcComponent()
         mtype = msg.get_type()
         if sysid == GCS_SYSTEM_ID or sysid == 0:
             return
         if self.system_ids is not None and sysid not in self.system_ids:
             return  # not a configured vehicle: it does not join a session
-        if mtype == "HEARTBEAT" and msg.type == MAV_TYPE_GCS:
-            return  # another ground station
+        if mtype == "HEARTBEAT" and not is_vehicle_heartbeat(msg):
+            return  # another ground station, a camera, ...
         with self._registry_lock:
             tel = self._registry.get(sysid)
-            if tel is None:
-                if mtype != "HEARTBEAT":
-                    tel = None
-                else:
-                    tel = VehicleTelemetry(sysid, compid, self.name)
-                    known = self.known_missions.get(sysid)
-                    if known is not None:  # what the store says it holds (from before a restart)
-                        tel.mission_uploaded_total, tel.mission_plan_id = known
-                    self._registry[sysid] = tel
-                    self._on_event("vehicle.seen", system_id=sysid, link=self.name,
-                                   conn=self.conn)
-        if tel is not None:
-            _update_telemetry(tel, msg, mtype, now, self.name)
+            if tel is None and mtype == "HEARTBEAT":
+                tel = VehicleTelemetry(VehicleInfo.from_heartbeat(msg), self.name)
+                known = self.known_missions.get(sysid)
+                if known is not None:  # what the store says it holds (from before a restart)
+                    tel.mission_uploaded_total, tel.mission_plan_id = known
+                self._registry[sysid] = tel
+                self._on_event("vehicle.seen", system_id=sysid, link=self.name, conn=self.conn)
+            if tel is not None:
+                tel.update(msg, mtype, now, self.name)
         with self._subs_lock:
             subs = list(self._subs.get(sysid, ()))
         for q in subs:
             q.put(msg)
-
-
-def _update_telemetry(tel: VehicleTelemetry, msg: Any, mtype: str, now: float, link: str) -> None:
-    tel.messages_received += 1
-    tel.last_message_mono = now
-    if mtype == "HEARTBEAT":
-        tel.link_name = link
-        tel.last_heartbeat_mono = now
-        tel.component_id = msg.get_srcComponent()
-        tel.autopilot_id, tel.mav_type = int(msg.autopilot), int(msg.type)
-        tel.base_mode, tel.custom_mode = int(msg.base_mode), int(msg.custom_mode)
-        tel.autopilot = _AUTOPILOT_NAMES.get(msg.autopilot, f"autopilot-{msg.autopilot}")
-        tel.vehicle_type = _MAV_TYPE_NAMES.get(msg.type, f"type-{msg.type}")
-        tel.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
-        tel.system_status = int(msg.system_status)
-        tel.mode = mode_name(msg)
-    elif mtype == "GLOBAL_POSITION_INT":
-        tel.position = {
-            "lat_deg": dege7_to_deg(msg.lat),
-            "lon_deg": dege7_to_deg(msg.lon),
-            "alt_amsl_m": mm_to_m(msg.alt),
-            "alt_rel_home_m": mm_to_m(msg.relative_alt),
-            "heading_deg": None if msg.hdg == 65535 else msg.hdg / 100.0,
-        }
-    elif mtype == "MISSION_CURRENT":
-        tel.mission_current_seq = int(msg.seq)
-        total = getattr(msg, "total", 0)
-        if total and total != 65535:
-            tel.mission_total = int(total)
-    elif mtype == "MISSION_ITEM_REACHED":
-        seq = int(msg.seq)
-        if tel.mission_last_reached_seq is None or seq > tel.mission_last_reached_seq:
-            tel.mission_last_reached_seq = seq
-    elif mtype == "STATUSTEXT":
-        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
-        tel.statustext = (tel.statustext + [text.rstrip("\x00")])[-20:]
 
 
 class VehicleManager:
@@ -437,7 +410,7 @@ class VehicleManager:
     connections : sequence of str
         Connection strings, one link each.
     tlog_dir : Path or None
-        Where every link session's tlog is written.
+        Where every link session's tlog is written (created private by the caller).
     """
 
     def __init__(
@@ -457,7 +430,7 @@ class VehicleManager:
         self._link_timeout_s = link_timeout_s
         self._job_locks: dict[int, threading.Lock] = {}
         if tlog_dir is not None:
-            private_dir(tlog_dir)
+            tlog_dir.mkdir(parents=True, exist_ok=True)
         self.links = [
             VehicleLink(
                 conn, index=i, registry=self._registry, registry_lock=self._lock,
@@ -519,6 +492,15 @@ class VehicleManager:
                 return VehicleTransport(link, system_id)
         raise LinkError(f"vehicle {system_id}: its link {tel.link_name} is gone")
 
+    def session_for(self, system_id: int, *, wait_s: float = 0.0, **kwargs: Any):
+        """A :class:`~gcs_planner.link.session.VehicleSession` with ``system_id`` over its link
+        (heard within ``wait_s``); ``kwargs`` go to :meth:`VehicleSession.attach`.  Closing the
+        session closes only this job's transport (the link stays up)."""
+        from gcs_planner.link.session import VehicleSession
+
+        tel = self.wait_for_vehicle(system_id, wait_s)
+        return VehicleSession.attach(self.transport_for(system_id), tel.info, **kwargs)
+
     def note_mission(self, system_id: int, total_items: int, plan_id: str) -> None:
         """Record a verified upload, so mission progress is reported against its item count."""
         with self._lock:
@@ -527,69 +509,3 @@ class VehicleManager:
                 tel.mission_uploaded_total = total_items
                 tel.mission_last_reached_seq = None
                 tel.mission_plan_id = plan_id
-
-
-# --------------------------------------------------------------------------- commands
-def firmware_of(tel: VehicleTelemetry):
-    """The vehicle's firmware and airframe kind as the link layer's enums."""
-    from gcs_planner.mission.items import Firmware, VehicleKind
-
-    firmware = Firmware.PX4 if tel.autopilot == "px4" else Firmware.ARDUPILOT
-    kind = VehicleKind.COPTER if tel.vehicle_type == "copter" else VehicleKind.PLANE
-    return firmware, kind
-
-
-def vehicle_info(tel: VehicleTelemetry):
-    """The link layer's :class:`~gcs_planner.link.vehicle.VehicleInfo` from the cache."""
-    from gcs_planner.link.vehicle import VehicleInfo
-
-    return VehicleInfo(tel.system_id, tel.component_id, tel.autopilot_id, tel.mav_type,
-                       tel.base_mode, tel.custom_mode)
-
-
-def start_mission(transport: VehicleTransport, tel: VehicleTelemetry, client: Any,
-                  n_items: int, mission: Any = None) -> list[str]:
-    """Start the uploaded mission the way ``gcs-planner fly`` does.
-
-    With the ``mission`` (a :class:`~gcs_planner.mission.items.MissionPlan`) this is the link
-    layer's start flow per firmware (:meth:`gcs_planner.link.session.VehicleSession.
-    start_mission`: ArduCopter GUIDED → arm → takeoff → AUTO, ArduPlane AUTO, PX4 mission mode,
-    a vehicle already flying switched to the new mission or refused with a reason).  Without
-    it (older callers): set the current item to the first (ArduPilot: 1, after home), mission
-    mode, arm, MISSION_START.
-
-    Returns the steps done; raises ``LinkError`` (``CommandRejected``) when one is refused.
-    A refused MISSION_START is tolerated (in AUTO some firmwares run the mission anyway).
-    """
-    from gcs_planner.link.vehicle import CommandRejected, FlightMode, VehicleCommander
-    from gcs_planner.mission.items import Firmware
-
-    firmware, kind = firmware_of(tel)
-    if mission is not None:
-        from gcs_planner.link.session import VehicleSession
-        from gcs_planner.link.start import StartStepKind
-
-        session = VehicleSession.attach(transport, vehicle_info(tel), firmware=firmware,
-                                        vehicle=kind)
-        report = session.start_mission(mission)
-        shown = (StartStepKind.SET_CURRENT, StartStepKind.MODE, StartStepKind.ARM,
-                 StartStepKind.TAKEOFF, StartStepKind.MISSION_START)
-        return [st.kind.value for st in report.steps if st.kind in shown]
-    cmd = VehicleCommander(transport, transport.system_id, tel.component_id,
-                           firmware=firmware, vehicle=kind)
-    first = 1 if firmware is Firmware.ARDUPILOT and n_items > 1 else 0
-    steps = []
-    client.set_current(first)
-    steps.append("set_current")
-    cmd.set_mode(FlightMode.MISSION)
-    steps.append("mode")
-    if not tel.armed:
-        cmd.arm()
-        steps.append("arm")
-    try:
-        cmd.start_mission(first, max(0, n_items - 1))
-        steps.append("mission_start")
-    except CommandRejected as exc:
-        log.info("MISSION_START refused (%s); the mission mode runs it", exc)
-        steps.append("mission_start_refused")
-    return steps
