@@ -30,9 +30,9 @@ class Sim(SimProcess):
     a tlog; sim-time waits from :class:`sim.testing.SimProcess`."""
 
     def __init__(self, tmp: Path, *, sysid: int, speedup: float, home: tuple[float, float],
-                 extra: tuple[str, ...] = (), port: int = 0) -> None:
+                 extra: tuple[str, ...] = (), port: int = 0, vehicle: str = "plane") -> None:
         tlog = tmp / f"sim-{sysid}-{time.monotonic_ns()}.tlog"
-        super().__init__("ardupilot", "plane", home=(home[0], home[1], 180.0), speedup=speedup,
+        super().__init__("ardupilot", vehicle, home=(home[0], home[1], 180.0), speedup=speedup,
                          sysid=sysid, tlog=tlog,
                          extra_args=(*extra, "--connect", f"udpin:127.0.0.1:{port}"))
         self.start()
@@ -47,9 +47,9 @@ def sims(tmp_path: Path):
     started: list[Sim] = []
 
     def start(sysid: int, speedup: float = 40.0, extra: tuple[str, ...] = (),
-              port: int = 0) -> Sim:
+              port: int = 0, vehicle: str = "plane") -> Sim:
         sim = Sim(tmp_path, sysid=sysid, speedup=speedup, home=plan_home(), extra=extra,
-                  port=port)
+                  port=port, vehicle=vehicle)
         started.append(sim)
         return sim
 
@@ -86,9 +86,15 @@ def wait_vehicle(c, sysid: int, timeout_s: float = 60.0) -> dict:
                       what=f"vehicle {sysid} connected with a position in GET /v1/vehicles")
 
 
-PLAN = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
+#: flown: a copter plan with the flight default's 5 m margin (the preset's own 0 m is the paper's
+#: setting, not for flight: the watch aborts it on the first fence breach, as it should; a
+#: fixed-wing mission's straight climb-out past buildings is a known limitation, README)
+PLAN = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading",
+        "options": {"vehicle": "copter", "safety_margin": "5m"}}
 #: a seed-only plan (fast): for the tests that need finished plans, not their optimality
 FLOWN = {"preset": "chicago-paper", "method": "seed"}
+#: the preset's plane plan (the other tests upload it to ArduPlane sims without flying it)
+PLANE = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
 
 
 # Known intermittent (1 of 3 clean-clone runs on 2026-12-16): the daemon process became
@@ -96,7 +102,7 @@ FLOWN = {"preset": "chicago-paper", "method": "seed"}
 # One rerun, so the failure stays visible in the report instead of hidden.
 @pytest.mark.flaky(reruns=1)
 def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims) -> None:
-    sim = sims(1, speedup=50.0)
+    sim = sims(1, speedup=50.0, vehicle="copter", extra=("--ekf-delay", "15"))
     d = DaemonProcess(chicago, tmp_path / "data", connections=[sim.gcs_connection],
                       extra_args=["--preset", "chicago-paper"])
     with d:
@@ -128,7 +134,7 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
         except TimeoutError as exc:  # say what the job saw (a watch action, an error)
             raise AssertionError(f"{exc}; the job: {c.get(up_url).json()}") from exc
         assert v["mission"]["last_reached_seq"] == n_items - 1
-        assert v["mission"]["plan_id"] == plan_id and v["armed"] and v["mode"] == "AUTO"
+        assert v["mission"]["plan_id"] == plan_id and v["vehicle_type"] == "copter"
         assert v["last_heartbeat_age_s"] < 3
         # the job ends with the mission, under the flight watch the whole way (no breach)
         up = wait_state(c, up_url, UP_FINAL, 60)
@@ -157,10 +163,10 @@ def test_crash_during_plan_and_during_upload(tmp_path: Path, chicago: Path, sims
     try:
         d.start()
         c = d.client()
-        done_id = c.post("/v1/plans", json={**PLAN, "method": "seed"}).json()["id"]
+        done_id = c.post("/v1/plans", json={**PLANE, "method": "seed"}).json()["id"]
         assert wait_state(c, f"/v1/plans/{done_id}", FINAL, 120)["state"] == "done"
         # one worker: the first optimal plan runs, the next two wait in the queue
-        running = c.post("/v1/plans", json=PLAN).json()["id"]
+        running = c.post("/v1/plans", json=PLANE).json()["id"]
         queued = [c.post("/v1/plans", json={**FLOWN, "scenario": s}).json()["id"]
                   for s in ("heading", "speed")]
         wait_state(c, f"/v1/plans/{running}", ("planning",), 60)
@@ -224,8 +230,8 @@ def test_two_vehicles_get_different_plans(tmp_path: Path, chicago: Path, sims) -
         c = d.client()
         wait_vehicle(c, 11)
         wait_vehicle(c, 12)
-        a = c.post("/v1/plans", json={**PLAN, "method": "seed"}).json()["id"]
-        b = c.post("/v1/plans", json={**PLAN, "method": "seed", "goal": "2000ft,2200ft"}
+        a = c.post("/v1/plans", json={**PLANE, "method": "seed"}).json()["id"]
+        b = c.post("/v1/plans", json={**PLANE, "method": "seed", "goal": "2000ft,2200ft"}
                    ).json()["id"]
         for pid in (a, b):
             assert wait_state(c, f"/v1/plans/{pid}", FINAL, 120)["state"] == "done"

@@ -6,7 +6,7 @@ One flow, as an operator would use it: open the one-time link; plan by clicking 
 on the map (the route layer must hold exactly the API's coordinates); look at the 2D and 3D views
 (screenshots saved under ``out/test-artifacts/web/`` and checked for the route colour); pass the
 accessibility lint (axe-core, vendored in ``tests/vendor``); fly the plan to the SITL after the
-pre-flight checks and watch the vehicle marker move along the route until the mission completes;
+pre-flight checks (the link layer's, as ``fly``) and watch the copter's marker move along the route until the mission completes;
 load the flight's tlog and see its track.  No console errors anywhere.
 """
 
@@ -93,7 +93,10 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
     goal_xy = P.goal_xy_m
     (s_lat, s_lon), (g_lat, g_lon) = (
         tuple(float(v) for v in frame.enu_to_geodetic(x, y)[:2]) for x, y in (start_xy, goal_xy))
-    sim = sim_factory("ardupilot", "plane", speedup=20.0, home=(s_lat, s_lon, 180.0))
+    # the ArduCopter start flow through the daemon (GUIDED, arm once the EKF has a position,
+    # takeoff, AUTO) with the strict sim's 15 s "Need Position Estimate" delay
+    sim = sim_factory("ardupilot", "copter", speedup=20.0, home=(s_lat, s_lon, 180.0),
+                      extra_args=["--ekf-delay", "15"])
     chicago = default_geodata_dir() / "chicago_loop.geojson"
     out = artifacts_dir(repo_dir)
     with DaemonProcess(chicago, tmp_path / "data", connections=[sim.gcs_connection],
@@ -118,7 +121,7 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
         click_at(b, g_lat, g_lon)
         assert b.js("return document.getElementById('goal').value")
         b.js("document.getElementById('method').value = 'optimal';"
-             "document.getElementById('profile').value = 'kind:plane';")
+             "document.getElementById('profile').value = 'kind:copter';")
         t_plan = time.monotonic()
         b.driver.find_element("id", "plan-btn").click()
         b.wait_for(lambda: b.js("return gcsApp.shownPlanId"), 180, "the plan to be shown")
@@ -172,7 +175,10 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
                    "the pre-flight dialog")
         checks = b.js("return Array.from(document.querySelectorAll('#confirm-checks li'))"
                       ".map(li => [li.className, li.textContent]);")
-        assert checks and all(c == "ok" for c, _ in checks), checks
+        # the link layer's pre-flight checks against the vehicle: none failed, position checked
+        assert checks and not [t for c, t in checks if c == "fail"], checks
+        assert any(c == "ok" and t.startswith("position") for c, t in checks), checks
+        assert any(c == "ok" and t.startswith("gps") for c, t in checks), checks
         b.driver.find_element("id", "confirm-ok").click()
         t_fly = time.monotonic()
         route = LineString(np.column_stack(frame.geodetic_to_enu(
@@ -205,17 +211,22 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
         off = np.array([route.distance(p) for p in airborne])
         assert len(airborne) >= 8, f"only {len(airborne)} marker positions seen"
         assert along.max() > 0.85 * route.length, "the marker did not get near the goal"
-        # a plane climbs out straight ahead and turns back onto the first leg: most samples,
-        # not all, are on the route
-        assert np.median(off) < 30.0 and np.mean(off < 30.0) > 0.5, np.round(off, 1).tolist()
+        # a copter takes off over the start and follows the route
+        assert np.median(off) < 15.0 and np.mean(off < 30.0) > 0.8, np.round(off, 1).tolist()
         # moving along the route: seen on its way (not only at the ends), progress growing
         mid = (along > 0.1 * route.length) & (along < 0.9 * route.length)
         assert mid.sum() >= 5, np.round(along).tolist()
         steps = np.diff(along[mid])
-        assert np.mean(steps >= 0) > 0.6, np.round(along).tolist()  # (climb-out turns)
+        assert np.mean(steps >= 0) > 0.8, np.round(along).tolist()
         assert along[mid][-1] - along[mid][0] > 0.5 * route.length, np.round(along).tolist()
         events = b.js("return gcsApp.events.map(e => e.kind)")
         assert "upload.done" in events and "upload.starting" in events
+        assert "flight.preflight" in events and "upload.flying" in events
+        assert events.count("flight.step") >= 6  # state, current, GUIDED, arm, takeoff, ...
+        # the daemon's flight watch ran the whole flight and took no action
+        assert up["result"]["watch"]["action_taken"] is None, up["result"]["watch"]
+        assert b.js("return gcsApp.watchEvents.filter(e => e.kind !== 'watch.mode_change')"
+                    ".length") == 0
 
         # ------------------------------------------------ history: the plan and the flight
         b.wait_for(lambda: b.js("return Array.from(document.querySelectorAll("
