@@ -8,6 +8,7 @@ vehicles, mission start, reconnect after loss, tlogs, MAVLink 2 signing.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -142,6 +143,34 @@ def wait_until(fn, timeout_s: float = 180.0, what: str = "condition"):
     """A generous wall deadline (the scripted vehicles run on the wall clock) naming ``what``:
     the first plan waits for a spawned worker process to start, over a minute at load ~20."""
     return sim_wait_until(fn, wall_s=max(timeout_s, 180.0), what=what)
+
+
+@contextlib.contextmanager
+def daemon_client(tmp_path: Path, veh: MemoryVehicle, run_fn=None, *, web: bool = False):
+    """A daemon (stand-in planner) with one scripted vehicle, its API client once the vehicle
+    is heard, and a finished plan's id: ``(client, plan_id)``."""
+    (tmp_path / "map.geojson").write_text("{}")
+    settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
+                              connections=(f"memory:{veh.system_id}",), workers=1)
+    daemon = Daemon(settings, init_fn=standin_init, run_fn=run_fn or standin_run,
+                    transport_factory=lambda conn: veh.open())
+    token, _ = load_or_create_token(settings.data_dir)
+    app = create_app(daemon, token)
+    if web:
+        from gcs_planner.service.daemon.web import install_web
+
+        install_web(app, daemon, token)  # the page's routes (its pre-flight endpoint)
+    try:
+        with TestClient(app) as client:
+            client.headers["Authorization"] = f"Bearer {token}"
+            wait_until(lambda: client.get("/v1/vehicles").json()["vehicles"], what="vehicle")
+            pid = client.post("/v1/plans", json={"start": "10m,0m", "goal": "30m,0m",
+                                                 "method": "seed"}).json()["id"]
+            wait_until(lambda: client.get(f"/v1/plans/{pid}").json()["state"] == "done",
+                       what="plan")
+            yield client, pid
+    finally:
+        veh.stop()
 
 
 def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
@@ -350,36 +379,85 @@ def standin_run_real_files(context: dict, request: dict, out_dir: Path, progress
 
 def test_offboard_streams_the_trajectory(tmp_path: Path) -> None:
     veh = MemoryVehicle(6)
-    (tmp_path / "map.geojson").write_text("{}")
-    settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
-                              connections=("memory:6",), workers=1)
-    daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run_real_files,
-                    transport_factory=lambda conn: veh.open())
-    token, _ = load_or_create_token(settings.data_dir)
-    try:
-        with TestClient(create_app(daemon, token)) as client:
-            client.headers["Authorization"] = f"Bearer {token}"
-            wait_until(lambda: client.get("/v1/vehicles").json()["vehicles"], what="vehicle")
-            pid = client.post("/v1/plans", json={"start": "0m,0m", "goal": "30m,0m",
-                                                 "method": "seed"}).json()["id"]
-            wait_until(lambda: client.get(f"/v1/plans/{pid}").json()["state"] == "done",
-                       what="plan")
-            r = client.post(f"/v1/plans/{pid}/upload", json={"system_id": 6, "mode": "offboard"})
-            assert r.status_code == 422 and "start" in r.text  # offboard streams: needs start
-            r = client.post(f"/v1/plans/{pid}/upload",
-                            json={"system_id": 6, "mode": "offboard", "start": True,
-                                  "time_scale": 3.0})
-            uid = r.json()["id"]
-            body = wait_until(lambda: (lambda b: b if b["state"] in ("done", "failed") else None)(
-                client.get(f"/v1/uploads/{uid}").json()), timeout_s=20, what="offboard end")
-            assert body["state"] == "done", body
-            assert body["result"]["offboard"]["setpoints_sent"] > 10
-            assert body["progress"]["stage"] == "offboard"
-            assert body["progress"]["t_s"] == pytest.approx(3.0)
-        sent = [m for m in veh.current.received if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
-        assert len(sent) > 10 and all(m.target_system == 6 for m in sent)
-        modes = [p[1] for c, p in veh.current.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
-        assert modes[0] == 15.0  # ArduPlane GUIDED for offboard
-        assert veh.current.mission == ()  # offboard uploads no mission
-    finally:
-        veh.stop()
+    with daemon_client(tmp_path, veh, standin_run_real_files) as (client, pid):
+        r = client.post(f"/v1/plans/{pid}/upload", json={"system_id": 6, "mode": "offboard"})
+        assert r.status_code == 422 and "start" in r.text  # offboard streams: needs start
+        r = client.post(f"/v1/plans/{pid}/upload",
+                        json={"system_id": 6, "mode": "offboard", "start": True,
+                              "time_scale": 3.0})
+        body = job_end(client, r.json()["id"], what="offboard end")
+        assert body["state"] == "done", body
+        assert body["result"]["offboard"]["setpoints_sent"] > 10
+        assert body["progress"]["stage"] == "offboard"
+        assert body["progress"]["t_s"] == pytest.approx(3.0)
+        assert body["result"]["watch"]["action_taken"] is None  # watched, no breach
+    sent = [m for m in veh.current.received if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert len(sent) > 10 and all(m.target_system == 6 for m in sent)
+    modes = [p[1] for c, p in veh.current.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
+    assert modes[0] == 15.0  # ArduPlane GUIDED for offboard
+    assert veh.current.mission == ()  # offboard uploads no mission
+
+
+def job_end(client, uid: str, states=("done", "failed"), what: str = "the job to end") -> dict:
+    """The upload job's body once its state is one of ``states``."""
+    return wait_until(lambda: (lambda b: b if b["state"] in states else None)(
+        client.get(f"/v1/uploads/{uid}").json()), what=what)
+
+
+def events_of(client, uid: str) -> list[str]:
+    return [e["kind"] for e in client.get("/v1/events",
+                                          params={"upload_id": uid}).json()["events"]]
+
+
+def test_a_watch_breach_fails_the_flight_and_is_stored_with_it(tmp_path: Path) -> None:
+    """The daemon's flight runs under the flight watch: a fence breach reported by the vehicle
+    makes the watch command hold, the job fails with the reason (never done), and the events
+    are stored with the job (``/v1/events?upload_id=``) and carried in its result."""
+    veh = MemoryVehicle(7)
+    with daemon_client(tmp_path, veh) as (client, pid):
+        uid = client.post(f"/v1/plans/{pid}/upload",
+                          json={"system_id": 7, "fence": True, "start": True}).json()["id"]
+        job_end(client, uid, ("flying",), "flying")
+        end = veh.end
+        end.send(end.mav.fence_status_encode(1, 1, mavlink.FENCE_BREACH_BOUNDARY, 0))
+        body = job_end(client, uid)
+        assert body["state"] == "failed", body
+        assert body["error"].startswith("flight aborted by the watch: ")
+        assert "fence breach" in body["error"]
+        watch = body["result"]["watch"]
+        assert watch["action_taken"] == "hold" and watch["fence_breaches"] == 1
+        kinds = events_of(client, uid)
+        assert kinds.index("watch.fence_breach") < kinds.index("watch.action")
+        assert "upload.failed" in kinds and "upload.done" not in kinds
+    # hold commanded after the mission had started: ArduPlane LOITER (12)
+    cmds = veh.current.commands
+    started = [c for c, _ in cmds].index(mavlink.MAV_CMD_MISSION_START)
+    assert [(c, p[1]) for c, p in cmds[started + 1:]] == [(mavlink.MAV_CMD_DO_SET_MODE, 12.0)]
+
+
+def test_start_refused_by_the_pre_flight_checks_unless_forced(tmp_path: Path) -> None:
+    """A vehicle whose home is far from the plan's start: the job fails with one line per
+    failed check and nothing is armed; ``force`` overrides it and the override is an event."""
+    veh = MemoryVehicle(8)
+    with daemon_client(tmp_path, veh, web=True) as (client, pid):
+        veh.current.home = (418_900_000, -876_300_000, 180.0)  # 1.1 km north
+        pf = client.get(f"/v1/plans/{pid}/preflight", params={"system_id": 8}).json()
+        status = {c["name"]: c["status"] for c in pf["checks"]}
+        assert not pf["ok"] and status["home"] == "failed" and status["gps"] == "passed"
+        refused = job_end(client, client.post(f"/v1/plans/{pid}/upload", json={
+            "system_id": 8, "start": True}).json()["id"])
+        assert refused["state"] == "failed", refused
+        assert refused["error"].startswith("pre-flight checks refused: ")
+        assert "home: its home is 1" in refused["error"]
+        assert veh.current.mission == () and not veh.current.armed  # nothing sent, armed
+        forced = job_end(client, client.post(f"/v1/plans/{pid}/upload", json={
+            "system_id": 8, "start": True, "force": True}).json()["id"],
+                         ("flying", "done", "failed"))
+        assert forced["state"] == "flying", forced
+        assert forced["result"]["preflight"]["forced"] is True
+        assert forced["result"]["start"][-1] == "started"
+        assert "flight.preflight_forced" in events_of(client, forced["id"])
+        end = veh.end
+        for seq in range(4):
+            end.send(end.mav.mission_item_reached_encode(seq))
+        assert job_end(client, forced["id"])["state"] == "done"
