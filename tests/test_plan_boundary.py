@@ -90,8 +90,8 @@ def test_the_plan_package_itself_is_seen_by_the_checks():
     assert {name for _, name in hits} == LAYOUT_NAMES
 
 
-def test_the_daemon_imports_nothing_from_pymavlink():
-    found = []
+def _daemon_imports():
+    """``(where, module)`` of every import in ``service/daemon/``."""
     for path, tree in _modules():
         if PACKAGE / "service" / "daemon" not in path.parents:
             continue
@@ -101,6 +101,31 @@ def test_the_daemon_imports_nothing_from_pymavlink():
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.module:
                 names = [node.module]
-            found += [f"{path.relative_to(PACKAGE.parent)}:{node.lineno}: {n}" for n in names
-                      if n == "pymavlink" or n.startswith("pymavlink.")]
+            for n in names:
+                yield f"{path.relative_to(PACKAGE.parent)}:{node.lineno}", n
+
+
+def test_the_daemon_imports_nothing_from_pymavlink():
+    found = [f"{where}: {n}" for where, n in _daemon_imports()
+             if n == "pymavlink" or n.startswith("pymavlink.")]
     assert not found, "service/daemon/ imports pymavlink:\n" + "\n".join(found)
+
+
+#: the link layer's protocol internals: the daemon talks to vehicles through a VehicleSession
+#: (link/session, link/fleet) and the flows built on it, never a second link layer of its own
+LINK_INTERNALS = ("gcs_planner.link.dialect", "gcs_planner.link.pymavlink_transport",
+                  "gcs_planner.link.mission_client", "gcs_planner.link.receive",
+                  "gcs_planner.link.transport", "gcs_planner.link.memory")
+
+
+def test_the_daemon_is_not_a_second_link_layer():
+    found = [f"{where}: {n}" for where, n in _daemon_imports() if n in LINK_INTERNALS]
+    assert not found, "service/daemon/ uses link internals:\n" + "\n".join(found)
+    # the copies issue 14 listed are gone: one tlog writer, one heartbeat, one detection
+    daemon_dir = PACKAGE / "service" / "daemon"
+    assert not (daemon_dir / "vehicles.py").exists()
+    assert not (daemon_dir / "web" / "preflight.py").exists()
+    text = "\n".join(p.read_text(encoding="utf-8") for p in daemon_dir.rglob("*.py"))
+    for copy in ("heartbeat_encode", "MAV_AUTOPILOT_", "MAV_TYPE_", "struct.pack(\">Q\"",
+                 "upload_verified(", "def _upload("):
+        assert copy not in text, f"service/daemon/ again holds {copy!r}"

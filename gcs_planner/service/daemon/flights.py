@@ -93,7 +93,7 @@ class VehicleJob:
             if self.start:
                 self._preflight(session, plan)
             if not self.offboard or (self.fence and plan.has_fence):
-                self._upload(session, plan)
+                self._upload_plan(session, plan)
             else:
                 self.result["verified"] = True  # offboard without a fence: nothing stored
             if self.start:
@@ -128,7 +128,7 @@ class VehicleJob:
                        {"failures": [f"{c.name}: {c.message}" for c in report.failures]},
                        level=logging.WARNING)
 
-    def _upload(self, session: Any, plan: Any) -> None:
+    def _upload_plan(self, session: Any, plan: Any) -> None:
         def on_progress(name: str, sent: int, total: int) -> None:
             self.progress(stage=name, sent=int(sent), total=int(total))
 
