@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import asdict, dataclass
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,8 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
+from gcs_planner.checkpoints import checkpoint
+from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError, GeodataError
 from gcs_planner.frames import LocalFrame
 from gcs_planner.maps.citymap import CityMap, load_map
@@ -29,23 +30,14 @@ from gcs_planner.maps.heights import DEFAULT_LEVEL_HEIGHT_M, HeightSource
 log = logging.getLogger(__name__)
 
 
-class UnknownHeight(Enum):
-    """What to do with a building whose height is unknown."""
+class UnknownHeight(ParseableEnum):
+    """What to do with a building whose height is unknown (``UnknownHeight.parse("ignore")``)."""
+
+    __label__ = "unknown-height"
 
     OBSTACLE = "obstacle"  #: treat it as taller than the cap (the safe side; default)
     IGNORE = "ignore"      #: leave it out
     ERROR = "error"        #: raise GeodataError naming the feature
-
-    @classmethod
-    def parse(cls, text: str | UnknownHeight) -> UnknownHeight:
-        """From a CLI/config string; the error lists the valid names."""
-        if isinstance(text, cls):
-            return text
-        try:
-            return cls(str(text).strip().lower())
-        except ValueError:
-            valid = ", ".join(m.value for m in cls)
-            raise ConfigError(f"unknown-height: {text!r} is not one of {valid}") from None
 
 
 @dataclass(frozen=True)
@@ -266,7 +258,9 @@ def build_obstacles(
     by_source = {s.value: 0 for s in HeightSource}
     unknown_obstacle = unknown_ignored = below = 0
     candidates: list[tuple[Any, float]] = []
-    for b in city.buildings:
+    for k, b in enumerate(city.buildings):
+        if not k & 1023:
+            checkpoint("heights")
         by_source[b.height.source.value] += 1
         h = b.height.resolve_m(level_height_m)
         if h is None and assumed_m is not None:
@@ -340,6 +334,7 @@ def _component_labels(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     (keeps scipy out of ``map info``'s imports)."""
     labels = np.arange(n)
     while True:
+        checkpoint("merging footprints")
         before = labels.copy()
         np.minimum.at(labels, i, labels[j])
         np.minimum.at(labels, j, labels[i])

@@ -16,7 +16,8 @@ Every key is SI with the unit in its name.  Top level:
 - ``optimal`` (null for a seed plan): ``objective_s``, ``solve_time_s`` (the kept solve),
   ``compute_time_s`` (all solves, both blended candidates included), ``iterations``,
   ``mesh_refinements``, ``solver_status``, the verification (``verified``,
-  ``max_reintegration_error_m``, ``min_obstacle_distance_m``, ``bounds_ok``, ``error``) and, in
+  ``max_reintegration_error_m``, ``min_obstacle_distance_m``, ``bounds_ok``, ``error``,
+  ``control_violation_rel``, ``control_peak_excess_rel``) and, in
   the speed scenario, ``blend`` (``chosen``, ``candidates``);
 - bounds: ``lower_bound_s`` (shortest obstacle-free path over max speed), ``corridor_bound_s``
   (shortest zero-clearance path inside the optimum's corridor over max speed),
@@ -37,6 +38,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from gcs_planner.enums import SearchMode
 from gcs_planner.errors import ConfigError, PlanFileError
 from gcs_planner.frames import LocalFrame
 from gcs_planner.mission.items import Firmware, VehicleKind
@@ -56,7 +58,6 @@ from gcs_planner.plan.bundle import (
     PlanVerification,
     SeedSummary,
 )
-from gcs_planner.planning.path import SearchMode
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
 
 LIMIT_FIELDS = ("speed_max_m_s", "speed_min_m_s", "turn_rate_max_rad_s",
@@ -113,6 +114,9 @@ def _optimal_json(o: OptimalSummary, v: PlanVerification | None) -> dict:
                     "max_reintegration_error_m": v.max_reintegration_error_m,
                     "min_obstacle_distance_m": v.min_obstacle_distance_m,
                     "bounds_ok": v.bounds_ok})
+        for key in ("control_violation_rel", "control_peak_excess_rel"):
+            if getattr(v, key) is not None:
+                out[key] = getattr(v, key)
         if v.error:
             out["error"] = v.error
     if o.blend_candidates:
@@ -167,6 +171,10 @@ def bundle_to_json(b: PlanBundle) -> dict[str, Any]:
         },
         "files": list(b.summary.files),
     }
+    if b.summary.map_input is not None:
+        out["map_input"] = dict(b.summary.map_input)
+    if b.summary.stages is not None:
+        out["stages"] = {k: dict(v) for k, v in b.summary.stages.items()}
     if b.other_seed is not None:
         s = b.other_seed
         out["seed_max_speed_radius"] = {"radius_m": s.radius_m, "length_m": s.length_m,
@@ -269,7 +277,9 @@ def _read_optimal(o: Mapping | None, status: PlanStatus, version: int, where: st
         verified=verified is True,
         max_reintegration_error_m=_num(o.get("max_reintegration_error_m")),
         min_obstacle_distance_m=_num(o.get("min_obstacle_distance_m")),
-        bounds_ok=o.get("bounds_ok"), error=o.get("error"))
+        bounds_ok=o.get("bounds_ok"), error=o.get("error"),
+        control_violation_rel=_num(o.get("control_violation_rel")),
+        control_peak_excess_rel=_num(o.get("control_peak_excess_rel")))
     return opt, verification
 
 
@@ -368,6 +378,8 @@ def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
         fence_items=int(mission.get("fence_items") or 0),
         mission_source=_enum(MissionSource, mission.get("source"), "mission.source", where),
         files=tuple(str(f) for f in doc.get("files") or ()),
+        map_input=_get(doc, "map_input", where),
+        stages=_get(doc, "stages", where),
     )
     return PlanBundle(
         status=status, query=query, profile=profile, limits=limits, frame=frame, seed=seed, optimal=optimal,
