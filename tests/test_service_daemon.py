@@ -64,6 +64,29 @@ def test_token_file_and_bind(daemon: DaemonProcess) -> None:
     assert "API token" in daemon.log_text() and daemon.token in daemon.log_text()
 
 
+def _nice(pid: int) -> int:
+    # /proc/PID/stat: field 19 is the nice value (fields counted after the command's ")")
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+
+
+def test_planning_workers_run_below_the_daemons_priority(daemon: DaemonProcess) -> None:
+    """The API and the vehicle links live in the daemon's process; planning yields to them."""
+    from gcs_planner.service.daemon.jobs import WORKER_NICE
+
+    main_pid = daemon.proc.pid
+
+    def spawned() -> list[int]:  # the pool's spawned processes (not its resource tracker)
+        return [p for p in daemon.children() if p != main_pid
+                and b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes()]
+
+    want = min(19, _nice(main_pid) + WORKER_NICE)
+    # each worker lowers its priority in the pool's initializer, once it has started up
+    workers = wait_until(lambda: (w if len(w := spawned()) >= 2
+                                  and all(_nice(p) == want for p in w) else None),
+                         wall_s=120, what=f"two planning workers at nice {want}")
+    assert main_pid not in workers
+
+
 def test_auth_validation_and_traversal(daemon: DaemonProcess) -> None:
     anon = daemon.client(token=None)
     assert anon.get("/v1/plans").status_code == 401

@@ -7,6 +7,10 @@ files}``.  The defaults use :mod:`gcs_planner.service.pipeline`; tests inject st
 be importable top-level functions, as the pool uses the ``spawn`` start method — forking a
 process that runs threads and an event loop is unsafe).
 
+Workers run at a lower CPU priority (:data:`WORKER_NICE`): planning is batch work, while the
+daemon's own process answers the API and serves the vehicle links (heartbeats, the flight watch,
+offboard setpoints), which must keep their time slices on a busy machine.
+
 Workers report ``started``/``progress`` through a multiprocessing queue that a reader thread in
 the daemon drains.  A watchdog thread in each worker exits it when the daemon dies (``kill -9``),
 so no planning process outlives its daemon.
@@ -37,6 +41,9 @@ ProgressSink = Callable[[str, str, dict[str, Any]], None]
 # ----------------------------------------------------------------------------- worker side
 _WORKER: dict[str, Any] = {}
 
+#: ``nice`` increment of each planning worker (0 leaves them at the daemon's priority).
+WORKER_NICE = 10
+
 
 def _watch_parent(parent_pid: int) -> None:
     while True:
@@ -52,6 +59,11 @@ def _init_worker(init_fn, map_path: str, preset: str | None, progress_q, parent_
 
     # Ctrl-C in a terminal reaches the whole process group: the daemon decides what stops
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if WORKER_NICE:
+        try:
+            os.nice(WORKER_NICE)
+        except OSError as exc:  # not permitted here: plan at the daemon's priority
+            logging.getLogger(__name__).warning("planning worker priority unchanged: %s", exc)
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     configure_json_logging(logging.WARNING)
     _WORKER["progress_q"] = progress_q
