@@ -158,3 +158,26 @@ def test_sigterm_is_graceful_and_leaves_nothing(repo_dir: Path, tmp_path: Path) 
         # the plan that was running when SIGTERM came finished before the daemon exited
         d.start()
         assert d.client().get(f"/v1/plans/{pid}").json()["state"] == "done"
+
+
+def test_the_api_socket_queues_connections_before_the_server_serves() -> None:
+    """``serve`` announces its address (daemon.json) before uvicorn serves the socket: the
+    socket listens from the start, so a client that connects in that window waits instead of
+    being refused (the cause of the API flight test's intermittent "connection refused")."""
+    import socket
+
+    from gcs_planner.service.cmd_serve import listening_socket
+
+    sock = listening_socket("127.0.0.1", 0)
+    try:
+        with socket.create_connection(sock.getsockname(), timeout=5.0):
+            pass  # accepted into the backlog, nobody serving yet
+    finally:
+        sock.close()
+    bound_only = socket.socket(socket.AF_INET, socket.SOCK_STREAM)  # what serve used to hold
+    try:
+        bound_only.bind(("127.0.0.1", 0))
+        with pytest.raises(ConnectionRefusedError):
+            socket.create_connection(bound_only.getsockname(), timeout=5.0).close()
+    finally:
+        bound_only.close()

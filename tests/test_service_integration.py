@@ -97,10 +97,9 @@ FLOWN = {"preset": "chicago-paper", "method": "seed"}
 PLANE = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
 
 
-# Known intermittent (1 of 3 clean-clone runs on 2026-12-16): the daemon process became
-# unreachable (connection refused) while the test waited for vehicle 1; cause not found yet.
-# One rerun, so the failure stays visible in the report instead of hidden.
-@pytest.mark.flaky(reruns=1)
+# (Was intermittent: "connection refused" at the first request. serve wrote daemon.json from
+# the app's lifespan start, before uvicorn listened on its bound socket; the socket now listens
+# from the start: tests/test_service_daemon.py::test_the_api_socket_queues_connections_...)
 def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims) -> None:
     sim = sims(1, speedup=50.0, vehicle="copter", extra=("--ekf-delay", "15"))
     d = DaemonProcess(chicago, tmp_path / "data", connections=[sim.gcs_connection],

@@ -68,6 +68,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+#: connections that wait in the kernel while the daemon starts (uvicorn accepts them after)
+LISTEN_BACKLOG = 2048
+
+
+def listening_socket(host: str, port: int) -> socket.socket:
+    """The API's TCP socket, bound and already *listening*.
+
+    ``daemon.json`` announces the address from the app's lifespan start, which uvicorn runs
+    before it starts serving the socket; a socket that was only bound refused every connection
+    in that window (ECONNREFUSED: the intermittent "daemon unreachable" of the API flight
+    test on a loaded machine).  Listening from the start, early connections wait in the backlog
+    and are served once uvicorn accepts."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+        sock.listen(LISTEN_BACKLOG)
+    except OSError as exc:
+        sock.close()
+        raise ConfigError(f"--listen: cannot bind {host}:{port}: {exc}") from exc
+    return sock
+
+
 def _graceful_server_class():
     import uvicorn
 
@@ -129,14 +153,7 @@ def run(args: argparse.Namespace) -> int:
         log.warning("API listens on %s, not loopback: anyone who can reach it and has the token "
                     "can command the vehicles", host)
 
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    sock = socket.socket(family, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    try:
-        sock.bind((host, port))
-    except OSError as exc:
-        sock.close()
-        raise ConfigError(f"--listen: cannot bind {host}:{port}: {exc}") from exc
+    sock = listening_socket(host, port)
     bound_port = sock.getsockname()[1]
 
     runner_kw = {}
