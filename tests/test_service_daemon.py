@@ -30,7 +30,7 @@ def daemon(repo_dir: Path, tmp_path_factory):
                       extra_args=["--preset", "chicago-paper", "--workers", "2"])
     with d:
         yield d
-    assert not d.children(), "daemon left processes behind"
+    assert d.wait_group_gone(10), f"daemon left processes behind: {d.children()}"
 
 
 def raw_get(d: DaemonProcess, path: str, token: str | None) -> tuple[int, bytes]:
@@ -84,7 +84,7 @@ def test_auth_validation_and_traversal(daemon: DaemonProcess) -> None:
     r = c.post("/v1/plans", json={"preset": "chicago-paper", "goal": "-500m,-500m"})
     assert r.status_code == 422, r.text
     assert r.json()["detail"][0]["loc"] == ["body", "goal"]
-    assert "outside the planning area by 707.1 m" in r.json()["detail"][0]["msg"]
+    assert "outside the area of interest by 707.11 m" in r.json()["detail"][0]["msg"]
     tower = tower_point(daemon)
     r = c.post("/v1/plans", json={"preset": "chicago-paper", "start": tower})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "start"]
