@@ -30,7 +30,7 @@ def daemon(repo_dir: Path, tmp_path_factory):
                       extra_args=["--preset", "chicago-paper", "--workers", "2"])
     with d:
         yield d
-    assert not d.children(), "daemon left processes behind"
+    assert d.wait_group_gone(10), f"daemon left processes behind: {d.children()}"
 
 
 def raw_get(d: DaemonProcess, path: str, token: str | None) -> tuple[int, bytes]:
@@ -64,6 +64,29 @@ def test_token_file_and_bind(daemon: DaemonProcess) -> None:
     assert "API token" in daemon.log_text() and daemon.token in daemon.log_text()
 
 
+def _nice(pid: int) -> int:
+    # /proc/PID/stat: field 19 is the nice value (fields counted after the command's ")")
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+
+
+def test_planning_workers_run_below_the_daemons_priority(daemon: DaemonProcess) -> None:
+    """The API and the vehicle links live in the daemon's process; planning yields to them."""
+    from gcs_planner.service.daemon.jobs import WORKER_NICE
+
+    main_pid = daemon.proc.pid
+
+    def spawned() -> list[int]:  # the pool's spawned processes (not its resource tracker)
+        return [p for p in daemon.children() if p != main_pid
+                and b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes()]
+
+    want = min(19, _nice(main_pid) + WORKER_NICE)
+    # each worker lowers its priority in the pool's initializer, once it has started up
+    workers = wait_until(lambda: (w if len(w := spawned()) >= 2
+                                  and all(_nice(p) == want for p in w) else None),
+                         wall_s=120, what=f"two planning workers at nice {want}")
+    assert main_pid not in workers
+
+
 def test_auth_validation_and_traversal(daemon: DaemonProcess) -> None:
     anon = daemon.client(token=None)
     assert anon.get("/v1/plans").status_code == 401
@@ -84,7 +107,7 @@ def test_auth_validation_and_traversal(daemon: DaemonProcess) -> None:
     r = c.post("/v1/plans", json={"preset": "chicago-paper", "goal": "-500m,-500m"})
     assert r.status_code == 422, r.text
     assert r.json()["detail"][0]["loc"] == ["body", "goal"]
-    assert "outside the planning area by 707.1 m" in r.json()["detail"][0]["msg"]
+    assert "outside the area of interest by 707.11 m" in r.json()["detail"][0]["msg"]
     tower = tower_point(daemon)
     r = c.post("/v1/plans", json={"preset": "chicago-paper", "start": tower})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "start"]
@@ -158,3 +181,26 @@ def test_sigterm_is_graceful_and_leaves_nothing(repo_dir: Path, tmp_path: Path) 
         # the plan that was running when SIGTERM came finished before the daemon exited
         d.start()
         assert d.client().get(f"/v1/plans/{pid}").json()["state"] == "done"
+
+
+def test_the_api_socket_queues_connections_before_the_server_serves() -> None:
+    """``serve`` announces its address (daemon.json) before uvicorn serves the socket: the
+    socket listens from the start, so a client that connects in that window waits instead of
+    being refused (the cause of the API flight test's intermittent "connection refused")."""
+    import socket
+
+    from gcs_planner.service.cmd_serve import listening_socket
+
+    sock = listening_socket("127.0.0.1", 0)
+    try:
+        with socket.create_connection(sock.getsockname(), timeout=5.0):
+            pass  # accepted into the backlog, nobody serving yet
+    finally:
+        sock.close()
+    bound_only = socket.socket(socket.AF_INET, socket.SOCK_STREAM)  # what serve used to hold
+    try:
+        bound_only.bind(("127.0.0.1", 0))
+        with pytest.raises(ConnectionRefusedError):
+            socket.create_connection(bound_only.getsockname(), timeout=5.0).close()
+    finally:
+        bound_only.close()

@@ -30,9 +30,9 @@ class Sim(SimProcess):
     a tlog; sim-time waits from :class:`sim.testing.SimProcess`."""
 
     def __init__(self, tmp: Path, *, sysid: int, speedup: float, home: tuple[float, float],
-                 extra: tuple[str, ...] = (), port: int = 0) -> None:
+                 extra: tuple[str, ...] = (), port: int = 0, vehicle: str = "plane") -> None:
         tlog = tmp / f"sim-{sysid}-{time.monotonic_ns()}.tlog"
-        super().__init__("ardupilot", "plane", home=(home[0], home[1], 180.0), speedup=speedup,
+        super().__init__("ardupilot", vehicle, home=(home[0], home[1], 180.0), speedup=speedup,
                          sysid=sysid, tlog=tlog,
                          extra_args=(*extra, "--connect", f"udpin:127.0.0.1:{port}"))
         self.start()
@@ -47,9 +47,9 @@ def sims(tmp_path: Path):
     started: list[Sim] = []
 
     def start(sysid: int, speedup: float = 40.0, extra: tuple[str, ...] = (),
-              port: int = 0) -> Sim:
+              port: int = 0, vehicle: str = "plane") -> Sim:
         sim = Sim(tmp_path, sysid=sysid, speedup=speedup, home=plan_home(), extra=extra,
-                  port=port)
+                  port=port, vehicle=vehicle)
         started.append(sim)
         return sim
 
@@ -86,17 +86,22 @@ def wait_vehicle(c, sysid: int, timeout_s: float = 60.0) -> dict:
                       what=f"vehicle {sysid} connected with a position in GET /v1/vehicles")
 
 
-PLAN = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
+#: flown: a copter plan with the flight default's 5 m margin (the preset's own 0 m is the paper's
+#: setting, not for flight: the watch aborts it on the first fence breach, as it should; a
+#: fixed-wing mission's straight climb-out past buildings is a known limitation, README)
+PLAN = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading",
+        "options": {"vehicle": "copter", "safety_margin": "5m"}}
 #: a seed-only plan (fast): for the tests that need finished plans, not their optimality
 FLOWN = {"preset": "chicago-paper", "method": "seed"}
+#: the preset's plane plan (the other tests upload it to ArduPlane sims without flying it)
+PLANE = {"preset": "chicago-paper", "method": "optimal", "scenario": "heading"}
 
 
-# Known intermittent (1 of 3 clean-clone runs on 2026-12-16): the daemon process became
-# unreachable (connection refused) while the test waited for vehicle 1; cause not found yet.
-# One rerun, so the failure stays visible in the report instead of hidden.
-@pytest.mark.flaky(reruns=1)
+# (Was intermittent: "connection refused" at the first request. serve wrote daemon.json from
+# the app's lifespan start, before uvicorn listened on its bound socket; the socket now listens
+# from the start: tests/test_service_daemon.py::test_the_api_socket_queues_connections_...)
 def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims) -> None:
-    sim = sims(1, speedup=50.0)
+    sim = sims(1, speedup=50.0, vehicle="copter", extra=("--ekf-delay", "15"))
     d = DaemonProcess(chicago, tmp_path / "data", connections=[sim.gcs_connection],
                       extra_args=["--preset", "chicago-paper"])
     with d:
@@ -112,18 +117,34 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
         r = c.post(f"/v1/plans/{plan_id}/upload",
                    json={"system_id": 1, "mode": "mission", "fence": True, "start": True})
         assert r.status_code == 202, r.text
-        up = wait_state(c, f"/v1/uploads/{r.json()['id']}", UP_FINAL, 60)
-        assert up["state"] == "done" and up["verified"], up
+        up_url = f"/v1/uploads/{r.json()['id']}"
+        # pre-flight checks, verified upload, the start flow: then the job follows the flight
+        up = wait_state(c, up_url, ("flying", *UP_FINAL), 120)
+        assert up["state"] in ("flying", "done"), up  # (a fast sim may finish in seconds)
+        assert up["result"]["preflight"]["ok"] and up["result"]["verified"], up["result"]
         assert up["result"]["mission"]["verified"] and up["result"]["fence"]["verified"]
         assert up["result"]["mission"]["count"] == n_items
-        assert up["result"]["start"][-1].startswith("mission_start")
+        assert up["result"]["start"][-1] == "started" and "arm" in up["result"]["start"]
         # the flight takes ~130 s of sim time: the deadline is on the sim's clock
-        v = wait_until(lambda: (lambda v: v if v["mission"]["complete"] else None)(
-            vehicle(c, 1)), sim=sim, sim_s=900, poll_s=0.25,
-            what="GET /v1/vehicles reporting the Chicago mission complete")
+        try:
+            v = wait_until(lambda: (lambda v: v if v["mission"]["complete"] else None)(
+                vehicle(c, 1)), sim=sim, sim_s=900, poll_s=0.25,
+                what="GET /v1/vehicles reporting the Chicago mission complete")
+        except TimeoutError as exc:  # say what the job saw (a watch action, an error)
+            raise AssertionError(f"{exc}; the job: {c.get(up_url).json()}") from exc
         assert v["mission"]["last_reached_seq"] == n_items - 1
-        assert v["mission"]["plan_id"] == plan_id and v["armed"] and v["mode"] == "AUTO"
+        assert v["mission"]["plan_id"] == plan_id and v["vehicle_type"] == "copter"
         assert v["last_heartbeat_age_s"] < 3
+        # the job ends with the mission, under the flight watch the whole way (no breach)
+        up = wait_state(c, up_url, UP_FINAL, 60)
+        assert up["state"] == "done", up
+        watch = up["result"]["watch"]
+        assert watch["action_taken"] is None and watch["fence_breaches"] == 0, watch
+        assert watch["min_obstacle_distance_m"] is not None and watch["max_cross_track_m"] > 0
+        assert up["result"]["reached"][-1] == n_items - 1
+        kinds = [e["kind"] for e in c.get("/v1/events",
+                                          params={"upload_id": up["id"]}).json()["events"]]
+        assert "flight.preflight" in kinds and "upload.flying" in kinds and "flight.step" in kinds
         # a tlog of the vehicle session and structured log lines with the ids
         tlogs = list((d.data_dir / "tlogs").glob("*.tlog"))
         assert tlogs and tlogs[0].stat().st_size > 10_000
@@ -141,10 +162,10 @@ def test_crash_during_plan_and_during_upload(tmp_path: Path, chicago: Path, sims
     try:
         d.start()
         c = d.client()
-        done_id = c.post("/v1/plans", json={**PLAN, "method": "seed"}).json()["id"]
+        done_id = c.post("/v1/plans", json={**PLANE, "method": "seed"}).json()["id"]
         assert wait_state(c, f"/v1/plans/{done_id}", FINAL, 120)["state"] == "done"
         # one worker: the first optimal plan runs, the next two wait in the queue
-        running = c.post("/v1/plans", json=PLAN).json()["id"]
+        running = c.post("/v1/plans", json=PLANE).json()["id"]
         queued = [c.post("/v1/plans", json={**FLOWN, "scenario": s}).json()["id"]
                   for s in ("heading", "speed")]
         wait_state(c, f"/v1/plans/{running}", ("planning",), 60)
@@ -208,8 +229,8 @@ def test_two_vehicles_get_different_plans(tmp_path: Path, chicago: Path, sims) -
         c = d.client()
         wait_vehicle(c, 11)
         wait_vehicle(c, 12)
-        a = c.post("/v1/plans", json={**PLAN, "method": "seed"}).json()["id"]
-        b = c.post("/v1/plans", json={**PLAN, "method": "seed", "goal": "2000ft,2200ft"}
+        a = c.post("/v1/plans", json={**PLANE, "method": "seed"}).json()["id"]
+        b = c.post("/v1/plans", json={**PLANE, "method": "seed", "goal": "2000ft,2200ft"}
                    ).json()["id"]
         for pid in (a, b):
             assert wait_state(c, f"/v1/plans/{pid}", FINAL, 120)["state"] == "done"

@@ -85,6 +85,40 @@ class ControlHistory:
             acc = acc * sig[:, None] + c[k, :, j]
         return np.clip(acc, np.asarray(self.lower), np.asarray(self.upper))
 
+    def window(self, t0_s: float, t1_s: float) -> ControlHistory:
+        """The pieces that lie in [``t0_s``, ``t1_s``] (a phase's), as a history of their own."""
+        eps = 1e-9 * max(1.0, abs(t1_s))
+        keep = [k for k, (a, w) in enumerate(zip(self.starts, self.widths, strict=True))
+                if a >= t0_s - eps and a + w <= t1_s + eps]
+        return ControlHistory(np.array([self.starts[k] for k in keep] + [float(t1_s)]),
+                              [self.coeffs[k] for k in keep], np.asarray(self.lower),
+                              np.asarray(self.upper))
+
+    def excess(self) -> tuple[float, float, list[float]]:
+        """How far the *unclipped* polynomials leave their limits, over every whole piece
+        (between the collocation points and beyond the last one, not only at them).
+
+        Returns (peak, t_s, impulses): the largest excess over a limit relative to that limit
+        (exact: end points and real critical points, :func:`poly_range`) and when it happens;
+        and per control, the largest excess integrated over one piece, ∫ (|u| − limit)⁺ dt
+        (exact, between the polynomial's crossings of the limit): by how much clipping the
+        control to its limit changes the state it drives (ω for ψ, v for a) within a piece.
+        """
+        peak, t_peak = 0.0, self.starts[0] if self.starts else 0.0
+        impulses = [0.0] * len(self.lower)
+        for a, w, rows in zip(self.starts, self.widths, self.coeffs, strict=True):
+            for i, (row, lo, hi) in enumerate(zip(rows, self.lower, self.upper, strict=True)):
+                c = np.asarray(row, float)
+                umin, umax = poly_range(c, lo, hi)
+                if umin >= lo and umax <= hi:
+                    continue
+                rel = max(umax - hi, lo - umin) / max(abs(lo), abs(hi))
+                if rel > peak:
+                    sig = np.linspace(0.0, 1.0, 201)
+                    peak, t_peak = rel, a + w * float(sig[np.argmax(np.abs(np.polyval(c, sig)))])
+                impulses[i] = max(impulses[i], w * _outside_integral(c, lo, hi))
+        return peak, t_peak, impulses
+
     def eval_in(self, k: int, t: float) -> list[float]:
         """u(t) from interval ``k``'s polynomial (also at its right end, where u may jump)."""
         s = (t - self.starts[k]) / self.widths[k]
@@ -130,7 +164,7 @@ def _polyval(c: np.ndarray, x: np.ndarray) -> np.ndarray:
     return y
 
 
-def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
+def poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
     """Min and max of the polynomial ``c`` (highest first) over σ ∈ [0, 1] — exact (end points and
     real critical points) unless a cheaper rigorous bound already shows it inside (lo, hi), in
     which case values inside (lo, hi) that enclose the range are returned (callers only compare
@@ -170,6 +204,26 @@ def _poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple
     return float(vals.min()), float(vals.max())
 
 
+def _outside_integral(c: np.ndarray, lo: float, hi: float) -> float:
+    """∫₀¹ of the part of polynomial ``c`` outside [lo, hi]: (p − hi)⁺ + (lo − p)⁺, exactly."""
+    cuts = {0.0, 1.0}
+    for bound in (lo, hi):
+        if len(c) > 1:
+            r = np.roots(np.polysub(c, [bound]))
+            cuts.update(float(z.real) for z in r if abs(z.imag) < 1e-9 and 0.0 < z.real < 1.0)
+    prim = np.polyint(c)
+    edges = sorted(cuts)
+    total = 0.0
+    for s0, s1 in zip(edges[:-1], edges[1:], strict=True):
+        mid = _horner(c, 0.5 * (s0 + s1))
+        area = _horner(prim, s1) - _horner(prim, s0)
+        if mid > hi:
+            total += area - hi * (s1 - s0)
+        elif mid < lo:
+            total += lo * (s1 - s0) - area
+    return total
+
+
 def _compose_affine(c: np.ndarray, d: float, s0: float) -> np.ndarray:
     """Coefficients (highest first) of p(s0 + d·x) for p = ``c`` (Horner on coefficient lists)."""
     d, s0 = float(d), float(s0)
@@ -206,7 +260,7 @@ def _clipped_subpieces(control: ControlHistory, k: int) -> list[tuple[float, flo
     rows = [np.asarray(r, float) for r in control.coeffs[k]]
     cuts = {0.0, 1.0}
     for c, lo, hi in zip(rows, control.lower, control.upper, strict=True):
-        umin, umax = _poly_range(c, lo, hi)
+        umin, umax = poly_range(c, lo, hi)
         if umin >= lo and umax <= hi:
             continue
         for bound in (lo, hi):
@@ -248,7 +302,7 @@ def _limited_state_event(u: np.ndarray, width: float, s0: float, x0: float, lo: 
     Returns (2.0, held) when nothing happens before σ = 1."""
     if held:
         # held at a bound until the rate turns inward
-        umin, umax = _poly_range(u, 0.0 if held > 0 else -np.inf, np.inf if held > 0 else 0.0)
+        umin, umax = poly_range(u, 0.0 if held > 0 else -np.inf, np.inf if held > 0 else 0.0)
         if (held > 0 and umin > 0) or (held < 0 and umax < 0):
             return 2.0, held
         for r in _first_root_after(u, s0, 1.0):
@@ -258,7 +312,7 @@ def _limited_state_event(u: np.ndarray, width: float, s0: float, x0: float, lo: 
     prim = _polyint(u * width)
     base = x0 - _horner(prim, s0)
     state = _plus_const(prim, base)
-    xmin, xmax = _poly_range(state, lo, hi)  # over all of [0, 1] ⊇ [s0, 1]: a cheap sufficient test
+    xmin, xmax = poly_range(state, lo, hi)  # over all of [0, 1] ⊇ [s0, 1]: a cheap sufficient test
     if xmin > lo and xmax < hi:
         return 2.0, 0
     best, which = 2.0, 0
