@@ -25,10 +25,11 @@ import numpy as np
 import shapely
 from fuzzing import Tally, cases, scale
 
+from gcs_planner.enums import Scenario
 from gcs_planner.errors import MAX_REASON_CHARS, PlannerError, StageBudgetExceeded
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.service.pipeline import run_plan
-from gcs_planner.service.request import Method, PlanRequest, Position, ScenarioName
+from gcs_planner.service.request import Method, PlanRequest, Position
 
 #: planner cases per run in CI (x GCS_FUZZ_SCALE in ``make fuzz``)
 BASE_PLANNER_CASES = 40
@@ -150,7 +151,7 @@ def _seed_keeps_clearance(bundle) -> bool:
 
 
 def _one_case(tally: Tally, counters: dict, doc: dict, start: Position, goal: Position,
-              method: Method, scenario: ScenarioName, tmp: Path, label: str) -> None:
+              method: Method, scenario: Scenario, tmp: Path, label: str) -> None:
     path = tmp / "map.geojson"
     path.write_text(json.dumps(doc))
     tally.cases += 1
@@ -208,7 +209,7 @@ def test_fuzz_planner_on_nasty_maps(tmp_path):
         frame = LocalFrame(*centre)
         start, goal = _endpoint(rng, frame, rings), _endpoint(rng, frame, rings)
         method = Method.OPTIMAL if rng.random() < 0.1 else Method.SEED
-        scenario = rng.choice(list(ScenarioName))
+        scenario = rng.choice(list(Scenario))
         case_dir = tmp_path / f"c{i}"
         case_dir.mkdir()
         _one_case(tally, counters, doc, start, goal, method, scenario, case_dir,
@@ -243,7 +244,7 @@ def test_fuzz_planner_many_tiny_polygons(tmp_path):
             ends.append(Position(geo=GeoPoint(float(lat), float(lon))))
         case_dir = tmp_path / f"c{i}"
         case_dir.mkdir()
-        _one_case(tally, counters, doc, ends[0], ends[1], Method.SEED, ScenarioName.HEADING,
+        _one_case(tally, counters, doc, ends[0], ends[1], Method.SEED, Scenario.HEADING,
                   case_dir, f"tiny polygons case {i}")
     assert tally.accepted + counters["budget_stops"] == tally.cases, tally
     _finish(tally, counters)
