@@ -100,11 +100,12 @@ class SolveProgress:
 
 
 @dataclass(frozen=True)
-class TrajectoryResult:
-    """A trajectory sampled densely in time (SI, ENU; heading unwrapped, CCW from +x).
+class TrajectoryResult(TrajectorySamples):
+    """A solved (or re-timed) trajectory: its :class:`TrajectorySamples` and how it was found.
 
-    Arrays (same length): ``t_s``, ``x_m``, ``y_m``, ``heading_rad``, ``heading_rate_rad_s``,
-    ``speed_m_s``, ``u_heading_accel_rad_s2``, ``u_accel_m_s2``, ``phase`` (corridor phase index).
+    Arrays (same length, from :class:`TrajectorySamples`; writable here): ``t_s``, ``x_m``,
+    ``y_m``, ``heading_rad``, ``heading_rate_rad_s``, ``speed_m_s``, ``u_heading_accel_rad_s2``,
+    ``u_accel_m_s2``, ``phase`` (corridor phase index).
     ``objective_s`` is the total time; ``seed_objective_s`` the seed's time flown at the speed its
     radius allows (the paper's Triplanner objective); ``guess_objective_s`` the re-timed initial
     guess's time; ``lower_bound_s`` the shortest-path bound when known.  ``verification`` is None
@@ -112,15 +113,6 @@ class TrajectoryResult:
     """
 
     scenario: Scenario
-    t_s: np.ndarray
-    x_m: np.ndarray
-    y_m: np.ndarray
-    heading_rad: np.ndarray
-    heading_rate_rad_s: np.ndarray
-    speed_m_s: np.ndarray
-    u_heading_accel_rad_s2: np.ndarray
-    u_accel_m_s2: np.ndarray
-    phase: np.ndarray
     objective_s: float
     seed_objective_s: float
     solve_time_s: float
@@ -142,10 +134,6 @@ class TrajectoryResult:
     @property
     def verified(self) -> bool:
         return self.verification is not None and self.verification.verified
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.t_s[-1] - self.t_s[0]) if len(self.t_s) else 0.0
 
     def resample(self, dt_s: float) -> TrajectoryResult:
         """The same trajectory on a uniform time grid of step ``dt_s`` (linear interpolation;
