@@ -30,7 +30,9 @@ from gcs_planner.errors import ConfigError
 from gcs_planner.limits import RANGES
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.plan.status import Method
+from gcs_planner.service.request import PRESETS as _PRESET_REQUESTS
 from gcs_planner.units import parse_length_m
+from gcs_planner.vehicle import BUILTIN_PROFILES
 
 #: Longest string accepted in any field (positions, quantities).
 MAX_TEXT_CHARS = 100
@@ -38,7 +40,9 @@ _STRICT = ConfigDict(extra="forbid", strict=True)
 
 Text = Annotated[str, StringConstraints(max_length=MAX_TEXT_CHARS)]
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
-PRESETS = ("chicago-paper",)
+#: the presets and builtin vehicle profiles, by the names their homes give them
+PRESETS = tuple(_PRESET_REQUESTS)
+PROFILE_NAMES = tuple(BUILTIN_PROFILES)
 
 
 def _choice(enum_cls: type) -> Any:
@@ -152,7 +156,7 @@ class PlanOptions(BaseModel):
     firmware: FirmwareChoice | None = None
     vehicle: VehicleChoice | None = None
     figures: bool = Field(default=True, description="write plan.png and states.png")
-    vehicle_profile: Literal["paper-group1", "multirotor-small", "fixedwing-small"] | None = \
+    vehicle_profile: Literal[PROFILE_NAMES] | None = \
         Field(default=None, description="builtin vehicle profile (default paper-group1)")
     max_speed: Text | Number | None = Field(default=None, description="e.g. '12m/s', '30ft/s'")
     min_speed: Text | Number | None = Field(default=None, description="e.g. '3m/s'")
@@ -254,7 +258,7 @@ class PlanRequestBody(BaseModel):
     goal: Text | dict[Text, Text | Number] | None = Field(default=None, description="as start")
     method: MethodChoice = Method.OPTIMAL
     scenario: ScenarioChoice = Scenario.HEADING
-    preset: Literal["chicago-paper"] | None = None
+    preset: Literal[PRESETS] | None = None
     options: PlanOptions = Field(default_factory=PlanOptions)
 
     @field_validator("start", "goal")
