@@ -139,15 +139,18 @@ def _endpoint(rng: random.Random, frame: LocalFrame, rings) -> Position:
 
 
 def _seed_keeps_clearance(bundle) -> bool:
-    """The flown seed keeps its radius from every obstacle (2 cm), start to goal."""
+    """The flown seed keeps its radius from every obstacle (2 cm), start to goal: no obstacle
+    within ``radius - 2 cm`` of the sampled path (shapely's tree, so 100,000 obstacles cost
+    little)."""
     run = bundle.run
     om = run.obstacle_map
     smp = run.seed.sample(1.0)
     line = shapely.LineString(np.column_stack([smp.x_m, smp.y_m]))
     if not om.obstacles:
         return True
-    d = float(min(shapely.distance(line, np.asarray(om.obstacles, dtype=object))))
-    return d >= run.seed.radius_m - 0.02
+    tree = shapely.STRtree(list(om.obstacles))
+    near = tree.query(line, predicate="dwithin", distance=run.seed.radius_m - 0.02)
+    return near.size == 0
 
 
 def _one_case(tally: Tally, counters: dict, doc: dict, start: Position, goal: Position,
