@@ -7,8 +7,15 @@ paper's aircraft, default area and origin, figures off):
   (``../shared/geodata/chicago_loop_city_footprints_2018.geojson``, heights as storeys);
 * ``city_no_heights``: the same file with every height property removed (every building an
   obstacle under the default policy);
-* ``synthetic_60k_no_heights``: a seeded synthetic city cut to 60,000 obstacle segments with no
-  heights at all (every footprint an obstacle).
+* ``synthetic_60k_all_tall``: a seeded synthetic city cut to 60,000 footprint segments, every
+  building 250 m tall (every footprint an obstacle);
+* ``synthetic_60k_no_heights``: the same city with no heights at all (every footprint an
+  obstacle under the default policy).
+
+A baseline plan stopped at its time limit counts as taking the limit: its time and the
+speed-up are then lower bounds (``baseline_s_is_lower_bound``, ``speedup_is_lower_bound``).
+Run it under ``ulimit -v`` (the baseline's all-pairs reference can ask for tens of GB on the
+60K maps; a MemoryError is recorded as such).
 
 Each run is one ``run_plan`` call from the file on disk (map loading, mesh, seed, bounds, OCP,
 mission, files) over a fixed list of seeded start/goal pairs in free space 300-2000 m apart;
@@ -133,6 +140,8 @@ def plan_once(pkg: str, map_path: Path, pair, method: str, out: Path, limit_s: f
         return limit_s, f"timeout>{limit_s:.0f}s"
     except errors.PlannerError as exc:
         label = type(exc).__name__
+    except MemoryError:  # the baseline's all-pairs reference on a big map (run under ulimit -v)
+        return None, f"MemoryError after {time.perf_counter() - t0:.1f}s"
     finally:
         if limit_s:
             signal.setitimer(signal.ITIMER_REAL, 0)
