@@ -162,3 +162,44 @@ def test_px4_refusal_leaves_nothing_half_started(sim_factory):
     assert StartStepKind.ARM not in [s.kind for s in steps]
     st = sim.state()
     assert not st["armed"] and st["mode"] != "mission"
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_cli_upload_start_and_fly_on_a_vehicle_already_flying(sim_factory, tmp_path, capsys,
+                                                              autopilot):
+    """Issue 13 item 6 through the CLI: ``upload --start`` and then ``fly`` on a copter that is
+    already flying a mission (near its start, so the pre-flight checks pass): each switches the
+    airborne vehicle to its mission without arming or taking off again."""
+    from gcs_planner.frames import GeoPoint
+    from gcs_planner.mission import write_qgc_plan
+    from gcs_planner.service.cli import main
+
+    fw = Firmware(autopilot)
+    sim = sim_factory(autopilot, "copter", home=HOME, speedup=5.0)
+    first = _mission(fw, VehicleKind.COPTER, alt_m=30.0,
+                     corners=((0, 0), (0, 50), (50, 50), (50, 0), (0, 0), (0, 50), (50, 50)))
+    with VehicleSession.connect(sim.gcs_connection, wait_s=20.0) as session:
+        _upload(session, first)
+        session.start_mission(first)
+    sim.wait_until(lambda s: s["alt_rel_m"] > 20.0, sim_s=120.0, what="airborne")
+    missions = {"second": _mission(fw, VehicleKind.COPTER, alt_m=35.0,
+                                   corners=((0, 0), (-40, 20), (-40, 50))),
+                "third": _mission(fw, VehicleKind.COPTER, alt_m=32.0,
+                                  corners=((0, 0), (30, -30), (30, -60)))}
+    files = {name: write_qgc_plan(tmp_path / f"{name}.plan", m, None, GeoPoint(*HOME))
+             for name, m in missions.items()}
+    code = main(["upload", "--connect", sim.gcs_connection, "--start", "--yes",
+                 str(files["second"])])
+    out = capsys.readouterr()
+    assert code == 0, out.err + out.out
+    assert "mission started" in out.out and "pre-flight checks:" in out.out
+    st = sim.state()
+    assert st["armed"] and st["mode"] == "mission" and st["alt_rel_m"] > 20.0
+    assert st["mission_count"] == len(missions["second"].items)
+    code = main(["fly", "--connect", sim.gcs_connection, "--yes", str(files["third"])])
+    out = capsys.readouterr()
+    assert code == 0, out.err + out.out
+    assert "start: state: " in out.out and "airborne" in out.out
+    assert "start: arm" not in out.out and "start: takeoff" not in out.out
+    assert "start: started: mission running from item" in out.out and "(was airborne)" in out.out
+    assert "mission complete" in out.out
