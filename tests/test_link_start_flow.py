@@ -144,6 +144,8 @@ def test_start_is_refused_on_a_vehicle_returning_home(sim_factory, autopilot):
         session.start_mission(mission)
         sim.wait_until(lambda s: s["alt_rel_m"] > 20.0, sim_s=120.0, what="climb")
         session.commander().set_mode(FlightMode.RTL)
+        with pytest.raises(StartRefused):  # what fly / upload --start ask before uploading
+            session.check_startable(mission)
         with pytest.raises(StartRefused) as info:
             session.start_mission(mission)
     assert "RTL" in str(info.value) and "refusing" in str(info.value)

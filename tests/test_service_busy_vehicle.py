@@ -143,5 +143,8 @@ def test_daemon_starts_a_new_mission_on_a_vehicle_already_flying(tmp_path: Path,
                               json={"system_id": 1, "start": True}).json()["id"]
         body = _wait_job(client, refused, FINAL, "the refused start", sim)
         assert body["state"] == "failed" and "RTL" in body["error"], body
-        assert "refusing" in body["error"]
-        assert sim.state()["mode"] == "rtl"
+        assert "refusing" in body["error"] and "mission" not in body["result"]
+        st = sim.state()
+        assert st["mode"] == "rtl" and st["armed"]
+        # refused before the upload: the vehicle still holds the second mission
+        assert st["mission_count"] == (6 if autopilot == "ardupilot" else 5)

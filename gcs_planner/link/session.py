@@ -200,6 +200,13 @@ class VehicleSession:
         return MissionStarter(self, mission, on_step=on_step, arm_wait_s=arm_wait_s,
                               climb_timeout_s=climb_timeout_s).run()
 
+    def check_startable(self, mission: MissionPlan) -> None:
+        """Refuse (:class:`StartRefused`, with the reason) before anything is uploaded when the
+        vehicle's state would refuse starting ``mission`` (airborne in RTL or LAND)."""
+        if self.firmware is None:
+            self.firmware = mission.firmware
+        MissionStarter(self, mission).check()
+
     def mission_follower(self, mission: MissionPlan, *,
                          stall_timeout_s: float = 60.0) -> MissionFollower:
         """A follower of ``mission`` to its end (ArduPlane: its RTL item switches the mode)."""

@@ -307,13 +307,28 @@ class MissionStarter:
             return self._run_airborne(state, mode, first, last)
         return self._run_ground(state, first, last)
 
+    def refusal(self, state: VehicleState) -> str | None:
+        """Why the vehicle's state does not allow starting a mission (None: it does)."""
+        mode = _mode_of(self.firmware, self.vehicle, state.custom_mode)
+        landing = _is_landing(self.firmware, self.vehicle, state.custom_mode)
+        if state.airborne and (mode is FlightMode.RTL or landing):
+            return (f"the vehicle is airborne in {'LAND' if landing else 'RTL'} mode (a "
+                    "failsafe or another operator is bringing it home); refusing to start a new "
+                    "mission — switch it to hold/loiter first")
+        return None
+
+    def check(self) -> None:
+        """Raise :class:`StartRefused` now when the vehicle's state would refuse the start (so
+        a caller refuses before it replaces the vehicle's mission)."""
+        why = self.refusal(self.read_state())
+        if why is not None:
+            self.step(StartStepKind.REFUSED, why)
+            raise StartRefused(why, endpoint=self.transport.endpoint)
+
     def _run_airborne(self, state: VehicleState, mode: FlightMode | None, first: int,
                       last: int) -> StartReport:
-        landing = _is_landing(self.firmware, self.vehicle, state.custom_mode)
-        if mode is FlightMode.RTL or landing:
-            why = (f"the vehicle is airborne in {'LAND' if landing else 'RTL'} mode (a "
-                   "failsafe or another operator is bringing it home); refusing to start a new "
-                   "mission — switch it to hold/loiter first")
+        why = self.refusal(state)
+        if why is not None:
             self.step(StartStepKind.REFUSED, why)
             raise StartRefused(why, endpoint=self.transport.endpoint)
         changed_mode = False

@@ -255,6 +255,7 @@ def run_upload(args: argparse.Namespace) -> int:
 
         plan = load_plan(args.plan, firmware=session.firmware, vehicle=session.vehicle)
         _preflight(session, plan, args, with_fence=args.fence)
+        session.check_startable(plan.mission)  # refused before its mission is replaced
         _confirm_arm(session, args, "start the mission")
         plan, _ = _upload(session, args, bar)
         session.fly_mission(plan.mission, follow=False)
@@ -306,6 +307,7 @@ def run_fly(args: argparse.Namespace) -> int:
                 print(line)
         try:
             if args.mode == "mission":
+                session.check_startable(plan.mission)  # refused before its mission is replaced
                 plan, _ = _upload(session, args, bar)
                 last = len(plan.mission.items) - 1
 

@@ -92,6 +92,8 @@ class VehicleJob:
             settings = self._watch_settings(plan) if self.start else None
             if self.start:
                 self._preflight(session, plan)
+                if not self.offboard:  # refused before the vehicle's mission is replaced
+                    session.check_startable(plan.mission)
             if not self.offboard or (self.fence and plan.has_fence):
                 self._upload_plan(session, plan)
             else:
