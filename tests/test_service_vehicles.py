@@ -457,6 +457,9 @@ def test_start_refused_by_the_pre_flight_checks_unless_forced(tmp_path: Path) ->
         assert forced["result"]["preflight"]["forced"] is True
         assert forced["result"]["start"][-1] == "started"
         assert "flight.preflight_forced" in events_of(client, forced["id"])
+        # while it flies, replacing its mission without starting it is refused (409)
+        r = client.post(f"/v1/plans/{pid}/upload", json={"system_id": 8})
+        assert r.status_code == 409 and "start: true" in r.json()["detail"], r.text
         end = veh.end
         for seq in range(4):
             end.send(end.mav.mission_item_reached_encode(seq))

@@ -355,11 +355,15 @@ class Daemon:
         if not rec.verified:
             raise Conflict(f"plan {plan_id} is not verified (status {rec.status}); "
                            f"unverified plans are never uploaded")
+        running = self._active_jobs.get(int(body["system_id"]))
+        if running is not None and running.flying and not body.get("start"):
+            raise Conflict(f"vehicle {body['system_id']} is flying upload {running.up.id}: "
+                           "replacing the mission it flies without starting it is refused; "
+                           "send start: true (the start flow switches it to the new mission)")
         upload_id = new_id("u")
         up = self.store.insert_upload(upload_id, plan_id, body, source=source)
         self._log("upload.queued", plan_id=plan_id, upload_id=upload_id,
                   system_id=body.get("system_id"), data={"source": source})
-        running = self._active_jobs.get(int(body["system_id"]))
         if running is not None:  # stop following the old flight; the new job takes the vehicle
             running.supersede(upload_id)
         self._uploads.submit(self._run_upload, upload_id)

@@ -64,6 +64,8 @@ class VehicleJob:
                                        "verified": False}
         self.watch: Any = None
         self.superseded_by: str | None = None
+        #: started and followed (a job without ``start`` for this vehicle is refused meanwhile)
+        self.flying = False
 
     def supersede(self, upload_id: str) -> None:
         """A newer job for this vehicle was queued: stop following this flight."""
@@ -169,6 +171,7 @@ class VehicleJob:
             steps.append(st.kind.value)
             self.event("flight.step", {"kind": st.kind.value, "detail": st.detail})
             if st.kind is StartStepKind.STARTED:
+                self.flying = True
                 self.state(UploadState.FLYING)
 
         def tick() -> None:
@@ -183,6 +186,7 @@ class VehicleJob:
 
         try:
             if self.offboard:
+                self.flying = True
                 self.state(UploadState.FLYING)
                 self._fly_offboard(session, plan, watch)
             else:
