@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from gcs_planner.enums import Scenario
+from gcs_planner.plan import read_bundle
 from gcs_planner.service.pipeline import run_plan
 from gcs_planner.service.request import Method, chicago_paper_request
 
@@ -79,3 +80,14 @@ def test_trajectory_csv_reproduces_its_states_from_its_controls(tmp_path, scenar
     assert heading_err.max() < 0.01
     assert np.abs(got[:, 3] - c["heading_rate_rad_s"]).max() < 1e-3
     assert np.abs(got[:, 4] - c["speed_m_s"]).max() < 0.01
+    # the control columns are the polynomials as they are, never clipped: where plan.json
+    # reports a peak excess over a limit, the CSV shows it (up to its sampling), never more
+    v = read_bundle(tmp_path).verification
+    assert v.bounds_ok and v.control_violation_rel is not None and v.control_violation_rel <= 1e-3
+    peak = v.control_peak_excess_rel
+    lim = bundle.limits
+    caps = {"u_heading_accel_rad_s2": lim.heading_accel_max_rad_s2, "u_accel_m_s2": lim.accel_max_m_s2}
+    shown = max(float(np.abs(c[k]).max()) / cap - 1.0 for k, cap in caps.items())
+    assert shown <= peak + 1e-9
+    if peak > 1e-3:
+        assert shown > 0.0, "the CSV's controls were clipped"
