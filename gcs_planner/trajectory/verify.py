@@ -2,14 +2,16 @@
 
 The solved *control* history alone is re-integrated (:mod:`.reintegration`: exactly, with
 ``scipy.integrate.solve_ivp`` as its reference and fallback) in Cartesian coordinates (x, y, θ, ω, v)
-from the solved start state — no barycentric coordinates, no collocation.  Reported: the max
-position error against the collocated states, the min signed distance of the re-integrated path
-to the *original* obstacle polygons (negative = inside, also when a chord between samples cuts a
-corner), and bound violations (of the collocated states and controls, and of the re-integrated
-states; the applied control saturates at the state limits as a rate limiter does).  The control
-history is the transcription's own interpolant (LGR: the per-interval Lagrange polynomial through
-the collocated controls; trapezoid: piecewise linear), clipped to the control limits so that it is
-flyable.
+— no barycentric coordinates, no collocation — each corridor phase from its own collocated start
+state (``anchors``: the error is the phase's own and does not grow with the route).  Reported:
+the max position error against the collocated states, the min signed distance of the
+re-integrated path to the *original* obstacle polygons (negative = inside, also when a chord
+between samples cuts a corner), and bound violations (of the re-integrated states, whose applied
+control saturates at the state limits as a rate limiter does, and of the control polynomials
+over their whole intervals, between the collocation points too: :meth:`.ControlHistory.excess`).
+The control history is the transcription's own interpolant (LGR: the per-interval Lagrange
+polynomial through the collocated controls; trapezoid: piecewise linear), applied clipped to the
+control limits, as a vehicle's limiter does.
 """
 
 from __future__ import annotations
@@ -101,7 +103,7 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
            anchors: Sequence[tuple[float, Sequence[float]]] | None = None) -> Verification:
     """Re-integrate ``control`` and check error, clearance and bounds (see the module docstring).
 
-    ``state_t_s`` / ``state_xy_m`` (n,), (n, 2) are the collocated positions to compare with;
+    ``state_t_s`` / ``state_xy_m`` (n,), (n, 2) are the collocated positions to compare with.
     The control bounds are checked on ``control``'s unclipped polynomials over every whole piece
     (:meth:`.ControlHistory.excess`): a polynomial may cross its limit between collocation
     points only where the excess, integrated over the piece, changes the state it drives (ω
