@@ -146,7 +146,8 @@ def wait_until(fn, timeout_s: float = 180.0, what: str = "condition"):
 
 
 @contextlib.contextmanager
-def daemon_client(tmp_path: Path, veh: MemoryVehicle, run_fn=None, *, web: bool = False):
+def daemon_client(tmp_path: Path, veh: MemoryVehicle, run_fn=None, *, web: bool = False,
+                  goal: str = "30m,0m"):
     """A daemon (stand-in planner) with one scripted vehicle, its API client once the vehicle
     is heard, and a finished plan's id: ``(client, plan_id)``."""
     (tmp_path / "map.geojson").write_text("{}")
@@ -164,7 +165,7 @@ def daemon_client(tmp_path: Path, veh: MemoryVehicle, run_fn=None, *, web: bool 
         with TestClient(app) as client:
             client.headers["Authorization"] = f"Bearer {token}"
             wait_until(lambda: client.get("/v1/vehicles").json()["vehicles"], what="vehicle")
-            pid = client.post("/v1/plans", json={"start": "10m,0m", "goal": "30m,0m",
+            pid = client.post("/v1/plans", json={"start": "10m,0m", "goal": goal,
                                                  "method": "seed"}).json()["id"]
             wait_until(lambda: client.get(f"/v1/plans/{pid}").json()["state"] == "done",
                        what="plan")
@@ -353,7 +354,8 @@ def test_auto_upload_only_verified_plans(tmp_path: Path) -> None:
 
 
 def standin_run_real_files(context: dict, request: dict, out_dir: Path, progress) -> dict:
-    """Real plan files (mission.plan, plan.json, trajectory.csv) for a 3 s straight flight."""
+    """Real plan files (mission.plan, plan.json, trajectory.csv) for a straight flight of 3 s
+    (a goal at 30 m; 60 s for a goal at 540 m)."""
     import numpy as np
 
     from gcs_planner.frames import GeoPoint, LocalFrame
@@ -367,7 +369,7 @@ def standin_run_real_files(context: dict, request: dict, out_dir: Path, progress
                             turn_radius_m=20.0, cruise_alt_rel_home_m=50.0,
                             firmware=Firmware.ARDUPILOT, vehicle=VehicleKind.PLANE, home=home)
     write_qgc_plan(out_dir / "mission.plan", mission, None, home)
-    t = np.linspace(0.0, 3.0, 31)
+    t = np.linspace(0.0, 3.0 if request["goal"]["x_m"] <= 30.0 else 60.0, 31)
     rows = ["t_s,x_m,y_m,heading_rad,speed_m_s"] + [f"{ti},{9 * ti},0,0,9" for ti in t]
     (out_dir / "trajectory.csv").write_text("\n".join(rows) + "\n")
     plan_json = {"status": "ok", "method": "seed", "origin": {"lat_deg": 41.88, "lon_deg": -87.63},
@@ -396,6 +398,26 @@ def test_offboard_streams_the_trajectory(tmp_path: Path) -> None:
     modes = [p[1] for c, p in veh.current.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
     assert modes[0] == 15.0  # ArduPlane GUIDED for offboard
     assert veh.current.mission == ()  # offboard uploads no mission
+
+
+def test_a_newer_job_ends_an_offboard_stream_with_hold(tmp_path: Path) -> None:
+    """An offboard flight the daemon streams is superseded by a newer job for the vehicle: the
+    stream stops, the vehicle is told to hold (nobody streams any more) and the job ends
+    ``interrupted`` naming the new job."""
+    veh = MemoryVehicle(9)
+    with daemon_client(tmp_path, veh, standin_run_real_files, goal="540m,0m") as (client, pid):
+        old = client.post(f"/v1/plans/{pid}/upload", json={
+            "system_id": 9, "mode": "offboard", "start": True}).json()["id"]
+        wait_until(lambda: (client.get(f"/v1/uploads/{old}").json()["progress"] or {}).get(
+            "t_s", 0) > 1.0, what="the offboard trajectory running")
+        new = client.post(f"/v1/plans/{pid}/upload", json={
+            "system_id": 9, "mode": "offboard", "start": True}).json()["id"]
+        body = job_end(client, old, ("done", "failed", "interrupted"))
+        assert body["state"] == "interrupted", body
+        assert new in body["error"] and "hold commanded" in body["error"]
+        assert body["progress"]["t_s"] < 30.0  # well before the trajectory's end
+        modes = [p[1] for c, p in veh.current.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
+        assert 12.0 in modes  # ArduPlane LOITER
 
 
 def job_end(client, uid: str, states=("done", "failed"), what: str = "the job to end") -> dict:

@@ -175,13 +175,9 @@ class VehicleJob:
                 self.state(UploadState.FLYING)
 
         def tick() -> None:
-            if self.superseded_by is not None:
-                raise FlightDetached(f"upload {self.superseded_by} to this vehicle takes over; "
-                                     "this flight is no longer watched",
-                                     endpoint=session.transport.endpoint)
-            if self.daemon.stopping:
-                raise FlightDetached("the daemon stopped while following the flight; the "
-                                     "vehicle flies on unwatched",
+            why = self._detach_reason()
+            if why is not None:
+                raise FlightDetached(f"{why}; the vehicle flies its mission on, unwatched",
                                      endpoint=session.transport.endpoint)
 
         try:
@@ -207,11 +203,25 @@ class VehicleJob:
             raise
         self.result["watch"] = watch.summary().to_json()
 
+    def _detach_reason(self) -> str | None:
+        if self.superseded_by is not None:
+            return f"upload {self.superseded_by} to this vehicle takes over"
+        if self.daemon.stopping:
+            return "the daemon stopped while following the flight"
+        return None
+
     def _fly_offboard(self, session: Any, plan: Any, watch: Any) -> None:
+        from gcs_planner.link.vehicle import FlightMode
         from gcs_planner.service.daemon.jobs import _jsonable
 
         def on_progress(t_s: float, total_s: float) -> None:
             self.progress(stage="offboard", t_s=round(t_s, 2), duration_s=round(total_s, 2))
+            why = self._detach_reason()
+            if why is not None:  # nobody streams after this: the vehicle is told to hold
+                watch.stop()
+                session.commander().set_mode(FlightMode.HOLD)
+                raise FlightDetached(f"{why}; offboard stream ended, hold commanded",
+                                     endpoint=session.transport.endpoint)
 
         report = session.fly_offboard(plan, time_scale=float(self.up.request.get("time_scale",
                                                                                  1.0)),
