@@ -290,6 +290,11 @@ def format_summary(bundle) -> str:
             f"{v.max_reintegration_error_m:.3f} m, min obstacle distance "
             f"{v.min_obstacle_distance_m:.2f} m)"
         )
+        if v.control_peak_excess_rel:
+            lines.append(f"           controls exceed their limits between collocation points by "
+                         f"up to {100 * v.control_peak_excess_rel:.1f} %, changing the heading "
+                         f"rate / speed by {100 * (v.control_violation_rel or 0.0):.3f} % of "
+                         f"its limit (at most 0.1 %)")
     b = bundle.bounds
     if b.lower_bound_s is not None:
         lines.append(f"lower bound {b.lower_bound_s:.2f} s (shortest obstacle-free path at max "
