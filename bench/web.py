@@ -8,6 +8,8 @@ has been drawn (two animation frames after the layers were added).  Also reporte
 browser's first-contentful-paint and, as a same-process baseline, the time of the page's one
 big request (``GET /v1/map``) made directly with httpx.  Prints one JSON document.
 
+Writes ``bench/results/web.json`` (or ``--out``) and prints the same JSON, with the machine's load.
+
 Usage: ``python bench/web.py [--runs 7]`` (needs chromium and chromium-driver: ``make browser``).
 """
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -30,7 +33,9 @@ TARGET_MS = 1000.0
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "web.json")
     args = ap.parse_args()
+    load_start = os.getloadavg()[0]
     from gcs_planner.service.daemon.testing import DaemonProcess
     from gcs_planner.service.daemon.web.testing import Browser, browser_available, one_time_url
 
@@ -85,8 +90,13 @@ def main() -> int:
         "target_ms": TARGET_MS,
         "under_target": med < TARGET_MS,
         "console_errors": len(errors),
+        "machine": {"cpus": os.cpu_count(), "load_avg_1min_start": load_start,
+                    "load_avg_1min_end": os.getloadavg()[0]},
     }
-    print(json.dumps(out, indent=1))
+    text = json.dumps(out, indent=1)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text + "\n")
+    print(text)
     return 0
 
 
