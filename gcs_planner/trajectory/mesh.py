@@ -30,12 +30,14 @@ from gcs_planner.trajectory.collocation import (
     LGRTranscription,
     PhaseMesh,
     PhaseSolution,
+    _control_fit_matrix,
     lagrange_matrix,
     lgr_diff_matrix,
     lgr_points,
     lgr_quadrature_weights,
 )
 from gcs_planner.trajectory.problem import OptimalControlProblem
+from gcs_planner.trajectory.reintegration import outside_integral, poly_range
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,11 @@ class RefinementSettings:
 #: Overshoot of the scaled ω̂ / v̂ interpolant beyond its bound that is tolerated (= the
 #: verification's relative bound tolerance); more counts as interval error.
 OVERSHOOT_TOL = 1e-3
+#: Share of the verification's control tolerance (the change clipping makes to ω / v, see
+#: :meth:`.reintegration.ControlHistory.excess`) above which an interval is refined.
+CONTROL_IMPULSE_SHARE = 0.25
+#: The verification's relative bound tolerance (``verify``'s ``bounds_rel_tol``).
+BOUNDS_REL_TOL = 1e-3
 #: Flagged (switch) intervals are cut at their switch once their error exceeds this × tolerance.
 SWITCH_FACTOR = 0.1
 
@@ -80,13 +87,17 @@ def _error_matrices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolution, *,
-                    position: PositionBudget | None = None, t0_s: float = 0.0) -> np.ndarray:
+                    position: PositionBudget | None = None, t0_s: float = 0.0,
+                    tolerance: float = 1e-3) -> np.ndarray:
     """Relative ODE error of every interval of ``ph`` (see the module docstring); negative where
     the error comes with a saturated control or a state overshoot (a switch inside the interval).
 
     With ``position`` the error is max(relative error, tolerance × (predicted end-position error
     of the interval's local errors / its share of the position budget)) — see
-    :class:`PositionBudget`; ``t0_s`` is the phase's start time."""
+    :class:`PositionBudget`; ``t0_s`` is the phase's start time.  An interval whose control
+    polynomial crosses its limit by enough that clipping changes ω or v by more than
+    :data:`CONTROL_IMPULSE_SHARE` of the verification's tolerance gets an error above
+    ``tolerance`` (flagged: it is split at its switch)."""
     coeffs = problem.coeff_vector(phase)
     lo, hi = problem.state_bounds(phase)
     lim = problem.limits
@@ -111,6 +122,13 @@ def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolutio
         over = over if over > OVERSHOOT_TOL else 0.0
         clipped = bool(np.any(np.abs(raw) > 1.0 + 1e-6))
         e = max(float(err.max()), over)
+        # the control polynomial's excess over its limit, integrated over the interval, is what
+        # clipping it changes in ω (ψ) or v (a): past CONTROL_IMPULSE_SHARE of the verification's
+        # bound tolerance it counts as error (it shrinks with the interval, so splitting helps)
+        imp = control_impulse_ratio(problem, uk @ _control_fit_matrix(n), ph.duration_s * h)
+        if imp > CONTROL_IMPULSE_SHARE:
+            clipped = True
+            e = max(e, tolerance * imp / CONTROL_IMPULSE_SHARE)
         if position is not None and position.total_s > 0:
             d = np.abs(xhat - xi[:, 1:]).max(axis=1)          # absolute, scaled units
             t_left = max(position.total_s - (t0_s + b[k + 1] * ph.duration_s), 0.0)
@@ -124,6 +142,23 @@ def interval_errors(problem: OptimalControlProblem, phase: int, ph: PhaseSolutio
         # a negative error flags "non-smooth here" (saturated control / state overshoot): split
         errs.append(-e if (clipped or over > 0) and e > 0 else e)
     return np.asarray(errs)
+
+
+def control_impulse_ratio(problem: OptimalControlProblem, coeffs: np.ndarray, width_s: float) -> float:
+    """The largest change clipping the scaled control polynomials ``coeffs`` (nu, N) of an
+    interval of ``width_s`` seconds makes to the state each drives (ω for ψ, v for a), over the
+    verification's tolerance for that state (``BOUNDS_REL_TOL`` of its limit)."""
+    lim = problem.limits
+    caps = [lim.turn_rate_max_rad_s, lim.speed_max_m_s]
+    scale = problem.control_scale()
+    worst = 0.0
+    for c, sc, cap in zip(coeffs, scale, caps, strict=False):
+        c = np.asarray(c, float)
+        lo, hi = poly_range(c, -1.0, 1.0)
+        if lo >= -1.0 and hi <= 1.0:
+            continue
+        worst = max(worst, outside_integral(c, -1.0, 1.0) * width_s * sc / (BOUNDS_REL_TOL * cap))
+    return worst
 
 
 def switch_brackets(ph: PhaseSolution) -> list[tuple[float, float]]:

@@ -116,7 +116,7 @@ class ControlHistory:
                 if rel > peak:
                     sig = np.linspace(0.0, 1.0, 201)
                     peak, t_peak = rel, a + w * float(sig[np.argmax(np.abs(np.polyval(c, sig)))])
-                impulses[i] = max(impulses[i], w * _outside_integral(c, lo, hi))
+                impulses[i] = max(impulses[i], w * outside_integral(c, lo, hi))
         return peak, t_peak, impulses
 
     def eval_in(self, k: int, t: float) -> list[float]:
@@ -204,7 +204,7 @@ def poly_range(c: np.ndarray, lo: float = -np.inf, hi: float = np.inf) -> tuple[
     return float(vals.min()), float(vals.max())
 
 
-def _outside_integral(c: np.ndarray, lo: float, hi: float) -> float:
+def outside_integral(c: np.ndarray, lo: float, hi: float) -> float:
     """∫₀¹ of the part of polynomial ``c`` outside [lo, hi]: (p − hi)⁺ + (lo − p)⁺, exactly."""
     cuts = {0.0, 1.0}
     for bound in (lo, hi):
