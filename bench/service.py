@@ -32,6 +32,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from gcs_planner.maps import default_geodata_dir  # noqa: E402
 from gcs_planner.service.daemon.testing import BusyLoad, DaemonProcess  # noqa: E402
 
 #: Optimal plans of the speed scenario (corridor blending: the longest request) keep the workers
@@ -50,7 +51,7 @@ def serial_baseline_s(method: str, figures: bool, repeats: int = 3) -> float:
     """Median in-process time of one plan with a prebuilt context (no daemon)."""
     from gcs_planner.service.daemon import planwork
 
-    map_path = str(REPO / "geodata" / "chicago_loop.geojson")
+    map_path = str(default_geodata_dir() / "chicago_loop.geojson")
     contexts = planwork.load_context(map_path, "chicago-paper")
     times = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -72,7 +73,7 @@ def _planning(client) -> int:
 def post_latency_phase(workers: int, posts: int, load: int, load_max_s: float) -> dict:
     """POST latencies (s) with both workers busy, under ``load`` extra busy processes."""
     with tempfile.TemporaryDirectory() as tmp, BusyLoad(load, max_s=load_max_s):
-        d = DaemonProcess(REPO / "geodata" / "chicago_loop.geojson", Path(tmp) / "data",
+        d = DaemonProcess(default_geodata_dir() / "chicago_loop.geojson", Path(tmp) / "data",
                           extra_args=["--preset", "chicago-paper", "--workers", str(workers)])
         with d:
             client = d.client()
@@ -139,7 +140,7 @@ def main(argv=None) -> int:
         return post_latency_main(args)
 
     with tempfile.TemporaryDirectory() as tmp:
-        d = DaemonProcess(REPO / "geodata" / "chicago_loop.geojson", Path(tmp) / "data",
+        d = DaemonProcess(default_geodata_dir() / "chicago_loop.geojson", Path(tmp) / "data",
                           extra_args=["--preset", "chicago-paper", "--workers", str(args.workers)])
         t_start = time.perf_counter()
         with d:

@@ -26,14 +26,23 @@ REPO = Path(__file__).resolve().parents[1]
 COMMANDS = {
     "help": ["--help"],
     "version": ["version"],
-    "map_info": ["map", "info", "geodata/chicago_loop.geojson"],
+    "map_info": ["map", "info", "{embedded_map}"],
 }
+
+
+def embedded_map(tree: Path) -> str:
+    """The embedded Chicago map of ``tree`` (package data now, ``geodata/`` in older trees)."""
+    for rel in ("gcs_planner/geodata/chicago_loop.geojson", "geodata/chicago_loop.geojson"):
+        if (tree / rel).is_file():
+            return rel
+    raise FileNotFoundError(f"no embedded chicago_loop.geojson in {tree}")
 
 
 def time_once(tree: Path, argv: list[str]) -> tuple[float, float]:
     """(wall s, child CPU s) of one ``python -m gcs_planner ARGV`` run in ``tree``."""
     before = os.times()
     t0 = time.perf_counter()
+    argv = [a.replace("{embedded_map}", embedded_map(tree)) for a in argv]
     proc = subprocess.run([sys.executable, "-m", "gcs_planner", *argv], cwd=tree,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=600,
                           env={**os.environ, "PYTHONPATH": str(tree)})
