@@ -58,7 +58,8 @@ def test_two_km_route_verifies_within_one_metre(city, scenario):
     assert ver.verified, ver
     assert ver.max_reintegration_error_m < 1.0
     assert d["reintegrated_segments"] == len(seed.corridor)
-    assert d["control_violation_rel"] <= 1e-3
+    # the control check's tolerance is 1e-3; refinement splits intervals past a quarter of it
+    assert d["control_violation_rel"] <= 0.5e-3
     assert ver.min_obstacle_distance_m >= 0.0
     # no faster than the straight line at max speed
     assert res.objective_s >= np.hypot(*np.subtract(seed.goal_xy_m, seed.start_xy_m)) / lim.speed_max_m_s
