@@ -38,6 +38,7 @@ from gcs_planner.trajectory.collocation import (
 )
 from gcs_planner.trajectory.problem import OptimalControlProblem
 from gcs_planner.trajectory.reintegration import outside_integral, poly_range
+from gcs_planner.trajectory.verify import BOUNDS_REL_TOL
 
 
 @dataclass(frozen=True)
@@ -54,8 +55,6 @@ OVERSHOOT_TOL = 1e-3
 #: Share of the verification's control tolerance (the change clipping makes to ω / v, see
 #: :meth:`.reintegration.ControlHistory.excess`) above which an interval is refined.
 CONTROL_IMPULSE_SHARE = 0.25
-#: The verification's relative bound tolerance (``verify``'s ``bounds_rel_tol``).
-BOUNDS_REL_TOL = 1e-3
 #: Flagged (switch) intervals are cut at their switch once their error exceeds this × tolerance.
 SWITCH_FACTOR = 0.1
 

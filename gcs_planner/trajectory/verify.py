@@ -30,6 +30,12 @@ from gcs_planner.trajectory.reintegration import ControlHistory, reintegrate
 log = logging.getLogger(__name__)
 
 
+#: Relative tolerance of every bound check: heading rate and speed within it of their limits,
+#: and the change clipping the control polynomials makes to them (mesh refinement aims at a
+#: quarter of it, :data:`.mesh.CONTROL_IMPULSE_SHARE`).
+BOUNDS_REL_TOL = 1e-3
+
+
 @dataclass(frozen=True)
 class Verification:
     """Outcome of the independent check (SI).
@@ -97,7 +103,7 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
            state_t_s: np.ndarray, state_xy_m: np.ndarray, limits: VehicleLimits,
            scenario: Scenario, obstacles: Sequence[Polygon], tolerance_m: float = 1.0,
            safety_margin_m: float = 0.0, dense_dt_s: float = 0.1,
-           bounds_rel_tol: float = 1e-3,
+           bounds_rel_tol: float = BOUNDS_REL_TOL,
            method: str = "solve_ivp", events_out: list[float] | None = None,
            events_s: Sequence[float] | None = None,
            anchors: Sequence[tuple[float, Sequence[float]]] | None = None) -> Verification:
