@@ -171,17 +171,27 @@ def parse_feature_collection(doc: Any, *, path: str | None = None,
     buildings = []
     repaired = 0
     keys: dict[str, int] = {}
+    pending: list[_Pending] = []
     for index, feature in enumerate(features):
         if not index & 255:
             checkpoint("reading features")
-        building = _parse_feature(feature, index=index, path=path, height_fields=height_fields)
-        repaired += building.repaired
-        buildings.append(building)
+        building = _parse_feature(feature, index=index, path=path, height_fields=height_fields,
+                                  defer=True)
+        if isinstance(building, _Pending):
+            building.slot = len(buildings)
+            pending.append(building)
+            buildings.append(None)
+        else:
+            repaired += building.repaired
+            buildings.append(building)
         props = feature.get("properties") if isinstance(feature, dict) else None
         if isinstance(props, dict):
             for k, v in props.items():
                 if v is not None:
                     keys[k] = keys.get(k, 0) + 1
+    for slot, building in _build_pending(pending, path=path, height_fields=height_fields):
+        repaired += building.repaired
+        buildings[slot] = building
     if repaired:
         log.info("%s: repaired %d invalid footprint(s)", path, repaired)
     name = doc.get("name") if isinstance(doc.get("name"), str) else None
@@ -229,7 +239,8 @@ def _check_crs(crs: Any, *, path: str | None, index: int | None) -> None:
 
 
 def _parse_feature(feature: Any, *, index: int, path: str | None,
-                   height_fields: tuple[HeightField, ...] = ()) -> Building:
+                   height_fields: tuple[HeightField, ...] = (),
+                   defer: bool = False) -> Building | _Pending:
     if not isinstance(feature, dict) or feature.get("type") != "Feature":
         got = feature.get("type") if isinstance(feature, dict) else type(feature).__name__
         raise GeodataError(f"expected a 'Feature', got {got!r}", path=path,
@@ -254,6 +265,10 @@ def _parse_feature(feature: Any, *, index: int, path: str | None,
     if not isinstance(coords, list) or not coords:
         raise GeodataError("empty geometry", field="geometry.coordinates", **where)
     polygons = [coords] if gtype == "Polygon" else coords
+    if defer and len(polygons) == 1 and isinstance(polygons[0], list) and len(polygons[0]) == 1:
+        shell, fixed = _ring(polygons[0][0], where=where, what="polygon 0 exterior ring")
+        return _Pending(index=index, shell=shell, fixed=fixed, properties=properties,
+                        multi=gtype == "MultiPolygon")
     parts = []
     repaired = False
     for p_index, rings in enumerate(polygons):
@@ -272,23 +287,100 @@ def _parse_feature(feature: Any, *, index: int, path: str | None,
         except (shapely.errors.GEOSException, ValueError) as exc:
             raise GeodataError(f"polygon {p_index}: {exc}", field="geometry.coordinates",
                                **where) from None
+    return _finish_building(parts, None, repaired, index=index, path=path,
+                            properties=properties, height_fields=height_fields)
+
+
+def _finish_building(parts: list[Polygon], valid: bool | None, repaired: bool, *, index: int,
+                     path: str | None, properties: Mapping[str, Any] | None,
+                     height_fields: tuple[HeightField, ...], span_ok: bool = False) -> Building:
+    """The :class:`Building` of a feature's polygons: repaired (never shrunk) when invalid,
+    checked for area and span, with its height.  ``valid`` / ``span_ok``: already known from
+    a vectorised check (None / False: check here)."""
+    where = {"path": path, "feature_index": index}
     try:
         geom: Polygon | MultiPolygon | None = (
             parts[0] if len(parts) == 1 else MultiPolygon(parts))
-        if not geom.is_valid:
+        if not (geom.is_valid if valid is None else valid):
             geom = _repair_never_shrinking(parts)
             repaired = True
+            span_ok = False
     except shapely.errors.GEOSException as exc:
         raise GeodataError(f"geometry cannot be repaired: {exc}", field="geometry.coordinates",
                            **where) from None
     if geom is None or geom.is_empty or geom.area <= 0.0:
         raise GeodataError("invalid footprint that cannot be repaired to a polygon with area",
                            field="geometry.coordinates", **where)
-    _check_span(geom, where)
+    if not span_ok:
+        _check_span(geom, where)
     height = read_height(properties, index=index, path=path, fields=height_fields)
     name = properties.get("name") if properties else None
     return Building(index=index, footprint_lonlat=geom, height=height,
                     name=name if isinstance(name, str) else None, repaired=repaired)
+
+
+@dataclass
+class _Pending:
+    """A one-ring Polygon feature whose ring is validated; its shapely geometry is built with
+    every other one in one vectorised call (:func:`_build_pending`)."""
+
+    index: int
+    shell: list[tuple[float, float]]
+    fixed: bool
+    properties: Mapping[str, Any] | None
+    multi: bool = False  # a MultiPolygon of one polygon (kept one, as the file has it)
+    slot: int = -1
+
+
+def _build_pending(pending: list[_Pending], *, path: str | None,
+                   height_fields: tuple[HeightField, ...]):
+    """(slot, Building) of every pending feature: rings, polygons, validity and spans in one
+    vectorised shapely call each instead of one Python object per feature (a 14,000-building
+    map: ~0.4 s instead of ~1.5 s)."""
+    if not pending:
+        return
+    counts = np.fromiter((len(p.shell) for p in pending), int, len(pending))
+    owner = np.repeat(np.arange(len(pending)), counts)
+    try:
+        coords = np.array([pt for p in pending for pt in p.shell], float).reshape(-1, 2)
+    except OverflowError:  # an integer of hundreds of digits: found and named one by one
+        coords = None
+    bad = (np.ones(len(pending), bool) if coords is None else np.bincount(
+        owner[~(np.isfinite(coords).all(axis=1) & (np.abs(coords[:, 0]) <= 180.0)
+                & (np.abs(coords[:, 1]) <= 90.0))], minlength=len(pending)) > 0)
+    for k in np.flatnonzero(bad):  # raises, naming the feature and the position
+        p = pending[int(k)]
+        _checked_positions([list(pt) for pt in p.shell], what="polygon 0 exterior ring",
+                           where={"path": path, "feature_index": p.index})
+    try:
+        if coords is None:
+            raise ValueError("coordinates out of range")
+        rings = shapely.linearrings(coords, indices=owner)
+        polys = shapely.polygons(rings)
+    except (shapely.errors.GEOSException, ValueError):
+        polys = None  # built one by one below, where the error names the feature
+    if polys is not None:
+        valid = shapely.is_valid(polys)
+        b = shapely.bounds(polys)
+        lat = np.radians((b[:, 1] + b[:, 3]) / 2)
+        span = np.hypot(np.radians(b[:, 2] - b[:, 0]) * np.cos(lat) * 6_371_008.8,
+                        np.radians(b[:, 3] - b[:, 1]) * 6_371_008.8)
+        span_ok = span <= FOOTPRINT_SPAN_LIMIT_M
+    for k, p in enumerate(pending):
+        if polys is None:
+            try:
+                parts = [Polygon(p.shell)]
+            except (shapely.errors.GEOSException, ValueError) as exc:
+                raise GeodataError(f"polygon 0: {exc}", field="geometry.coordinates", path=path,
+                                   feature_index=p.index) from None
+            ok, sp = None, False
+        else:
+            parts, ok, sp = [polys[k]], bool(valid[k]), bool(span_ok[k])
+        if p.multi and ok:
+            parts = [MultiPolygon(parts)]
+        yield p.slot, _finish_building(parts, ok, p.fixed, index=p.index, path=path,
+                                       properties=p.properties, height_fields=height_fields,
+                                       span_ok=sp)
 
 
 #: Largest footprint accepted, across its bounding box (m).  The largest buildings are about
@@ -317,6 +409,34 @@ def _ring(ring: Any, *, where: dict, what: str) -> tuple[list[tuple[float, float
     field_name = "geometry.coordinates"
     if not isinstance(ring, list):
         raise GeodataError(f"{what} must be a list of positions", field=field_name, **where)
+    points = _plain_ring(ring)
+    if points is None:
+        points = _checked_positions(ring, where=where, what=what)
+    if len(set(points)) < 3:
+        raise GeodataError(f"{what} has fewer than 3 distinct positions", field=field_name,
+                           **where)
+    closed = points[0] == points[-1]
+    if not closed:
+        points.append(points[0])
+    return points, not closed
+
+
+_NUMBER_TYPES = frozenset({float, int})
+
+
+def _plain_ring(ring: list) -> list[tuple[float, float]] | None:
+    """The positions of a ring of plain [lon, lat] number pairs (their ranges are checked for
+    all rings at once in :func:`_build_pending`); None for anything else (then
+    :func:`_checked_positions` names the fault)."""
+    if not all(type(p) is list and len(p) == 2 and type(p[0]) in _NUMBER_TYPES
+               and type(p[1]) in _NUMBER_TYPES for p in ring):
+        return None
+    return list(map(tuple, ring))
+
+
+def _checked_positions(ring: list, *, where: dict, what: str) -> list[tuple[float, float]]:
+    """Each position of ``ring`` checked in turn: the first bad one raises, named."""
+    field_name = "geometry.coordinates"
     points = []
     for pos in ring:
         if (not isinstance(pos, list) or not 2 <= len(pos) <= 3
@@ -335,13 +455,7 @@ def _ring(ring: Any, *, where: dict, what: str) -> tuple[list[tuple[float, float
             raise GeodataError(f"{what}: {_out_of_range_hint(lon, lat)}",
                                field=field_name, **where)
         points.append((lon, lat))
-    if len(set(points)) < 3:
-        raise GeodataError(f"{what} has fewer than 3 distinct positions", field=field_name,
-                           **where)
-    closed = points[0] == points[-1]
-    if not closed:
-        points.append(points[0])
-    return points, not closed
+    return points
 
 
 #: Beyond these magnitudes a coordinate is no angle at all: projected metres or feet.

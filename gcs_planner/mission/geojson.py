@@ -39,6 +39,25 @@ def _ring(frame: LocalFrame, coords: ArrayLike) -> list[list[float]]:
     return ring
 
 
+def _polygon_rings_lonlat(frame: LocalFrame, polys: Sequence[Any]) -> list[list[list[list[float]]]]:
+    """GeoJSON ``coordinates`` (rings of [lon, lat]) of every polygon in ``polys`` (ENU m), with
+    one projection call for all of them (a map of 14,000 obstacles: one call, not 14,000)."""
+    import shapely
+
+    arr = np.asarray(polys, dtype=object)
+    rings, ring_of = shapely.get_rings(arr, return_index=True)
+    xy, pt_of = shapely.get_coordinates(rings, return_index=True)
+    lat, lon, _ = frame.enu_to_geodetic(xy[:, 0], xy[:, 1], 0.0)
+    lonlat = np.round(np.column_stack([lon, lat]), DECIMALS).tolist()
+    cuts = np.flatnonzero(np.diff(pt_of)) + 1
+    starts = np.concatenate([[0], cuts]).tolist()
+    ends = np.concatenate([cuts, [len(lonlat)]]).tolist()
+    out: list[list[list[list[float]]]] = [[] for _ in range(len(arr))]
+    for a, b in zip(starts, ends, strict=True):
+        out[int(ring_of[int(pt_of[a])])].append(lonlat[a:b])
+    return out
+
+
 def _feature(geometry: dict, **props: Any) -> dict:
     return {"type": "Feature", "geometry": geometry, "properties": props}
 
@@ -93,17 +112,16 @@ def path_geojson(
         Extra properties of the two LineStrings (e.g. ``radius_m``, ``objective_s``).
     """
     features: list[dict] = []
-    for i, poly in enumerate(obstacles or ()):
-        parts = list(getattr(poly, "geoms", [poly]))
-        for part in parts:
-            rings = [_ring(frame, part.exterior.coords)]
-            rings += [_ring(frame, r.coords) for r in part.interiors]
-            props: dict[str, Any] = {"kind": "obstacle", "index": i}
-            if obstacle_heights_m is not None:
-                h = obstacle_heights_m[i]
-                # unknown heights (kept as obstacles on the safe side) are JSON null
-                props["height_m"] = None if h is None or not np.isfinite(h) else float(h)
-            features.append(_feature({"type": "Polygon", "coordinates": rings}, **props))
+    parts = [(i, part) for i, poly in enumerate(obstacles or ())
+             for part in getattr(poly, "geoms", [poly])]
+    part_rings = _polygon_rings_lonlat(frame, [p for _, p in parts]) if parts else []
+    for (i, _), rings in zip(parts, part_rings, strict=True):
+        props: dict[str, Any] = {"kind": "obstacle", "index": i}
+        if obstacle_heights_m is not None:
+            h = obstacle_heights_m[i]
+            # unknown heights (kept as obstacles on the safe side) are JSON null
+            props["height_m"] = None if h is None or not np.isfinite(h) else float(h)
+        features.append(_feature({"type": "Polygon", "coordinates": rings}, **props))
     for k, tri in enumerate(corridor or ()):
         verts = np.asarray(getattr(tri, "vertices_m", tri), float)
         features.append(_feature({"type": "Polygon", "coordinates": [_ring(frame, verts)]},

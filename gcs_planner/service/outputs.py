@@ -28,7 +28,11 @@ def min_distance_m(xy: np.ndarray, obstacles) -> float:
         return math.inf
     import shapely
 
-    return float(min(shapely.distance(line, np.asarray(obstacles, dtype=object))))
+    # the nearest obstacle through a spatial tree (exact distance; a map of 14,000 obstacles
+    # took 0.5-2 s measured against every polygon)
+    _, dist = shapely.STRtree(np.asarray(obstacles, dtype=object)).query_nearest(
+        line, return_distance=True, all_matches=False)
+    return float(dist.min())
 
 
 def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
