@@ -8,7 +8,9 @@ paper's aircraft, default area and origin, figures off):
 * ``city_no_heights``: the same file with every height property removed (every building an
   obstacle under the default policy);
 * ``synthetic_60k_all_tall``: a seeded synthetic city cut to 60,000 footprint segments, every
-  building 250 m tall (every footprint an obstacle);
+  building 250 m tall (every footprint an obstacle); its streets are 30-60 m wide (avenues and
+  arterials: the paper's aircraft needs 2 x 20.96 m of clearance, and the generator's default
+  12-36 m downtown streets left most pairs with no path at all);
 * ``synthetic_60k_no_heights``: the same city with no heights at all (every footprint an
   obstacle under the default policy).
 
@@ -72,13 +74,25 @@ def strip_heights(src: Path, dst: Path) -> Path:
     return dst
 
 
+#: Street widths of the synthetic 60K city (m): avenues and arterials, 30-60 m kerb to kerb with
+#: the buildings' 2-8 m set-backs on top.  The paper's aircraft needs 2 x 20.96 m of clearance,
+#: so a downtown grid of 12-36 m streets (the generator's default) has no path for most pairs:
+#: the benchmark then measured "no path" outcomes, not plans.  Seeded, the same city every run.
+SYNTHETIC_STREET_WIDTH_M = (30.0, 60.0)
+#: Side of the synthetic city (m): large enough to hold 60,000 segments at these street widths.
+SYNTHETIC_SIDE_M = 12_000.0
+
+
 def synthetic_60k(dst: Path, seed: int = 7, segments: int = 60_000, *,
                   heights: bool = False) -> Path:
-    """A synthetic city cut to ``segments`` footprint segments, every footprint an obstacle:
-    no heights at all (``heights=False``), or every building 250 m tall (``heights=True``)."""
+    """A synthetic city (streets :data:`SYNTHETIC_STREET_WIDTH_M` wide) cut to ``segments``
+    footprint segments, every footprint an obstacle: no heights at all (``heights=False``), or
+    every building 250 m tall (``heights=True``)."""
     from gcs_planner.maps.synthetic import synthetic_city_geojson
 
-    doc = synthetic_city_geojson(seed, n_segments=segments // 3, properties="none")
+    doc = synthetic_city_geojson(seed, n_segments=segments // 3, properties="none",
+                                 width_m=SYNTHETIC_SIDE_M, height_m=SYNTHETIC_SIDE_M,
+                                 street_width_m=SYNTHETIC_STREET_WIDTH_M)
     if heights:
         for f in doc["features"]:
             f["properties"] = {"name": f["properties"].get("name"), "height_m": 250.0}
@@ -89,6 +103,8 @@ def synthetic_60k(dst: Path, seed: int = 7, segments: int = 60_000, *,
             break
         feats.append(f)
         total += n
+    if total < segments - 6:
+        raise SystemExit(f"bench/realmap.py: the synthetic city holds only {total} segments")
     doc["features"] = feats
     dst.write_text(json.dumps(doc))
     return dst

@@ -1,6 +1,7 @@
 """Seeded synthetic cities for tests and benchmarks: blocks, streets, towers of random height.
 
-The city is a grid of blocks separated by streets of random width (12–36 m); each block is cut
+The city is a grid of blocks separated by streets of random width (12–36 m by default, a dense
+downtown's; ``street_width_m`` sets the range); each block is cut
 into 1–4 lots and each lot holds one building: mostly axis-aligned rectangles, some rotated
 rectangles and some L-shapes, inset in their lot so that buildings never touch (each obstacle is
 a valid, hole-free polygon by construction, no union needed).  Heights are random; buildings
@@ -50,16 +51,21 @@ class SyntheticCity:
     alt_cap_m: float
 
 
-def _axis(rng: np.random.Generator, length_m: float) -> list[tuple[float, float]]:
+#: Street widths (m), uniform in this range: the default is a dense downtown's.
+STREET_WIDTH_M = (12.0, 36.0)
+
+
+def _axis(rng: np.random.Generator, length_m: float,
+          street_width_m: tuple[float, float] = STREET_WIDTH_M) -> list[tuple[float, float]]:
     """Block intervals (start, end) along one axis, separated by random-width streets."""
     out = []
-    pos = rng.uniform(12.0, 36.0) / 2.0
+    pos = rng.uniform(*street_width_m) / 2.0
     while True:
         block = rng.uniform(60.0, 130.0)
         if pos + block > length_m - 6.0:
             break
         out.append((pos, pos + block))
-        pos += block + rng.uniform(12.0, 36.0)
+        pos += block + rng.uniform(*street_width_m)
     return out
 
 
@@ -129,6 +135,7 @@ def generate_city(
     vertical_margin_m: float = CHICAGO_PAPER.vertical_margin_m,
     origin_lat_deg: float = CHICAGO_PAPER.origin_lat_deg,
     origin_lon_deg: float = CHICAGO_PAPER.origin_lon_deg,
+    street_width_m: tuple[float, float] = STREET_WIDTH_M,
 ) -> SyntheticCity:
     """Generate every building of a seeded city (see the module docstring).
 
@@ -145,6 +152,9 @@ def generate_city(
         Obstacles are buildings taller than ``alt_cap_m - vertical_margin_m``.
     origin_lat_deg, origin_lon_deg : float
         Geodetic position of the ENU origin (the city's south-west corner).
+    street_width_m : (float, float)
+        Range of the streets' widths, m (default 12-36 m, a dense downtown's; wide avenues and
+        arterials are 30-60 m).
     """
     if not isinstance(n_segments, (int, np.integer)) or not 1 <= n_segments <= MAX_SEGMENTS:
         raise ConfigError(f"synthetic_city: n_segments must be an integer in 1..{MAX_SEGMENTS},"
@@ -159,10 +169,14 @@ def generate_city(
     if not (width_m > 50 and height_m > 50 and math.isfinite(width_m * height_m)):
         raise ConfigError(f"synthetic_city: width_m and height_m must be > 50 m, got "
                           f"{width_m!r}, {height_m!r}")
+    lo, hi = street_width_m
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise ConfigError(f"synthetic_city: street_width_m must be (min, max) with "
+                          f"0 < min <= max, got {street_width_m!r}")
     rng = np.random.default_rng(seed)
     lots = []
-    columns = _axis(rng, width_m)
-    rows = _axis(rng, height_m)
+    columns = _axis(rng, width_m, street_width_m)
+    rows = _axis(rng, height_m, street_width_m)
     for bx0, bx1 in columns:
         splits = rng.integers(1, 3, size=(len(rows), 2))
         for (by0, by1), (nx_, ny_) in zip(rows, splits.tolist(), strict=True):
