@@ -264,9 +264,12 @@ class MissionExecutor:
             if landed:
                 self._advance(it.seq)
             return steer, alt_t
-        radius = abs(it.param3) if cmd in (18, 19, 31) and abs(it.param3) > 0 \
+        # NAV_LOITER_TO_ALT keeps its radius in param2, the other loiters in param3 (MAVLink
+        # common: positive clockwise, negative counter-clockwise)
+        p_radius = it.param2 if cmd == 31 else it.param3
+        radius = abs(p_radius) if cmd in (18, 19, 31) and abs(p_radius) > 0 \
             else fc.loiter_radius_m()
-        direction = -1 if (it.param3 >= 0 or cmd == 17) else 1
+        direction = -1 if (p_radius >= 0 or cmd == 17) else 1
         steer = loiter_steer(fc.state, fc.profile, tx, ty, radius, fc.cruise_m_s, direction)
         elapsed = fc.t_s - self._item_t0
         done = False

@@ -47,10 +47,6 @@ def test_fly_chicago_5m_plan_with_strict_firmware_rules(sim_factory, plans, caps
     extra = ["--ekf-delay", "15"] if autopilot == "ardupilot" else []
     sim = sim_factory(autopilot, vehicle, home=home, speedup=SPEEDUP, extra_args=extra)
     argv = ["fly", "--connect", sim.gcs_connection, "--yes", "--fence", str(plan_dir)]
-    if vehicle == "plane":
-        # known limitation (README): a fixed-wing mission climbs straight ahead on its launch
-        # heading to cruise altitude, past buildings; the flight watch aborts it (exit 8)
-        argv.insert(1, "--no-watch")
     code = main(argv)
     out = capsys.readouterr()
     assert code == 0, out.err + out.out

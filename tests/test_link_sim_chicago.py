@@ -68,11 +68,6 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
     tolerance_m = radius_m / 2 if mode == "offboard" else radius_m
     argv = ["fly", "--connect", sim.gcs_connection, "--yes", "--mode", mode, "--fence",
             "--tracking-tolerance", f"{tolerance_m:.3f}m", str(chicago_plan)]
-    if mode == "mission":
-        # known limitation: a fixed-wing mission climbs straight ahead on its launch heading to
-        # cruise altitude (~550 m here), across buildings; the flight watch aborts that flight
-        # (README). This test keeps measuring the cruise part only, as before.
-        argv.insert(1, "--no-watch")
     if mode == "offboard":
         argv += ["--time-scale", str(speedup)]
     code = main(argv)

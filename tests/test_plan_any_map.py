@@ -82,7 +82,7 @@ def test_endpoint_inside_a_building_names_it(tmp_path):
     near = GeoPoint(CENTRE.lat_deg + 0.0036 - 0.00045, CENTRE.lon_deg)  # ~10 m south of B
     req = req.with_(start=Position(geo=near))
     with pytest.raises(InputError, match=r"from building 'Tower B' \(feature 1, height 244 m\)"
-                                         r", less than the clearance 20\.96 m"):
+                                         r", less than the clearance 25\.96 m"):
         run_plan(req, tmp_path / "out2", write_figures=False)
 
 

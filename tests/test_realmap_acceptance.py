@@ -61,8 +61,10 @@ def run_seeds(path: Path, scenario: ScenarioName):
     counts = {"verified": 0, "no_path": 0, "endpoint_too_close": 0}
     ctx = None
     for a, b in pairs:
+        # the seed's own clearance (its radius) at the paper's 0 m margin: the pairs keep 25 m
+        # from every footprint, less than the radius plus the 5 m flight default margin
         req = PlanRequest(map_path=path, start=Position(geo=a), goal=Position(geo=b),
-                          method=Method.SEED, scenario=scenario)
+                          method=Method.SEED, scenario=scenario, safety_margin_m=0.0)
         if ctx is None or not ctx.matches(req):
             ctx = PlanContext.load(req)
         om = ctx.obstacle_map

@@ -28,6 +28,7 @@ from gcs_planner.link.vehicle import (
     MissionProgressEvent,
     VehicleCommander,
     VehicleInfo,
+    landing_grace_s,
     mode_matches,
     send_command,
     wait_vehicle,
@@ -206,13 +207,15 @@ class VehicleSession:
         fw = self.firmware or mission.firmware
         last_seq = len(mission.items) - 1
         rtl_end = None
-        if (mission.items and mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
-                and fw is Firmware.ARDUPILOT and self.vehicle is VehicleKind.PLANE):
+        ends_rtl = bool(mission.items) and \
+            mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
+        if ends_rtl and fw is Firmware.ARDUPILOT and self.vehicle is VehicleKind.PLANE:
             def rtl_end(custom_mode: int) -> bool:
                 return mode_matches(fw, self.vehicle, FlightMode.RTL, custom_mode)
         return MissionFollower(self.transport, self.info.system_id, self.info.component_id,
                                last_seq=last_seq, stall_timeout_s=stall_timeout_s,
-                               rtl_end=rtl_end)
+                               rtl_end=rtl_end, ends_rtl=ends_rtl,
+                               last_item_grace_s=landing_grace_s(mission))
 
     def fly_mission(self, mission: MissionPlan, *,
                     progress: Callable[[MissionProgressEvent], None] | None = None,

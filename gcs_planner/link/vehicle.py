@@ -346,13 +346,20 @@ class MissionFollower:
     def __init__(self, transport: Transport, target_system: int, target_component: int = 1, *,
                  last_seq: int, stall_timeout_s: float = 30.0,
                  observer: Callable[[Any], None] | None = None,
-                 rtl_end: Callable[[int], bool] | None = None) -> None:
+                 rtl_end: Callable[[int], bool] | None = None,
+                 ends_rtl: bool = False, last_item_grace_s: float = 0.0) -> None:
         self.rx = TargetReceiver(transport, target_system, target_component, observer=observer)
         #: the mission ends with NAV_RETURN_TO_LAUNCH on a firmware whose RTL item switches the
         #: mode (ArduPlane): ``rtl_end(custom_mode)`` says a HEARTBEAT is in RTL; the mission is
         #: then done once the item before it is reached and RTL is seen, in either order
         self.rtl_end = rtl_end
         self.rtl_seen = False
+        #: the last item is NAV_RETURN_TO_LAUNCH: the flight is complete once the item before
+        #: it (the goal, or the start after the return along the route) is reached; the
+        #: return home is the firmware's own (ArduPlane never reports its RTL item reached)
+        self.ends_rtl = bool(ends_rtl or rtl_end is not None)
+        #: extra time without progress allowed on the last item (a landing's descent)
+        self.last_item_grace_s = float(last_item_grace_s)
         self.transport = transport
         self.last_seq = int(last_seq)
         self.stall_timeout_s = float(stall_timeout_s)
@@ -379,9 +386,11 @@ class MissionFollower:
             if now_s > end_s:
                 raise LinkError(f"mission not finished within {total_timeout_s:g} s",
                                 endpoint=self.transport.endpoint)
-            if now_s - last_progress_s > self.stall_timeout_s:
+            stall_s = self.stall_timeout_s + (self.last_item_grace_s
+                                              if self.current >= self.last_seq else 0.0)
+            if now_s - last_progress_s > stall_s:
                 raise LinkError(
-                    f"no mission progress for {self.stall_timeout_s:g} s (current item "
+                    f"no mission progress for {stall_s:g} s (current item "
                     f"{self.current}, reached {self.reached[-1:] or 'none'})",
                     endpoint=self.transport.endpoint)
             if tick is not None:
@@ -405,7 +414,7 @@ class MissionFollower:
                     if progress is not None:
                         progress(MissionProgressEvent(self.current, seq, self.last_seq,
                                                       clock.monotonic()))
-                if seq >= self.last_seq or (self.rtl_seen and seq == self.last_seq - 1):
+                if seq >= self.last_seq or (self.ends_rtl and seq == self.last_seq - 1):
                     return list(self.reached)
             else:
                 seq = int(msg.seq)
@@ -418,3 +427,18 @@ class MissionFollower:
                 state = int(getattr(msg, "mission_state", 0))
                 if state == 5 and self.reached:  # MISSION_STATE_COMPLETE
                     return list(self.reached)
+
+
+#: Slowest descent assumed of a landing (m/s): ArduCopter LAND_SPEED 50 cm/s below LAND_ALT_LOW.
+LANDING_DESCENT_MIN_M_S = 0.5
+
+
+def landing_grace_s(mission) -> float:
+    """Extra time without progress allowed on a mission's final NAV_LAND (its descent from the
+    highest altitude of the mission at :data:`LANDING_DESCENT_MIN_M_S`); 0 for other ends."""
+    from gcs_planner.mission.items import MavCmd
+
+    items = getattr(mission, "items", ())
+    if not items or items[-1].command != int(MavCmd.NAV_LAND):
+        return 0.0
+    return max(float(it.z) for it in items[1:] or items) / LANDING_DESCENT_MIN_M_S

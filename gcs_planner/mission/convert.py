@@ -5,6 +5,8 @@ Item layout (``seq`` in brackets)::
     ArduPilot: [0] home (frame GLOBAL, NAV_WAYPOINT, AMSL)  [1] NAV_TAKEOFF  [2] DO_CHANGE_SPEED
                [3..] NAV_WAYPOINT ... (DO_CHANGE_SPEED after the waypoint where a new speed starts)
                [last] end: NAV_LOITER_UNLIM / NAV_LAND at the goal, or a goal waypoint + RTL
+               (RTL returning along the route: the route's waypoints back to the start, then
+               RTL, when the straight line home crosses an obstacle)
     PX4:       the same without the home item (home is the plan's ``home``)
 
 Position items use ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (6, altitude relative to home); commands
@@ -129,6 +131,8 @@ def build_mission(
     speed_change_threshold_m_s: float = 0.5,
     tracking_margin_m: float = 0.0,
     area: Polygon | None = None,
+    return_via_route: bool = False,
+    climb_gradient: float | None = None,
 ) -> MissionPlan:
     """Mission items that fly ``xy_m`` at ``cruise_alt_rel_home_m`` keeping ``clearance_m``.
 
@@ -172,6 +176,14 @@ def build_mission(
         Extra cross-track allowance on every leg, metres.
     area : shapely Polygon, optional
         When given, every leg must lie inside it.
+    climb_gradient : float, optional
+        Planes: climb rate over speed.  When given, the plane takes off to a low altitude along
+        the first leg and climbs to cruise altitude on a NAV_LOITER_TO_ALT circle near the
+        start that keeps ``clearance_m`` (:func:`climb_circle`), instead of climbing straight
+        ahead (which crosses buildings on a route among them).
+    return_via_route : bool
+        ``end`` RTL: fly the route's legs back to the start before the RTL item (when the
+        straight line home is not clear of obstacles), so the return is obstacle-checked too.
 
     Returns
     -------
@@ -239,8 +251,24 @@ def build_mission(
             else:
                 notes.append(f"ArduPlane takes off on its launch heading: launch facing "
                              f"{bearing:.0f} deg so the climb-out follows the first leg")
+        climb = None
+        if vehicle is VehicleKind.PLANE and climb_gradient is not None:
+            climb = climb_circle(sel.xy_m, obstacles, clearance_m=clearance_m,
+                                 turn_radius_m=turn_radius_m, climb_gradient=climb_gradient,
+                                 cruise_alt_m=alt)
+            if climb is None:
+                notes.append("WARNING climb-out: no circle near the start keeps the clearance; "
+                             "the plane climbs straight ahead to cruise altitude")
+            else:
+                notes.append(climb.describe())
         add(frame=rel, command=int(MavCmd.NAV_TAKEOFF), param1=pitch, param4=profile.yaw_param,
-            x=tx, y=ty, z=alt)
+            x=tx, y=ty, z=alt if climb is None else climb.takeoff_alt_m)
+        if climb is not None:
+            clat, clon = _geo(frame, *climb.center_xy_m)
+            # p1 heading required 0, p2 radius (+ clockwise), p4 exit cross-track from the centre
+            add(frame=rel, command=int(MavCmd.NAV_LOITER_TO_ALT), param1=0.0,
+                param2=float(round(climb.radius_m * climb.direction, 1)), param3=0.0,
+                param4=0.0, x=clat, y=clon, z=alt)
 
     def speed_item(speed: float) -> None:
         add(frame=int(MavFrame.MISSION), command=int(MavCmd.DO_CHANGE_SPEED),
@@ -250,8 +278,38 @@ def build_mission(
         add(frame=rel, command=int(MavCmd.NAV_WAYPOINT), param1=0.0, param2=acc, param3=0.0,
             param4=profile.yaw_param, x=lat, y=lon, z=alt)
 
+    def turn_around(back_xy: np.ndarray) -> None:
+        """A plane turns back at the goal on one lap of a NAV_LOITER_TIME circle tangent to the
+        last leg that keeps the clearance (a fly-by U-turn would swing wide toward buildings);
+        ArduPilot flies it at WP_LOITER_RAD (it keeps only the direction), PX4 at param3."""
+        radius = CLIMB_RADIUS_FACTOR * float(turn_radius_m)
+        found = tangent_circle(back_xy[0], back_xy[1], obstacles, radius_m=radius,
+                               clearance_m=clearance_m)
+        if found is None:
+            notes.append("WARNING turn-around: no circle at the goal keeps the clearance; the "
+                         "plane turns back on its own")
+            return
+        (cx, cy), direction, d = found
+        lap_s = 2.0 * math.pi * radius / float(np.max(leg_speeds))
+        clat, clon = _geo(frame, cx, cy)
+        add(frame=rel, command=int(MavCmd.NAV_LOITER_TIME), param1=float(math.ceil(lap_s)),
+            param2=0.0, param3=float(round(radius * direction, 1)), param4=0.0,
+            x=clat, y=clon, z=alt)
+        notes.append(f"turn-around: one lap ({math.ceil(lap_s)} s) of a circle of radius "
+                     f"{radius:.1f} m at the goal, {d:.2f} m from the nearest obstacle")
+
     commanded = leg_speeds[0]
     speed_item(commanded)
+
+    def speed_return(current: float) -> float:
+        """The return along the route flies at the slowest planned leg speed (every leg's
+        turn allowance holds at it)."""
+        slow = min(leg_speeds)
+        if abs(slow - current) > speed_change_threshold_m_s:
+            speed_item(slow)
+            return slow
+        return current
+
     n_changes = 0
     if not takeoff:
         waypoint(start_lat, start_lon)
@@ -274,8 +332,17 @@ def build_mission(
                 x=lat, y=lon, z=0.0)
         else:
             waypoint(lat, lon)
+            if return_via_route:
+                if vehicle is VehicleKind.PLANE:
+                    turn_around(sel.xy_m[::-1])
+                commanded = speed_return(commanded)
+                for back in range(last - 1, -1, -1):
+                    waypoint(*_geo(frame, *sel.xy_m[back]))
+                notes.append(f"RTL: returns along the route's {last} legs to the start, then "
+                             f"RTL")
+            else:
+                notes.append("RTL: the return leg to home is not obstacle-checked")
             add(frame=int(MavFrame.MISSION), command=int(MavCmd.NAV_RETURN_TO_LAUNCH))
-            notes.append("RTL: the return leg to home is not obstacle-checked")
     if n_changes:
         notes.append(f"speed changes: {n_changes}")
     built = tuple(
@@ -285,6 +352,98 @@ def build_mission(
     log.info("mission: %d items (%d waypoints) for %s %s", len(built), len(sel.xy_m) - 1,
              firmware.value, vehicle.value)
     return MissionPlan(built, MissionType.MISSION, firmware, vehicle, home, tuple(notes))
+
+
+@dataclass(frozen=True)
+class ClimbCircle:
+    """A plane's climb-out: NAV_TAKEOFF straight along the first leg to ``takeoff_alt_m``, then
+    NAV_LOITER_TO_ALT on a circle (``center_xy_m``, ``radius_m``; ``direction`` +1 clockwise,
+    −1 counter-clockwise, the MAVLink radius sign) up to cruise altitude, keeping
+    ``clearance_m`` from every obstacle over the whole climb region."""
+
+    center_xy_m: tuple[float, float]
+    radius_m: float
+    direction: int
+    takeoff_alt_m: float
+    takeoff_run_m: float
+    clearance_m: float
+
+    def describe(self) -> str:
+        side = "clockwise" if self.direction > 0 else "counter-clockwise"
+        return (f"climb-out: takeoff to {self.takeoff_alt_m:.1f} m along the first leg "
+                f"(within {self.takeoff_run_m:.0f} m), then a {side} climb circle of radius "
+                f"{self.radius_m:.1f} m to cruise altitude, {self.clearance_m:.2f} m from the "
+                f"nearest obstacle")
+
+
+#: Loiter radius of a climb circle over the turn radius (a plane circles below its bank limit).
+CLIMB_RADIUS_FACTOR = 1.2
+#: Growth of the checked climb region over the circle (overshoot entering and leaving it).
+CLIMB_REGION_FACTOR = 1.25
+#: Lowest takeoff altitude before the climb circle (m above home).
+CLIMB_TAKEOFF_MIN_M = 5.0
+
+
+def climb_circle(xy_m: np.ndarray, obstacles: Sequence[Polygon], *, clearance_m: float,
+                 turn_radius_m: float, climb_gradient: float, cruise_alt_m: float
+                 ) -> ClimbCircle | None:
+    """The climb-out circle nearest the start that keeps ``clearance_m`` (None: none does).
+
+    The takeoff climbs along the first leg at half ``climb_gradient`` (a conservative climb) to
+    an altitude reached within the first leg (at least :data:`CLIMB_TAKEOFF_MIN_M`); the circle
+    is tangent to the first leg (:func:`tangent_circle`).
+    """
+    a, b = np.asarray(xy_m[0], float), np.asarray(xy_m[1], float)
+    leg = float(np.hypot(*(b - a)))
+    if leg <= 0 or not climb_gradient > 0:
+        return None
+    slope = 0.5 * float(climb_gradient)
+    takeoff_alt = min(float(cruise_alt_m), max(CLIMB_TAKEOFF_MIN_M, 0.5 * leg * slope))
+    run = takeoff_alt / slope
+    if run > leg:
+        return None
+    radius = CLIMB_RADIUS_FACTOR * float(turn_radius_m)
+    found = tangent_circle(a, b, obstacles, radius_m=radius, clearance_m=clearance_m, run_m=run)
+    if found is None:
+        return None
+    c, direction, d = found
+    return ClimbCircle(c, radius, direction, float(takeoff_alt), float(run), d)
+
+
+def tangent_circle(a, b, obstacles: Sequence[Polygon], *, radius_m: float, clearance_m: float,
+                   run_m: float = 0.0) -> tuple[tuple[float, float], int, float] | None:
+    """A circle of ``radius_m`` tangent to the leg a → b, nearest ``a`` (centre at most the
+    leg's length along it, either side), whose flown region keeps ``clearance_m`` from every
+    obstacle: the hull of the first ``run_m`` of the leg and the circle grown by
+    :data:`CLIMB_REGION_FACTOR`, and the hull of that circle and ``b`` (the leg that leaves it).
+    Returns (centre, direction +1 clockwise / −1 counter-clockwise, clearance) or None.
+    """
+    import shapely
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    leg = float(np.hypot(*(b - a)))
+    if leg <= 0:
+        return None
+    u = (b - a) / leg
+    n = np.array([-u[1], u[0]])
+    p = a + min(run_m, leg) * u
+    union = shapely.union_all(list(obstacles)) if len(obstacles) else None
+    for t in np.linspace(0.0, max(0.0, min(leg, run_m + radius_m)), 6):
+        best = None
+        for side in (1, -1):
+            c = a + t * u + side * radius_m * n
+            disc = shapely.Point(*c).buffer(CLIMB_REGION_FACTOR * radius_m, quad_segs=16)
+            start = shapely.LineString([a, p]) if run_m > 0 else shapely.Point(*a)
+            region = shapely.union_all([
+                shapely.convex_hull(shapely.union_all([disc, start])),
+                shapely.convex_hull(shapely.union_all([disc, shapely.Point(*b)]))])
+            d = math.inf if union is None else float(region.distance(union))
+            if d >= clearance_m and (best is None or d > best[2]):
+                # n is to the left of the leg: a circle on the left turns counter-clockwise
+                best = ((float(c[0]), float(c[1])), -side, d)
+        if best is not None:
+            return best
+    return None
 
 
 def speed_breakpoints(speed_m_s: np.ndarray, threshold_m_s: float) -> list[int]:
@@ -308,14 +467,14 @@ def _leg_speeds(v: np.ndarray, sel: WaypointSelection) -> list[float]:
     return out
 
 
-def _loiter_note(center_xy, radius_m, obstacles, clearance_m) -> list[str]:
+def _loiter_note(center_xy, radius_m, obstacles, clearance_m, what="loiter circle") -> list[str]:
     if radius_m <= 0 or not obstacles:
         return []
     ring = Point(float(center_xy[0]), float(center_xy[1])).buffer(radius_m, quad_segs=32).exterior
     d = min(float(ring.distance(o)) for o in obstacles)
     if d < clearance_m:
-        msg = (f"loiter circle (radius {radius_m:.1f} m) at the goal comes {d:.2f} m from an "
-               f"obstacle, below clearance_m {clearance_m:.2f}; consider end=land or rtl")
-        log.warning(msg)
+        msg = (f"WARNING {what} (radius {radius_m:.1f} m) at the goal comes {d:.2f} m from an "
+               f"obstacle, below clearance_m {clearance_m:.2f}; consider another end action")
+        log.warning(msg.removeprefix("WARNING "))
         return [msg]
     return []

@@ -269,3 +269,122 @@ def _inner_polygon(area: Polygon, max_vertices: int) -> Polygon:
                 return cand
         tol *= 2.0
     raise ConfigError(f"area: cannot reduce the inclusion polygon to {max_vertices} vertices")
+
+
+@dataclass(frozen=True)
+class FenceFit:
+    """How a fence was chosen: which mode, how many obstacles it holds and what it left out.
+
+    ``outside_route`` obstacles lie beyond the route buffer (mode ``route``); ``dropped`` ones
+    did not fit the vehicle's fence capacity (the farthest from the route go first);
+    ``dropped_nearest_m`` is the distance from the route of the nearest dropped one.
+    """
+
+    mode: str
+    buffer_m: float | None
+    obstacles_total: int
+    kept: int
+    outside_route: int
+    dropped: int
+    dropped_nearest_m: float | None
+    capacity_items: int | None
+    items: int
+
+    @property
+    def warning(self) -> str | None:
+        """The warning ``plan`` prints when the fence exceeded the capacity (else None)."""
+        if not self.dropped:
+            return None
+        return (f"fence: {self.obstacles_total - self.outside_route} obstacle polygons exceed "
+                f"the vehicle's fence capacity ({self.capacity_items} items): dropped "
+                f"{self.dropped}, the farthest from the route (the nearest dropped "
+                f"{self.dropped_nearest_m:.1f} m from it); the fence keeps {self.kept} "
+                f"({self.items} items)")
+
+    def describe(self) -> str:
+        where = (f"within {self.buffer_m:.1f} m of the route's corridor"
+                 if self.mode == "route" else "all")
+        text = (f"fence {self.mode}: {self.kept} of {self.obstacles_total} obstacles ({where}) "
+                f"and the area, {self.items} items")
+        if self.capacity_items is not None:
+            text += f" of {self.capacity_items}"
+        if self.dropped:
+            text += f"; {self.dropped} dropped for capacity"
+        return text
+
+
+def build_route_fence(
+    obstacle_map,
+    *,
+    route_xy,
+    corridor: Sequence[Polygon] = (),
+    buffer_m: float,
+    mode: str = "route",
+    capacity_items: int | None = None,
+    max_vertices_per_polygon: int = DEFAULT_MAX_VERTICES,
+    firmware: Firmware = Firmware.ARDUPILOT,
+    vehicle: VehicleKind = VehicleKind.PLANE,
+) -> tuple[MissionPlan, FenceFit]:
+    """The fence of a route: the area as an inclusion polygon, plus the obstacles near the route
+    (mode ``route``: those within ``buffer_m`` of the corridor or the route) or all of them
+    (mode ``all``), nearest first, as many as ``capacity_items`` holds.
+
+    Parameters
+    ----------
+    obstacle_map : ObstacleMap
+        ``frame``, ``area`` and ``obstacles`` (ENU).
+    route_xy : array (N, 2)
+        The planned route, ENU metres.
+    corridor : sequence of Polygon
+        The route's corridor (the seed's triangles); the route itself is always included.
+    buffer_m : float
+        Growth of the corridor that selects obstacles (the corridor plus twice the turn radius).
+    capacity_items : int, optional
+        Fence items the vehicle stores; obstacles that do not fit are dropped, farthest first,
+        and :attr:`FenceFit.warning` says so.
+    """
+    import shapely
+
+    if mode not in ("route", "all"):
+        raise ConfigError(f"fence: unknown mode {mode!r}; valid: route, all, none")
+    frame, area = obstacle_map.frame, obstacle_map.area
+    obstacles = [part for poly in obstacle_map.obstacles for part in _parts(poly)]
+    route = shapely.LineString(np.asarray(route_xy, float))
+    region = shapely.union_all([route, *corridor]).buffer(float(buffer_m))
+    dist = [float(route.distance(o)) for o in obstacles]
+    order = sorted(range(len(obstacles)), key=lambda i: dist[i])
+    if mode == "route":
+        chosen = [i for i in order if region.intersects(obstacles[i])]
+    else:
+        chosen = order
+    base = build_fence(frame=frame, area=area, obstacles=(), firmware=firmware, vehicle=vehicle,
+                       max_vertices_per_polygon=max_vertices_per_polygon)
+    polys, _ = fence_shapes(base)
+    used = sum(len(p.vertices_dege7) for p in polys)
+    kept = dropped = 0
+    dropped_nearest = None
+    simplified = 0
+    for i in chosen:
+        part = obstacles[i]
+        cov = cover_polygon(part, max_vertices_per_polygon)
+        n = _vertex_count(cov)
+        if capacity_items is not None and used + n > capacity_items:
+            dropped += 1
+            dropped_nearest = dist[i] if dropped_nearest is None else dropped_nearest
+            continue
+        if n != _vertex_count(orient(Polygon(part.exterior), 1.0)):
+            simplified += 1
+        polys.append(_to_fence_polygon(cov, frame, inclusion=False))
+        used += n
+        kept += 1
+    fit = FenceFit(mode=mode, buffer_m=float(buffer_m) if mode == "route" else None,
+                   obstacles_total=len(obstacles), kept=kept,
+                   outside_route=len(obstacles) - len(chosen), dropped=dropped,
+                   dropped_nearest_m=dropped_nearest, capacity_items=capacity_items, items=used)
+    notes = list(base.notes[:-1]) + [fit.describe(),
+                                     f"exclusion polygons: {kept} ({simplified} simplified to "
+                                     f"<= {max_vertices_per_polygon} vertices)"]
+    if fit.warning:
+        log.warning("%s", fit.warning)
+        notes.append("WARNING " + fit.warning)
+    return fence_plan(polys, firmware=firmware, vehicle=vehicle, notes=tuple(notes)), fit

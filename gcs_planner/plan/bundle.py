@@ -90,6 +90,17 @@ class PlanQuery:
     cruise_alt_rel_home_m: float | None = None
     obstacle_cutoff_m: float | None = None
     safety_margin_m: float = 0.0
+    #: mission end: "rtl", "land" or "loiter" (None: an old plan.json, which loitered)
+    end_action: str | None = None
+    #: geofence: "route", "all" or "none" (None: an old plan.json, which fenced every obstacle)
+    fence_mode: str | None = None
+
+    @property
+    def margin_note(self) -> str:
+        """``margin 5 m``, or ``margin 0 m (paper setting; not for flight)``."""
+        if self.safety_margin_m <= 0:
+            return "margin 0 m (paper setting; not for flight)"
+        return f"margin {self.safety_margin_m:g} m"
 
     def __post_init__(self) -> None:
         checks = (("method", Method), ("scenario", Scenario), ("search", SearchMode),

@@ -6,7 +6,8 @@ Every key is SI with the unit in its name.  Top level:
 - the query: ``method``, ``scenario``, ``search`` (under ``seed``), ``firmware``, ``vehicle``,
   ``preset``, ``map``, ``origin`` / ``start`` / ``goal`` (``lat_deg``, ``lon_deg``, and ``x_m``,
   ``y_m`` in the ENU frame at ``origin``), ``alt_cap_m``, ``cruise_alt_rel_home_m``,
-  ``obstacle_cutoff_m``, ``safety_margin_m``;
+  ``obstacle_cutoff_m``, ``safety_margin_m`` and ``safety_margin`` (its text: ``margin 5 m``, or
+  ``margin 0 m (paper setting; not for flight)``);
 - ``vehicle_profile``: the :class:`~gcs_planner.vehicle.VehicleProfile` (its ``to_json``);
 - ``limits``: the optimal-control bounds used (``speed_max_m_s``, ``speed_min_m_s``, ``turn_rate_max_rad_s``,
   ``heading_accel_max_rad_s2``, ``accel_max_m_s2``);
@@ -24,7 +25,9 @@ Every key is SI with the unit in its name.  Top level:
   the seed's clearance radius; not a bound on the optimum), ``gap_to_lower_bound`` and
   ``gap_to_corridor_bound`` (``objective / bound - 1``);
 - ``obstacles_count``, ``mesh_build_s``, ``mission`` (``items``, ``fence_polygons``,
-  ``fence_items``, ``source``), ``seed_max_speed_radius`` (speed scenario), ``files``.
+  ``fence_items``, ``source``, ``end_action`` rtl | land | loiter, ``fence`` route | all | none,
+  ``notes``: the mission's and fence's notes, warnings prefixed ``WARNING``),
+  ``seed_max_speed_radius`` (speed scenario), ``files``.
 
 Version 1 (files without ``schema_version``) is read too: there ``lower_bound_s`` was the
 clearance-r shortest path over max speed, ``lower_bound_free_s`` the true lower bound and
@@ -146,6 +149,7 @@ def bundle_to_json(b: PlanBundle) -> dict[str, Any]:
         "obstacle_cutoff_m": q.obstacle_cutoff_m,
         "obstacles_count": b.summary.obstacles_count,
         "safety_margin_m": q.safety_margin_m,
+        "safety_margin": q.margin_note,
         "mesh_build_s": b.summary.mesh_build_s,
         "limits": _profile_json(b.limits),
         "vehicle_profile": None if b.profile is None else b.profile.to_json(),
@@ -164,6 +168,10 @@ def bundle_to_json(b: PlanBundle) -> dict[str, Any]:
             "fence_polygons": b.summary.fence_polygons,
             "fence_items": b.summary.fence_items,
             "source": None if b.summary.mission_source is None else b.summary.mission_source.value,
+            "end_action": q.end_action,
+            "fence": q.fence_mode,
+            "notes": list(b.mission.notes if b.mission is not None else ())
+            + list(b.fence.notes if b.fence is not None else ()),
         },
         "files": list(b.summary.files),
     }
@@ -333,6 +341,8 @@ def bundle_from_json(doc: Any, where: str = "plan.json") -> PlanBundle:
         cruise_alt_rel_home_m=_num(doc.get("cruise_alt_rel_home_m")),
         obstacle_cutoff_m=_num(doc.get("obstacle_cutoff_m")),
         safety_margin_m=float(doc.get("safety_margin_m") or 0.0),
+        end_action=(doc.get("mission") or {}).get("end_action"),
+        fence_mode=(doc.get("mission") or {}).get("fence"),
     )
     limits_doc = _get(doc, "limits", where)
     limits = None

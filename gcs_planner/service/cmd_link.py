@@ -286,6 +286,18 @@ def _report_watch(watch) -> None:
           f"{len(s.events)} events")
 
 
+def _end_text(mission, reached) -> str:
+    """How the mission ended: its last item reached, or (an RTL end) the item before it, the
+    vehicle then returning home on its own."""
+    from gcs_planner.mission.items import MavCmd
+
+    last = len(mission.items) - 1
+    if mission.items and mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH):
+        return (f"item {max(reached) if reached else last - 1} of {last} reached, RTL under "
+                f"way (the vehicle returns to launch on its own)")
+    return f"last item {last} reached"
+
+
 def run_fly(args: argparse.Namespace) -> int:
     from gcs_planner.errors import FlightAborted
     from gcs_planner.link.plan_source import load_plan
@@ -317,8 +329,8 @@ def run_fly(args: argparse.Namespace) -> int:
                     plan.mission, progress=on_progress, stall_timeout_s=args.stall_timeout_s,
                     on_step=lambda st: print(f"start: {st}", flush=True), watch=watch)
                 _report_watch(watch)
-                print(f"mission complete: last item {last} reached ({len(reached)} items "
-                      "reported reached)")
+                print(f"mission complete: {_end_text(plan.mission, reached)} "
+                      f"({len(reached)} items reported reached)")
             else:
                 if args.fence:
                     session.upload(plan, fence=True, verify=not args.no_verify)

@@ -10,9 +10,11 @@ from pathlib import Path
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint
 from gcs_planner.limits import check_range
+from gcs_planner.mission.convert import EndAction
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.service.request import (
     PRESETS,
+    FenceMode,
     Method,
     PlanRequest,
     ScenarioName,
@@ -56,7 +58,19 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
                    "assume a height (e.g. 30m)")
     p.add_argument("--safety-margin", default=None,
                    help="distance kept from every building on top of the clearance radius, "
-                   "e.g. 5m (default 0, as the paper)")
+                   "e.g. 8m (default: the profile's tracking error + --map-error, at least "
+                   "5 m; the chicago-paper preset keeps the paper's 0 m, not for flight)")
+    p.add_argument("--map-error", default=None,
+                   help="horizontal position error of the map's footprints, part of the "
+                   "default safety margin (default 2m)")
+    p.add_argument("--end-action", default=None, metavar="rtl|land|loiter",
+                   help="what the mission does at the goal: rtl (default; the vehicle's RTL "
+                   "altitude must clear the buildings between goal and home), land, or "
+                   "loiter (NAV_LOITER_UNLIM)")
+    p.add_argument("--fence", default=None, metavar="route|all|none",
+                   help="geofence: the obstacles within the corridor plus twice the turn "
+                   "radius of the route, and the area as an inclusion polygon (route, "
+                   "default); every obstacle (all); no fence (none)")
     p.add_argument("--no-blend", action="store_true",
                    help="speed scenario: do not also solve from the max-speed-radius corridor")
 
@@ -195,6 +209,13 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
     if args.safety_margin:
         changes["safety_margin_m"] = _length(args.safety_margin, "--safety-margin",
                                              "safety_margin", profile)
+    if getattr(args, "map_error", None):
+        changes["map_position_error_m"] = _length(args.map_error, "--map-error",
+                                                  "safety_margin", profile)
+    if getattr(args, "end_action", None):
+        changes["end_action"] = EndAction.parse(args.end_action, "--end-action")
+    if getattr(args, "fence", None):
+        changes["fence"] = FenceMode.parse(args.fence, "--fence")
     if args.preset:
         return PRESETS[args.preset](**changes)
     missing = [n for n in ("map_path", "start", "goal") if n not in changes]
@@ -293,8 +314,15 @@ def format_summary(bundle) -> str:
     if b.seed_clearance_shortest_length_m is not None:
         lines.append(f"shortest path at the seed's clearance {b.seed_clearance_shortest_length_m:.1f}"
                      f" m ({b.seed_clearance_shortest_s:.2f} s at max speed; not a bound)")
+    q = bundle.query
+    lines.append(f"safety     {q.margin_note}")
     if bundle.mission is not None:
-        lines.append(f"mission    {s.mission_items} items, {s.fence_polygons} fence polygons")
+        end = f", ends in {q.end_action.upper()}" if q.end_action else ""
+        lines.append(f"mission    {s.mission_items} items{end}, {s.fence_polygons} fence "
+                     f"polygons ({s.fence_items} items, fence {q.fence_mode or 'all'})")
+        notes = list(bundle.mission.notes) + list(bundle.fence.notes if bundle.fence else ())
+        lines += [f"warning    {n.removeprefix('WARNING ')}" for n in notes
+                  if n.startswith("WARNING ")]
     else:
         lines.append("mission    none")
     lines.append(f"files      {', '.join(s.files)}")

@@ -33,12 +33,13 @@ def min_distance_m(xy: np.ndarray, obstacles) -> float:
 
 def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
     """Mission items along the flown path, and the obstacles/area as a fence plan."""
-    from gcs_planner.mission import build_fence, build_mission
+    from gcs_planner.mission import build_mission
 
     # one sample per time (trajectory samples hold both sides of control jumps at one time)
     keep = np.concatenate([[True], np.diff(np.asarray(flown.t_s, float)) > 0])
     xy = np.column_stack([flown.x_m, flown.y_m])[keep]
     home = _home(request, om)
+    crossed = _straight_return_crossings(request, om, xy, home)
     clearance = min_distance_m(xy, om.obstacles)
     # A straight leg that cuts one of the path's arcs comes closer than the arc does: allow the
     # legs 1 m less than the path's own clearance (CLEARANCE_SLACK_M), never below zero.
@@ -54,9 +55,71 @@ def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
         firmware=request.firmware,
         vehicle=request.vehicle,
         home=home,
+        end=request.end_action,
+        return_via_route=bool(crossed),
+        climb_gradient=request.profile.climb_rate_max_m_s / float(np.max(flown.speed_m_s)),
     )
-    fence = build_fence(om, firmware=request.firmware, vehicle=request.vehicle)
-    return mission, fence
+    mission = _with_return_note(mission, request, crossed)
+    return mission, _route_fence(request, om, xy, seed, limits)
+
+
+def _route_fence(request, om, xy, seed, limits):
+    """The plan's fence (``request.fence``): None, or the route's/all obstacles that fit the
+    profile's fence capacity (gcs_planner.mission.fence.build_route_fence)."""
+    from shapely.geometry import Polygon
+
+    from gcs_planner.mission.fence import build_route_fence
+
+    mode = request.fence.value
+    if mode == "none":
+        return None
+    corridor = [Polygon(np.asarray(t.vertices_m, float)) for t in getattr(seed, "corridor", ())]
+    fence, _ = build_route_fence(
+        om, route_xy=xy, corridor=corridor,
+        buffer_m=2.0 * limits.turn_radius_m(limits.speed_max_m_s), mode=mode,
+        capacity_items=request.profile.fence_capacity_items,
+        firmware=request.firmware, vehicle=request.vehicle)
+    return fence
+
+
+#: The parameter that sets the altitude of a return to launch, per firmware and vehicle.
+RTL_ALTITUDE_PARAMS = {("ardupilot", "copter"): "RTL_ALT (cm)",
+                       ("ardupilot", "plane"): "RTL_ALTITUDE (m; ALT_HOLD_RTL cm before 4.5)",
+                       ("px4", "copter"): "RTL_RETURN_ALT (m)", ("px4", "plane"): "RTL_RETURN_ALT (m)"}
+
+
+def _straight_return_crossings(request, om, xy, home) -> list[float]:
+    """Heights of the obstacles the straight line from the goal to home passes within the
+    safety margin of (an RTL end flies it at the vehicle's RTL altitude, unplanned)."""
+    if request.end_action.value != "rtl":
+        return []
+    hx, hy, _ = om.frame.geodetic_to_enu(home.lat_deg, home.lon_deg, 0.0)
+    leg = LineString([tuple(xy[-1]), (float(hx), float(hy))]).buffer(
+        float(request.safety_margin_m) + 1e-6)
+    return [float(h) for o, h in zip(om.obstacles, om.heights_m, strict=True)
+            if leg.intersects(o)]
+
+
+def _with_return_note(mission, request, crossed: list[float]):
+    """An RTL mission's notes: the straight return is clear (RTL at or above the cruise
+    altitude), or it crosses obstacles and the mission returns along the route first."""
+    from dataclasses import replace
+
+    if request.end_action.value != "rtl":
+        return mission
+    param = RTL_ALTITUDE_PARAMS[(request.firmware.value, request.vehicle.value)]
+    if not crossed:
+        note = (f"RTL: the straight return from the goal to home keeps "
+                f"{request.safety_margin_m:g} m from every obstacle; keep the vehicle's RTL "
+                f"altitude ({param}) at the cruise altitude "
+                f"{request.cruise_alt_rel_home_m:.0f} m or above")
+    else:
+        note = (f"RTL: the straight line from the goal to home crosses {len(crossed)} "
+                f"obstacle(s) up to {max(crossed):.0f} m tall, so the mission flies the route "
+                f"back to the start (home) before its RTL item; RTL then climbs or descends "
+                f"to the vehicle's RTL altitude ({param}) above home and lands or loiters "
+                f"there")
+    return replace(mission, notes=tuple(mission.notes) + (note,))
 
 
 def _home(request, om) -> GeoPoint:
@@ -133,7 +196,8 @@ def build_bundle(*, request, status, error, om, context, limits, seed, seed_othe
         alt_cap_m=float(request.alt_cap_m),
         cruise_alt_rel_home_m=float(request.cruise_alt_rel_home_m),
         obstacle_cutoff_m=float(request.obstacle_cutoff_m),
-        safety_margin_m=float(request.safety_margin_m))
+        safety_margin_m=float(request.safety_margin_m),
+        end_action=request.end_action.value, fence_mode=request.fence.value)
     optimal = verification = None
     extra = optimal_extra or {}
     if request.method.value == "optimal":

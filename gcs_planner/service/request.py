@@ -14,6 +14,7 @@ from pathlib import Path
 from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError, PlannerError
 from gcs_planner.frames import GeoPoint, LocalFrame
+from gcs_planner.mission.convert import EndAction
 from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.plan.status import Method
 from gcs_planner.units import parse_length_m
@@ -27,6 +28,37 @@ class ScenarioName(ParseableEnum):
 
     HEADING = "heading"
     SPEED = "speed"
+
+
+class FenceMode(ParseableEnum):
+    """Which obstacles the geofence holds: those near the route (default), all, or no fence."""
+
+    __label__ = "fence"
+
+    ROUTE = "route"
+    ALL = "all"
+    NONE = "none"
+
+
+#: Horizontal position error assumed of a building map (m): surveyed city footprints (City of
+#: Chicago, NYC DoITT) are within about 1 m, imagery-traced OSM outlines within a few metres;
+#: 2 m is the default ``map_position_error_m`` (``--map-error``).
+DEFAULT_MAP_POSITION_ERROR_M = 2.0
+#: The smallest default safety margin of a plan made for flight (m).
+FLIGHT_MARGIN_MIN_M = 5.0
+#: What every output says of a plan with no safety margin (the paper's setting).
+PAPER_MARGIN_NOTE = "margin 0 m (paper setting; not for flight)"
+
+
+def flight_margin_m(profile: VehicleProfile, map_position_error_m: float) -> float:
+    """Default safety margin of a plan made for flight: the profile's tracking error plus the
+    map's position error, at least :data:`FLIGHT_MARGIN_MIN_M`."""
+    return max(FLIGHT_MARGIN_MIN_M, float(profile.tracking_error_m) + float(map_position_error_m))
+
+
+def margin_text(margin_m: float) -> str:
+    """``margin 5 m`` / :data:`PAPER_MARGIN_NOTE` (a zero margin is never shown without it)."""
+    return PAPER_MARGIN_NOTE if margin_m <= 0 else f"margin {margin_m:g} m"
 
 
 class SearchName(ParseableEnum):
@@ -122,10 +154,19 @@ class PlanRequest:
         ENU origin (south-west corner of the area); ``None`` → the preset's or the map's.
     area_size_m : (width, height) or None
         Area of interest east/north extent from the origin; ``None`` → preset's or map bbox.
-    safety_margin_m : float
+    safety_margin_m : float or None
         Horizontal distance every part of the plan keeps from the buildings, on top of the
         seed's clearance radius: planning uses the footprints grown by this margin, and
-        verification requires it against the original footprints (default 0, as the paper).
+        verification requires it against the original footprints.  ``None`` (default): the
+        flight default :func:`flight_margin_m` (profile tracking error + ``map_position_error_m``,
+        at least 5 m); the ``chicago-paper`` preset keeps the paper's 0 m (not for flight).
+    map_position_error_m : float
+        Horizontal position error assumed of the map's footprints (m), part of the default
+        margin.
+    end_action : EndAction
+        What the mission does at the goal: RTL (default), land or loiter.
+    fence : FenceMode
+        The geofence: obstacles near the route plus the area (default), all, or none.
     profile : VehicleProfile
         The aircraft: speed/turn/acceleration limits (the seed radius and the OCP bounds follow
         from them), cruise altitude and its datum, tracking error, storage capacities.
@@ -151,17 +192,36 @@ class PlanRequest:
     preset: str | None = None
     blend: bool = True
     level_height_m: float = 4.0
-    safety_margin_m: float = 0.0
+    safety_margin_m: float | None = None
     profile: VehicleProfile = DEFAULT_PROFILE
     home_elevation_m: float | None = None
     #: user height properties, in precedence order (``--height-field NAME[:UNIT]``)
     height_fields: tuple = ()
     #: buildings without a readable height: "obstacle" (default), "ignore", or a height in m
     unknown_height: str | float = "obstacle"
+    map_position_error_m: float = DEFAULT_MAP_POSITION_ERROR_M
+    end_action: EndAction = EndAction.RTL
+    fence: FenceMode = FenceMode.ROUTE
+    #: "default" when ``safety_margin_m`` is the flight default (recomputed by :meth:`with_`)
+    margin_source: str = "given"
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "map_path", Path(self.map_path))
+        object.__setattr__(self, "end_action", EndAction.parse(self.end_action))
+        object.__setattr__(self, "fence", FenceMode.parse(self.fence))
+        v = self.map_position_error_m
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)
+                                       and 0 <= v <= 1000):
+            raise ConfigError(f"PlanRequest.map_position_error_m: expected a length within "
+                              f"[0, 1000] m, got {v!r}")
+        if self.safety_margin_m is None:
+            if not isinstance(self.profile, VehicleProfile):
+                raise ConfigError(f"PlanRequest.profile: expected a VehicleProfile, got "
+                                  f"{type(self.profile).__name__}")
+            object.__setattr__(self, "safety_margin_m",
+                               flight_margin_m(self.profile, float(v)))
+            object.__setattr__(self, "margin_source", "default")
         for name in ("alt_cap_m", "vertical_margin_m", "level_height_m", "safety_margin_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -245,7 +305,17 @@ class PlanRequest:
         radius = max(self.radius_m or 0.0, self.profile.turn_radius_m)
         return 2.0 * (radius + float(self.safety_margin_m))
 
+    @property
+    def margin_note(self) -> str:
+        """``margin 5 m`` or the paper's ``margin 0 m (paper setting; not for flight)``."""
+        return margin_text(float(self.safety_margin_m))
+
     def with_(self, **changes) -> PlanRequest:
+        """A copy with ``changes``; a default margin follows a changed profile or map error."""
+        if self.margin_source == "default" and "safety_margin_m" not in changes:
+            changes["safety_margin_m"] = None
+        if "safety_margin_m" in changes and changes["safety_margin_m"] is not None:
+            changes.setdefault("margin_source", "given")
         return replace(self, **changes)
 
 
@@ -263,7 +333,11 @@ def chicago_paper_request(**overrides) -> PlanRequest:
         origin=GeoPoint(P.origin_lat_deg, P.origin_lon_deg),
         area_size_m=(P.width_m, P.height_m),
         preset=P.name,
+        safety_margin_m=0.0,  # the paper's setting (reproduces Table 2); not for flight
+        margin_source="paper",
     )
+    if overrides.get("safety_margin_m") is not None:
+        base["margin_source"] = "given"
     base.update(overrides)
     return PlanRequest(**base)
 
