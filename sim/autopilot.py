@@ -253,6 +253,9 @@ class Autopilot:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if log.isEnabledFor(logging.DEBUG) and kind != "HEARTBEAT":
             log.debug("in %s from %s: %s", kind, peer, msg)
+        if kind == "HEARTBEAT" and msg.type == mav.MAV_TYPE_GCS:
+            self.gcs_heartbeat_t_s = self.t_s
+            self.gcs_failsafe_on = False
         if not self._for_us(msg):
             return
         if kind.startswith("MISSION_") and self.mission_server.handle(msg, peer):
@@ -411,10 +414,29 @@ class Autopilot:
             self.statustext(mav.MAV_SEVERITY_NOTICE, f"Rebooted; mission {kept}")
             self.emit(self.telemetry.heartbeat())
         self.fc.step(self.cfg.dt_s)
+        self._check_gcs_loss()
         self._drain_events()
         self.mission_server.tick()
         for msg in self.telemetry.due(time.monotonic()):
             self.emit(msg)
+
+    def _check_gcs_loss(self) -> None:
+        """The ground-station-loss failsafe (ParamStore.gcs_failsafe): once per loss, after
+        its timeout without a GCS HEARTBEAT.  A ground station paces its heartbeat by the wall
+        clock, so the timeout counts wall seconds: sim seconds over the speedup."""
+        last = getattr(self, "gcs_heartbeat_t_s", None)
+        fc = self.fc
+        if last is None or getattr(self, "gcs_failsafe_on", False) or not fc.armed \
+                or not fc.airborne:
+            return
+        action, timeout_s = self.params.gcs_failsafe()
+        if action is None or (self.t_s - last) / max(self.cfg.speedup, 1.0) <= timeout_s:
+            return
+        self.gcs_failsafe_on = True
+        target = {"hold": Mode.HOLD, "rtl": Mode.RTL, "land": Mode.LAND}[action]
+        fc.text(mav.MAV_SEVERITY_CRITICAL, f"Failsafe: GCS lost for {timeout_s:g} s, "
+                f"switching to {self.codec.name(target)}")
+        fc.set_mode(target, reason="gcs failsafe")
 
     def lockstep_held(self) -> bool:
         """True while lockstep holds the vehicle for the GCS (see the module docstring)."""

@@ -37,6 +37,7 @@ def _table(autopilot: str, vehicle: str, sysid: int, cruise_m_s: float) -> list[
             ("RTL_RETURN_ALT", 60.0, REAL32), ("MIS_TAKEOFF_ALT", 20.0, REAL32),
             ("GF_ACTION", 1, INT32), ("COM_OF_LOSS_T", 0.5, REAL32), ("COM_OBL_RC_ACT", 5, INT32),
             ("MIS_DIST_1WP", 900.0, REAL32), ("MIS_TKO_LAND_REQ", 0, INT32),
+            ("NAV_DLL_ACT", 0, INT32), ("COM_DL_LOSS_T", 10.0, REAL32),
         ]
         if vehicle == "plane":
             rows.append(("FW_AIRSPD_TRIM", cruise_m_s, REAL32))
@@ -46,11 +47,14 @@ def _table(autopilot: str, vehicle: str, sysid: int, cruise_m_s: float) -> list[
     if vehicle == "plane":
         rows = [("SYSID_THISMAV", sysid, INT32), ("WP_RADIUS", 10, INT32),
                 ("WP_LOITER_RAD", 60, INT32), ("AIRSPEED_CRUISE", cruise_m_s, REAL32),
-                ("RTL_ALTITUDE", 60.0, REAL32), ("TKOFF_ALT", 20.0, REAL32)]
+                ("RTL_ALTITUDE", 60.0, REAL32), ("TKOFF_ALT", 20.0, REAL32),
+                ("FS_GCS_ENABL", 0, INT32), ("FS_LONG_ACTN", 0, INT32),
+                ("FS_LONG_TIMEOUT", 5.0, REAL32)]
     else:
         rows = [("SYSID_THISMAV", sysid, INT32), ("WPNAV_RADIUS", 200.0, REAL32),
                 ("WPNAV_SPEED", cruise_m_s * 100.0, REAL32), ("RTL_ALT", 6000.0, REAL32),
-                ("GUID_TIMEOUT", 3.0, REAL32), ("AUTO_OPTIONS", 0, INT32)]
+                ("GUID_TIMEOUT", 3.0, REAL32), ("AUTO_OPTIONS", 0, INT32),
+                ("FS_GCS_ENABLE", 0, INT32), ("FS_GCS_TIMEOUT", 5.0, REAL32)]
     rows += [("FENCE_ENABLE", 1, INT32), ("FENCE_ACTION", 0, INT32)]
     return [Param(n, float(v), t) for n, v, t in rows]
 
@@ -144,6 +148,23 @@ class ParamStore:
 
     def sysid(self) -> int:
         return int(self.get("MAV_SYS_ID" if self.autopilot == "px4" else "SYSID_THISMAV"))
+
+    def gcs_failsafe(self) -> tuple[str | None, float]:
+        """The ground-station-loss failsafe: (action "hold" | "rtl" | "land", or None when off;
+        timeout s).  ArduCopter FS_GCS_ENABLE / FS_GCS_TIMEOUT (1-3, 6 RTL; 4, 5 land; 7 brake),
+        ArduPlane FS_GCS_ENABL / FS_LONG_ACTN (1 RTL; 0 continues AUTO) / FS_LONG_TIMEOUT,
+        PX4 NAV_DLL_ACT (1 hold, 2 return, 3 land) / COM_DL_LOSS_T."""
+        if self.autopilot == "px4":
+            action = {1: "hold", 2: "rtl", 3: "land"}.get(int(self.get("NAV_DLL_ACT")))
+            return action, self.get("COM_DL_LOSS_T")
+        if self.vehicle == "plane":
+            if int(self.get("FS_GCS_ENABL")) < 1:
+                return None, 0.0
+            return {1: "rtl", 2: "land"}.get(int(self.get("FS_LONG_ACTN"))), \
+                self.get("FS_LONG_TIMEOUT")
+        action = {1: "rtl", 2: "rtl", 3: "rtl", 6: "rtl", 4: "land", 5: "land",
+                  7: "hold"}.get(int(self.get("FS_GCS_ENABLE")))
+        return action, self.get("FS_GCS_TIMEOUT")
 
     def offboard_loss_timeout_s(self) -> float:
         return self.get("COM_OF_LOSS_T") if self.autopilot == "px4" else self.get("GUID_TIMEOUT") \

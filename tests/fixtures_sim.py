@@ -55,3 +55,39 @@ def sim_ardupilot(sim_factory) -> SimProcess:
 @pytest.fixture
 def sim_px4(sim_factory) -> SimProcess:
     return sim_factory("px4", "plane")
+
+
+def flown_track(tlog, after_alt_m: float = 5.0):
+    """The flown track of the sim's tlog: (lat, lon) degrees of every GLOBAL_POSITION_INT at or
+    above ``after_alt_m`` relative to home, as an (N, 2) array."""
+    import numpy as np
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    pts = []
+    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        if m.relative_alt / 1000.0 >= after_alt_m:
+            pts.append((m.lat / 1e7, m.lon / 1e7))
+    log.close()
+    return np.asarray(pts).reshape(-1, 2)
+
+
+def min_clearance_m(pts) -> float:
+    """Smallest horizontal distance from (lat, lon) points to any obstacle of the paper's
+    Chicago map (m)."""
+    import numpy as np
+    import shapely
+
+    from gcs_planner.maps import chicago_paper_obstacles
+
+    om = chicago_paper_obstacles()
+    x, y, _ = om.frame.geodetic_to_enu(pts[:, 0], pts[:, 1], np.zeros(len(pts)))
+    union = shapely.union_all(list(om.obstacles))
+    return float(np.min(shapely.distance(union, shapely.points(np.column_stack([x, y])))))
+
+
+def track_min_clearance_m(tlog, after_alt_m: float = 5.0) -> float:
+    """:func:`min_clearance_m` of the :func:`flown_track` (at least 20 positions)."""
+    pts = flown_track(tlog, after_alt_m)
+    assert len(pts) > 20, f"only {len(pts)} positions above {after_alt_m:g} m in {tlog}"
+    return min_clearance_m(pts)

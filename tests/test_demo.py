@@ -74,3 +74,23 @@ def test_demo_flies_scenario_2_to_the_last_item_clear_of_obstacles(demo_run):
     # the flown track keeps the planned path's clearance less 1 m (never inside a building)
     assert flight["min_obstacle_distance_m"] >= flight["planned_path_clearance_m"] - 1.0
     assert "max cross-track error" in stdout
+
+
+def test_demo_flies_with_the_checks_on_and_says_the_paper_margin_is_not_for_flight(demo_run):
+    code, stdout, out = demo_run
+    flight = json.loads((out / "flight" / "flight.json").read_text())
+    # pre-flight checks ran and passed, the watch followed the flight and never acted
+    assert flight["preflight"]["ok"] and not flight["preflight"]["forced"]
+    assert {c["name"] for c in flight["preflight"]["checks"]} >= {"position", "home", "gps",
+                                                                  "armed", "capacity"}
+    assert flight["watch"]["action_taken"] is None and flight["watch"]["fence_breaches"] == 0
+    assert flight["end_action"] == "rtl"
+    assert "pre-flight checks: all passed" in stdout and "flight watch:" in stdout
+    # the paper's scenarios keep the paper's 0 m margin, and every output says so
+    note = "margin 0 m (paper setting; not for flight)"
+    assert note in stdout and note in (out / "report.md").read_text()
+    for scen in ("scenario1", "scenario2"):
+        doc = json.loads((out / scen / "plan.json").read_text())
+        assert doc["safety_margin_m"] == 0.0 and doc["safety_margin"] == note
+    fp = json.loads((out / "flight_plan" / "plan.json").read_text())
+    assert fp["safety_margin_m"] >= 5.0 and fp["safety_margin"] == f"margin {fp['safety_margin_m']:g} m"

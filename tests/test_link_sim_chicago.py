@@ -6,9 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
-import shapely
+from fixtures_sim import flown_track, min_clearance_m
 
 from gcs_planner.plan import read_bundle
 from gcs_planner.service.cli import main
@@ -29,27 +28,6 @@ def chicago_plan(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("chicago") / "plan"
     assert main(["plan", "--preset", "chicago-paper", "--method", "seed", "--out", str(out)]) == 0
     return out
-
-
-def _flown_track(tlog: Path, after_alt_m: float) -> np.ndarray:
-    from pymavlink import mavutil
-
-    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    pts = []
-    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
-        if m.relative_alt / 1000.0 >= after_alt_m:
-            pts.append((m.lat / 1e7, m.lon / 1e7))
-    log.close()
-    return np.asarray(pts)
-
-
-def _min_obstacle_distance_m(pts: np.ndarray) -> float:
-    from gcs_planner.maps import chicago_paper_obstacles
-
-    om = chicago_paper_obstacles()
-    x, y, _ = om.frame.geodetic_to_enu(pts[:, 0], pts[:, 1], np.zeros(len(pts)))
-    union = shapely.union_all(list(om.obstacles))
-    return float(np.min(shapely.distance(union, shapely.points(np.column_stack([x, y])))))
 
 
 @pytest.mark.parametrize("mode", ["mission", "offboard"])
@@ -79,9 +57,9 @@ def test_fly_chicago_plan(sim_factory, chicago_plan, tmp_path, capsys, autopilot
     assert state["fence_count"] == plan.summary.fence_items
     assert state["offboard_failsafes"] == 0
     # once at cruise altitude, the flown track stays clear of every building above the cap
-    pts = _flown_track(tlog, after_alt_m=0.95 * plan.query.cruise_alt_rel_home_m)
+    pts = flown_track(tlog, after_alt_m=0.95 * plan.query.cruise_alt_rel_home_m)
     assert len(pts) > 50
-    d_min = _min_obstacle_distance_m(pts)
+    d_min = min_clearance_m(pts)
     print(f"{autopilot} {mode}: min distance to obstacles {d_min:.1f} m, "
           f"fence breaches {state['fence_breaches']}")
     # offboard follows the trajectory itself (planned clearance: the seed radius, 68 ft); the

@@ -9,9 +9,9 @@ import math
 import threading
 from pathlib import Path
 
-import numpy as np
 import pytest
 import shapely
+from fixtures_sim import track_min_clearance_m
 from shapely.ops import nearest_points
 
 from gcs_planner.errors import FlightAborted
@@ -49,20 +49,6 @@ def _fly_in_thread(argv):
     return t, result
 
 
-def _track_min_distance_m(tlog: Path, om, union, after_alt_m: float) -> float:
-    from pymavlink import mavutil
-
-    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    pts = []
-    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
-        if m.relative_alt / 1000.0 >= after_alt_m:
-            pts.append((m.lat / 1e7, m.lon / 1e7))
-    log.close()
-    pts = np.asarray(pts)
-    x, y, _ = om.frame.geodetic_to_enu(pts[:, 0], pts[:, 1], np.zeros(len(pts)))
-    return float(np.min(shapely.distance(union, shapely.points(np.column_stack([x, y])))))
-
-
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_wind_toward_a_building_is_stopped_short_with_hold(sim_factory, copter_plan, tmp_path,
                                                           capsys, autopilot):
@@ -92,7 +78,7 @@ def test_wind_toward_a_building_is_stopped_short_with_hold(sim_factory, copter_p
     st = sim.state()
     assert st["mode"] in ("hold", "offboard"), st["mode"]  # PX4 LOITER / ArduPilot GUIDED hold
     sim.stop()
-    d_min = _track_min_distance_m(tlog, om, union, after_alt_m=5.0)
+    d_min = track_min_clearance_m(tlog, after_alt_m=5.0)
     print(f"{autopilot} copter wind fault: started {d:.1f} m from the building, min clearance "
           f"{d_min:.2f} m")
     assert d_min >= MARGIN_M - 1.0
@@ -100,13 +86,14 @@ def test_wind_toward_a_building_is_stopped_short_with_hold(sim_factory, copter_p
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_link_loss_mid_flight_is_reported_and_acted_on(sim_factory, copter_plan, capsys,
-                                                       autopilot):
+                                                       tmp_path, autopilot):
     from gcs_planner.plan import read_bundle
 
     b = read_bundle(copter_plan, summary_only=True)
     start = b.query.start
+    tlog = tmp_path / "sim.tlog"
     sim = sim_factory(autopilot, "copter", home=(start.lat_deg, start.lon_deg, 180.0),
-                      speedup=SPEEDUP)
+                      speedup=SPEEDUP, tlog=tlog)
     t, result = _fly_in_thread(["fly", "--connect", sim.gcs_connection, "--yes",
                                 "--link-timeout-s", "3", "--on-breach", "rtl",
                                 str(copter_plan)])
@@ -117,6 +104,15 @@ def test_link_loss_mid_flight_is_reported_and_acted_on(sim_factory, copter_plan,
     out = capsys.readouterr()
     assert result["code"] == 8, out.err
     assert "link lost" in out.err and "rtl commanded" in out.err.lower()
+    # the command cannot cross a dead link: the vehicle's own failsafe, set by fly before the
+    # flight, takes the configured action (RTL) once the ground station has been silent
+    assert "link-loss failsafe: the vehicle itself takes rtl" in out.out
+    st = sim.wait_for(lambda s: s["mode"] == "rtl", timeout_s=120.0)
+    assert st["mode"] == "rtl"
+    sim.stop()
+    d_min = track_min_clearance_m(tlog, after_alt_m=5.0)
+    print(f"{autopilot} copter link loss: RTL taken by the vehicle, min clearance {d_min:.2f} m")
+    assert d_min >= MARGIN_M - 1.0
 
 
 @pytest.fixture
@@ -187,7 +183,6 @@ def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
             or "from an obstacle, below the limit" in out.err), out.err
     assert "hold commanded" in out.err
     sim.stop()
-    om, union = _obstacles()
-    d_min = _track_min_distance_m(tlog, om, union, after_alt_m=0.95 * 182.88)
+    d_min = track_min_clearance_m(tlog, after_alt_m=0.95 * 182.88)
     print(f"{autopilot} plane offboard under load: min clearance {d_min:.2f} m")
     assert d_min >= MARGIN_M - 1.0

@@ -456,3 +456,38 @@ def _mode_name(session: Any, custom_mode: int) -> str:
             if mode_matches(fw, session.vehicle, mode, custom_mode):
                 return mode.value
     return f"custom mode {custom_mode}"
+
+
+#: The vehicle's own link-loss failsafe waits this much longer than the watch (s, at least), so
+#: the watch's command comes first while any link is left.
+FAILSAFE_TIMEOUT_MIN_S = 10.0
+
+
+def link_loss_failsafe(firmware: Any, vehicle: Any, action: WatchAction, link_timeout_s: float
+                       ) -> tuple[list[tuple[str, float]], str]:
+    """The parameters that make the vehicle itself take ``action`` when the ground station is
+    lost (a lost link cannot carry the watch's command), and a line saying what they do.
+
+    ArduCopter ``FS_GCS_ENABLE`` (1 RTL, 5 Land, 7 Brake: holds) and ``FS_GCS_TIMEOUT``;
+    ArduPlane ``FS_GCS_ENABL`` 1 (heartbeat) with ``FS_LONG_ACTN`` (1 RTL; Plane has no hold
+    or land on a long failsafe: RTL) and ``FS_LONG_TIMEOUT``; PX4 ``NAV_DLL_ACT`` (1 hold,
+    2 return, 3 land) and ``COM_DL_LOSS_T``.  The timeout is twice the watch's, at least
+    :data:`FAILSAFE_TIMEOUT_MIN_S`.
+    """
+    timeout = max(FAILSAFE_TIMEOUT_MIN_S, 2.0 * float(link_timeout_s))
+    fw = getattr(firmware, "value", firmware)
+    kind = getattr(vehicle, "value", vehicle)
+    done = action.value
+    if fw == "px4":
+        params = [("NAV_DLL_ACT", {"hold": 1, "rtl": 2, "land": 3}[action.value]),
+                  ("COM_DL_LOSS_T", timeout)]
+    elif kind == "plane":
+        params = [("FS_GCS_ENABL", 1), ("FS_LONG_ACTN", 1), ("FS_LONG_TIMEOUT", timeout)]
+        done = "rtl" + ("" if action is WatchAction.RTL else
+                        f" (ArduPlane has no {action.value} on a lost link)")
+    else:
+        params = [("FS_GCS_ENABLE", {"hold": 7, "rtl": 1, "land": 5}[action.value]),
+                  ("FS_GCS_TIMEOUT", timeout)]
+    return ([(n, float(v)) for n, v in params],
+            f"link-loss failsafe: the vehicle itself takes {done} after {timeout:g} s without "
+            f"the ground station ({', '.join(f'{n} = {v:g}' for n, v in params)})")

@@ -22,10 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from gcs_planner.service.cmd_plan import check_out_dir
     from gcs_planner.service.demo import Progress, format_table, run_demo
+    from gcs_planner.service.request import PAPER_MARGIN_NOTE
 
     result = run_demo(check_out_dir(Path(args.out)), quick=args.quick, fly=not args.no_fly, progress=Progress())
     print()
-    print("Table 2 — ours beside the paper's (Chicago, embedded map)")
+    print("Table 2 — ours beside the paper's (Chicago, embedded map; scenarios 1 and 2: "
+          f"{PAPER_MARGIN_NOTE})")
     print(format_table(result.rows))
     if result.flight:
         f = result.flight
@@ -33,7 +35,16 @@ def run(args: argparse.Namespace) -> int:
             fp = result.outcomes["flight_plan"]
             print(f"\nSITL flight of scenario 2 re-planned with a {fp.query.safety_margin_m:g} m "
                   f"safety margin (optimal {fp.optimal.objective_s:.1f} s, min obstacle "
-                  f"distance {fp.verification.min_obstacle_distance_m:.2f} m) —")
+                  f"distance {fp.verification.min_obstacle_distance_m:.2f} m, mission ends in "
+                  f"{(fp.query.end_action or 'loiter').upper()}), flown with the checks on —")
+            pre = f.get("preflight") or {}
+            print("pre-flight checks: " + ("all passed" if pre.get("ok") else "FAILED"))
+            for c in pre.get("checks", ()):
+                print(f"  {c['name']:<9} {c['status']:<7} {c['message']}")
+            w = f.get("watch") or {}
+            print(f"flight watch: {len(w.get('events', ()))} events, "
+                  f"{w.get('fence_breaches', 0)} fence breaches, action taken: "
+                  f"{w.get('action_taken') or 'none'}")
             print(f"flown by the SITL ({f.get('autopilot')} {f.get('vehicle')}, "
                   f"{f.get('mode')} mode, {f.get('items_total')} items): "
                   f"last item reached: {'yes' if f.get('last_item_reached') else 'NO'}, "

@@ -277,6 +277,24 @@ def _watch_for(session, plan, args):
     return watch
 
 
+def _set_link_loss_failsafe(session, watch) -> None:
+    """Set the vehicle's own link-loss action to the watch's (a lost link cannot carry the
+    watch's command); a vehicle without those parameters is warned about, not refused."""
+    from gcs_planner.errors import LinkError
+    from gcs_planner.link.watch import link_loss_failsafe
+
+    params, line = link_loss_failsafe(session.firmware, session.vehicle,
+                                      watch.settings.action, watch.settings.link_timeout_s)
+    try:
+        for name, value in params:
+            session.commander().set_param(name, value)
+    except LinkError as exc:
+        print(f"warning: link-loss failsafe not set ({exc}); on a lost link the vehicle does "
+              f"what its own parameters say", file=sys.stderr)
+        return
+    print(line)
+
+
 def _report_watch(watch) -> None:
     if watch is None:
         return
@@ -316,6 +334,7 @@ def run_fly(args: argparse.Namespace) -> int:
             line = session.set_loiter_radius(watch.settings.hold_radius_m)
             if line:
                 print(line)
+            _set_link_loss_failsafe(session, watch)
         try:
             if args.mode == "mission":
                 plan, _ = _upload(session, args, bar)

@@ -21,13 +21,17 @@ from pathlib import Path
 from gcs_planner.mission.items import VehicleKind
 from gcs_planner.plan import PlanBundle, PlanStatus, plan_document
 from gcs_planner.service.pipeline import PlanContext, run_plan
-from gcs_planner.service.request import Method, ScenarioName, SearchName, chicago_paper_request
+from gcs_planner.service.request import (
+    PAPER_MARGIN_NOTE,
+    Method,
+    ScenarioName,
+    SearchName,
+    chicago_paper_request,
+)
 from gcs_planner.units import m_to_ft
 
 log = logging.getLogger(__name__)
 
-#: Safety margin of the plan the demo flies (m): larger than the SITL's tracking error.
-FLIGHT_SAFETY_MARGIN_M = 5.0
 
 #: Table 2 of the paper: (control, method, seed, objective s, compute time text).
 PAPER_TABLE = (
@@ -133,10 +137,11 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
         # The paper plans with no safety margin: its optimum grazes building corners (~0.2 m),
         # closer than any autopilot tracks (~2-3 m here).  The flight re-plans scenario 2 with
         # a margin larger than the tracking error, as an operator would.
-        progress("flight", f"re-planning scenario 2 with a {FLIGHT_SAFETY_MARGIN_M:g} m safety "
-                 "margin for the flight")
         flight_req = base.with_(method=method, scenario=ScenarioName.SPEED,
-                                safety_margin_m=FLIGHT_SAFETY_MARGIN_M)
+                                safety_margin_m=None)  # the flight default margin
+        progress("flight", f"re-planning scenario 2 with a {flight_req.safety_margin_m:g} m "
+                 "safety margin for the flight (the profile's tracking error + the map's "
+                 "position error, at least 5 m)")
         outcomes["flight_plan"] = run_plan(flight_req, out_dir / "flight_plan",
                                            progress=stage_progress("flight plan"))
         progress("flight", "flying it in the SITL (ArduPilot copter, mission mode)")
@@ -289,6 +294,8 @@ def write_report(out_dir: Path, result: DemoResult, context: PlanContext) -> Non
         f"{result.elapsed_s:.1f} s.",
         "",
         "## Table 2, ours beside the paper's",
+        "",
+        f"Scenarios 1 and 2: {PAPER_MARGIN_NOTE}.",
         "",
         format_table(result.rows),
         "",

@@ -88,7 +88,9 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
     Returns a JSON-ready summary: items reached, max cross-track error, min obstacle distance.
     """
     from gcs_planner.link.plan_source import load_plan
+    from gcs_planner.link.preflight import plan_profile, run_preflight
     from gcs_planner.link.session import VehicleSession
+    from gcs_planner.link.watch import FlightWatch, watch_settings
     from gcs_planner.mission.items import Firmware, VehicleKind
     from gcs_planner.plan import read_bundle
     from gcs_planner.replay.conformance import compare_flight
@@ -109,6 +111,17 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
         with VehicleSession.connect(sitl.gcs_connection, firmware=firmware,
                                     vehicle=kind) as session:
             plan = load_plan(plan_dir, firmware=firmware, vehicle=kind)
+            session.adopt_plan(plan)
+            # the same checks as `fly`: refused (PreflightFailed) unless every check passes
+            preflight = run_preflight(session, plan, plan_profile(plan), with_fence=True)
+            for line in preflight.lines():
+                say(f"pre-flight {line}")
+            preflight.enforce()
+            watch = FlightWatch(session, plan, watch_settings(plan, profile=plan_profile(plan)))
+            say(f"flight watch: {watch.describe()}")
+            line = session.set_loiter_radius(watch.settings.hold_radius_m)
+            if line:
+                say(line)
             results = session.upload(plan, fence=True, verify=True)
             say(f"uploaded and read back: {', '.join(_describe(r) for r in results)}")
             n_items = len(plan.mission.items)
@@ -119,12 +132,19 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
                     last["n"] = ev.reached
                     say(f"item {ev.reached} of {n_items - 1} reached")
 
-            if mode == "mission":
-                reached = session.fly_mission(plan.mission, progress=on_progress,
-                                              stall_timeout_s=120.0)
-            else:
-                session.fly_offboard(plan, time_scale=speedup)
-                reached = []
+            try:
+                if mode == "mission":
+                    reached = session.fly_mission(plan.mission, progress=on_progress,
+                                                  stall_timeout_s=120.0, watch=watch)
+                else:
+                    session.fly_offboard(plan, time_scale=speedup, watch=watch)
+                    reached = []
+            finally:
+                watched = watch.summary().to_json()
+                say(f"flight watch: max cross-track {watched['max_cross_track_m']:.1f} m, "
+                    f"min obstacle distance {watched['min_obstacle_distance_m'] or 0:.1f} m, "
+                    f"{watched['fence_breaches']} fence breaches, "
+                    f"{len(watched['events'])} events")
     wall = time.perf_counter() - t0
     report = read_log(tlog)
     conf = compare_flight(plan_dir, report)
@@ -138,7 +158,11 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
         "wall_time_s": round(wall, 2),
         "items_total": n_items,
         "items_reached": len(set(reached)),
-        "last_item_reached": bool(reached) and max(reached) == n_items - 1,
+        # an RTL end: the item before the RTL item (the vehicle then returns on its own)
+        "last_item_reached": bool(reached) and max(reached) >= _end_seq(plan.mission),
+        "end_action": planned.query.end_action,
+        "preflight": preflight.to_json(),
+        "watch": watched,
         "max_cross_track_m": cj["cross_track_m"]["max"],
         "rms_cross_track_m": cj["cross_track_m"]["rms"],
         "min_obstacle_distance_m": cj["min_obstacle_distance_m"],
@@ -160,6 +184,16 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
                      title=f"SITL flight ({autopilot} {vehicle}, {mode} mode): planned vs flown")
     summary["figure"] = f"{out_dir.name}/planned_vs_flown.png"
     return summary
+
+
+def _end_seq(mission) -> int:
+    """The seq whose MISSION_ITEM_REACHED completes ``mission`` (the item before a final RTL)."""
+    from gcs_planner.mission.items import MavCmd
+
+    last = len(mission.items) - 1
+    ends_rtl = bool(mission.items) and \
+        mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
+    return last - 1 if ends_rtl else last
 
 
 def _describe(result) -> str:

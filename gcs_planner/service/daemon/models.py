@@ -131,7 +131,13 @@ class PlanOptions(BaseModel):
     cruise_alt: Text | Number | None = Field(default=None,
                                              description="cruise altitude rel. home")
     safety_margin: Text | Number | None = Field(
-        default=None, description="distance kept from every building, e.g. '5m' (default 0)")
+        default=None, description="distance kept from every building, e.g. '8m' (default: "
+        "the profile's tracking error + 2 m map error, at least 5 m; the chicago-paper "
+        "preset 0 m, not for flight)")
+    end_action: Literal["rtl", "land", "loiter"] | None = Field(
+        default=None, description="what the mission does at the goal (default rtl)")
+    fence: Literal["route", "all", "none"] | None = Field(
+        default=None, description="geofence: obstacles near the route (default), all, none")
     origin: Text | dict[Text, Number] | None = Field(default=None,
                                                      description="ENU origin 'LAT,LON'")
     firmware: Literal["px4", "ardupilot"] | None = None
@@ -218,6 +224,9 @@ class PlanOptions(BaseModel):
             out["firmware"] = self.firmware
         if self.vehicle is not None:
             out["vehicle"] = self.vehicle
+        for name in ("end_action", "fence"):
+            if getattr(self, name) is not None:
+                out[name] = getattr(self, name)
         if not self.figures:
             out["figures"] = False
         if self.vehicle_profile is not None:

@@ -96,6 +96,10 @@ def to_plan_request(map_path: str, default_preset: str | None, req: dict[str, An
         changes["origin"] = GeoPoint(opts["origin"]["lat_deg"], opts["origin"]["lon_deg"])
     if "firmware" in opts:
         changes["firmware"] = Firmware.parse(opts["firmware"])
+    if "end_action" in opts:
+        changes["end_action"] = opts["end_action"]  # parsed (and checked) by PlanRequest
+    if "fence" in opts:
+        changes["fence"] = opts["fence"]
     if "vehicle_profile" in opts or "profile" in opts:
         from gcs_planner.vehicle import load_vehicle_profile
 
