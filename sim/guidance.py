@@ -206,8 +206,9 @@ class LegFollower:
             unwind = omega * omega / (2.0 * self.profile.heading_accel_max_rad_s2)
             # leave the entry arc at its tangent point, once aligned with the leg, past the
             # leg's end (a leg shorter than the turn), or when pushed off the arc (over twice
-            # its radius from its centre: following it would circle away from the route)
-            off_arc = math.hypot(state.x_m - arc.cx_m, state.y_m - arc.cy_m) > 2.0 * arc.radius_m
+            # its radius from its centre: a plane following it would circle away from the route)
+            off_arc = not self.profile.can_hover and \
+                math.hypot(state.x_m - arc.cx_m, state.y_m - arc.cy_m) > 2.0 * arc.radius_m
             if (along >= leg.entry_tangent_m or abs(heading_err) <= max(0.03, unwind)
                     or heading_err * arc.direction < 0 or to_go <= 0.0 or off_arc):
                 self.on_arc = False

@@ -5,6 +5,7 @@ discovery by heartbeat, and a mission follower (MISSION_CURRENT / MISSION_ITEM_R
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -232,9 +233,12 @@ def send_command(
 
 
 def set_param(transport: Transport, target_system: int, target_component: int, name: str,
-              value: float, *, timeout_s: float = 1.5, retries: int = 5) -> float:
-    """PARAM_SET ``name`` = ``value`` (REAL32) and wait for the PARAM_VALUE echo; returns the
-    value the vehicle reports.
+              value: float, *, timeout_s: float = 1.5, retries: int = 5,
+              integer: bool = False, bytewise: bool = False) -> float:
+    """PARAM_SET ``name`` = ``value`` and wait for the PARAM_VALUE echo; returns the value the
+    vehicle reports.  REAL32, or with ``integer`` INT32: C-cast into the float (ArduPilot), or
+    with ``bytewise`` the integer's bytes in the float (PX4, MAV_PROTOCOL_CAPABILITY_PARAM_
+    ENCODE_BYTEWISE; PX4 copies the four bytes into an INT32 parameter).
 
     Raises
     ------
@@ -248,15 +252,21 @@ def set_param(transport: Transport, target_system: int, target_component: int, n
     rx = TargetReceiver(transport, target_system, target_component)
     clock = transport.clock
     got = None
+    wire, ptype = float(value), mavlink.MAV_PARAM_TYPE_REAL32
+    if integer:
+        ptype = mavlink.MAV_PARAM_TYPE_INT32
+        if bytewise:
+            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
     for _ in range(retries + 1):
         transport.send(transport.mav.param_set_encode(
-            target_system, target_component, name.encode(), float(value),
-            mavlink.MAV_PARAM_TYPE_REAL32))
+            target_system, target_component, name.encode(), wire, ptype))
         msg = rx.wait_for(("PARAM_VALUE",), clock.monotonic() + timeout_s,
                           accept=lambda m: _param_name(m.param_id) == name)
         if msg is None:
             continue
         got = float(msg.param_value)
+        if integer and bytewise:
+            got = float(struct.unpack("<i", struct.pack("<f", got))[0])
         if abs(got - float(value)) <= 1e-6 * max(1.0, abs(float(value))):
             return got
     if got is not None:
@@ -301,10 +311,12 @@ class VehicleCommander:
     def disarm(self, *, force: bool = False) -> None:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0)
 
-    def set_param(self, name: str, value: float) -> float:
-        """Set a vehicle parameter (PARAM_SET / PARAM_VALUE)."""
+    def set_param(self, name: str, value: float, *, integer: bool = False) -> float:
+        """Set a vehicle parameter (PARAM_SET / PARAM_VALUE); ``integer``: an INT32 parameter,
+        encoded as this firmware does (PX4 bytewise, ArduPilot C-cast)."""
         return set_param(self.transport, self.target_system, self.target_component, name, value,
-                         timeout_s=self.timeout_s, retries=self.retries)
+                         timeout_s=self.timeout_s, retries=self.retries, integer=integer,
+                         bytewise=integer and self.firmware is Firmware.PX4)
 
     def set_mode(self, mode: FlightMode) -> None:
         """MAV_CMD_DO_SET_MODE with this firmware's numbers for ``mode``."""

@@ -464,8 +464,8 @@ FAILSAFE_TIMEOUT_MIN_S = 10.0
 
 
 def link_loss_failsafe(firmware: Any, vehicle: Any, action: WatchAction, link_timeout_s: float
-                       ) -> tuple[list[tuple[str, float]], str]:
-    """The parameters that make the vehicle itself take ``action`` when the ground station is
+                       ) -> tuple[list[tuple[str, float, bool]], str]:
+    """The parameters (name, value, integer) that make the vehicle itself take ``action`` when the ground station is
     lost (a lost link cannot carry the watch's command), and a line saying what they do.
 
     ArduCopter ``FS_GCS_ENABLE`` (1 RTL, 5 Land, 7 Brake: holds) and ``FS_GCS_TIMEOUT``;
@@ -488,6 +488,21 @@ def link_loss_failsafe(firmware: Any, vehicle: Any, action: WatchAction, link_ti
     else:
         params = [("FS_GCS_ENABLE", {"hold": 7, "rtl": 1, "land": 5}[action.value]),
                   ("FS_GCS_TIMEOUT", timeout)]
-    return ([(n, float(v)) for n, v in params],
+    # every one is an INT32 parameter but the timeouts
+    return ([(n, float(v), "TIMEOUT" not in n and "LOSS_T" not in n) for n, v in params],
             f"link-loss failsafe: the vehicle itself takes {done} after {timeout:g} s without "
             f"the ground station ({', '.join(f'{n} = {v:g}' for n, v in params)})")
+
+
+def straight_home_crossings(geometry: WatchGeometry, spacing_m: float = 10.0) -> int:
+    """How many obstacles a straight flight home (to the path's start) from some point of the
+    path crosses: what an RTL commanded mid-route, by the watch or a failsafe, may fly into."""
+    path = geometry.path
+    if not geometry.obstacles or path.length <= 0:
+        return 0
+    home = path.coords[0]
+    n = max(2, int(path.length / spacing_m) + 1)
+    lines = [LineString([home, path.interpolate(d).coords[0]])
+             for d in np.linspace(0.0, path.length, n)]
+    fan = shapely.union_all(lines)
+    return int(sum(1 for o in geometry.obstacles if fan.intersects(o)))

@@ -336,16 +336,11 @@ def build_mission(
                 if vehicle is VehicleKind.PLANE:
                     turn_around(sel.xy_m[::-1])
                 commanded = speed_return(commanded)
-                # the return's own waypoints, chosen from the goal (the outbound ones, reversed,
-                # can leave legs shorter than a fly-by turn at the far end of each group)
-                back = select_waypoints(xy[::-1], obstacles, clearance_m=clearance_m,
-                                        turn_radius_m=turn_radius_m,
-                                        tracking_margin_m=tracking_margin_m, area=area)
-                for bxy in back.xy_m[1:]:
-                    waypoint(*_geo(frame, *bxy))
-                notes.append(f"RTL: returns along the route ({len(back.xy_m) - 1} legs, min "
-                             f"clearance margin {back.report.min_margin_m:.2f} m) to the "
-                             f"start, then RTL")
+                # the outbound legs in reverse: the same legs and corners, so the same check
+                for back in range(last - 1, -1, -1):
+                    waypoint(*_geo(frame, *sel.xy_m[back]))
+                notes.append(f"RTL: returns along the route's {last} legs to the start, then "
+                             f"RTL")
             else:
                 notes.append("RTL: the return leg to home is not obstacle-checked")
             add(frame=int(MavFrame.MISSION), command=int(MavCmd.NAV_RETURN_TO_LAUNCH))

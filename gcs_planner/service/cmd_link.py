@@ -274,6 +274,14 @@ def _watch_for(session, plan, args):
                               link_timeout_s=args.link_timeout_s, profile=plan_profile(plan))
     watch = FlightWatch(session, plan, settings)
     print(f"flight watch: {watch.describe()}")
+    if settings.action is WatchAction.RTL:
+        from gcs_planner.link.watch import straight_home_crossings
+
+        n = straight_home_crossings(settings.geometry)
+        if n:
+            print(f"warning: --on-breach rtl: RTL flies straight home at the vehicle's RTL "
+                  f"altitude; from parts of this route that line crosses {n} obstacle(s): "
+                  f"set the RTL altitude above them or use --on-breach hold", file=sys.stderr)
     return watch
 
 
@@ -286,8 +294,8 @@ def _set_link_loss_failsafe(session, watch) -> None:
     params, line = link_loss_failsafe(session.firmware, session.vehicle,
                                       watch.settings.action, watch.settings.link_timeout_s)
     try:
-        for name, value in params:
-            session.commander().set_param(name, value)
+        for name, value, integer in params:
+            session.commander().set_param(name, value, integer=integer)
     except LinkError as exc:
         print(f"warning: link-loss failsafe not set ({exc}); on a lost link the vehicle does "
               f"what its own parameters say", file=sys.stderr)
