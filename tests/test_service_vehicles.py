@@ -8,6 +8,7 @@ vehicles, mission start, reconnect after loss, tlogs, MAVLink 2 signing.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -18,6 +19,7 @@ from fastapi.testclient import TestClient
 
 from gcs_planner.link.dialect import mavlink
 from gcs_planner.link.fake_vehicle import ScriptedVehicle
+from gcs_planner.link.fleet import VehicleManager
 from gcs_planner.link.memory import MemoryTransport
 from gcs_planner.link.transport import SystemClock
 from gcs_planner.mission.items import MissionItem, MissionPlan, MissionType
@@ -25,7 +27,6 @@ from gcs_planner.service.daemon.app import create_app
 from gcs_planner.service.daemon.auth import load_or_create_token
 from gcs_planner.service.daemon.core import Daemon
 from gcs_planner.service.daemon.settings import DaemonSettings
-from gcs_planner.service.daemon.vehicles import VehicleManager
 from sim.testing import wait_until as sim_wait_until
 
 pytestmark = pytest.mark.integration
@@ -38,24 +39,27 @@ def standin_init(map_path: str, preset: str | None) -> dict:
 
 
 def standin_run(context: dict, request: dict, out_dir: Path, progress) -> dict:
-    """A verified plan whose mission is a few waypoints offset by the request's start x."""
+    """A verified plan (real plan files) whose mission is a few waypoints offset by the
+    request's start x, and a square inclusion fence."""
+    from gcs_planner.frames import GeoPoint
+    from gcs_planner.mission import write_qgc_plan
+
     x0 = int(request["start"]["x_m"])
-    items = [{"seq": i, "frame": 6, "command": 16, "current": int(i == 0),
-              "x": 418_800_000 + 1000 * i + x0, "y": -876_300_000 - 1000 * i, "z": 100.0 + x0}
-             for i in range(4)]
-    (out_dir / "mission.plan").write_text(json.dumps({"mission": items, "fence": items[:2]}))
+    xs = [418_800_000 + 1000 * i + x0 for i in range(4)]
+    home = GeoPoint(xs[0] / 1e7, -87.63, 180.0)
+    items = [MissionItem(seq=0, frame=0, command=16, x=xs[0], y=-876_300_000, z=180.0)] + [
+        MissionItem(seq=i, frame=6, command=16, x=xs[i], y=-876_300_000 - 1000 * i,
+                    z=100.0 + x0) for i in range(1, 4)]
+    square = ((-1, -1), (-1, 1), (1, 1), (1, -1))
+    fence = MissionPlan(tuple(
+        MissionItem(seq=k, frame=0, command=5001, param1=4.0, x=418_800_000 + 30_000 * a,
+                    y=-876_300_000 + 30_000 * b, mission_type=MissionType.FENCE)
+        for k, (a, b) in enumerate(square)), mission_type=MissionType.FENCE)
+    write_qgc_plan(out_dir / "mission.plan", MissionPlan(tuple(items)), fence, home)
     plan_json = {"status": "ok", "method": "seed", "x0": x0}
     (out_dir / "plan.json").write_text(json.dumps(plan_json))
     return {"status": "ok", "verified": True, "plan_json": plan_json,
             "files": ["plan.json", "mission.plan"]}
-
-
-def standin_reader(path: Path, firmware=None):
-    data = json.loads(Path(path).read_text())
-    mission = MissionPlan(tuple(MissionItem(**d) for d in data["mission"]))
-    fence = MissionPlan(tuple(MissionItem(**{**d, "command": 5003, "mission_type": 1})
-                              for d in data["fence"]), mission_type=MissionType.FENCE)
-    return mission, fence
 
 
 class MemoryVehicle:
@@ -81,7 +85,7 @@ class MemoryVehicle:
             vehicle.mav.signing.sign_outgoing = True
             vehicle.mav.signing.link_id = 1
             vehicle.mav.signing.timestamp = int(time.time() * 1e5)
-        sv = ScriptedVehicle(vehicle)
+        sv = ScriptedVehicle(vehicle, home=(418_800_000, -876_300_000, 180.0))
         inner = vehicle.handler
 
         def handler(msg, inner=inner):
@@ -114,6 +118,14 @@ class MemoryVehicle:
                 boot_ms = int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
                 self.end.send(self.end.mav.global_position_int_encode(
                     boot_ms, 418_800_000, -876_300_000, 200_000, 100_000, 0, 0, 0, 9000))
+                # what the pre-flight checks read: a 3D fix, healthy sensors, a full battery
+                self.end.send(self.end.mav.gps_raw_int_encode(
+                    boot_ms * 1000, 3, 418_800_000, -876_300_000, 200_000, 100, 100, 0, 0,
+                    12))
+                sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
+                self.end.send(self.end.mav.sys_status_encode(
+                    sensors, sensors, sensors, 100, 12_600, 0, 90, 0, 0, 0, 0, 0, 0))
 
     def stop(self) -> None:
         self._stop.set()
@@ -133,14 +145,41 @@ def wait_until(fn, timeout_s: float = 180.0, what: str = "condition"):
     return sim_wait_until(fn, wall_s=max(timeout_s, 180.0), what=what)
 
 
+@contextlib.contextmanager
+def daemon_client(tmp_path: Path, veh: MemoryVehicle, run_fn=None, *, web: bool = False):
+    """A daemon (stand-in planner) with one scripted vehicle, its API client once the vehicle
+    is heard, and a finished plan's id: ``(client, plan_id)``."""
+    (tmp_path / "map.geojson").write_text("{}")
+    settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
+                              connections=(f"memory:{veh.system_id}",), workers=1)
+    daemon = Daemon(settings, init_fn=standin_init, run_fn=run_fn or standin_run,
+                    transport_factory=lambda conn: veh.open())
+    token, _ = load_or_create_token(settings.data_dir)
+    app = create_app(daemon, token)
+    if web:
+        from gcs_planner.service.daemon.web import install_web
+
+        install_web(app, daemon, token)  # the page's routes (its pre-flight endpoint)
+    try:
+        with TestClient(app) as client:
+            client.headers["Authorization"] = f"Bearer {token}"
+            wait_until(lambda: client.get("/v1/vehicles").json()["vehicles"], what="vehicle")
+            pid = client.post("/v1/plans", json={"start": "10m,0m", "goal": "30m,0m",
+                                                 "method": "seed"}).json()["id"]
+            wait_until(lambda: client.get(f"/v1/plans/{pid}").json()["state"] == "done",
+                       what="plan")
+            yield client, pid
+    finally:
+        veh.stop()
+
+
 def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
     (tmp_path / "map.geojson").write_text("{}")
     settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
                               connections=tuple(fleet), workers=1, link_timeout_s=10.0,
                               vehicle_wait_s=1.5)
     daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run,
-                    transport_factory=lambda conn: fleet[conn].open(),
-                    plan_reader=standin_reader)
+                    transport_factory=lambda conn: fleet[conn].open())
     token, _ = load_or_create_token(settings.data_dir)
     with TestClient(create_app(daemon, token)) as client:
         client.headers["Authorization"] = f"Bearer {token}"
@@ -166,29 +205,44 @@ def test_two_vehicles_get_their_own_plans(tmp_path: Path, fleet) -> None:
                             json={"system_id": sysid, "fence": True, "start": sysid == 1})
             assert r.status_code == 202, r.text
             uploads[sysid] = r.json()["id"]
+        # vehicle 1's job is followed to the mission's end under the flight watch: "flying"
+        wait_until(lambda: client.get(f"/v1/uploads/{uploads[1]}").json()["state"] == "flying",
+                   what="vehicle 1 flying")
+        end = fleet["memory:1"].end
+        for seq in range(4):  # the scripted vehicle reaches every item
+            end.send(end.mav.mission_item_reached_encode(seq))
         for uid in uploads.values():
             body = wait_until(lambda uid=uid: (lambda b: b if b["state"] in ("done", "failed")
                                                else None)(client.get(f"/v1/uploads/{uid}").json()),
                               what="upload end")
             assert body["state"] == "done", body
             assert body["verified"] is True and body["result"]["mission"]["count"] == 4
-            assert body["progress"]["stage"] == "fence" and body["progress"]["sent"] == 2
+            assert body["result"]["fence"]["count"] == 4
         # no crossing: each vehicle stores its own plan's items (x offset = its start x)
         for sysid, x0 in ((1, 10), (2, 20)):
             sv = fleet[f"memory:{sysid}"].current
             assert [it.x for it in sv.mission] == [418_800_000 + 1000 * i + x0 for i in range(4)]
-            assert len(sv.stores[MissionType.FENCE]) == 2
-        cmds1 = [c for c, _ in fleet["memory:1"].current.commands]
+            assert len(sv.stores[MissionType.FENCE]) == 4
+        # vehicle 1 was started the way fly starts an ArduPlane: pre-flight checks (they ask
+        # for HOME_POSITION, SYS_STATUS, GPS_RAW_INT), AUTO, arm, MISSION_START
+        cmds1 = [c for c, _ in fleet["memory:1"].current.commands
+                 if c != mavlink.MAV_CMD_REQUEST_MESSAGE]
         assert cmds1 == [mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
                          mavlink.MAV_CMD_MISSION_START]
         assert fleet["memory:2"].current.commands == []
-        assert client.get(f"/v1/uploads/{uploads[1]}").json()["result"]["start"] == [
-            "set_current", "mode", "arm", "mission_start"]
+        flown = client.get(f"/v1/uploads/{uploads[1]}").json()["result"]
+        assert flown["start"] == ["state", "set_current", "mode", "arm", "mission_start",
+                                  "started"]
+        assert flown["preflight"]["ok"] and flown["reached"][-1] == 3
+        assert flown["watch"]["action_taken"] is None
+        names = {c["name"]: c["status"] for c in flown["preflight"]["checks"]}
+        assert names["gps"] == names["position"] == names["home"] == "passed", names
+        kinds = [e["kind"] for e in client.get(
+            "/v1/events", params={"upload_id": uploads[1]}).json()["events"]]
+        assert "flight.preflight" in kinds and kinds.count("flight.step") == 6
+        assert kinds.index("upload.flying") < kinds.index("upload.done")
         assert fleet["memory:1"].current.current_seq == 1  # ArduPilot: first item after home
         # mission progress is reported against the uploaded count
-        end = fleet["memory:1"].end
-        for seq in range(4):
-            end.send(end.mav.mission_item_reached_encode(seq))
         veh = wait_until(lambda: next(x for x in client.get("/v1/vehicles").json()["vehicles"]
                                       if x["system_id"] == 1 and x["mission"]["complete"]),
                          what="mission complete")
@@ -271,7 +325,7 @@ def test_auto_upload_only_verified_plans(tmp_path: Path) -> None:
     settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
                               connections=("memory:1",), workers=1, auto_upload_system_id=1)
     daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run_flagged,
-                    transport_factory=lambda conn: veh.open(), plan_reader=standin_reader)
+                    transport_factory=lambda conn: veh.open())
     token, _ = load_or_create_token(settings.data_dir)
     try:
         with TestClient(create_app(daemon, token)) as client:
@@ -325,36 +379,85 @@ def standin_run_real_files(context: dict, request: dict, out_dir: Path, progress
 
 def test_offboard_streams_the_trajectory(tmp_path: Path) -> None:
     veh = MemoryVehicle(6)
-    (tmp_path / "map.geojson").write_text("{}")
-    settings = DaemonSettings(map_path=tmp_path / "map.geojson", data_dir=tmp_path / "data",
-                              connections=("memory:6",), workers=1)
-    daemon = Daemon(settings, init_fn=standin_init, run_fn=standin_run_real_files,
-                    transport_factory=lambda conn: veh.open())
-    token, _ = load_or_create_token(settings.data_dir)
-    try:
-        with TestClient(create_app(daemon, token)) as client:
-            client.headers["Authorization"] = f"Bearer {token}"
-            wait_until(lambda: client.get("/v1/vehicles").json()["vehicles"], what="vehicle")
-            pid = client.post("/v1/plans", json={"start": "0m,0m", "goal": "30m,0m",
-                                                 "method": "seed"}).json()["id"]
-            wait_until(lambda: client.get(f"/v1/plans/{pid}").json()["state"] == "done",
-                       what="plan")
-            r = client.post(f"/v1/plans/{pid}/upload", json={"system_id": 6, "mode": "offboard"})
-            assert r.status_code == 422 and "start" in r.text  # offboard streams: needs start
-            r = client.post(f"/v1/plans/{pid}/upload",
-                            json={"system_id": 6, "mode": "offboard", "start": True,
-                                  "time_scale": 3.0})
-            uid = r.json()["id"]
-            body = wait_until(lambda: (lambda b: b if b["state"] in ("done", "failed") else None)(
-                client.get(f"/v1/uploads/{uid}").json()), timeout_s=20, what="offboard end")
-            assert body["state"] == "done", body
-            assert body["result"]["offboard"]["setpoints_sent"] > 10
-            assert body["progress"]["stage"] == "offboard"
-            assert body["progress"]["t_s"] == pytest.approx(3.0)
-        sent = [m for m in veh.current.received if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
-        assert len(sent) > 10 and all(m.target_system == 6 for m in sent)
-        modes = [p[1] for c, p in veh.current.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
-        assert modes[0] == 15.0  # ArduPlane GUIDED for offboard
-        assert veh.current.mission == ()  # offboard uploads no mission
-    finally:
-        veh.stop()
+    with daemon_client(tmp_path, veh, standin_run_real_files) as (client, pid):
+        r = client.post(f"/v1/plans/{pid}/upload", json={"system_id": 6, "mode": "offboard"})
+        assert r.status_code == 422 and "start" in r.text  # offboard streams: needs start
+        r = client.post(f"/v1/plans/{pid}/upload",
+                        json={"system_id": 6, "mode": "offboard", "start": True,
+                              "time_scale": 3.0})
+        body = job_end(client, r.json()["id"], what="offboard end")
+        assert body["state"] == "done", body
+        assert body["result"]["offboard"]["setpoints_sent"] > 10
+        assert body["progress"]["stage"] == "offboard"
+        assert body["progress"]["t_s"] == pytest.approx(3.0)
+        assert body["result"]["watch"]["action_taken"] is None  # watched, no breach
+    sent = [m for m in veh.current.received if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert len(sent) > 10 and all(m.target_system == 6 for m in sent)
+    modes = [p[1] for c, p in veh.current.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
+    assert modes[0] == 15.0  # ArduPlane GUIDED for offboard
+    assert veh.current.mission == ()  # offboard uploads no mission
+
+
+def job_end(client, uid: str, states=("done", "failed"), what: str = "the job to end") -> dict:
+    """The upload job's body once its state is one of ``states``."""
+    return wait_until(lambda: (lambda b: b if b["state"] in states else None)(
+        client.get(f"/v1/uploads/{uid}").json()), what=what)
+
+
+def events_of(client, uid: str) -> list[str]:
+    return [e["kind"] for e in client.get("/v1/events",
+                                          params={"upload_id": uid}).json()["events"]]
+
+
+def test_a_watch_breach_fails_the_flight_and_is_stored_with_it(tmp_path: Path) -> None:
+    """The daemon's flight runs under the flight watch: a fence breach reported by the vehicle
+    makes the watch command hold, the job fails with the reason (never done), and the events
+    are stored with the job (``/v1/events?upload_id=``) and carried in its result."""
+    veh = MemoryVehicle(7)
+    with daemon_client(tmp_path, veh) as (client, pid):
+        uid = client.post(f"/v1/plans/{pid}/upload",
+                          json={"system_id": 7, "fence": True, "start": True}).json()["id"]
+        job_end(client, uid, ("flying",), "flying")
+        end = veh.end
+        end.send(end.mav.fence_status_encode(1, 1, mavlink.FENCE_BREACH_BOUNDARY, 0))
+        body = job_end(client, uid)
+        assert body["state"] == "failed", body
+        assert body["error"].startswith("flight aborted by the watch: ")
+        assert "fence breach" in body["error"]
+        watch = body["result"]["watch"]
+        assert watch["action_taken"] == "hold" and watch["fence_breaches"] == 1
+        kinds = events_of(client, uid)
+        assert kinds.index("watch.fence_breach") < kinds.index("watch.action")
+        assert "upload.failed" in kinds and "upload.done" not in kinds
+    # hold commanded after the mission had started: ArduPlane LOITER (12)
+    cmds = veh.current.commands
+    started = [c for c, _ in cmds].index(mavlink.MAV_CMD_MISSION_START)
+    assert [(c, p[1]) for c, p in cmds[started + 1:]] == [(mavlink.MAV_CMD_DO_SET_MODE, 12.0)]
+
+
+def test_start_refused_by_the_pre_flight_checks_unless_forced(tmp_path: Path) -> None:
+    """A vehicle whose home is far from the plan's start: the job fails with one line per
+    failed check and nothing is armed; ``force`` overrides it and the override is an event."""
+    veh = MemoryVehicle(8)
+    with daemon_client(tmp_path, veh, web=True) as (client, pid):
+        veh.current.home = (418_900_000, -876_300_000, 180.0)  # 1.1 km north
+        pf = client.get(f"/v1/plans/{pid}/preflight", params={"system_id": 8}).json()
+        status = {c["name"]: c["status"] for c in pf["checks"]}
+        assert not pf["ok"] and status["home"] == "failed" and status["gps"] == "passed"
+        refused = job_end(client, client.post(f"/v1/plans/{pid}/upload", json={
+            "system_id": 8, "start": True}).json()["id"])
+        assert refused["state"] == "failed", refused
+        assert refused["error"].startswith("pre-flight checks refused: ")
+        assert "home: its home is 1" in refused["error"]
+        assert veh.current.mission == () and not veh.current.armed  # nothing sent, armed
+        forced = job_end(client, client.post(f"/v1/plans/{pid}/upload", json={
+            "system_id": 8, "start": True, "force": True}).json()["id"],
+                         ("flying", "done", "failed"))
+        assert forced["state"] == "flying", forced
+        assert forced["result"]["preflight"]["forced"] is True
+        assert forced["result"]["start"][-1] == "started"
+        assert "flight.preflight_forced" in events_of(client, forced["id"])
+        end = veh.end
+        for seq in range(4):
+            end.send(end.mav.mission_item_reached_encode(seq))
+        assert job_end(client, forced["id"])["state"] == "done"

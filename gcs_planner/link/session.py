@@ -201,6 +201,13 @@ class VehicleSession:
         return MissionStarter(self, mission, on_step=on_step, arm_wait_s=arm_wait_s,
                               climb_timeout_s=climb_timeout_s).run()
 
+    def check_startable(self, mission: MissionPlan) -> None:
+        """Refuse (:class:`StartRefused`, with the reason) before anything is uploaded when the
+        vehicle's state would refuse starting ``mission`` (airborne in RTL or LAND)."""
+        if self.firmware is None:
+            self.firmware = mission.firmware
+        MissionStarter(self, mission).check()
+
     def mission_follower(self, mission: MissionPlan, *,
                          stall_timeout_s: float = 60.0) -> MissionFollower:
         """A follower of ``mission`` to its end (ArduPlane: its RTL item switches the mode)."""
@@ -222,11 +229,12 @@ class VehicleSession:
                     stall_timeout_s: float = 60.0, total_timeout_s: float = 3600.0,
                     on_step: Callable[[StartStep], None] | None = None,
                     arm_wait_s: float = 60.0, follow: bool = True,
-                    watch: Any = None) -> list[int]:
+                    watch: Any = None, tick: Callable[[], None] | None = None) -> list[int]:
         """:meth:`start_mission`, then follow until the mission's end (unless ``follow`` is
         false: then return once started); the seqs reached.  ``watch`` (a
         :class:`gcs_planner.link.watch.FlightWatch`) sees every message while following and
-        may abort the flight (``FlightAborted``)."""
+        may abort the flight (``FlightAborted``); ``tick`` is called between reads (it may
+        raise to stop following: the daemon stopping)."""
         if not mission.items:
             raise LinkError("the mission is empty", endpoint=self.transport.endpoint)
         follower = self.mission_follower(mission, stall_timeout_s=stall_timeout_s)
@@ -238,8 +246,13 @@ class VehicleSession:
             watch.expect_mode((FlightMode.MISSION, FlightMode.RTL) if ends_rtl
                               else FlightMode.MISSION)
             follower.rx.observer = watch.observe_and_check
-        reached = follower.follow(progress, total_timeout_s=total_timeout_s,
-                                  tick=watch.check if watch is not None else None)
+        def each_tick() -> None:
+            if watch is not None:
+                watch.check()
+            if tick is not None:
+                tick()
+
+        reached = follower.follow(progress, total_timeout_s=total_timeout_s, tick=each_tick)
         if watch is not None:
             watch.stop()
         return reached

@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from gcs_planner.enums import Scenario, SearchMode
 from gcs_planner.errors import ConfigError
 from gcs_planner.frames import GeoPoint
 from gcs_planner.limits import check_range
@@ -17,8 +18,6 @@ from gcs_planner.service.request import (
     FenceMode,
     Method,
     PlanRequest,
-    ScenarioName,
-    SearchName,
     parse_position,
 )
 from gcs_planner.units import parse_length_m
@@ -71,6 +70,10 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
                    help="geofence: the obstacles within the corridor plus twice the turn "
                    "radius of the route, and the area as an inclusion polygon (route, "
                    "default); every obstacle (all); no fence (none)")
+    p.add_argument("--stage-budget", action="append", default=None, metavar="STAGE=SECONDS",
+                   help="time budget of one stage of the plan, repeatable (stages: load, mesh, "
+                   "seed, optimal, bounds, outputs; defaults 120, 120, 30, 300, 60, 120 s); a "
+                   "stage past its budget stops with a clear error")
     p.add_argument("--no-blend", action="store_true",
                    help="speed scenario: do not also solve from the max-speed-radius corridor")
 
@@ -166,8 +169,8 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
     if args.goal:
         changes["goal"] = parse_position(args.goal, "--goal")
     changes["method"] = Method.parse(args.method)
-    changes["scenario"] = ScenarioName.parse(args.scenario)
-    changes["search"] = SearchName.parse(args.search)
+    changes["scenario"] = Scenario.parse(args.scenario)
+    changes["search"] = SearchMode.parse(args.search)
     profile = profile_from_args(args)
     changes["profile"] = profile
     if args.radius:
@@ -206,6 +209,10 @@ def request_from_args(args: argparse.Namespace) -> PlanRequest:
         text = args.unknown_height.strip().lower()
         changes["unknown_height"] = text if text in ("obstacle", "ignore", "error") else \
             parse_length_m(args.unknown_height, "--unknown-height")
+    if getattr(args, "stage_budget", None):
+        from gcs_planner.service.stages import parse_stage_budgets
+
+        changes["stage_budgets_s"] = parse_stage_budgets(args.stage_budget)
     if args.safety_margin:
         changes["safety_margin_m"] = _length(args.safety_margin, "--safety-margin",
                                              "safety_margin", profile)
@@ -325,5 +332,17 @@ def format_summary(bundle) -> str:
                   if n.startswith("WARNING ")]
     else:
         lines.append("mission    none")
+    mi = s.map_input or {}
+    if mi:
+        unknown = mi.get("unknown_heights") or 0
+        lines.append(f"map        {mi.get('buildings', 0)} buildings from "
+                     f"{mi.get('features_read', 0)} features, {mi.get('repaired', 0)} "
+                     f"footprint(s) repaired (never shrunk), {unknown} without a readable "
+                     f"height")
+    if s.stages:
+        lines.append("stages     " + ", ".join(
+            f"{k} {v.get('time_s', 0.0):.2f}/{v.get('budget_s', 0.0):g} s"
+            + ("" if v.get("status") == "ok" else f" {v.get('status')}")
+            + (" (reused)" if v.get("reused") else "") for k, v in s.stages.items()))
     lines.append(f"files      {', '.join(s.files)}")
     return "\n".join(lines)

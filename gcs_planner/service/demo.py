@@ -18,16 +18,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gcs_planner.enums import Scenario, SearchMode
 from gcs_planner.mission.items import VehicleKind
 from gcs_planner.plan import PlanBundle, PlanStatus, plan_document
 from gcs_planner.service.pipeline import PlanContext, run_plan
-from gcs_planner.service.request import (
-    PAPER_MARGIN_NOTE,
-    Method,
-    ScenarioName,
-    SearchName,
-    chicago_paper_request,
-)
+from gcs_planner.service.request import PAPER_MARGIN_NOTE, Method, chicago_paper_request
 from gcs_planner.units import m_to_ft
 
 log = logging.getLogger(__name__)
@@ -109,7 +104,7 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
     # The paper's Triplanner takes the first channel A* finds (SearchMode.FIRST).  The paper's
     # limits (3-9 m/s, 25 deg/s) fit a small multirotor, which also takes off vertically at the
     # start point: the SITL flight uses ArduPilot's copter conventions.
-    base = chicago_paper_request(search=SearchName.FIRST, vehicle=VehicleKind.COPTER)
+    base = chicago_paper_request(search=SearchMode.FIRST, vehicle=VehicleKind.COPTER)
     progress("map", f"loading {base.map_path.name}, triangulating free space")
     context = PlanContext.load(base)
     om = context.obstacle_map
@@ -122,7 +117,7 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
 
     outcomes: dict[str, PlanBundle] = {}
     method = Method.OPTIMAL
-    for key, scenario in (("scenario1", ScenarioName.HEADING), ("scenario2", ScenarioName.SPEED)):
+    for key, scenario in (("scenario1", Scenario.HEADING), ("scenario2", Scenario.SPEED)):
         progress(key, f"{scenario.value} scenario: seed and optimal")
         req = base.with_(method=method, scenario=scenario)
         outcomes[key] = run_plan(req, out_dir / key, progress=stage_progress(key),
@@ -137,7 +132,7 @@ def run_demo(out_dir: Path, *, quick: bool = False, fly: bool = True,
         # The paper plans with no safety margin: its optimum grazes building corners (~0.2 m),
         # closer than any autopilot tracks (~2-3 m here).  The flight re-plans scenario 2 with
         # a margin larger than the tracking error, as an operator would.
-        flight_req = base.with_(method=method, scenario=ScenarioName.SPEED,
+        flight_req = base.with_(method=method, scenario=Scenario.SPEED,
                                 safety_margin_m=None)  # the flight default margin
         progress("flight", f"re-planning scenario 2 with a {flight_req.safety_margin_m:g} m "
                  "safety margin for the flight (the profile's tracking error + the map's "

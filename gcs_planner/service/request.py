@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from gcs_planner.enums import ParseableEnum
+from gcs_planner.enums import ParseableEnum, Scenario, SearchMode
 from gcs_planner.errors import ConfigError, PlannerError
 from gcs_planner.frames import GeoPoint, LocalFrame
 from gcs_planner.mission.convert import EndAction
@@ -19,15 +19,6 @@ from gcs_planner.mission.items import Firmware, VehicleKind
 from gcs_planner.plan.status import Method
 from gcs_planner.units import parse_length_m
 from gcs_planner.vehicle import DEFAULT_PROFILE, AltitudeDatum, VehicleProfile
-
-
-class ScenarioName(ParseableEnum):
-    """The paper's two scenarios: heading-rate control only, or heading-rate and speed control."""
-
-    __label__ = "scenario"
-
-    HEADING = "heading"
-    SPEED = "speed"
 
 
 class FenceMode(ParseableEnum):
@@ -59,15 +50,6 @@ def flight_margin_m(profile: VehicleProfile, map_position_error_m: float) -> flo
 def margin_text(margin_m: float) -> str:
     """``margin 5 m`` / :data:`PAPER_MARGIN_NOTE` (a zero margin is never shown without it)."""
     return PAPER_MARGIN_NOTE if margin_m <= 0 else f"margin {margin_m:g} m"
-
-
-class SearchName(ParseableEnum):
-    """Channel search: ``first`` is the paper's Triplanner; ``best`` is within 1 % of exact."""
-
-    __label__ = "search"
-
-    FIRST = "first"
-    BEST = "best"
 
 
 @dataclass(frozen=True)
@@ -143,7 +125,7 @@ class PlanRequest:
         GeoJSON city map.
     start, goal : Position
     method : Method
-    scenario : ScenarioName
+    scenario : Scenario
     radius_m : float or None
         Seed clearance radius; ``None`` → the scenario's turn radius (v_max/ω_max for heading,
         v_min/ω_max for speed).
@@ -179,8 +161,8 @@ class PlanRequest:
     start: Position
     goal: Position
     method: Method = Method.OPTIMAL
-    scenario: ScenarioName = ScenarioName.HEADING
-    search: SearchName = SearchName.BEST
+    scenario: Scenario = Scenario.HEADING
+    search: SearchMode = SearchMode.BEST
     radius_m: float | None = None
     alt_cap_m: float = parse_length_m("600ft")
     vertical_margin_m: float = parse_length_m("50ft")
@@ -204,6 +186,9 @@ class PlanRequest:
     fence: FenceMode = FenceMode.ROUTE
     #: "default" when ``safety_margin_m`` is the flight default (recomputed by :meth:`with_`)
     margin_source: str = "given"
+    #: per-stage time budgets overriding the defaults, ((stage, seconds), ...)
+    #: (gcs_planner.service.stages; ``--stage-budget STAGE=SECONDS``)
+    stage_budgets_s: tuple = ()
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -234,7 +219,13 @@ class PlanRequest:
                 f"altitude cap ({self.alt_cap_m:.1f} m)"
             )
         from gcs_planner.maps.heights import HeightField
+        from gcs_planner.service.stages import parse_stage_budgets
 
+        object.__setattr__(self, "stage_budgets_s", parse_stage_budgets(
+            [f"{k}={v}" for k, v in (self.stage_budgets_s.items()
+                                     if isinstance(self.stage_budgets_s, dict)
+                                     else self.stage_budgets_s)],
+            "PlanRequest.stage_budgets_s"))
         object.__setattr__(self, "height_fields", tuple(
             f if isinstance(f, HeightField) else HeightField.parse(f) for f in self.height_fields))
         if isinstance(self.unknown_height, str):

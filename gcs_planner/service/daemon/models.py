@@ -25,9 +25,14 @@ from pydantic import (
     model_validator,
 )
 
+from gcs_planner.enums import Scenario
 from gcs_planner.errors import ConfigError
 from gcs_planner.limits import RANGES
+from gcs_planner.mission.items import Firmware, VehicleKind
+from gcs_planner.plan.status import Method
+from gcs_planner.service.request import PRESETS as _PRESET_REQUESTS
 from gcs_planner.units import parse_length_m
+from gcs_planner.vehicle import BUILTIN_PROFILES
 
 #: Longest string accepted in any field (positions, quantities).
 MAX_TEXT_CHARS = 100
@@ -35,7 +40,21 @@ _STRICT = ConfigDict(extra="forbid", strict=True)
 
 Text = Annotated[str, StringConstraints(max_length=MAX_TEXT_CHARS)]
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
-PRESETS = ("chicago-paper",)
+#: the presets and builtin vehicle profiles, by the names their homes give them
+PRESETS = tuple(_PRESET_REQUESTS)
+PROFILE_NAMES = tuple(BUILTIN_PROFILES)
+
+
+def _choice(enum_cls: type) -> Any:
+    """A field holding a member of the core's ``enum_cls``, given by its value (``"speed"``):
+    the one place these models are not strict, as JSON has no enum type."""
+    return Annotated[enum_cls, Field(strict=False)]
+
+
+MethodChoice = _choice(Method)
+ScenarioChoice = _choice(Scenario)
+FirmwareChoice = _choice(Firmware)
+VehicleChoice = _choice(VehicleKind)
 
 
 def _finite(value: float, what: str) -> float:
@@ -140,10 +159,10 @@ class PlanOptions(BaseModel):
         default=None, description="geofence: obstacles near the route (default), all, none")
     origin: Text | dict[Text, Number] | None = Field(default=None,
                                                      description="ENU origin 'LAT,LON'")
-    firmware: Literal["px4", "ardupilot"] | None = None
-    vehicle: Literal["plane", "copter"] | None = None
+    firmware: FirmwareChoice | None = None
+    vehicle: VehicleChoice | None = None
     figures: bool = Field(default=True, description="write plan.png and states.png")
-    vehicle_profile: Literal["paper-group1", "multirotor-small", "fixedwing-small"] | None = \
+    vehicle_profile: Literal[PROFILE_NAMES] | None = \
         Field(default=None, description="builtin vehicle profile (default paper-group1)")
     max_speed: Text | Number | None = Field(default=None, description="e.g. '12m/s', '30ft/s'")
     min_speed: Text | Number | None = Field(default=None, description="e.g. '3m/s'")
@@ -221,9 +240,9 @@ class PlanOptions(BaseModel):
         if self.origin is not None:
             out["origin"] = normalize_position(self.origin)
         if self.firmware is not None:
-            out["firmware"] = self.firmware
+            out["firmware"] = self.firmware.value
         if self.vehicle is not None:
-            out["vehicle"] = self.vehicle
+            out["vehicle"] = self.vehicle.value
         for name in ("end_action", "fence"):
             if getattr(self, name) is not None:
                 out[name] = getattr(self, name)
@@ -246,9 +265,9 @@ class PlanRequestBody(BaseModel):
         default=None, description="'LAT,LON', 'X,Y' with units, {lat_deg, lon_deg} or {x_m, y_m}"
     )
     goal: Text | dict[Text, Text | Number] | None = Field(default=None, description="as start")
-    method: Literal["seed", "optimal"] = "optimal"
-    scenario: Literal["heading", "speed"] = "heading"
-    preset: Literal["chicago-paper"] | None = None
+    method: MethodChoice = Method.OPTIMAL
+    scenario: ScenarioChoice = Scenario.HEADING
+    preset: Literal[PRESETS] | None = None
     options: PlanOptions = Field(default_factory=PlanOptions)
 
     @field_validator("start", "goal")
@@ -272,8 +291,8 @@ class PlanRequestBody(BaseModel):
         return {
             "start": None if self.start is None else normalize_position(self.start),
             "goal": None if self.goal is None else normalize_position(self.goal),
-            "method": self.method,
-            "scenario": self.scenario,
+            "method": self.method.value,
+            "scenario": self.scenario.value,
             "preset": self.preset,
             "options": self.options.normalized(),
         }
@@ -287,7 +306,13 @@ class UploadRequestBody(BaseModel):
     system_id: int = Field(ge=1, le=255, description="MAVLink system id of the vehicle")
     mode: Literal["mission", "offboard"] = "mission"
     fence: bool = Field(default=False, description="also upload the obstacle fence")
-    start: bool = Field(default=False, description="arm and start the mission after upload")
+    start: bool = Field(default=False, description="after the pre-flight checks: arm, start the "
+                        "mission and follow it under the flight watch to its end")
+    force: bool = Field(default=False, description="start although pre-flight checks failed "
+                        "(the override is logged)")
+    on_breach: Literal["hold", "rtl", "land"] = Field(
+        default="hold", description="what the flight watch commands on a clearance or fence "
+        "breach or a lost link")
     time_scale: Number = Field(
         default=1.0, gt=RANGES["time_scale"].lo, le=RANGES["time_scale"].hi,
         description="offboard only: schedule seconds per wall second (a SITL's --speedup)",
