@@ -137,16 +137,18 @@ def plane_plan(tmp_path_factory) -> Path:
     return out
 
 
-# PX4 is not parametrized here: without lockstep, four busy processes starve the sim's 0.5-1 s
-# setpoint-loss rule (50-100 ms of wall time at 10x) before the climb; PX4 offboard is flown
-# (lockstep) in tests/test_link_sim_chicago.py
-@pytest.mark.parametrize("autopilot", ["ardupilot"])
+# PX4 runs in lockstep (the vehicle never gets more than 0.3 s of sim time ahead of the last
+# packet from fly): without it, four busy processes starve the sim's 0.5-1 s setpoint-loss rule
+# (50-100 ms of wall time at 10x) before the climb.  The stall then pauses the vehicle instead
+# of tripping the lag bound, so the PX4 flight may complete: clearance is held either way.
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
         sim_factory, plane_plan, tmp_path, capsys, monkeypatch, busy_processes, autopilot):
     """Machine loaded (4 busy processes), every send slowed by 2 ms, and one 0.6 s stall of the
     streaming thread 40 s into the trajectory (6 s of vehicle time at 10x): the vehicle is
     told to hold instead of chasing the jumped setpoint (or PX4's own setpoint-loss failsafe
-    holds first); the flown track keeps margin - 1 m."""
+    holds first; PX4 in lockstep may instead pause with the stream and complete); the flown
+    track keeps margin - 1 m."""
     import time
 
     from gcs_planner.link import offboard
@@ -166,7 +168,8 @@ def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
     start = b.query.start
     tlog = tmp_path / "sim.tlog"
     sim = sim_factory(autopilot, "plane", home=(start.lat_deg, start.lon_deg, 180.0),
-                      speedup=10.0, tlog=tlog)
+                      speedup=10.0, tlog=tlog,
+                      lockstep_lead_s=0.3 if autopilot == "px4" else None)
     argv = ["fly", "--connect", sim.gcs_connection, "--yes", "--mode", "offboard", "--fence",
             "--time-scale", "10", str(plane_plan)]
     if autopilot == "px4":
@@ -175,14 +178,17 @@ def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
         argv += ["--param", "COM_OF_LOSS_T=1.0"]
     code = main(argv)
     out = capsys.readouterr()
-    assert code == 8, out.err
-    # the streamer's own lag bound, PX4's stricter setpoint-loss failsafe (0.5 s) first (the
-    # watch sees it as leaving offboard), or the watch's clearance limit when the stall lets
-    # the vehicle drift toward a building before the lag bound trips: hold in every case
-    assert ("offboard stream fell behind" in out.err or "left offboard mode" in out.err
-            or "from an obstacle, below the limit" in out.err), out.err
-    assert "hold commanded" in out.err
+    if autopilot == "px4" and code == 0:
+        assert "offboard trajectory complete" in out.out  # lockstep paused with the stream
+    else:
+        assert code == 8, out.err
+        # the streamer's own lag bound, PX4's stricter setpoint-loss failsafe (0.5 s) first
+        # (the watch sees it as leaving offboard), or the watch's clearance limit when the
+        # stall lets the vehicle drift toward a building before the lag bound trips: hold
+        assert ("offboard stream fell behind" in out.err or "left offboard mode" in out.err
+                or "from an obstacle, below the limit" in out.err), out.err
+        assert "hold commanded" in out.err
     sim.stop()
     d_min = track_min_clearance_m(tlog, after_alt_m=0.95 * 182.88)
-    print(f"{autopilot} plane offboard under load: min clearance {d_min:.2f} m")
+    print(f"{autopilot} plane offboard under load (exit {code}): min clearance {d_min:.2f} m")
     assert d_min >= MARGIN_M - 1.0

@@ -58,6 +58,10 @@ def test_every_plan_output_of_the_paper_preset_says_margin_0_not_for_flight(pape
                                                                             tmp_path):
     doc = json.loads((paper_plan / "plan.json").read_text())
     assert doc["safety_margin_m"] == 0.0 and doc["safety_margin"] == PAPER_MARGIN_NOTE
+    geo = json.loads((paper_plan / "path.geojson").read_text())
+    seed = [f for f in geo["features"] if f["properties"].get("kind") == "seed"]
+    assert seed and seed[0]["properties"]["safety_margin"] == PAPER_MARGIN_NOTE
+    assert PAPER_MARGIN_NOTE in (paper_plan / "mission.kml").read_text()
     main(["plan", "--preset", "chicago-paper", "--method", "seed", "--quiet", "--figures",
           "none", "--out", str(tmp_path / "p")])
     assert f"safety     {PAPER_MARGIN_NOTE}" in capsys.readouterr().out
@@ -95,6 +99,11 @@ def test_land_and_loiter_ends_per_firmware(tmp_path, end, last, firmware):
     assert items[0].command == (MavCmd.NAV_WAYPOINT if firmware == "ardupilot"
                                 else MavCmd.NAV_TAKEOFF)  # ArduPilot's seq 0 is home
     assert json.loads((out / "plan.json").read_text())["mission"]["end_action"] == end
+    # fly allows a landing's descent from cruise altitude (at 0.5 m/s) on the last item
+    from gcs_planner.link.vehicle import landing_grace_s
+
+    grace = landing_grace_s(_mission(out))
+    assert grace == (pytest.approx(182.88 / 0.5) if end == "land" else 0.0)
 
 
 def test_bad_end_action_and_fence_mode_name_the_flag(tmp_path, capsys):

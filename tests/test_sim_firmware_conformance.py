@@ -33,13 +33,14 @@ HOME_ALT_M = 180.0
 
 @pytest.fixture(scope="module")
 def seed_plans(tmp_path_factory) -> dict[tuple[str, str], Path]:
-    """``plan --preset chicago-paper --method seed`` per firmware and vehicle."""
+    """``plan --preset chicago-paper --method seed`` per firmware and vehicle, ending in
+    NAV_LOITER_UNLIM as the missions of the reported failures did (``--end-action loiter``)."""
     out = {}
     root = tmp_path_factory.mktemp("plans")
     for fw, veh in (("ardupilot", "copter"), ("ardupilot", "plane"), ("px4", "plane")):
         d = root / f"{fw}-{veh}"
         assert main(["plan", "--preset", "chicago-paper", "--method", "seed", "--firmware", fw,
-                     "--vehicle", veh, "--out", str(d)]) == 0
+                     "--vehicle", veh, "--end-action", "loiter", "--out", str(d)]) == 0
         out[(fw, veh)] = d
     return out
 

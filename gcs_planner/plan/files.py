@@ -70,12 +70,13 @@ def _geojson(b: PlanBundle) -> dict:
 
     g = b.geometry or PlanGeometry()
     opt_props = None
+    margin = {"safety_margin": b.query.margin_note}
     if g.optimal_xy_m is not None and b.optimal is not None:
         opt_props = {"objective_s": b.optimal.objective_s,
-                     "verified": bool(b.verification and b.verification.verified)}
+                     "verified": bool(b.verification and b.verification.verified), **margin}
     seed_props = None
     if b.seed is not None:
-        seed_props = {"radius_m": b.seed.radius_m, "length_m": b.seed.length_m}
+        seed_props = {"radius_m": b.seed.radius_m, "length_m": b.seed.length_m, **margin}
     return path_geojson(
         b.frame, seed_xy_m=g.seed_xy_m, optimal_xy_m=g.optimal_xy_m, corridor=g.corridor,
         obstacles=g.obstacles, obstacle_heights_m=list(g.obstacle_heights_m) or None,
@@ -143,7 +144,8 @@ def write_bundle(bundle: PlanBundle, out_dir: str | Path, *,
                       path_xy_m=None if bundle.trajectory is None else bundle.trajectory.xy_m,
                       seed_xy_m=g.seed_xy_m, alt_rel_home_m=q.cruise_alt_rel_home_m,
                       name=f"gcs-planner {q.method.value if q.method else ''} "
-                      f"{q.scenario.value if q.scenario else ''}".rstrip())
+                      f"{q.scenario.value if q.scenario else ''}".rstrip()
+                      + f", {q.margin_note}")
             files.append(L.MISSION_KML)
     if figures is not None:
         files += list(figures(layout, bundle))
