@@ -141,7 +141,10 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
         watch = up["result"]["watch"]
         assert watch["action_taken"] is None and watch["fence_breaches"] == 0, watch
         assert watch["min_obstacle_distance_m"] is not None and watch["max_cross_track_m"] > 0
-        assert up["result"]["reached"][-1] == n_items - 1
+        # the plan ends in RTL (the default): the job's flight is complete at the item before
+        # the RTL item; the vehicle then returns on its own (and reports the RTL item reached)
+        assert body["plan"]["mission"]["end_action"] == "rtl"
+        assert up["result"]["reached"][-1] == n_items - 2
         kinds = [e["kind"] for e in c.get("/v1/events",
                                           params={"upload_id": up["id"]}).json()["events"]]
         assert "flight.preflight" in kinds and "upload.flying" in kinds and "flight.step" in kinds
