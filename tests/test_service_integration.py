@@ -132,7 +132,8 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
                 what="GET /v1/vehicles reporting the Chicago mission complete")
         except TimeoutError as exc:  # say what the job saw (a watch action, an error)
             raise AssertionError(f"{exc}; the job: {c.get(up_url).json()}") from exc
-        assert v["mission"]["last_reached_seq"] == n_items - 1
+        # an RTL end (the default): complete at the item before the RTL item
+        assert v["mission"]["last_reached_seq"] >= n_items - 2
         assert v["mission"]["plan_id"] == plan_id and v["vehicle_type"] == "copter"
         assert v["last_heartbeat_age_s"] < 3
         # the job ends with the mission, under the flight watch the whole way (no breach)

@@ -64,6 +64,7 @@ class VehicleTelemetry:
         self.mission_uploaded_total: int | None = None
         self.mission_last_reached_seq: int | None = None
         self.mission_plan_id: str | None = None
+        self.mission_ends_rtl = False  # the uploaded mission ends in RTL (note_mission)
         self.last_heartbeat_mono: float | None = None
         self.last_message_mono: float | None = None
         self.messages_received = 0
@@ -97,7 +98,8 @@ class VehicleTelemetry:
                 "current_seq": self.mission_current_seq,
                 "last_reached_seq": reached,
                 "total_items": total,
-                "complete": bool(total and reached is not None and reached >= total - 1),
+                "complete": bool(total and reached is not None and reached >= total - (
+                    2 if self.mission_ends_rtl else 1)),
             },
             "last_heartbeat_age_s": None if age is None else round(age, 3),
             "connected": age is not None and age < stale_after_s,
@@ -501,11 +503,14 @@ class VehicleManager:
         tel = self.wait_for_vehicle(system_id, wait_s)
         return VehicleSession.attach(self.transport_for(system_id), tel.info, **kwargs)
 
-    def note_mission(self, system_id: int, total_items: int, plan_id: str) -> None:
-        """Record a verified upload, so mission progress is reported against its item count."""
+    def note_mission(self, system_id: int, total_items: int, plan_id: str, *,
+                     ends_rtl: bool = False) -> None:
+        """Record a verified upload, so mission progress is reported against its item count
+        (``ends_rtl``: complete at the item before its final RTL item)."""
         with self._lock:
             tel = self._registry.get(system_id)
             if tel is not None:
                 tel.mission_uploaded_total = total_items
+                tel.mission_ends_rtl = bool(ends_rtl)
                 tel.mission_last_reached_seq = None
                 tel.mission_plan_id = plan_id

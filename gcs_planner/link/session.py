@@ -29,11 +29,12 @@ from gcs_planner.link.vehicle import (
     VehicleCommander,
     VehicleInfo,
     landing_grace_s,
+    mission_ends_rtl,
     mode_matches,
     send_command,
     wait_vehicle,
 )
-from gcs_planner.mission.items import Firmware, MavCmd, MissionPlan, VehicleKind
+from gcs_planner.mission.items import Firmware, MissionPlan, VehicleKind
 
 log = logging.getLogger(__name__)
 
@@ -214,8 +215,7 @@ class VehicleSession:
         fw = self.firmware or mission.firmware
         last_seq = len(mission.items) - 1
         rtl_end = None
-        ends_rtl = bool(mission.items) and \
-            mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
+        ends_rtl = mission_ends_rtl(mission)
         if ends_rtl and fw is Firmware.ARDUPILOT and self.vehicle is VehicleKind.PLANE:
             def rtl_end(custom_mode: int) -> bool:
                 return mode_matches(fw, self.vehicle, FlightMode.RTL, custom_mode)
@@ -242,7 +242,7 @@ class VehicleSession:
         if not follow:
             return []
         if watch is not None:
-            ends_rtl = mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
+            ends_rtl = mission_ends_rtl(mission)
             watch.expect_mode((FlightMode.MISSION, FlightMode.RTL) if ends_rtl
                               else FlightMode.MISSION)
             follower.rx.observer = watch.observe_and_check

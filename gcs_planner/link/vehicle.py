@@ -464,3 +464,19 @@ def landing_grace_s(mission) -> float:
     if not items or items[-1].command != int(MavCmd.NAV_LAND):
         return 0.0
     return max(float(it.z) for it in items[1:] or items) / LANDING_DESCENT_MIN_M_S
+
+
+def mission_ends_rtl(mission) -> bool:
+    """The mission's last item is NAV_RETURN_TO_LAUNCH: its flight is complete once the item
+    before it is reached (the return home is the firmware's; ArduPlane never reports its RTL
+    item reached)."""
+    from gcs_planner.mission.items import MavCmd
+
+    items = getattr(mission, "items", ())
+    return bool(items) and items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
+
+
+def mission_complete_seq(mission) -> int:
+    """The seq whose MISSION_ITEM_REACHED completes ``mission`` (:func:`mission_ends_rtl`)."""
+    last = len(getattr(mission, "items", ())) - 1
+    return last - 1 if mission_ends_rtl(mission) else last

@@ -316,10 +316,10 @@ def _report_watch(watch) -> None:
 def _end_text(mission, reached) -> str:
     """How the mission ended: its last item reached, or (an RTL end) the item before it, the
     vehicle then returning home on its own."""
-    from gcs_planner.mission.items import MavCmd
+    from gcs_planner.link.vehicle import mission_ends_rtl
 
     last = len(mission.items) - 1
-    if mission.items and mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH):
+    if mission_ends_rtl(mission):
         return (f"item {max(reached) if reached else last - 1} of {last} reached, RTL under "
                 f"way (the vehicle returns to launch on its own)")
     return f"last item {last} reached"

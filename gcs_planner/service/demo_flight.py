@@ -90,6 +90,7 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
     from gcs_planner.link.plan_source import load_plan
     from gcs_planner.link.preflight import plan_profile, run_preflight
     from gcs_planner.link.session import VehicleSession
+    from gcs_planner.link.vehicle import mission_complete_seq
     from gcs_planner.link.watch import FlightWatch, watch_settings
     from gcs_planner.mission.items import Firmware, VehicleKind
     from gcs_planner.plan import read_bundle
@@ -159,7 +160,7 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
         "items_total": n_items,
         "items_reached": len(set(reached)),
         # an RTL end: the item before the RTL item (the vehicle then returns on its own)
-        "last_item_reached": bool(reached) and max(reached) >= _end_seq(plan.mission),
+        "last_item_reached": bool(reached) and max(reached) >= mission_complete_seq(plan.mission),
         "end_action": planned.query.end_action,
         "preflight": preflight.to_json(),
         "watch": watched,
@@ -184,16 +185,6 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
                      title=f"SITL flight ({autopilot} {vehicle}, {mode} mode): planned vs flown")
     summary["figure"] = f"{out_dir.name}/planned_vs_flown.png"
     return summary
-
-
-def _end_seq(mission) -> int:
-    """The seq whose MISSION_ITEM_REACHED completes ``mission`` (the item before a final RTL)."""
-    from gcs_planner.mission.items import MavCmd
-
-    last = len(mission.items) - 1
-    ends_rtl = bool(mission.items) and \
-        mission.items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
-    return last - 1 if ends_rtl else last
 
 
 def _describe(result) -> str:

@@ -146,8 +146,11 @@ class VehicleJob:
             raise LinkError("upload read back differs from the plan (not verified)",
                             endpoint=session.transport.endpoint)
         if not self.offboard:
+            from gcs_planner.link.vehicle import mission_ends_rtl
+
             self.daemon.vehicles.note_mission(self.system_id, len(plan.mission.items),
-                                              self.up.plan_id)
+                                              self.up.plan_id,
+                                              ends_rtl=mission_ends_rtl(plan.mission))
 
     def _fly(self, session: Any, plan: Any, settings: Any) -> None:
         from gcs_planner.errors import FlightAborted
