@@ -132,7 +132,8 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
                 what="GET /v1/vehicles reporting the Chicago mission complete")
         except TimeoutError as exc:  # say what the job saw (a watch action, an error)
             raise AssertionError(f"{exc}; the job: {c.get(up_url).json()}") from exc
-        assert v["mission"]["last_reached_seq"] == n_items - 1
+        # an RTL end (the default): complete at the item before the RTL item
+        assert v["mission"]["last_reached_seq"] >= n_items - 2
         assert v["mission"]["plan_id"] == plan_id and v["vehicle_type"] == "copter"
         assert v["last_heartbeat_age_s"] < 3
         # the job ends with the mission, under the flight watch the whole way (no breach)
@@ -141,7 +142,10 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
         watch = up["result"]["watch"]
         assert watch["action_taken"] is None and watch["fence_breaches"] == 0, watch
         assert watch["min_obstacle_distance_m"] is not None and watch["max_cross_track_m"] > 0
-        assert up["result"]["reached"][-1] == n_items - 1
+        # the plan ends in RTL (the default): the job's flight is complete at the item before
+        # the RTL item; the vehicle then returns on its own (and reports the RTL item reached)
+        assert body["plan"]["mission"]["end_action"] == "rtl"
+        assert up["result"]["reached"][-1] == n_items - 2
         kinds = [e["kind"] for e in c.get("/v1/events",
                                           params={"upload_id": up["id"]}).json()["events"]]
         assert "flight.preflight" in kinds and "upload.flying" in kinds and "flight.step" in kinds

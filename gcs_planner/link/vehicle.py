@@ -5,6 +5,7 @@ discovery by heartbeat, and a mission follower (MISSION_CURRENT / MISSION_ITEM_R
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -242,9 +243,12 @@ def send_command(
 
 
 def set_param(transport: Transport, target_system: int, target_component: int, name: str,
-              value: float, *, timeout_s: float = 1.5, retries: int = 5) -> float:
-    """PARAM_SET ``name`` = ``value`` (REAL32) and wait for the PARAM_VALUE echo; returns the
-    value the vehicle reports.
+              value: float, *, timeout_s: float = 1.5, retries: int = 5,
+              integer: bool = False, bytewise: bool = False) -> float:
+    """PARAM_SET ``name`` = ``value`` and wait for the PARAM_VALUE echo; returns the value the
+    vehicle reports.  REAL32, or with ``integer`` INT32: C-cast into the float (ArduPilot), or
+    with ``bytewise`` the integer's bytes in the float (PX4, MAV_PROTOCOL_CAPABILITY_PARAM_
+    ENCODE_BYTEWISE; PX4 copies the four bytes into an INT32 parameter).
 
     Raises
     ------
@@ -258,15 +262,21 @@ def set_param(transport: Transport, target_system: int, target_component: int, n
     rx = TargetReceiver(transport, target_system, target_component)
     clock = transport.clock
     got = None
+    wire, ptype = float(value), mavlink.MAV_PARAM_TYPE_REAL32
+    if integer:
+        ptype = mavlink.MAV_PARAM_TYPE_INT32
+        if bytewise:
+            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
     for _ in range(retries + 1):
         transport.send(transport.mav.param_set_encode(
-            target_system, target_component, name.encode(), float(value),
-            mavlink.MAV_PARAM_TYPE_REAL32))
+            target_system, target_component, name.encode(), wire, ptype))
         msg = rx.wait_for(("PARAM_VALUE",), clock.monotonic() + timeout_s,
                           accept=lambda m: _param_name(m.param_id) == name)
         if msg is None:
             continue
         got = float(msg.param_value)
+        if integer and bytewise:
+            got = float(struct.unpack("<i", struct.pack("<f", got))[0])
         if abs(got - float(value)) <= 1e-6 * max(1.0, abs(float(value))):
             return got
     if got is not None:
@@ -311,10 +321,12 @@ class VehicleCommander:
     def disarm(self, *, force: bool = False) -> None:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0 if force else 0.0)
 
-    def set_param(self, name: str, value: float) -> float:
-        """Set a vehicle parameter (PARAM_SET / PARAM_VALUE)."""
+    def set_param(self, name: str, value: float, *, integer: bool = False) -> float:
+        """Set a vehicle parameter (PARAM_SET / PARAM_VALUE); ``integer``: an INT32 parameter,
+        encoded as this firmware does (PX4 bytewise, ArduPilot C-cast)."""
         return set_param(self.transport, self.target_system, self.target_component, name, value,
-                         timeout_s=self.timeout_s, retries=self.retries)
+                         timeout_s=self.timeout_s, retries=self.retries, integer=integer,
+                         bytewise=integer and self.firmware is Firmware.PX4)
 
     def set_mode(self, mode: FlightMode) -> None:
         """MAV_CMD_DO_SET_MODE with this firmware's numbers for ``mode``."""
@@ -356,13 +368,20 @@ class MissionFollower:
     def __init__(self, transport: Transport, target_system: int, target_component: int = 1, *,
                  last_seq: int, stall_timeout_s: float = 30.0,
                  observer: Callable[[Any], None] | None = None,
-                 rtl_end: Callable[[int], bool] | None = None) -> None:
+                 rtl_end: Callable[[int], bool] | None = None,
+                 ends_rtl: bool = False, last_item_grace_s: float = 0.0) -> None:
         self.rx = TargetReceiver(transport, target_system, target_component, observer=observer)
         #: the mission ends with NAV_RETURN_TO_LAUNCH on a firmware whose RTL item switches the
         #: mode (ArduPlane): ``rtl_end(custom_mode)`` says a HEARTBEAT is in RTL; the mission is
         #: then done once the item before it is reached and RTL is seen, in either order
         self.rtl_end = rtl_end
         self.rtl_seen = False
+        #: the last item is NAV_RETURN_TO_LAUNCH: the flight is complete once the item before
+        #: it (the goal, or the start after the return along the route) is reached; the
+        #: return home is the firmware's own (ArduPlane never reports its RTL item reached)
+        self.ends_rtl = bool(ends_rtl or rtl_end is not None)
+        #: extra time without progress allowed on the last item (a landing's descent)
+        self.last_item_grace_s = float(last_item_grace_s)
         self.transport = transport
         self.last_seq = int(last_seq)
         self.stall_timeout_s = float(stall_timeout_s)
@@ -389,9 +408,11 @@ class MissionFollower:
             if now_s > end_s:
                 raise LinkError(f"mission not finished within {total_timeout_s:g} s",
                                 endpoint=self.transport.endpoint)
-            if now_s - last_progress_s > self.stall_timeout_s:
+            stall_s = self.stall_timeout_s + (self.last_item_grace_s
+                                              if self.current >= self.last_seq else 0.0)
+            if now_s - last_progress_s > stall_s:
                 raise LinkError(
-                    f"no mission progress for {self.stall_timeout_s:g} s (current item "
+                    f"no mission progress for {stall_s:g} s (current item "
                     f"{self.current}, reached {self.reached[-1:] or 'none'})",
                     endpoint=self.transport.endpoint)
             if tick is not None:
@@ -415,7 +436,7 @@ class MissionFollower:
                     if progress is not None:
                         progress(MissionProgressEvent(self.current, seq, self.last_seq,
                                                       clock.monotonic()))
-                if seq >= self.last_seq or (self.rtl_seen and seq == self.last_seq - 1):
+                if seq >= self.last_seq or (self.ends_rtl and seq == self.last_seq - 1):
                     return list(self.reached)
             else:
                 seq = int(msg.seq)
@@ -428,3 +449,34 @@ class MissionFollower:
                 state = int(getattr(msg, "mission_state", 0))
                 if state == 5 and self.reached:  # MISSION_STATE_COMPLETE
                     return list(self.reached)
+
+
+#: Slowest descent assumed of a landing (m/s): ArduCopter LAND_SPEED 50 cm/s below LAND_ALT_LOW.
+LANDING_DESCENT_MIN_M_S = 0.5
+
+
+def landing_grace_s(mission) -> float:
+    """Extra time without progress allowed on a mission's final NAV_LAND (its descent from the
+    highest altitude of the mission at :data:`LANDING_DESCENT_MIN_M_S`); 0 for other ends."""
+    from gcs_planner.mission.items import MavCmd
+
+    items = getattr(mission, "items", ())
+    if not items or items[-1].command != int(MavCmd.NAV_LAND):
+        return 0.0
+    return max(float(it.z) for it in items[1:] or items) / LANDING_DESCENT_MIN_M_S
+
+
+def mission_ends_rtl(mission) -> bool:
+    """The mission's last item is NAV_RETURN_TO_LAUNCH: its flight is complete once the item
+    before it is reached (the return home is the firmware's; ArduPlane never reports its RTL
+    item reached)."""
+    from gcs_planner.mission.items import MavCmd
+
+    items = getattr(mission, "items", ())
+    return bool(items) and items[-1].command == int(MavCmd.NAV_RETURN_TO_LAUNCH)
+
+
+def mission_complete_seq(mission) -> int:
+    """The seq whose MISSION_ITEM_REACHED completes ``mission`` (:func:`mission_ends_rtl`)."""
+    last = len(getattr(mission, "items", ())) - 1
+    return last - 1 if mission_ends_rtl(mission) else last
