@@ -54,14 +54,22 @@ HEIGHT_KEYS = ("height", "height_m", "height_ft", "levels", "building:levels", "
                "floors", "height_m_est", "ref_height_m", "ref_floors", "render_height")
 
 
+#: Endpoints' distance from every footprint (m): the paper aircraft's 20.96 m turn radius plus
+#: the default safety margin of flight plans (>= 5 m, tracking + map error) and 4 m to spare;
+#: nearer, a plan is refused at its endpoint (InputError), which measures nothing.
+PAIR_CLEARANCE_M = 30.0
+
+
 def free_pairs(city_path: Path, n: int, seed: int):
     """``n`` seeded (start, goal, distance) pairs in free space (the acceptance tests' pairs:
-    gcs_planner.maps.synthetic.free_space_pairs) as ((lat, lon), (lat, lon), m)."""
+    gcs_planner.maps.synthetic.free_space_pairs, :data:`PAIR_CLEARANCE_M` from every
+    footprint) as ((lat, lon), (lat, lon), m)."""
     from gcs_planner.maps import load_map
     from gcs_planner.maps.synthetic import free_space_pairs
 
     return [((p.start.lat_deg, p.start.lon_deg), (p.goal.lat_deg, p.goal.lon_deg), p.distance_m)
-            for p in free_space_pairs(load_map(city_path), n, seed)]
+            for p in free_space_pairs(load_map(city_path), n, seed,
+                                      clearance_m=PAIR_CLEARANCE_M)]
 
 
 def strip_heights(src: Path, dst: Path) -> Path:

@@ -428,7 +428,9 @@ def tangent_circle(a, b, obstacles: Sequence[Polygon], *, radius_m: float, clear
     u = (b - a) / leg
     n = np.array([-u[1], u[0]])
     p = a + min(run_m, leg) * u
-    union = shapely.union_all(list(obstacles)) if len(obstacles) else None
+    # distance to the nearest obstacle through a spatial tree: the distance to their union,
+    # without building the union (14,000 obstacles: 2 s per call)
+    tree = shapely.STRtree(np.asarray(list(obstacles), dtype=object)) if len(obstacles) else None
     for t in np.linspace(0.0, max(0.0, min(leg, run_m + radius_m)), 6):
         best = None
         for side in (1, -1):
@@ -438,7 +440,8 @@ def tangent_circle(a, b, obstacles: Sequence[Polygon], *, radius_m: float, clear
             region = shapely.union_all([
                 shapely.convex_hull(shapely.union_all([disc, start])),
                 shapely.convex_hull(shapely.union_all([disc, shapely.Point(*b)]))])
-            d = math.inf if union is None else float(region.distance(union))
+            d = math.inf if tree is None else float(
+                tree.query_nearest(region, return_distance=True)[1].min())
             if d >= clearance_m and (best is None or d > best[2]):
                 # n is to the left of the leg: a circle on the left turns counter-clockwise
                 best = ((float(c[0]), float(c[1])), -side, d)

@@ -13,6 +13,7 @@ A trajectory that fails verification is never turned into a mission: the bundle 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, is_dataclass, replace
@@ -169,18 +170,17 @@ class PlanContext:
 def grow_obstacles(obstacles, area, margin_m: float) -> list:
     """Footprints grown by ``margin_m`` (mitred, so every point outside is at least ``margin_m``
     from the original), merged where they meet, holes filled, clipped to the area."""
-    if margin_m <= 0:
+    if margin_m <= 0 or not len(obstacles):
         return list(obstacles)
+    import numpy as np
     import shapely
-    from shapely.geometry import Polygon
 
-    grown = shapely.unary_union([shapely.buffer(o, margin_m, join_style="mitre",
-                                                mitre_limit=10.0) for o in obstacles])
-    grown = shapely.intersection(grown, area)
-    out = []
-    for g in getattr(grown, "geoms", [grown]):
-        if isinstance(g, Polygon) and not g.is_empty and g.area > 0:
-            out.append(Polygon(g.exterior.coords))
+    from gcs_planner.maps.obstacles import _merge_and_clip
+
+    grown = shapely.buffer(np.asarray(list(obstacles), dtype=object), margin_m,
+                           join_style="mitre", mitre_limit=10.0)
+    # only grown footprints that meet are united (one spatial query, not a union of 14,000)
+    out, _, _ = _merge_and_clip(list(grown), [math.nan] * len(grown), area, 1e-9)
     return out
 
 
