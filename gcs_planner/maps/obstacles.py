@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import shapely
-from shapely.geometry import Polygon
+from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
 from gcs_planner.checkpoints import checkpoint
@@ -295,6 +295,8 @@ def build_obstacles(
     slivers = outside = 0
     kept: list[Polygon] = []
     kept_h: list[float] = []
+    # a MultiPolygon of one part (as some city exports write every footprint) is that part
+    enu = [g.geoms[0] if isinstance(g, MultiPolygon) and len(g.geoms) == 1 else g for g in enu]
     simple = [isinstance(g, Polygon) and not g.interiors for g in enu]
     filled_all = [g if ok else shapely.unary_union(_fill_parts(g))
                   for g, ok in zip(enu, simple, strict=True)]

@@ -351,12 +351,14 @@ def build_route_fence(
     obstacles = [part for poly in obstacle_map.obstacles for part in _parts(poly)]
     route = shapely.LineString(np.asarray(route_xy, float))
     region = shapely.union_all([route, *corridor]).buffer(float(buffer_m))
-    dist = [float(route.distance(o)) for o in obstacles]
-    order = sorted(range(len(obstacles)), key=lambda i: dist[i])
-    if mode == "route":
-        chosen = [i for i in order if region.intersects(obstacles[i])]
+    arr = np.asarray(obstacles, dtype=object)
+    if mode == "route" and len(arr):  # the obstacles in the region, through a spatial tree
+        cand = np.sort(shapely.STRtree(arr).query(region, predicate="intersects"))
     else:
-        chosen = order
+        cand = np.arange(len(arr))
+    cand_dist = shapely.distance(route, arr[cand]) if len(cand) else np.zeros(0)
+    dist = dict(zip(cand.tolist(), cand_dist.tolist(), strict=True))
+    chosen = cand[np.argsort(cand_dist, kind="stable")].tolist()  # nearest first
     base = build_fence(frame=frame, area=area, obstacles=(), firmware=firmware, vehicle=vehicle,
                        max_vertices_per_polygon=max_vertices_per_polygon)
     polys, _ = fence_shapes(base)

@@ -371,8 +371,9 @@ def _seed_of(trajectory, seed, seed_other):
 #: (the exact reference needs r > 0; 1 mm changes a length by micrometres per corner).
 FREE_CLEARANCE_M = 1e-6
 #: Corner budgets of the exact references (their build grows with the square of the corners
-#: near the route): the obstacle-free lower bound always gets the full budget; the clearance-r
-#: reference (the seed's yardstick, not a bound on the optimum) a small one for a seed plan.
+#: near the route): an optimal plan gives both the full budget; a seed plan (which solves no
+#: optimum to bound: the references are its report, not its route) gives both a small one,
+#: so that they stay a fraction of the plan's time (``computation`` says when one was skipped).
 REFERENCE_CORNER_BUDGET = 1500
 SEED_REFERENCE_CORNER_BUDGET = 300
 
@@ -393,11 +394,9 @@ def _bounds(context: PlanContext, start_xy, goal_xy, radius_m: float, speed_max_
     area = context.obstacle_map.area
     computation: dict = {}
     lengths: list[float | None] = []
-    for key, r, budget in (
-            ("seed_clearance_shortest", radius_m,
-             REFERENCE_CORNER_BUDGET if method is Method.OPTIMAL
-             else SEED_REFERENCE_CORNER_BUDGET),
-            ("lower_bound", FREE_CLEARANCE_M, REFERENCE_CORNER_BUDGET)):
+    budget = (REFERENCE_CORNER_BUDGET if method is Method.OPTIMAL
+              else SEED_REFERENCE_CORNER_BUDGET)
+    for key, r in (("seed_clearance_shortest", radius_m), ("lower_bound", FREE_CLEARANCE_M)):
         t0 = time.perf_counter()
         try:
             length, info = bounded_shortest_length_m(obstacles, area, start_xy, goal_xy, r,
