@@ -116,8 +116,10 @@ def test_seed_clearance_in_lat_lon_on_a_map_spanning_100_km(tmp_path, origin_km)
         f = LocalFrame(start.lat_deg, start.lon_deg)
         lat, lon, _ = f.enu_to_geodetic(-origin_km * 707.1, -origin_km * 707.1)
         origin = GeoPoint(float(lat), float(lon))
+    # no safety margin (flight plans default to one since issue 13): the seed then touches its
+    # clearance radius exactly, which bounds the frame's error from both sides
     req = PlanRequest(map_path=path, start=Position(geo=start), goal=Position(geo=goal),
-                      method=Method.SEED, origin=origin)
+                      method=Method.SEED, origin=origin, safety_margin_m=0.0)
     bundle = run_plan(req, tmp_path / "plan", write_figures=False)
     radius = bundle.seed.radius_m
     assert radius == pytest.approx(9.144 / math.radians(25.0))  # the paper's 20.96 m

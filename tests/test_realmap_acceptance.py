@@ -121,8 +121,9 @@ def _optimal_pairs(path: Path, scenario: Scenario, n: int, tmp_path: Path):
     pairs = free_pairs(path, n, seed=12)
     out = []
     for i, (a, b) in enumerate(pairs):
+        # the paper's 0 m margin, as the seeds above: the pairs keep 25 m from every footprint
         req = PlanRequest(map_path=path, start=Position(geo=a), goal=Position(geo=b),
-                          method=Method.OPTIMAL, scenario=scenario)
+                          method=Method.OPTIMAL, scenario=scenario, safety_margin_m=0.0)
         try:
             bundle = run_plan(req, tmp_path / f"p{i}", write_figures=False)
         except (NoPathError, InputError) as exc:
