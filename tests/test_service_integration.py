@@ -145,6 +145,9 @@ def test_chicago_plan_flown_through_the_api(tmp_path: Path, chicago: Path, sims)
         # the plan ends in RTL (the default): the job's flight is complete at the item before
         # the RTL item; the vehicle then returns on its own (and reports the RTL item reached)
         assert body["plan"]["mission"]["end_action"] == "rtl"
+        # as `fly` does, the job set the vehicle's own link-loss action to the watch's (hold)
+        assert any(n.startswith("link-loss failsafe: the vehicle itself takes hold")
+                   for n in up["result"]["notes"]), up["result"].get("notes")
         assert up["result"]["reached"][-1] == n_items - 2
         kinds = [e["kind"] for e in c.get("/v1/events",
                                           params={"upload_id": up["id"]}).json()["events"]]

@@ -506,3 +506,18 @@ def straight_home_crossings(geometry: WatchGeometry, spacing_m: float = 10.0) ->
              for d in np.linspace(0.0, path.length, n)]
     fan = shapely.union_all(lines)
     return int(sum(1 for o in geometry.obstacles if fan.intersects(o)))
+
+
+def apply_link_loss_failsafe(session: Any, settings: WatchSettings) -> tuple[str, bool]:
+    """Set the vehicle's own link-loss action to the watch's (:func:`link_loss_failsafe`);
+    returns (the line to report, whether it was set).  A vehicle without those parameters is
+    reported, not refused: on a lost link it then does what its own parameters say."""
+    params, line = link_loss_failsafe(session.firmware, session.vehicle, settings.action,
+                                      settings.link_timeout_s)
+    try:
+        for name, value, integer in params:
+            session.commander().set_param(name, value, integer=integer)
+    except LinkError as exc:
+        return (f"link-loss failsafe not set ({exc}); on a lost link the vehicle does what its "
+                f"own parameters say"), False
+    return line, True

@@ -289,19 +289,10 @@ def _watch_for(session, plan, args):
 def _set_link_loss_failsafe(session, watch) -> None:
     """Set the vehicle's own link-loss action to the watch's (a lost link cannot carry the
     watch's command); a vehicle without those parameters is warned about, not refused."""
-    from gcs_planner.errors import LinkError
-    from gcs_planner.link.watch import link_loss_failsafe
+    from gcs_planner.link.watch import apply_link_loss_failsafe
 
-    params, line = link_loss_failsafe(session.firmware, session.vehicle,
-                                      watch.settings.action, watch.settings.link_timeout_s)
-    try:
-        for name, value, integer in params:
-            session.commander().set_param(name, value, integer=integer)
-    except LinkError as exc:
-        print(f"warning: link-loss failsafe not set ({exc}); on a lost link the vehicle does "
-              f"what its own parameters say", file=sys.stderr)
-        return
-    print(line)
+    line, ok = apply_link_loss_failsafe(session, watch.settings)
+    print(line if ok else f"warning: {line}", file=sys.stdout if ok else sys.stderr)
 
 
 def _report_watch(watch) -> None:
