@@ -53,6 +53,10 @@ def test_fly_chicago_5m_plan_with_strict_firmware_rules(sim_factory, plans, caps
     assert "mission: " in out.out and "uploaded and verified" in out.out
     assert "fence: " in out.out
     assert "mission complete" in out.out
+    # watched the whole way (planes too: they climb on a circle clear of the buildings)
+    watched = [ln for ln in out.out.splitlines() if ln.startswith("flight watch: max")]
+    assert watched, out.out
+    print(f"{autopilot} {vehicle} 5 m plan: {watched[-1]}")
     if autopilot == "ardupilot" and vehicle == "copter":
         # GUIDED, arm (after the EKF delay; whether it still had to wait depends on how long
         # the upload took), takeoff, then AUTO: never armed in AUTO
