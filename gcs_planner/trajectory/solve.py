@@ -50,7 +50,10 @@ class SolveOptions:
     transcription: str = "lgr"
     mesh_tolerance: float = 1e-3
     initial_intervals: int = 2
-    initial_interval_s: float | None = 3.0
+    #: first mesh: one interval per this many seconds of the guess's time in a phase.  5 s (was 3 s)
+    #: took 7-9 % less CPU over the 8-query Chicago suite (4 start/goal pairs x heading / speed),
+    #: objectives within 4e-6 relative, all verified; 4 s and 6 s, or degree 5, did no better
+    initial_interval_s: float | None = 5.0
     initial_degree: int = 4
     min_degree: int = 4
     max_degree: int = 10
