@@ -274,6 +274,25 @@ def bench_trapezoid(cur: Impl, chicago: dict) -> dict:
     return out
 
 
+def targets_met(chicago: dict, targets: dict) -> dict:
+    """Each target against the medians, by wall time and by CPU time (what load disturbs less;
+    the absolute targets are the quiet machine's, so only the ratios carry over to a busy one)."""
+    met: dict = {}
+    for name in ("heading", "speed-blend"):
+        e = chicago[name]
+        cur = e["current"]
+        row = {"cold_s": cur["solve_time_cold_s"]["median"] <= targets["cold_s"],
+               "warm_s": cur["solve_time_warm_s"]["median"] <= targets["warm_s"]}
+        ratio = e.get("ratio_baseline_over_current")
+        if ratio is not None:
+            need = targets["ratio_cold_heading" if name == "heading" else "ratio_cold_speed_blend"]
+            row["ratio_cold"] = {"need": need, "wall": ratio["cold"]["median"], "cpu": ratio["cold_cpu"]["median"],
+                                 "met_wall": ratio["cold"]["median"] >= need,
+                                 "met_cpu": ratio["cold_cpu"]["median"] >= need}
+        met[name] = row
+    return met
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -329,6 +348,7 @@ def main(argv=None) -> int:
             row["baseline_compute_time_cold_s"] = out["chicago"][name]["baseline"]["solve_time_cold_s"]["median"]
         table.append(row)
     out["paper_table"] = table
+    out["targets_met"] = targets_met(out["chicago"], out["targets"])
     out["machine"]["load_avg_1min_end"] = os.getloadavg()[0]
     out["total_s"] = time.perf_counter() - t_all
     text = json.dumps(out, indent=2, default=float)
