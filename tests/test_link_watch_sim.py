@@ -9,9 +9,9 @@ import math
 import threading
 from pathlib import Path
 
-import numpy as np
 import pytest
 import shapely
+from fixtures_sim import track_min_clearance_m
 from shapely.ops import nearest_points
 
 from gcs_planner.errors import FlightAborted
@@ -49,20 +49,6 @@ def _fly_in_thread(argv):
     return t, result
 
 
-def _track_min_distance_m(tlog: Path, om, union, after_alt_m: float) -> float:
-    from pymavlink import mavutil
-
-    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    pts = []
-    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
-        if m.relative_alt / 1000.0 >= after_alt_m:
-            pts.append((m.lat / 1e7, m.lon / 1e7))
-    log.close()
-    pts = np.asarray(pts)
-    x, y, _ = om.frame.geodetic_to_enu(pts[:, 0], pts[:, 1], np.zeros(len(pts)))
-    return float(np.min(shapely.distance(union, shapely.points(np.column_stack([x, y])))))
-
-
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_wind_toward_a_building_is_stopped_short_with_hold(sim_factory, copter_plan, tmp_path,
                                                           capsys, autopilot):
@@ -92,7 +78,7 @@ def test_wind_toward_a_building_is_stopped_short_with_hold(sim_factory, copter_p
     st = sim.state()
     assert st["mode"] in ("hold", "offboard"), st["mode"]  # PX4 LOITER / ArduPilot GUIDED hold
     sim.stop()
-    d_min = _track_min_distance_m(tlog, om, union, after_alt_m=5.0)
+    d_min = track_min_clearance_m(tlog, after_alt_m=5.0)
     print(f"{autopilot} copter wind fault: started {d:.1f} m from the building, min clearance "
           f"{d_min:.2f} m")
     assert d_min >= MARGIN_M - 1.0
@@ -100,13 +86,14 @@ def test_wind_toward_a_building_is_stopped_short_with_hold(sim_factory, copter_p
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_link_loss_mid_flight_is_reported_and_acted_on(sim_factory, copter_plan, capsys,
-                                                       autopilot):
+                                                       tmp_path, autopilot):
     from gcs_planner.plan import read_bundle
 
     b = read_bundle(copter_plan, summary_only=True)
     start = b.query.start
+    tlog = tmp_path / "sim.tlog"
     sim = sim_factory(autopilot, "copter", home=(start.lat_deg, start.lon_deg, 180.0),
-                      speedup=SPEEDUP)
+                      speedup=SPEEDUP, tlog=tlog)
     t, result = _fly_in_thread(["fly", "--connect", sim.gcs_connection, "--yes",
                                 "--link-timeout-s", "3", "--on-breach", "rtl",
                                 str(copter_plan)])
@@ -117,6 +104,15 @@ def test_link_loss_mid_flight_is_reported_and_acted_on(sim_factory, copter_plan,
     out = capsys.readouterr()
     assert result["code"] == 8, out.err
     assert "link lost" in out.err and "rtl commanded" in out.err.lower()
+    # the command cannot cross a dead link: the vehicle's own failsafe, set by fly before the
+    # flight, takes the configured action (RTL) once the ground station has been silent
+    assert "link-loss failsafe: the vehicle itself takes rtl" in out.out
+    st = sim.wait_for(lambda s: s["mode"] == "rtl", timeout_s=120.0)
+    assert st["mode"] == "rtl"
+    sim.stop()
+    d_min = track_min_clearance_m(tlog, after_alt_m=5.0)
+    print(f"{autopilot} copter link loss: RTL taken by the vehicle, min clearance {d_min:.2f} m")
+    assert d_min >= MARGIN_M - 1.0
 
 
 @pytest.fixture
@@ -141,16 +137,18 @@ def plane_plan(tmp_path_factory) -> Path:
     return out
 
 
-# PX4 is not parametrized here: without lockstep, four busy processes starve the sim's 0.5-1 s
-# setpoint-loss rule (50-100 ms of wall time at 10x) before the climb; PX4 offboard is flown
-# (lockstep) in tests/test_link_sim_chicago.py
-@pytest.mark.parametrize("autopilot", ["ardupilot"])
+# PX4 runs in lockstep (the vehicle never gets more than 0.3 s of sim time ahead of the last
+# packet from fly): without it, four busy processes starve the sim's 0.5-1 s setpoint-loss rule
+# (50-100 ms of wall time at 10x) before the climb.  The stall then pauses the vehicle instead
+# of tripping the lag bound, so the PX4 flight may complete: clearance is held either way.
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
         sim_factory, plane_plan, tmp_path, capsys, monkeypatch, busy_processes, autopilot):
     """Machine loaded (4 busy processes), every send slowed by 2 ms, and one 0.6 s stall of the
     streaming thread 40 s into the trajectory (6 s of vehicle time at 10x): the vehicle is
     told to hold instead of chasing the jumped setpoint (or PX4's own setpoint-loss failsafe
-    holds first); the flown track keeps margin - 1 m."""
+    holds first; PX4 in lockstep may instead pause with the stream and complete); the flown
+    track keeps margin - 1 m."""
     import time
 
     from gcs_planner.link import offboard
@@ -170,7 +168,8 @@ def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
     start = b.query.start
     tlog = tmp_path / "sim.tlog"
     sim = sim_factory(autopilot, "plane", home=(start.lat_deg, start.lon_deg, 180.0),
-                      speedup=10.0, tlog=tlog)
+                      speedup=10.0, tlog=tlog,
+                      lockstep_lead_s=0.3 if autopilot == "px4" else None)
     argv = ["fly", "--connect", sim.gcs_connection, "--yes", "--mode", "offboard", "--fence",
             "--time-scale", "10", str(plane_plan)]
     if autopilot == "px4":
@@ -179,15 +178,17 @@ def test_offboard_under_load_with_a_slowed_streamer_holds_and_keeps_clearance(
         argv += ["--param", "COM_OF_LOSS_T=1.0"]
     code = main(argv)
     out = capsys.readouterr()
-    assert code == 8, out.err
-    # the streamer's own lag bound, PX4's stricter setpoint-loss failsafe (0.5 s) first (the
-    # watch sees it as leaving offboard), or the watch's clearance limit when the stall lets
-    # the vehicle drift toward a building before the lag bound trips: hold in every case
-    assert ("offboard stream fell behind" in out.err or "left offboard mode" in out.err
-            or "from an obstacle, below the limit" in out.err), out.err
-    assert "hold commanded" in out.err
+    if autopilot == "px4" and code == 0:
+        assert "offboard trajectory complete" in out.out  # lockstep paused with the stream
+    else:
+        assert code == 8, out.err
+        # the streamer's own lag bound, PX4's stricter setpoint-loss failsafe (0.5 s) first
+        # (the watch sees it as leaving offboard), or the watch's clearance limit when the
+        # stall lets the vehicle drift toward a building before the lag bound trips: hold
+        assert ("offboard stream fell behind" in out.err or "left offboard mode" in out.err
+                or "from an obstacle, below the limit" in out.err), out.err
+        assert "hold commanded" in out.err
     sim.stop()
-    om, union = _obstacles()
-    d_min = _track_min_distance_m(tlog, om, union, after_alt_m=0.95 * 182.88)
-    print(f"{autopilot} plane offboard under load: min clearance {d_min:.2f} m")
+    d_min = track_min_clearance_m(tlog, after_alt_m=0.95 * 182.88)
+    print(f"{autopilot} plane offboard under load (exit {code}): min clearance {d_min:.2f} m")
     assert d_min >= MARGIN_M - 1.0

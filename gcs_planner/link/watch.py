@@ -456,3 +456,53 @@ def _mode_name(session: Any, custom_mode: int) -> str:
             if mode_matches(fw, session.vehicle, mode, custom_mode):
                 return mode.value
     return f"custom mode {custom_mode}"
+
+
+#: The vehicle's own link-loss failsafe waits this much longer than the watch (s, at least), so
+#: the watch's command comes first while any link is left.
+FAILSAFE_TIMEOUT_MIN_S = 10.0
+
+
+def link_loss_failsafe(firmware: Any, vehicle: Any, action: WatchAction, link_timeout_s: float
+                       ) -> tuple[list[tuple[str, float, bool]], str]:
+    """The parameters (name, value, integer) that make the vehicle itself take ``action`` when the ground station is
+    lost (a lost link cannot carry the watch's command), and a line saying what they do.
+
+    ArduCopter ``FS_GCS_ENABLE`` (1 RTL, 5 Land, 7 Brake: holds) and ``FS_GCS_TIMEOUT``;
+    ArduPlane ``FS_GCS_ENABL`` 1 (heartbeat) with ``FS_LONG_ACTN`` (1 RTL; Plane has no hold
+    or land on a long failsafe: RTL) and ``FS_LONG_TIMEOUT``; PX4 ``NAV_DLL_ACT`` (1 hold,
+    2 return, 3 land) and ``COM_DL_LOSS_T``.  The timeout is twice the watch's, at least
+    :data:`FAILSAFE_TIMEOUT_MIN_S`.
+    """
+    timeout = max(FAILSAFE_TIMEOUT_MIN_S, 2.0 * float(link_timeout_s))
+    fw = getattr(firmware, "value", firmware)
+    kind = getattr(vehicle, "value", vehicle)
+    done = action.value
+    if fw == "px4":
+        params = [("NAV_DLL_ACT", {"hold": 1, "rtl": 2, "land": 3}[action.value]),
+                  ("COM_DL_LOSS_T", timeout)]
+    elif kind == "plane":
+        params = [("FS_GCS_ENABL", 1), ("FS_LONG_ACTN", 1), ("FS_LONG_TIMEOUT", timeout)]
+        done = "rtl" + ("" if action is WatchAction.RTL else
+                        f" (ArduPlane has no {action.value} on a lost link)")
+    else:
+        params = [("FS_GCS_ENABLE", {"hold": 7, "rtl": 1, "land": 5}[action.value]),
+                  ("FS_GCS_TIMEOUT", timeout)]
+    # every one is an INT32 parameter but the timeouts
+    return ([(n, float(v), "TIMEOUT" not in n and "LOSS_T" not in n) for n, v in params],
+            f"link-loss failsafe: the vehicle itself takes {done} after {timeout:g} s without "
+            f"the ground station ({', '.join(f'{n} = {v:g}' for n, v in params)})")
+
+
+def straight_home_crossings(geometry: WatchGeometry, spacing_m: float = 10.0) -> int:
+    """How many obstacles a straight flight home (to the path's start) from some point of the
+    path crosses: what an RTL commanded mid-route, by the watch or a failsafe, may fly into."""
+    path = geometry.path
+    if not geometry.obstacles or path.length <= 0:
+        return 0
+    home = path.coords[0]
+    n = max(2, int(path.length / spacing_m) + 1)
+    lines = [LineString([home, path.interpolate(d).coords[0]])
+             for d in np.linspace(0.0, path.length, n)]
+    fan = shapely.union_all(lines)
+    return int(sum(1 for o in geometry.obstacles if fan.intersects(o)))

@@ -275,7 +275,33 @@ def _watch_for(session, plan, args):
                               link_timeout_s=args.link_timeout_s, profile=plan_profile(plan))
     watch = FlightWatch(session, plan, settings)
     print(f"flight watch: {watch.describe()}")
+    if settings.action is WatchAction.RTL:
+        from gcs_planner.link.watch import straight_home_crossings
+
+        n = straight_home_crossings(settings.geometry)
+        if n:
+            print(f"warning: --on-breach rtl: RTL flies straight home at the vehicle's RTL "
+                  f"altitude; from parts of this route that line crosses {n} obstacle(s): "
+                  f"set the RTL altitude above them or use --on-breach hold", file=sys.stderr)
     return watch
+
+
+def _set_link_loss_failsafe(session, watch) -> None:
+    """Set the vehicle's own link-loss action to the watch's (a lost link cannot carry the
+    watch's command); a vehicle without those parameters is warned about, not refused."""
+    from gcs_planner.errors import LinkError
+    from gcs_planner.link.watch import link_loss_failsafe
+
+    params, line = link_loss_failsafe(session.firmware, session.vehicle,
+                                      watch.settings.action, watch.settings.link_timeout_s)
+    try:
+        for name, value, integer in params:
+            session.commander().set_param(name, value, integer=integer)
+    except LinkError as exc:
+        print(f"warning: link-loss failsafe not set ({exc}); on a lost link the vehicle does "
+              f"what its own parameters say", file=sys.stderr)
+        return
+    print(line)
 
 
 def _report_watch(watch) -> None:
@@ -285,6 +311,18 @@ def _report_watch(watch) -> None:
     print(f"flight watch: max cross-track {s.max_cross_track_m:.1f} m, min obstacle distance "
           f"{s.min_obstacle_distance_m:.1f} m, {s.fence_breaches} fence breaches, "
           f"{len(s.events)} events")
+
+
+def _end_text(mission, reached) -> str:
+    """How the mission ended: its last item reached, or (an RTL end) the item before it, the
+    vehicle then returning home on its own."""
+    from gcs_planner.link.vehicle import mission_ends_rtl
+
+    last = len(mission.items) - 1
+    if mission_ends_rtl(mission):
+        return (f"item {max(reached) if reached else last - 1} of {last} reached, RTL under "
+                f"way (the vehicle returns to launch on its own)")
+    return f"last item {last} reached"
 
 
 def run_fly(args: argparse.Namespace) -> int:
@@ -305,6 +343,7 @@ def run_fly(args: argparse.Namespace) -> int:
             line = session.set_loiter_radius(watch.settings.hold_radius_m)
             if line:
                 print(line)
+            _set_link_loss_failsafe(session, watch)
         try:
             if args.mode == "mission":
                 session.check_startable(plan.mission)  # refused before its mission is replaced
@@ -319,8 +358,8 @@ def run_fly(args: argparse.Namespace) -> int:
                     plan.mission, progress=on_progress, stall_timeout_s=args.stall_timeout_s,
                     on_step=lambda st: print(f"start: {st}", flush=True), watch=watch)
                 _report_watch(watch)
-                print(f"mission complete: last item {last} reached ({len(reached)} items "
-                      "reported reached)")
+                print(f"mission complete: {_end_text(plan.mission, reached)} "
+                      f"({len(reached)} items reported reached)")
             else:
                 if args.fence:
                     session.upload(plan, fence=True, verify=not args.no_verify)
