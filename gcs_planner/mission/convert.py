@@ -428,7 +428,7 @@ def tangent_circle(a, b, obstacles: Sequence[Polygon], *, radius_m: float, clear
     u = (b - a) / leg
     n = np.array([-u[1], u[0]])
     p = a + min(run_m, leg) * u
-    union = shapely.union_all(list(obstacles)) if len(obstacles) else None
+    arr = np.asarray(list(obstacles), dtype=object)  # distances vectorised (big maps)
     for t in np.linspace(0.0, max(0.0, min(leg, run_m + radius_m)), 6):
         best = None
         for side in (1, -1):
@@ -438,7 +438,7 @@ def tangent_circle(a, b, obstacles: Sequence[Polygon], *, radius_m: float, clear
             region = shapely.union_all([
                 shapely.convex_hull(shapely.union_all([disc, start])),
                 shapely.convex_hull(shapely.union_all([disc, shapely.Point(*b)]))])
-            d = math.inf if union is None else float(region.distance(union))
+            d = float(np.min(shapely.distance(region, arr))) if len(arr) else math.inf
             if d >= clearance_m and (best is None or d > best[2]):
                 # n is to the left of the leg: a circle on the left turns counter-clockwise
                 best = ((float(c[0]), float(c[1])), -side, d)

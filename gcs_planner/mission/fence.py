@@ -351,10 +351,12 @@ def build_route_fence(
     obstacles = [part for poly in obstacle_map.obstacles for part in _parts(poly)]
     route = shapely.LineString(np.asarray(route_xy, float))
     region = shapely.union_all([route, *corridor]).buffer(float(buffer_m))
-    dist = [float(route.distance(o)) for o in obstacles]
-    order = sorted(range(len(obstacles)), key=lambda i: dist[i])
+    arr = np.asarray(obstacles, dtype=object)
+    dist = shapely.distance(route, arr) if len(arr) else np.zeros(0)  # vectorised: big maps
+    order = [int(i) for i in np.argsort(dist, kind="stable")]
     if mode == "route":
-        chosen = [i for i in order if region.intersects(obstacles[i])]
+        near = shapely.intersects(region, arr) if len(arr) else np.zeros(0, bool)
+        chosen = [i for i in order if near[i]]
     else:
         chosen = order
     base = build_fence(frame=frame, area=area, obstacles=(), firmware=firmware, vehicle=vehicle,
@@ -370,7 +372,7 @@ def build_route_fence(
         n = _vertex_count(cov)
         if capacity_items is not None and used + n > capacity_items:
             dropped += 1
-            dropped_nearest = dist[i] if dropped_nearest is None else dropped_nearest
+            dropped_nearest = float(dist[i]) if dropped_nearest is None else dropped_nearest
             continue
         if n != _vertex_count(orient(Polygon(part.exterior), 1.0)):
             simplified += 1

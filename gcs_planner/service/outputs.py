@@ -100,8 +100,12 @@ def _straight_return_crossings(request, om, xy, home) -> list[float]:
     hx, hy, _ = om.frame.geodetic_to_enu(home.lat_deg, home.lon_deg, 0.0)
     leg = LineString([tuple(xy[-1]), (float(hx), float(hy))]).buffer(
         float(request.safety_margin_m) + 1e-6)
-    return [float(h) for o, h in zip(om.obstacles, om.heights_m, strict=True)
-            if leg.intersects(o)]
+    import shapely
+
+    if not len(om.obstacles):
+        return []
+    hit = shapely.intersects(leg, np.asarray(om.obstacles, dtype=object))
+    return [float(h) for h, x in zip(om.heights_m, hit, strict=True) if x]
 
 
 def _with_return_note(mission, request, crossed: list[float]):
