@@ -66,14 +66,30 @@ class MiniGcs:
             self.seen[msg.get_type()].append(msg)
         return msg
 
-    def wait(self, types: str | Iterable[str], timeout_s: float, cond=None):
-        """The next message of ``types`` (satisfying ``cond``), or None after ``timeout_s``."""
+    def wait(self, types: str | Iterable[str], timeout_s: float, cond=None, *, sim=None):
+        """The next message of ``types`` (satisfying ``cond``), or None after ``timeout_s``.
+
+        With ``sim`` (a :class:`sim.testing.SimProcess`), ``timeout_s`` is simulated time: the
+        wait ends when that much of the sim's clock has passed (or at a generous wall cap,
+        :func:`sim.testing.wall_cap_s`), so a loaded machine that slows the sim down does not
+        end it early."""
         wanted = {types} if isinstance(types, str) else set(types)
-        deadline = time.monotonic() + timeout_s
+        if sim is not None:
+            from sim.testing import wall_cap_s
+
+            sim_deadline = sim.sim_time_s() + timeout_s
+            deadline = time.monotonic() + wall_cap_s(timeout_s, sim.speedup)
+            next_check = time.monotonic() + 0.5
+        else:
+            deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             msg = self.poll(min(0.1, max(deadline - time.monotonic(), 0.001)))
             if msg is not None and msg.get_type() in wanted and (cond is None or cond(msg)):
                 return msg
+            if sim is not None and time.monotonic() >= next_check:
+                if sim.sim_time_s() >= sim_deadline:
+                    return None
+                next_check = time.monotonic() + 0.5
         return None
 
     def connect(self, timeout_s: float = 10.0):

@@ -34,9 +34,13 @@ def standin_init(map_path: str, preset: str | None) -> dict:
 
 
 def standin_run(context: dict, request: dict, out_dir: Path, progress) -> dict:
-    """Plan stand-in: x_m == 666 → no path; x_m == 777 → unverified; else a verified plan."""
+    """Plan stand-in: x_m == 666 → no path; x_m == 777 → unverified; else a verified plan
+    (x_m == 555: a second, final progress report at once, which the worker's 0.2 s throttle
+    keeps off the progress queue)."""
     start = request.get("start") or {}
     progress({"stage": "seed", "fraction": 0.5, "message": "stand-in"})
+    if start.get("x_m") == 555.0:
+        progress({"stage": "outputs", "fraction": 1.0, "message": "stand-in"})
     if start.get("x_m") == 666.0:
         raise NoPathError("no channel wide enough at 20.7 m", radius_m=20.7)
     verified = start.get("x_m") != 777.0
@@ -153,6 +157,16 @@ def test_malformed_json_is_rejected(api) -> None:
     assert "json" in r.text.lower()
     r = client.post("/v1/plans/p-nope/upload", json={"system_id": 0})
     assert r.status_code == 422 and "system_id" in r.text
+
+
+def test_a_finished_plan_shows_its_final_progress(api) -> None:
+    """The queue's progress reports are throttled and can trail the result: the result carries
+    the last report, and a done plan shows it (never an earlier stage, never none)."""
+    client, _daemon, _token, _ = api
+    plan_id = client.post("/v1/plans", json={**GOOD, "start": "555m,20m"}).json()["id"]
+    body = wait_plan(client, plan_id)
+    assert body["state"] == "done"
+    assert body["progress"] == {"stage": "outputs", "fraction": 1.0, "message": "stand-in"}
 
 
 def test_plan_lifecycle_files_and_traversal(api) -> None:

@@ -70,7 +70,9 @@ def test_plane_square_cross_track_within_3m_and_tlog_reads_back(sim_factory, tmp
         assert gcs.command(400, 1).result == 0
         assert gcs.command(300).result == 0              # MISSION_START → AUTO
         last = len(items) - 1
-        assert gcs.wait("MISSION_ITEM_REACHED", 120.0, lambda m: m.seq == last) is not None
+        # ~2.2 km of route at 9 m/s: 250 s of flight; twice that in simulated time
+        assert gcs.wait("MISSION_ITEM_REACHED", 500.0, lambda m: m.seq == last,
+                        sim=sim) is not None, sim.state()
     sim.stop()
 
     # --- read the tlog back with pymavlink ---------------------------------------------------

@@ -92,7 +92,7 @@ def test_ardupilot_legacy_client_full_flight(sim_factory):
         assert ack.result == 0
         reached = []
         while len(reached) < 5:
-            msg = gcs.wait("MISSION_ITEM_REACHED", 30.0)
+            msg = gcs.wait("MISSION_ITEM_REACHED", 30.0 * sim.speedup, sim=sim)
             assert msg is not None, f"stalled after {reached}; {sim.state()}"
             reached.append(msg.seq)
         assert reached == [1, 2, 3, 4, 5]

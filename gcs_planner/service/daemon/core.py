@@ -218,7 +218,7 @@ class Daemon:
                                          only_if=frozenset({PlanState.QUEUED})):
                 self._log("plan.planning", plan_id=plan_id, data=payload)
         else:
-            self.store.set_plan_progress(plan_id, payload)
+            self.store.set_plan_progress(plan_id, payload)  # dropped once the plan has ended
 
     def _on_plan_done(self, plan_id: str, future: cf.Future) -> None:
         with self._futures_lock:
@@ -260,8 +260,10 @@ class Daemon:
             state = PlanState.FAILED
         else:
             state = PlanState.DONE
+        final = result.get("progress")  # the queue's reports can trail the result
         self.store.set_plan_state(plan_id, state, status=status, verified=verified,
-                                  plan_json=plan_json, files=files, error=result.get("error"))
+                                  plan_json=plan_json, files=files, error=result.get("error"),
+                                  progress=final if isinstance(final, dict) else None)
         self._log(f"plan.{state.value}", plan_id=plan_id,
                   data={"status": status, "verified": verified, "error": result.get("error")},
                   level=logging.INFO if state is PlanState.DONE else logging.WARNING)

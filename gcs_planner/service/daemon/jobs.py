@@ -107,23 +107,29 @@ def _run_job(run_fn, plan_id: str, request: dict[str, Any], out_dir: str) -> dic
     q = _WORKER["progress_q"]
     q.put((plan_id, "started", {"pid": os.getpid()}))
     last = [0.0]
+    final: list[dict[str, Any] | None] = [None]   # the last report, throttled or not
 
     def progress(value: Any) -> None:
+        final[0] = payload = progress_payload(value)
         now = time.monotonic()
         if now - last[0] >= 0.2:
             last[0] = now
-            q.put((plan_id, "progress", progress_payload(value)))
+            q.put((plan_id, "progress", payload))
+
+    def with_progress(result: dict[str, Any]) -> dict[str, Any]:
+        # the queue's reports can trail the result: the result carries the final one
+        return {**result, "progress": final[0]} if final[0] is not None else result
 
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     if "init_error" in _WORKER:
         return {"status": "failed", "verified": False, "plan_json": None, "files": [],
                 "error": _WORKER["init_error"], "error_type": "ContextError", "exit_code": 2}
     try:
-        return run_fn(_WORKER["context"], request, Path(out_dir), progress)
+        return with_progress(run_fn(_WORKER["context"], request, Path(out_dir), progress))
     except Exception as exc:  # the worker turns every failure into a result the daemon stores
         if not _is_planner_error(exc):
             log.error("plan %s crashed: %s", plan_id, traceback.format_exc())
-        return {
+        return with_progress({
             "status": "failed",
             "verified": False,
             "plan_json": None,
@@ -131,7 +137,7 @@ def _run_job(run_fn, plan_id: str, request: dict[str, Any], out_dir: str) -> dic
             "error": f"{type(exc).__name__}: {exc}",
             "error_type": type(exc).__name__,
             "exit_code": getattr(exc, "exit_code", 1),
-        }
+        })
 
 
 def _noop() -> int:

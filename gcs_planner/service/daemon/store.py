@@ -198,9 +198,11 @@ class Store:
         plan_json: dict[str, Any] | None = None,
         files: list[str] | None = None,
         error: str | None = None,
+        progress: dict[str, Any] | None = None,
         only_if: frozenset[PlanState] | None = None,
     ) -> bool:
-        """Move a plan to ``state`` (and record its result); ``only_if`` guards the transition.
+        """Move a plan to ``state`` (and record its result and final ``progress``); ``only_if``
+        guards the transition.
 
         Returns whether the row changed.
         """
@@ -213,7 +215,8 @@ class Store:
             self._db.execute(
                 "UPDATE plans SET state = ?, updated_s = ?, status = COALESCE(?, status), "
                 "verified = COALESCE(?, verified), plan_json = COALESCE(?, plan_json), "
-                "files_json = COALESCE(?, files_json), error = COALESCE(?, error) WHERE id = ?",
+                "files_json = COALESCE(?, files_json), error = COALESCE(?, error), "
+                "progress_json = COALESCE(?, progress_json) WHERE id = ?",
                 (
                     state.value,
                     self._clock(),
@@ -222,6 +225,7 @@ class Store:
                     _dump(plan_json),
                     _dump(files),
                     error,
+                    _dump(progress),
                     plan_id,
                 ),
             )
@@ -247,7 +251,15 @@ class Store:
             return self._db.execute(f"SELECT * FROM {table} WHERE id = ?", (row_id,)).fetchone()
 
     def set_plan_progress(self, plan_id: str, progress: dict[str, Any]) -> None:
-        self._set_progress("plans", plan_id, progress)
+        """Progress of a queued or planning plan; a report that trails the plan's end (the
+        worker's queue can lag its result) is dropped, so the final progress stands."""
+        with self._lock:
+            self._db.execute(
+                "UPDATE plans SET progress_json = ?, updated_s = ? WHERE id = ? "
+                "AND state IN (?, ?)",
+                (_dump(progress), self._clock(), plan_id, PlanState.QUEUED.value,
+                 PlanState.PLANNING.value),
+            )
 
     def get_plan(self, plan_id: str) -> PlanRecord | None:
         row = self._get_row("plans", plan_id)
