@@ -23,6 +23,9 @@ up to ~250 corridor triangles), cold and warm, heading scenario: the ``scaling``
 
 ``--trapezoid``: the uniform-trapezoid transcription baseline (slow; off by default).
 
+``targets_met``: the issue's targets against the medians (absolute ones by wall time; the ratios
+by wall and by CPU time — on a busy machine only the CPU ratios carry over).
+
     .venv/bin/python bench/ocp.py [--runs 5] [--baseline REV | --no-baseline] [--scaling] [--out FILE]
 """
 
