@@ -88,9 +88,12 @@ import gcs_planner.service.pipeline as P
 import gcs_planner.service.outputs as O
 import gcs_planner.planning as PL
 import gcs_planner.trajectory
-try:
+import os
+# the baseline tree has no plan package: do not let the editable install's finder bring in the
+# current tree's (it imports names the baseline's trajectory package lacks)
+if os.path.isdir(os.path.join(os.getcwd(), "gcs_planner", "plan")):
     import gcs_planner.plan as PB
-except ImportError:  # the baseline has no plan package
+else:
     PB = None
 marks["imports_s"] = time.perf_counter() - t0
 def wrap(mod, name, key):
