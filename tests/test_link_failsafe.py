@@ -12,6 +12,7 @@ from gcs_planner.link.watch import (
     WatchAction,
     WatchGeometry,
     link_loss_failsafe,
+    rtl_altitude_param,
     straight_home_crossings,
 )
 from sim.params import ParamStore
@@ -60,3 +61,15 @@ def test_straight_home_crossings_counts_towers_between_the_route_and_home():
     geom = WatchGeometry.build(frame, path, [tower, far])
     assert straight_home_crossings(geom) == 1
     assert straight_home_crossings(WatchGeometry.build(frame, path, [far])) == 0
+
+
+@pytest.mark.parametrize(("firmware", "vehicle", "name", "value"), [
+    ("ardupilot", "copter", "RTL_ALT", 18288.0), ("ardupilot", "plane", "RTL_ALTITUDE", 182.88),
+    ("px4", "copter", "RTL_RETURN_ALT", 182.88), ("px4", "plane", "RTL_RETURN_ALT", 182.88)])
+def test_rtl_altitude_parameter_per_firmware_and_the_sim_flies_rtl_at_it(firmware, vehicle,
+                                                                        name, value):
+    got_name, got_value, integer = rtl_altitude_param(firmware, vehicle, 182.88)
+    assert (got_name, got_value, integer) == (name, pytest.approx(value), False)
+    store = ParamStore(firmware, vehicle, 1, 9.0)
+    assert store.set(name, got_value) is not None
+    assert store.rtl_alt_m() == pytest.approx(182.88)

@@ -83,6 +83,9 @@ def test_fence_too_large_is_refused_and_the_route_fence_fits_and_flies(
     out = capsys.readouterr()
     assert code == 0, out.err
     assert "mission complete" in out.out and "RTL under way" in out.out
+    # the vehicle's RTL altitude was set to the plan's cruise altitude before the flight
+    rtl = "RTL_RETURN_ALT = 182.88" if autopilot == "px4" else "RTL_ALT = 18288"
+    assert f"parameter {rtl} (RTL at the cruise altitude 183 m)" in out.out, out.out
     state = sim.state()
     sim.stop()
     assert state["fence_count"] == route_doc["mission"]["fence_items"]

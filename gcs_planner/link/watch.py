@@ -521,3 +521,37 @@ def apply_link_loss_failsafe(session: Any, settings: WatchSettings) -> tuple[str
         return (f"link-loss failsafe not set ({exc}); on a lost link the vehicle does what its "
                 f"own parameters say"), False
     return line, True
+
+
+def rtl_altitude_param(firmware: Any, vehicle: Any, alt_rel_home_m: float
+                       ) -> tuple[str, float, bool]:
+    """The parameter (name, value in its unit, integer) that sets the altitude of a return to
+    launch to ``alt_rel_home_m`` above home: ArduCopter ``RTL_ALT`` (cm; it returns at the
+    higher of it and its altitude), ArduPlane ``RTL_ALTITUDE`` (m; it climbs *or descends* to
+    it, default 100 m), PX4 ``RTL_RETURN_ALT`` (m; it climbs to it)."""
+    fw = getattr(firmware, "value", firmware)
+    kind = getattr(vehicle, "value", vehicle)
+    if fw == "px4":
+        return "RTL_RETURN_ALT", float(alt_rel_home_m), False
+    if kind == "plane":
+        return "RTL_ALTITUDE", float(alt_rel_home_m), False
+    return "RTL_ALT", float(round(alt_rel_home_m * 100.0)), False
+
+
+def apply_rtl_altitude(session: Any, plan: Any) -> tuple[str, bool]:
+    """Set the vehicle's RTL altitude to the plan's cruise altitude (an RTL — the mission's
+    end, the watch's action or a failsafe — then returns at the altitude the plan was checked
+    at, never lower); returns (the line to report, whether it was set)."""
+    b = getattr(plan, "bundle", None)
+    alt = getattr(getattr(b, "query", None), "cruise_alt_rel_home_m", None)
+    if alt is None:  # a bare mission file: its highest position item
+        first = 1 if plan.mission.firmware.value == "ardupilot" else 0
+        alt = max((float(it.z) for it in plan.mission.items[first:]), default=0.0)
+    if not alt > 0:
+        return "RTL altitude not set (the plan has no cruise altitude)", False
+    name, value, integer = rtl_altitude_param(session.firmware, session.vehicle, alt)
+    try:
+        got = session.commander().set_param(name, value, integer=integer)
+    except LinkError as exc:
+        return f"RTL altitude not set ({exc}): the vehicle returns at its own", False
+    return f"parameter {name} = {got:g} (RTL at the cruise altitude {alt:.0f} m)", True

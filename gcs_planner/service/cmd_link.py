@@ -295,6 +295,14 @@ def _set_link_loss_failsafe(session, watch) -> None:
     print(line if ok else f"warning: {line}", file=sys.stdout if ok else sys.stderr)
 
 
+def _set_rtl_altitude(session, plan) -> None:
+    """The vehicle's RTL altitude = the plan's cruise altitude (warned about when not set)."""
+    from gcs_planner.link.watch import apply_rtl_altitude
+
+    line, ok = apply_rtl_altitude(session, plan)
+    print(line if ok else f"warning: {line}", file=sys.stdout if ok else sys.stderr)
+
+
 def _report_watch(watch) -> None:
     if watch is None:
         return
@@ -335,6 +343,7 @@ def run_fly(args: argparse.Namespace) -> int:
             if line:
                 print(line)
             _set_link_loss_failsafe(session, watch)
+        _set_rtl_altitude(session, plan)
         try:
             if args.mode == "mission":
                 session.check_startable(plan.mission)  # refused before its mission is replaced

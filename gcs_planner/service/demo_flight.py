@@ -91,7 +91,12 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
     from gcs_planner.link.preflight import plan_profile, run_preflight
     from gcs_planner.link.session import VehicleSession
     from gcs_planner.link.vehicle import mission_complete_seq
-    from gcs_planner.link.watch import FlightWatch, watch_settings
+    from gcs_planner.link.watch import (
+        FlightWatch,
+        apply_link_loss_failsafe,
+        apply_rtl_altitude,
+        watch_settings,
+    )
     from gcs_planner.mission.items import Firmware, VehicleKind
     from gcs_planner.plan import read_bundle
     from gcs_planner.replay.conformance import compare_flight
@@ -122,6 +127,9 @@ def fly_in_sitl(plan_dir: Path, out_dir: Path, *, autopilot: str = "ardupilot",
             say(f"flight watch: {watch.describe()}")
             line = session.set_loiter_radius(watch.settings.hold_radius_m)
             if line:
+                say(line)
+            for line, _ in (apply_link_loss_failsafe(session, watch.settings),
+                            apply_rtl_altitude(session, plan)):
                 say(line)
             results = session.upload(plan, fence=True, verify=True)
             say(f"uploaded and read back: {', '.join(_describe(r) for r in results)}")

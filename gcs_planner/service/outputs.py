@@ -86,10 +86,6 @@ def _route_fence(request, om, xy, seed, limits):
     return fence
 
 
-#: The parameter that sets the altitude of a return to launch, per firmware and vehicle.
-RTL_ALTITUDE_PARAMS = {("ardupilot", "copter"): "RTL_ALT (cm)",
-                       ("ardupilot", "plane"): "RTL_ALTITUDE (m; ALT_HOLD_RTL cm before 4.5)",
-                       ("px4", "copter"): "RTL_RETURN_ALT (m)", ("px4", "plane"): "RTL_RETURN_ALT (m)"}
 
 
 def _straight_return_crossings(request, om, xy, home) -> list[float]:
@@ -115,12 +111,14 @@ def _with_return_note(mission, request, crossed: list[float]):
 
     if request.end_action.value != "rtl":
         return mission
-    param = RTL_ALTITUDE_PARAMS[(request.firmware.value, request.vehicle.value)]
+    from gcs_planner.link.watch import rtl_altitude_param
+
+    param = rtl_altitude_param(request.firmware, request.vehicle, 1.0)[0]
     if not crossed:
         note = (f"RTL: the straight return from the goal to home keeps "
-                f"{request.safety_margin_m:g} m from every obstacle; keep the vehicle's RTL "
-                f"altitude ({param}) at the cruise altitude "
-                f"{request.cruise_alt_rel_home_m:.0f} m or above")
+                f"{request.safety_margin_m:g} m from every obstacle at the cruise altitude: `fly` "
+                f"sets the vehicle's RTL altitude ({param}) to "
+                f"{request.cruise_alt_rel_home_m:.0f} m")
     else:
         note = (f"RTL: the straight line from the goal to home crosses {len(crossed)} "
                 f"obstacle(s) up to {max(crossed):.0f} m tall, so the mission flies the route "

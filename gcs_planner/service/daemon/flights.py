@@ -168,10 +168,11 @@ class VehicleJob:
         line = session.set_loiter_radius(watch.settings.hold_radius_m)
         if line:
             self.result.setdefault("notes", []).append(line)
-        from gcs_planner.link.watch import apply_link_loss_failsafe
+        from gcs_planner.link.watch import apply_link_loss_failsafe, apply_rtl_altitude
 
-        line, _ = apply_link_loss_failsafe(session, watch.settings)  # as `fly` does
-        self.result.setdefault("notes", []).append(line)
+        for line, _ in (apply_link_loss_failsafe(session, watch.settings),  # as `fly` does
+                        apply_rtl_altitude(session, plan)):
+            self.result.setdefault("notes", []).append(line)
         steps: list[str] = self.result.setdefault("start", [])
 
         def on_step(st: Any) -> None:
