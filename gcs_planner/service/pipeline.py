@@ -13,6 +13,7 @@ A trajectory that fails verification is never turned into a mission: the bundle 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, is_dataclass, replace
@@ -169,18 +170,17 @@ class PlanContext:
 def grow_obstacles(obstacles, area, margin_m: float) -> list:
     """Footprints grown by ``margin_m`` (mitred, so every point outside is at least ``margin_m``
     from the original), merged where they meet, holes filled, clipped to the area."""
-    if margin_m <= 0:
+    if margin_m <= 0 or not len(obstacles):
         return list(obstacles)
+    import numpy as np
     import shapely
-    from shapely.geometry import Polygon
 
-    grown = shapely.unary_union([shapely.buffer(o, margin_m, join_style="mitre",
-                                                mitre_limit=10.0) for o in obstacles])
-    grown = shapely.intersection(grown, area)
-    out = []
-    for g in getattr(grown, "geoms", [grown]):
-        if isinstance(g, Polygon) and not g.is_empty and g.area > 0:
-            out.append(Polygon(g.exterior.coords))
+    from gcs_planner.maps.obstacles import _merge_and_clip
+
+    grown = shapely.buffer(np.asarray(list(obstacles), dtype=object), margin_m,
+                           join_style="mitre", mitre_limit=10.0)
+    # only grown footprints that meet are united (one spatial query, not a union of 14,000)
+    out, _, _ = _merge_and_clip(list(grown), [math.nan] * len(grown), area, 1e-9)
     return out
 
 
@@ -371,8 +371,9 @@ def _seed_of(trajectory, seed, seed_other):
 #: (the exact reference needs r > 0; 1 mm changes a length by micrometres per corner).
 FREE_CLEARANCE_M = 1e-6
 #: Corner budgets of the exact references (their build grows with the square of the corners
-#: near the route): the obstacle-free lower bound always gets the full budget; the clearance-r
-#: reference (the seed's yardstick, not a bound on the optimum) a small one for a seed plan.
+#: near the route): an optimal plan gives both the full budget; a seed plan (which solves no
+#: optimum to bound: the references are its report, not its route) gives both a small one,
+#: so that they stay a fraction of the plan's time (``computation`` says when one was skipped).
 REFERENCE_CORNER_BUDGET = 1500
 SEED_REFERENCE_CORNER_BUDGET = 300
 
@@ -393,11 +394,9 @@ def _bounds(context: PlanContext, start_xy, goal_xy, radius_m: float, speed_max_
     area = context.obstacle_map.area
     computation: dict = {}
     lengths: list[float | None] = []
-    for key, r, budget in (
-            ("seed_clearance_shortest", radius_m,
-             REFERENCE_CORNER_BUDGET if method is Method.OPTIMAL
-             else SEED_REFERENCE_CORNER_BUDGET),
-            ("lower_bound", FREE_CLEARANCE_M, REFERENCE_CORNER_BUDGET)):
+    budget = (REFERENCE_CORNER_BUDGET if method is Method.OPTIMAL
+              else SEED_REFERENCE_CORNER_BUDGET)
+    for key, r in (("seed_clearance_shortest", radius_m), ("lower_bound", FREE_CLEARANCE_M)):
         t0 = time.perf_counter()
         try:
             length, info = bounded_shortest_length_m(obstacles, area, start_xy, goal_xy, r,
