@@ -200,8 +200,9 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
                         ("done", "failed", "interrupted"), 30)
         assert up["state"] == "done" and up["verified"], up
         # every position the page moved the marker to is in its track (the marker is the last)
-        track = b.js("return gcsApp.tracks[1].map(q => [q[0], q[1]])")
-        marker = b.js("const p = gcsApp.vehicleMarkers[1].getLatLng(); return [p.lat, p.lng];")
+        # (one script, one snapshot: the vehicle keeps reporting after the mission's end)
+        track, marker = b.js("const p = gcsApp.vehicleMarkers[1].getLatLng();"
+                             "return [gcsApp.tracks[1].map(q => [q[0], q[1]]), [p.lat, p.lng]];")
         assert track[-1] == marker
         print(f"{len(samples)} marker positions polled, {len(track)} in the page's track")
         lat, lon = np.array(track).T
@@ -213,7 +214,11 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
         assert along.max() > 0.85 * route.length, "the marker did not get near the goal"
         # a copter takes off over the start and follows the route
         assert np.median(off) < 15.0 and np.mean(off < 30.0) > 0.8, np.round(off, 1).tolist()
-        # moving along the route: seen on its way (not only at the ends), progress growing
+        # moving along the route: seen on its way (not only at the ends), progress growing.
+        # The mission's end action flies the route back to the start (the straight way home
+        # crosses towers above the cruise altitude): the outbound part ends at the goal.
+        outbound = slice(0, int(np.argmax(along)) + 1)
+        along, off = along[outbound], off[outbound]
         mid = (along > 0.1 * route.length) & (along < 0.9 * route.length)
         assert mid.sum() >= 5, np.round(along).tolist()
         steps = np.diff(along[mid])
