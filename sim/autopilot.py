@@ -100,7 +100,7 @@ class Autopilot:
                                        else VehicleProfile.copter())
         self.frame = LocalFrame(cfg.home_lat_deg, cfg.home_lon_deg)
         self.params = ParamStore(cfg.autopilot, cfg.vehicle, cfg.sysid, self.profile.cruise_m_s)
-        self._set_fence_action_param(cfg.fence_action)
+        self.params.set_fence_action(cfg.fence_action)
         if self.params.has("AUTO_OPTIONS"):
             self.params.set("AUTO_OPTIONS", cfg.auto_options)
         self.sysid = cfg.sysid
@@ -150,24 +150,11 @@ class Autopilot:
     def _new_vehicle(self) -> FlightController:
         fc = FlightController(self.profile, self.codec, self.params, self.frame,
                               self.cfg.home_alt_m, t0_s=self.t_s)
-        fc.fence_action = self._fence_action_from_params()
+        fc.fence_action = self.params.fence_action()
         fc.gps_fix_type = self.cfg.gps_fix_type
         fc.gps_satellites = 14 if self.cfg.gps_fix_type >= 3 else 0
         fc.position_ready_t_s = self.t_s + self.cfg.ekf_delay_s
         return fc
-
-    def _set_fence_action_param(self, action: str) -> None:
-        if self.cfg.autopilot == "px4":
-            self.params.set("GF_ACTION", {"report": 1, "hold": 2, "rtl": 3, "land": 5}[action])
-        else:
-            self.params.set("FENCE_ACTION", {"report": 0, "rtl": 1, "land": 2, "hold": 5}[action])
-
-    def _fence_action_from_params(self) -> str:
-        if self.cfg.autopilot == "px4":
-            return {2: "hold", 3: "rtl", 4: "land", 5: "land"}.get(
-                int(self.params.get("GF_ACTION")), "report")
-        return {1: "rtl", 2: "land", 3: "rtl", 4: "hold", 5: "hold"}.get(
-            int(self.params.get("FENCE_ACTION")), "report")
 
     def home_alt_amsl_m(self) -> float:
         return self.cfg.home_alt_m + self.fc.home_alt_rel_m
@@ -230,14 +217,9 @@ class Autopilot:
         if msg_id == 22:  # PARAM_VALUE: param2 = index
             p = self.params.by_index(int(a.p2))
             if p is not None:
-                self._send_param(p)
+                self.emit(self.params.value_message(p))
                 return True
         return False
-
-    def _send_param(self, p) -> None:
-        self.emit(mav.MAVLink_param_value_message(
-            p.name.encode(), self.params.encode_value(p), p.ptype, len(self.params),
-            self.params.index_of(p.name)))
 
     # --- input ---------------------------------------------------------------------------------
     def _for_us(self, msg) -> bool:
@@ -275,13 +257,13 @@ class Autopilot:
                 11, mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED, 0, 0, *peer))
         elif kind == "PARAM_REQUEST_LIST":
             for p in self.params.all():
-                self._send_param(p)
+                self.emit(self.params.value_message(p))
         elif kind == "PARAM_REQUEST_READ":
             name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
             p = self.params.by_index(msg.param_index) if msg.param_index >= 0 else (
                 self.params.by_index(self.params.index_of(name)))
             if p is not None:
-                self._send_param(p)
+                self.emit(self.params.value_message(p))
         elif kind == "PARAM_SET":
             self._on_param_set(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
@@ -300,10 +282,10 @@ class Autopilot:
         p = self.params.set(name, value)
         assert p is not None
         if name in ("GF_ACTION", "FENCE_ACTION"):
-            self.fc.fence_action = self._fence_action_from_params()
+            self.fc.fence_action = self.params.fence_action()
         if name in ("FW_AIRSPD_TRIM", "MPC_XY_CRUISE", "AIRSPEED_CRUISE", "WPNAV_SPEED"):
             self.fc.cruise_m_s = self.params.cruise_m_s()
-        self._send_param(p)
+        self.emit(self.params.value_message(p))
 
     # --- faults --------------------------------------------------------------------------------
     def schedule_reboot(self, duration_s: float, keep_mission: bool | None = None) -> None:

@@ -149,6 +149,27 @@ class ParamStore:
     def sysid(self) -> int:
         return int(self.get("MAV_SYS_ID" if self.autopilot == "px4" else "SYSID_THISMAV"))
 
+    def value_message(self, p: Param):
+        """PARAM_VALUE of ``p`` (its value encoded as the firmware sends it)."""
+        return mav.MAVLink_param_value_message(p.name.encode(), self.encode_value(p), p.ptype,
+                                               len(self), self.index_of(p.name))
+
+    def set_fence_action(self, action: str) -> None:
+        """The fence breach action ("report" | "hold" | "rtl" | "land") as the firmware's
+        parameter: PX4 GF_ACTION, ArduPilot FENCE_ACTION."""
+        if self.autopilot == "px4":
+            self.set("GF_ACTION", {"report": 1, "hold": 2, "rtl": 3, "land": 5}[action])
+        else:
+            self.set("FENCE_ACTION", {"report": 0, "rtl": 1, "land": 2, "hold": 5}[action])
+
+    def fence_action(self) -> str:
+        """The fence breach action the parameters select (see :meth:`set_fence_action`)."""
+        if self.autopilot == "px4":
+            return {2: "hold", 3: "rtl", 4: "land", 5: "land"}.get(
+                int(self.get("GF_ACTION")), "report")
+        return {1: "rtl", 2: "land", 3: "rtl", 4: "hold", 5: "hold"}.get(
+            int(self.get("FENCE_ACTION")), "report")
+
     def gcs_failsafe(self) -> tuple[str | None, float]:
         """The ground-station-loss failsafe: (action "hold" | "rtl" | "land", or None when off;
         timeout s).  ArduCopter FS_GCS_ENABLE / FS_GCS_TIMEOUT (1-3, 6 RTL; 4, 5 land; 7 brake),
