@@ -162,8 +162,10 @@ def test_safety_margin_is_kept_from_the_original_footprints(tmp_path):
     assert outcome.verification.min_obstacle_distance_m >= 5.0
     assert outcome.objective_s >= outcome.bounds.corridor_bound_s >= outcome.bounds.lower_bound_s
     # compute time in full: both blended candidates are listed with their own times, and the
-    # plan's compute time covers them all (pruned candidates cost 0 s)
+    # plan's compute time covers them all (pruned candidates cost 0 s; a candidate solved in a
+    # parallel worker overlaps the other, and the plan says so)
     opt = outcome.optimal
     assert len(opt.blend_candidates) == 2 and opt.blend_chosen in {c.label for c in opt.blend_candidates}
     times = [c.solve_time_s or 0.0 for c in opt.blend_candidates]
-    assert opt.compute_time_s >= sum(times) - 1e-9 and opt.compute_time_s >= opt.solve_time_s
+    covered = max(times) if opt.blend_parallel else sum(times)
+    assert opt.compute_time_s >= covered - 1e-9 and opt.compute_time_s >= opt.solve_time_s

@@ -182,8 +182,10 @@ class BlendCandidate:
 class OptimalSummary:
     """The optimal-control solve: objective (s), solver figures, compute time (s).
 
-    ``solve_time_s`` is the kept solve's own time; ``compute_time_s`` is what the plan cost in
-    total (both blended candidates in the speed scenario; equal to ``solve_time_s`` otherwise).
+    ``solve_time_s`` is the kept solve's own time; ``compute_time_s`` is the wall time the
+    optimal stage took in total (both blended candidates in the speed scenario; equal to
+    ``solve_time_s`` otherwise).  With ``blend_parallel`` the second candidate ran in a worker
+    process beside the first, so the total is less than the candidates' times summed.
     """
 
     objective_s: float | None = None
@@ -194,6 +196,7 @@ class OptimalSummary:
     solver_status: str | None = None
     blend_chosen: str | None = None
     blend_candidates: tuple[BlendCandidate, ...] = ()
+    blend_parallel: bool = False
 
 
 @dataclass(frozen=True)

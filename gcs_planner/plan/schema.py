@@ -15,7 +15,8 @@ Every key is SI with the unit in its name.  Top level:
   ``retimed_objective_s``, ``query_ms``, ``corridor_triangles``, ``search``,
   ``dynamically_feasible`` and ``worst_violation`` (``quantity``, ``value``, ``limit``, ``t_s``);
 - ``optimal`` (null for a seed plan): ``objective_s``, ``solve_time_s`` (the kept solve),
-  ``compute_time_s`` (all solves, both blended candidates included), ``iterations``,
+  ``compute_time_s`` (wall time of all solves, both blended candidates included; with
+  ``blend.parallel`` the second ran in a worker process beside the first), ``iterations``,
   ``mesh_refinements``, ``solver_status``, the verification (``verified``,
   ``max_reintegration_error_m``, ``min_obstacle_distance_m``, ``bounds_ok``, ``error``,
   ``control_violation_rel``, ``control_peak_excess_rel``) and, in
@@ -123,7 +124,7 @@ def _optimal_json(o: OptimalSummary, v: PlanVerification | None) -> dict:
         if v.error:
             out["error"] = v.error
     if o.blend_candidates:
-        out["blend"] = {"chosen": o.blend_chosen, "candidates": [
+        out["blend"] = {"chosen": o.blend_chosen, "parallel": o.blend_parallel, "candidates": [
             {k: val for k, val in (("label", c.label), ("seed_radius_m", c.seed_radius_m),
                                    ("objective_s", c.objective_s), ("verified", c.verified),
                                    ("solve_time_s", c.solve_time_s), ("error", c.error))
@@ -274,7 +275,8 @@ def _read_optimal(o: Mapping | None, status: PlanStatus, version: int, where: st
             mesh_refinements=None if o.get("mesh_refinements") is None
             else int(o["mesh_refinements"]),
             solver_status=None if o.get("solver_status") is None else str(o["solver_status"]),
-            blend_chosen=blend.get("chosen"), blend_candidates=candidates)
+            blend_chosen=blend.get("chosen"), blend_candidates=candidates,
+            blend_parallel=bool(blend.get("parallel", False)))
     except (TypeError, ValueError, AttributeError) as exc:
         raise PlanFileError(f"plan.json: optimal: {exc}", path=where) from None
     verified = o.get("verified")

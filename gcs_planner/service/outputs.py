@@ -213,7 +213,7 @@ def build_bundle(*, request, status, error, om, context, limits, seed, seed_othe
                 compute_time_s=extra.get("compute_time_s", float(result.solve_time_s)),
                 iterations=int(result.iterations), mesh_refinements=int(result.mesh_refinements),
                 solver_status=str(result.solver_status), blend_chosen=extra.get("chosen"),
-                blend_candidates=candidates)
+                blend_candidates=candidates, blend_parallel=bool(extra.get("parallel", False)))
             verification = PlanVerification(
                 verified=bool(v.verified), max_reintegration_error_m=float(v.max_reintegration_error_m),
                 min_obstacle_distance_m=float(v.min_obstacle_distance_m), bounds_ok=bool(v.bounds_ok),

@@ -467,7 +467,8 @@ def _solve(seed, seed_other, limits, scenario, om, report, safety_margin_m: floa
                                "objective_s": float(c.result.objective_s),
                                "verified": bool(c.result.verification.verified),
                                "solve_time_s": float(c.solve_time_s)})
-    return blended.best, {"chosen": blended.best_label, "candidates": candidates}
+    return blended.best, {"chosen": blended.best_label, "candidates": candidates,
+                          "parallel": bool(blended.parallel)}
 
 
 def describe_verification(v) -> str:
