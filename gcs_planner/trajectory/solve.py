@@ -304,6 +304,7 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
         PositionBudget,
         RefinementSettings,
         interval_errors,
+        pass_errors,
         refine_phase,
         switch_brackets,
         transfer,
@@ -355,8 +356,11 @@ def _solve_lgr(problem: OptimalControlProblem, timing: SeedTiming, options: Solv
             budget = PositionBudget(options.position_budget_fraction * options.verify_tolerance_m,
                                     out.objective_s, tol)
         starts = np.concatenate([[0.0], np.cumsum([ph.duration_s for ph in out.phases])])
-        errs = [interval_errors(problem, p, ph, position=budget, t0_s=float(starts[p]), tolerance=tol)
-                for p, ph in enumerate(out.phases)]
+        if budget is None:
+            errs = pass_errors(problem, out.phases, tolerance=tol)
+        else:
+            errs = [interval_errors(problem, p, ph, position=budget, t0_s=float(starts[p]), tolerance=tol)
+                    for p, ph in enumerate(out.phases)]
         worst = max(float(np.abs(e).max()) for e in errs)
         if log.isEnabledFor(logging.DEBUG):
             wp = int(np.argmax([np.abs(e).max() for e in errs]))
