@@ -63,6 +63,11 @@ class SolveOptions:
     verify_tolerance_m: float = 1.0
     #: integrator of the reported (independent) verification: scipy's solve_ivp (DOP853)
     verify_method: str = "solve_ivp"
+    #: solve_ivp's tolerances in the verification (were 1e-10 / 1e-9): its own error on the
+    #: Chicago routes (~1 km, 120 s) is then ~1e-5 m against the 1 m tolerance (reported errors
+    #: moved by < 1e-6 m) and the speed scenario's verification takes ~25 % less
+    verify_rtol: float = 1e-8
+    verify_atol: float = 1e-7
     #: integrator of the checks inside mesh refinement: "auto" = piecewise exact (fast)
     refine_check_method: str = "auto"
     safety_margin_m: float = 0.0
@@ -193,7 +198,8 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     ver = verify(control=hist, start_state=start_state, duration_s=float(starts[-1]), state_t_s=t_all,
                  state_xy_m=xy_all, limits=lim, scenario=problem.scenario, obstacles=obstacles,
                  tolerance_m=options.verify_tolerance_m, safety_margin_m=options.safety_margin_m,
-                 method=method, events_out=events_out, events_s=events_s, anchors=anchors)
+                 method=method, events_out=events_out, events_s=events_s, anchors=anchors,
+                 rtol=options.verify_rtol, atol=options.verify_atol)
     return arrays, ver
 
 

@@ -106,7 +106,8 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
            bounds_rel_tol: float = BOUNDS_REL_TOL,
            method: str = "solve_ivp", events_out: list[float] | None = None,
            events_s: Sequence[float] | None = None,
-           anchors: Sequence[tuple[float, Sequence[float]]] | None = None) -> Verification:
+           anchors: Sequence[tuple[float, Sequence[float]]] | None = None,
+           rtol: float = 1e-10, atol: float = 1e-9) -> Verification:
     """Re-integrate ``control`` and check error, clearance and bounds (see the module docstring).
 
     ``state_t_s`` / ``state_xy_m`` (n,), (n, 2) are the collocated positions to compare with.
@@ -124,7 +125,7 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
     phase is then re-integrated from its own collocated start state, so that the error measured
     is the phase's own and does not accumulate along the route (a heading error of 1e-3 rad
     early on would otherwise grow to 1 m over a kilometre); without them the whole trajectory is
-    integrated from ``start_state``.
+    integrated from ``start_state``.  ``rtol`` / ``atol``: solve_ivp's (where it integrates).
     """
     dense = np.arange(0.0, duration_s, dense_dt_s) if duration_s > 0 else np.zeros(0)
     t_all = np.unique(np.concatenate([state_t_s, dense, [duration_s]]))
@@ -136,7 +137,7 @@ def verify(*, control: ControlHistory, start_state: Sequence[float], duration_s:
         tb = float(anchors[i + 1][0]) if i + 1 < len(anchors) else float(duration_s)
         t_seg = t_all[(t_all >= ta) & (t_all <= tb)]
         hist = control if len(anchors) == 1 else control.window(ta, tb)
-        seg = reintegrate(hist, state_a, tb, t_seg, scenario, limits, method=method,
+        seg = reintegrate(hist, state_a, tb, t_seg, scenario, limits, method=method, rtol=rtol, atol=atol,
                           events_out=events_out, events_s=events_s)
         # the collocated states of (ta, tb] are compared with this phase's re-integration (the
         # phase's end with its own drift, not with the next phase's anchor)
