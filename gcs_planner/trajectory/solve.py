@@ -68,8 +68,11 @@ class SolveOptions:
     #: moved by < 1e-6 m) and the speed scenario's verification takes ~25 % less
     verify_rtol: float = 1e-8
     verify_atol: float = 1e-7
-    #: integrator of the checks inside mesh refinement: "auto" = piecewise exact (fast)
-    refine_check_method: str = "auto"
+    #: integrator of the checks inside mesh refinement: "solve_ivp" (the verification's own, so
+    #: that the last passing check *is* the reported verification, not repeated) or "auto"
+    #: (piecewise exact).  "solve_ivp" at verify_rtol took ~35 % less CPU a solve over the 8-query
+    #: Chicago suite than "auto" + a separate solve_ivp verification, same objectives and passes
+    refine_check_method: str = "solve_ivp"
     safety_margin_m: float = 0.0
     inset_m: float = 0.25
     guess_spacing_m: float = 1.0
