@@ -79,6 +79,30 @@ def test_path_geojson_px4_home_and_empty():
     assert path_geojson(FRAME) == {"type": "FeatureCollection", "features": []}
 
 
+def test_path_geojson_of_a_big_map_holds_the_obstacles_near_the_route_and_says_so():
+    from shapely.geometry import LineString
+
+    from gcs_planner.mission.geojson import OBSTACLES_ALL_MAX, OBSTACLES_NEAR_M
+
+    grid = [box(x, y, x + 10, y + 10) for x in range(-2497, 2500, 100)
+            for y in range(-2503, 2500, 100)]
+    assert len(grid) > OBSTACLES_ALL_MAX
+    xy = path_xy()
+    doc = path_geojson(FRAME, seed_xy_m=xy, obstacles=grid, obstacle_heights_m=[9.0] * len(grid))
+    shown = [f["properties"]["index"] for f in doc["features"]
+             if f["properties"]["kind"] == "obstacle"]
+    note = doc["obstacles_shown"]
+    assert note["total"] == len(grid) and note["shown"] == len(shown) < len(grid)
+    assert note["within_m"] == OBSTACLES_NEAR_M and "index" in note["note"]
+    route = LineString(xy)
+    near = {i for i, g in enumerate(grid) if g.distance(route) <= OBSTACLES_NEAR_M}
+    assert set(shown) == near  # every obstacle near the route, none farther
+    # a small map keeps every obstacle and no note
+    small = path_geojson(FRAME, seed_xy_m=xy, obstacles=grid[:10])
+    assert "obstacles_shown" not in small
+    assert sum(f["properties"]["kind"] == "obstacle" for f in small["features"]) == 10
+
+
 def test_kml_is_valid_xml_with_path_and_waypoints(tmp_path):
     plan = mission()
     p = write_kml(tmp_path / "m.kml", plan, frame=FRAME, path_xy_m=path_xy(),

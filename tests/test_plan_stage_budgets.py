@@ -122,6 +122,19 @@ def test_the_seed_stage_stops_at_its_budget(tmp_path, monkeypatch):
         run_plan(req, tmp_path / "p", write_figures=False)
 
 
+def test_the_outputs_stage_stops_inside_the_mission_waypoint_selection(tmp_path, monkeypatch):
+    """The mission's waypoint selection calls a checkpoint each pass: with a clock that
+    advances 1 s a reading and an outputs budget of 1.5 s, it stops there, named."""
+    from gcs_planner.service.pipeline import run_plan
+
+    monkeypatch.setattr(stages_mod, "_perf_counter", FakeClock(1.0))
+    req = chicago_paper_request(method=Method.SEED, stage_budgets_s=(
+        ("load", 1e4), ("mesh", 1e4), ("seed", 1e4), ("bounds", 1e4), ("outputs", 1.5)))
+    with pytest.raises(StageBudgetExceeded, match="stage 'outputs'") as exc:
+        run_plan(req, tmp_path / "p", write_figures=False)
+    assert "waypoints" in str(exc.value)
+
+
 def test_an_optimal_stage_past_its_budget_keeps_the_seed_and_says_why(tmp_path, monkeypatch):
     from gcs_planner.plan import PlanStatus
     from gcs_planner.service.pipeline import run_plan

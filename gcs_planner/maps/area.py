@@ -166,10 +166,7 @@ def resolve_planning_area(
         return PlanningArea(frame, shapely.box(0.0, 0.0, *area_size_m), origin_source, "given",
                             extent)
     margin = max(float(margin_m), MIN_MARGIN_M)
-    from gcs_planner.maps.obstacles import to_enu
-
-    bounds = shapely.total_bounds(to_enu(np.asarray(
-        [b.footprint_lonlat for b in city.buildings], dtype=object), frame))
+    bounds = shapely.total_bounds(footprints_enu(city, frame))
     x0, y0, x1, y1 = (float(v) for v in bounds)
     for p in endpoints_geo:
         x, y, _ = frame.point_to_enu(p)
@@ -182,6 +179,21 @@ def resolve_planning_area(
     area = shapely.box(x0 - margin, y0 - margin, x1 + margin, y1 + margin)
     return PlanningArea(frame, area, origin_source,
                         f"map extent and endpoints grown by {margin:.1f} m", extent)
+
+
+def footprints_enu(city, frame: LocalFrame) -> np.ndarray:
+    """Every building's footprint of ``city`` projected into ``frame`` ENU metres, in building
+    order: one vectorised projection, kept on the map for the same frame (the default area
+    and the obstacles both need it)."""
+    got = city._enu.get(frame)
+    if got is None:
+        from gcs_planner.maps.obstacles import to_enu
+
+        got = to_enu(np.asarray([b.footprint_lonlat for b in city.buildings], dtype=object)
+                     .reshape(-1), frame)
+        city._enu.clear()
+        city._enu[frame] = got
+    return got
 
 
 def choose_origin(extent: MapExtent, *, origin: GeoPoint | None,

@@ -83,6 +83,8 @@ class CityMap:
     properties: Mapping[str, Any] = field(default_factory=dict, compare=False)
     #: property key → number of features that have it (for "which keys does the file have")
     property_keys: Mapping[str, int] = field(default_factory=dict, compare=False)
+    #: gcs_planner.maps.area.footprints_enu's projection of the last frame asked for
+    _enu: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     @property
     def unknown_height_count(self) -> int:

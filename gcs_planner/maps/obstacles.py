@@ -17,13 +17,14 @@ from typing import Any
 
 import numpy as np
 import shapely
-from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
 from gcs_planner.checkpoints import checkpoint
 from gcs_planner.enums import ParseableEnum
 from gcs_planner.errors import ConfigError, GeodataError
 from gcs_planner.frames import LocalFrame
+from gcs_planner.maps.area import footprints_enu
 from gcs_planner.maps.citymap import CityMap, load_map
 from gcs_planner.maps.heights import DEFAULT_LEVEL_HEIGHT_M, HeightSource
 
@@ -179,13 +180,18 @@ def to_enu_many(geoms: list, frame: LocalFrame) -> list:
     return list(to_enu(np.asarray(geoms, dtype=object), frame))
 
 
-def _valid_in_frame(geom: Any) -> Any:
-    """``geom`` (already projected) made valid where it is used.
+def _valid_in_frame_many(geoms: np.ndarray) -> np.ndarray:
+    """Every (already projected) geometry made valid where it is used: a copy of the array,
+    one validity call.
 
     A footprint that is valid in lon/lat can fold once projected: the projection is not
     linear, so a far-flung vertex (a typo of a longitude) turns straight lon/lat edges into a
     self-intersecting ring in metres, and GEOS overlays of it fail ("side location conflict")."""
-    return geom if geom.is_valid else shapely.make_valid(geom)
+    out = np.array(geoms, dtype=object).reshape(-1)
+    bad = np.flatnonzero(~shapely.is_valid(out)) if len(out) else []
+    for k in bad:
+        out[k] = shapely.make_valid(out[k])
+    return out
 
 
 def _fill_parts(geom: Any) -> list[Polygon]:
@@ -257,7 +263,7 @@ def build_obstacles(
                           f"{alt_cap_m!r} - {vertical_margin_m!r}")
     by_source = {s.value: 0 for s in HeightSource}
     unknown_obstacle = unknown_ignored = below = 0
-    candidates: list[tuple[Any, float]] = []
+    candidates: list[tuple[int, float]] = []  # (building position, height)
     for k, b in enumerate(city.buildings):
         if not k & 1023:
             checkpoint("heights")
@@ -282,27 +288,33 @@ def build_obstacles(
         elif h <= cutoff_m:
             below += 1
             continue
-        candidates.append((b.footprint_lonlat, h))
-    enu = [_valid_in_frame(g) for g in to_enu_many([g for g, _ in candidates], frame)]
+        candidates.append((k, h))
+    every = footprints_enu(city, frame) if city.buildings else np.zeros(0, dtype=object)
+    enu = _valid_in_frame_many(every[np.fromiter((k for k, _ in candidates), int,
+                                                 len(candidates))])
     if area_m is None:
         if not city.buildings:
             raise GeodataError("the map has no buildings; an area is needed", path=city.path,
                                field="features")
-        every = to_enu_many([b.footprint_lonlat for b in city.buildings], frame)
-        area_m = shapely.box(*shapely.total_bounds(np.asarray(every, dtype=object)))
+        area_m = shapely.box(*shapely.total_bounds(every))
     if not isinstance(area_m, Polygon) or not area_m.is_valid or area_m.area <= 0:
         raise ConfigError("build_obstacles: area_m must be a valid Polygon with area")
     slivers = outside = 0
     kept: list[Polygon] = []
     kept_h: list[float] = []
     # a MultiPolygon of one part (as some city exports write every footprint) is that part
-    enu = [g.geoms[0] if isinstance(g, MultiPolygon) and len(g.geoms) == 1 else g for g in enu]
-    simple = [isinstance(g, Polygon) and not g.interiors for g in enu]
+    types = shapely.get_type_id(enu)
+    one_part = (types == 6) & (shapely.get_num_geometries(enu) == 1)
+    enu[one_part] = shapely.get_geometry(enu[one_part], 0)
+    types[one_part] = 3
+    simple = ((types == 3) & (shapely.get_num_interior_rings(enu) == 0)).tolist()
     filled_all = [g if ok else shapely.unary_union(_fill_parts(g))
-                  for g, ok in zip(enu, simple, strict=True)]
-    arr = np.asarray(filled_all, dtype=object)
+                  for g, ok in zip(enu.tolist(), simple, strict=True)]
+    arr = np.asarray(filled_all, dtype=object).reshape(-1)
     areas = shapely.area(arr) if len(arr) else np.zeros(0)
-    inside = shapely.intersects(arr, area_m) if len(arr) else np.zeros(0, bool)
+    prepared = shapely.Polygon(area_m)  # a copy, prepared for the many "intersects"
+    shapely.prepare(prepared)
+    inside = shapely.intersects(arr, prepared) if len(arr) else np.zeros(0, bool)
     for filled, ok, a, hit, (_, h) in zip(filled_all, simple, areas, inside, candidates,
                                           strict=True):
         if a < min_area_m2:
@@ -345,55 +357,109 @@ def _component_labels(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
             return labels
 
 
+def _fill_parts_many(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_fill_parts` of every geometry of ``geoms``: (hole-free Polygons, index of the
+    geometry each came from), in order; Polygons and MultiPolygons in one vectorised call."""
+    if not len(geoms):
+        return np.zeros(0, dtype=object), np.zeros(0, int)
+    types = shapely.get_type_id(geoms)
+    if np.isin(types, (3, 6)).all():  # Polygon, MultiPolygon
+        parts, owner = shapely.get_parts(geoms, return_index=True)
+        keep = ~shapely.is_empty(parts)
+        parts, owner = parts[keep], owner[keep]
+        return shapely.polygons(shapely.get_exterior_ring(parts)), owner
+    out, owner_list = [], []
+    for k, g in enumerate(geoms):  # a GeometryCollection (an intersection, make_valid)
+        filled = _fill_parts(g)
+        out.extend(filled)
+        owner_list.extend([k] * len(filled))
+    return np.asarray(out, dtype=object).reshape(-1), np.asarray(owner_list, int)
+
+
+def _union_groups(arr: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
+    """``union_all(arr[g])`` of every group, as few vectorised calls as the group sizes allow
+    (rows of a None-padded matrix, in buckets of similar size)."""
+    out = np.empty(len(groups), dtype=object)
+    if not groups:
+        return out
+    sizes = np.fromiter((g.size for g in groups), int, len(groups))
+    bucket = np.ceil(np.log2(np.maximum(sizes, 1))).astype(int)
+    for b in np.unique(bucket):
+        checkpoint("merging footprints")
+        rows = np.flatnonzero(bucket == b)
+        width = int(sizes[rows].max())
+        mat = np.full((rows.size, width), None, dtype=object)
+        for r, k in enumerate(rows):
+            mat[r, :sizes[k]] = arr[groups[k]]
+        out[rows] = shapely.union_all(mat, axis=1)
+    return out
+
+
 def _merge_and_clip(
     polys: list[Polygon], heights: list[float], area: Polygon, min_area_m2: float
 ) -> tuple[list[Polygon], list[float], int]:
     """Union, fill holes, clip to area, explode; heights = max over the source footprints.
 
     Only footprints that touch or overlap others are united (connected components of the
-    "intersects" graph): a city of separate buildings costs one spatial query, not a union."""
+    "intersects" graph): a city of separate buildings costs one spatial query, not a union.
+    The unions, hole filling, clipping and orientation are vectorised shapely calls (a map of
+    14,000 footprints: one Python call per group was ~0.5 s)."""
     if not polys:
         return [], [], 0
     arr = np.asarray(polys, dtype=object)
     tree = shapely.STRtree(arr)
     i, j = tree.query(arr, predicate="intersects")
     comp = _component_labels(len(polys), i, j)
-    h_arr = np.asarray(heights, float)
     order = np.argsort(comp, kind="stable")
-    bounds = np.flatnonzero(np.diff(comp[order])) + 1
-    groups = np.split(order, bounds)
-    merged: list[Polygon] = []
-    merged_h: list[float] = []
-    for g in groups:
-        hs = h_arr[g]
-        finite = hs[np.isfinite(hs)]
-        h = float(finite.max()) if finite.size == hs.size and finite.size else math.nan
-        if g.size == 1:
-            parts = [polys[int(g[0])]]
-        else:
-            parts = _fill_parts(shapely.unary_union(arr[g]))
-            parts = _fill_parts(shapely.unary_union(parts))  # filled parts may touch again
-        merged.extend(parts)
-        merged_h.extend([h] * len(parts))
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(comp[order])) + 1])
+    sizes = np.diff(np.append(starts, len(order)))
+    hs = np.asarray(heights, float)[order]
+    known = np.isfinite(hs)
+    # a group's height: the max of its buildings when every one is known, else unknown (nan)
+    group_h = np.where(np.logical_and.reduceat(known, starts),
+                       np.maximum.reduceat(np.where(known, hs, -np.inf), starts), math.nan)
+    multi = np.flatnonzero(sizes > 1)
+    groups = [order[starts[k]:starts[k] + sizes[k]] for k in multi]
+    pieces = [[polys[int(order[s])]] for s in starts.tolist()]  # per group: merged polygons
+    if multi.size:
+        # union, fill holes, and unite again (filled parts may now contain or touch each other)
+        parts, owner = _fill_parts_many(_union_groups(arr, groups))
+        firsts = np.concatenate([[0], np.flatnonzero(np.diff(owner)) + 1]) if len(owner) else []
+        owners = owner[firsts] if len(owner) else owner
+        again = _union_groups(parts, np.split(np.arange(len(parts)), firsts[1:]) if len(owners)
+                              else [])
+        for k in multi.tolist():
+            pieces[k] = []
+        parts, owner = _fill_parts_many(again)
+        for part, k in zip(parts, owner.tolist(), strict=True):
+            pieces[multi[owners[k]]].append(part)
+    merged = [p for ps in pieces for p in ps]
+    merged_h = np.repeat(group_h, [len(ps) for ps in pieces])
     marr = np.asarray(merged, dtype=object)
+    area = shapely.Polygon(area)  # a copy, prepared for the many "contains" below
+    shapely.prepare(area)
     within = shapely.contains(area, marr)
+    cand: list[Polygon] = []
+    cand_h: list[float] = []
+    for m, h, ok in zip(merged, merged_h.tolist(), within, strict=True):
+        clipped = [m] if ok else _fill_parts(m.intersection(area))
+        cand.extend(clipped)
+        cand_h.extend([h] * len(clipped))
+    carr = np.asarray(cand, dtype=object).reshape(-1)
+    big = shapely.area(carr) >= min_area_m2
+    fragments = int((~big).sum())
+    valid = shapely.is_valid(carr)
     out: list[Polygon] = []
     out_h: list[float] = []
-    fragments = 0
-    for m, h, ok in zip(merged, merged_h, within, strict=True):
-        clipped = m if ok else m.intersection(area)
-        for part in ([clipped] if ok else _fill_parts(clipped)):
-            if part.area < min_area_m2:
-                fragments += 1
-                continue
-            if not part.is_valid:
-                parts = _fill_parts(shapely.make_valid(part))
-            else:
-                parts = [part]
-            for p in parts:
-                out.append(orient(p, 1.0))
-                out_h.append(h)
-    return out, out_h, fragments
+    for part, h, keep, ok in zip(cand, cand_h, big, valid, strict=True):
+        if not keep:
+            continue
+        fixed = [part] if ok else _fill_parts(shapely.make_valid(part))
+        out.extend(fixed)
+        out_h.extend([h] * len(fixed))
+    oriented = shapely.orient_polygons(np.asarray(out, dtype=object).reshape(-1),
+                                       exterior_cw=False)
+    return list(oriented), out_h, fragments
 
 
 def default_geodata_dir() -> Path:

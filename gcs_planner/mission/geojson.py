@@ -4,6 +4,12 @@ Features carry ``properties.kind``: ``seed`` / ``optimal`` (LineString), ``corri
 per triangle, ``phase``), ``obstacle`` (Polygon, ``height_m``), ``waypoint`` (Point, ``seq``,
 ``command``, ``alt_rel_home_m``) and ``home`` (Point, ArduPilot's seq-0 item or the plan's home).
 Every argument is optional; the result is a plain dict for ``json.dumps``.
+
+A map of more than :data:`OBSTACLES_ALL_MAX` obstacles is written with the obstacles within
+:data:`OBSTACLES_NEAR_M` of the route (seed, optimal, corridor) only, and the collection then
+says so in its foreign member ``obstacles_shown`` (``{"shown", "total", "within_m", "note"}``;
+every feature's ``index`` is still the obstacle's index in the whole map): a 14,000-obstacle
+city took ~0.4 s to project and write, for features nobody looks at kilometres away.
 """
 
 from __future__ import annotations
@@ -23,6 +29,10 @@ POSITION_COMMANDS = frozenset({
     int(MavCmd.NAV_LOITER_TURNS), int(MavCmd.NAV_LOITER_TIME), int(MavCmd.NAV_LAND),
 })
 DECIMALS = 9
+#: Maps with more obstacles than this write only the obstacles near the route.
+OBSTACLES_ALL_MAX = 2000
+#: "Near the route": within this distance (m) of the seed, the trajectory or the corridor.
+OBSTACLES_NEAR_M = 500.0
 
 
 def _lonlat(frame: LocalFrame, xy: ArrayLike) -> list[list[float]]:
@@ -112,8 +122,9 @@ def path_geojson(
         Extra properties of the two LineStrings (e.g. ``radius_m``, ``objective_s``).
     """
     features: list[dict] = []
-    parts = [(i, part) for i, poly in enumerate(obstacles or ())
-             for part in getattr(poly, "geoms", [poly])]
+    shown, note = _obstacles_shown(obstacles or (), seed_xy_m, optimal_xy_m, corridor)
+    parts = [(int(i), part) for i in shown
+             for part in getattr(obstacles[i], "geoms", [obstacles[i]])]
     part_rings = _polygon_rings_lonlat(frame, [p for _, p in parts]) if parts else []
     for (i, _), rings in zip(parts, part_rings, strict=True):
         props: dict[str, Any] = {"kind": "obstacle", "index": i}
@@ -134,4 +145,32 @@ def path_geojson(
                                  kind=kind, **(extra or {})))
     if mission is not None:
         features += waypoint_features(mission)
-    return {"type": "FeatureCollection", "features": features}
+    doc: dict[str, Any] = {"type": "FeatureCollection", "features": features}
+    if note is not None:
+        doc["obstacles_shown"] = note
+    return doc
+
+
+def _obstacles_shown(obstacles: Sequence[Any], seed_xy_m, optimal_xy_m, corridor,
+                     all_max: int = OBSTACLES_ALL_MAX, near_m: float = OBSTACLES_NEAR_M):
+    """Indices of the obstacles to write, and the note saying they are a subset (None: all)."""
+    n = len(obstacles)
+    if n <= all_max:
+        return range(n), None
+    import shapely
+
+    route = [shapely.linestrings(np.asarray(xy, float).reshape(-1, 2))
+             for xy in (seed_xy_m, optimal_xy_m) if xy is not None and len(xy) > 1]
+    verts = [np.asarray(getattr(t, "vertices_m", t), float) for t in corridor or ()]
+    if verts:
+        route.append(shapely.multipoints(np.concatenate(verts).reshape(-1, 2)))
+    if not route:
+        return range(n), None
+    tree = shapely.STRtree(np.asarray(obstacles, dtype=object))
+    _, hit = tree.query(np.asarray(route, dtype=object), predicate="dwithin", distance=near_m)
+    shown = np.unique(hit)
+    return shown.tolist(), {
+        "shown": int(shown.size), "total": n, "within_m": near_m,
+        "note": f"the map has {n} obstacles (more than {all_max}): only the {shown.size} within "
+                f"{near_m:g} m of the route (seed, trajectory, corridor) are written; 'index' is "
+                f"each one's index in the whole map"}

@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import LineString, Polygon
 from shapely.strtree import STRtree
 
+from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import ConfigError, InputError
 
 log = logging.getLogger(__name__)
@@ -122,13 +123,15 @@ class _Obstacles:
     """Obstacle polygons with a spatial index for the "within distance" leg test."""
 
     def __init__(self, obstacles: Sequence[Polygon], area: Polygon | None = None) -> None:
-        polys = []
+        arr = np.empty(len(obstacles), dtype=object)
         for i, poly in enumerate(obstacles):
-            if poly is None or poly.is_empty:
-                continue
-            if not isinstance(poly, shapely.geometry.base.BaseGeometry):
-                raise ConfigError(f"obstacles[{i}]: expected a shapely geometry, got {poly!r}")
-            polys.append(poly)
+            arr[i] = poly
+        bad = np.flatnonzero(~shapely.is_valid_input(arr))
+        if bad.size:
+            i = int(bad[0])
+            raise ConfigError(f"obstacles[{i}]: expected a shapely geometry, got {arr[i]!r}")
+        # one vectorised test for a map of 14,000 obstacles, not one property call each
+        polys = arr[~shapely.is_missing(arr) & ~shapely.is_empty(arr)].tolist()
         self.polygons = polys
         self.tree = STRtree(polys) if polys else None
         self.area = area
@@ -282,6 +285,7 @@ def select_waypoints(
         forced.add(int(np.searchsorted(idx_map, int(i), side="right")) - 1)
     sel = sorted(forced)
     for _ in range(max_iterations):
+        checkpoint("selecting waypoints")
         allow = leg_allowances_m(q[sel], turn_radius_m, tracking_margin_m)
         bad = [k for k in range(len(sel) - 1) if not leg_ok(sel, k, allow)]
         if not bad:
@@ -310,6 +314,7 @@ def _prune(q, sel, obs, clearance_m, turn_radius_m, tracking_margin_m, forced) -
     sel = list(sel)
     k = 1
     while k < len(sel) - 1:
+        checkpoint("pruning waypoints")
         if sel[k] in forced:
             k += 1
             continue
