@@ -28,7 +28,7 @@ max seconds per case and method, the outcome counts, and, with ``--baseline REV`
 per-plan time limit (the old exact reference is all-pairs over the whole map: minutes).
 
 Usage: ``python bench/realmap.py [--quick] [--pairs N] [--optimal-pairs N] [--out FILE]
-[--baseline REV | --no-baseline] [--baseline-limit-s S]``
+[--baseline REV | --no-baseline] [--baseline-limit-s S] [--cases CASE,...]``
 """
 
 from __future__ import annotations
@@ -198,17 +198,25 @@ def main() -> None:
                     help="time limit of one baseline plan (s)")
     ap.add_argument("--baseline-pairs", type=int, default=2, help="baseline plans per case")
     ap.add_argument("--out", type=Path, help="also write the JSON here")
+    ap.add_argument("--cases", help="comma-separated cases to run (default: all): city, "
+                    "city_no_heights, synthetic_60k_all_tall, synthetic_60k_no_heights")
     args = ap.parse_args()
     if not SHARED_CITY.is_file():
         raise SystemExit(f"bench/realmap.py: {SHARED_CITY} not found (../shared absent)")
     n_seed = 3 if args.quick else args.pairs
     n_opt = 1 if args.quick else args.optimal_pairs
     tmp = Path(tempfile.mkdtemp(prefix="realmap-"))
-    maps = {"city": SHARED_CITY,
-            "city_no_heights": strip_heights(SHARED_CITY, tmp / "city_no_heights.geojson"),
-            "synthetic_60k_all_tall": synthetic_60k(tmp / "synthetic_60k_tall.geojson",
-                                                    heights=True),
-            "synthetic_60k_no_heights": synthetic_60k(tmp / "synthetic_60k.geojson")}
+    makers = {"city": lambda: SHARED_CITY,
+              "city_no_heights": lambda: strip_heights(SHARED_CITY,
+                                                       tmp / "city_no_heights.geojson"),
+              "synthetic_60k_all_tall": lambda: synthetic_60k(
+                  tmp / "synthetic_60k_tall.geojson", heights=True),
+              "synthetic_60k_no_heights": lambda: synthetic_60k(tmp / "synthetic_60k.geojson")}
+    chosen = list(makers) if not args.cases else [c.strip() for c in args.cases.split(",")]
+    unknown = [c for c in chosen if c not in makers]
+    if unknown:
+        raise SystemExit(f"bench/realmap.py: unknown case(s) {unknown}; cases: {list(makers)}")
+    maps = {case: makers[case]() for case in chosen}
     baseline = None if args.no_baseline else load_baseline_package(args.baseline)
     result: dict = {
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
@@ -253,6 +261,7 @@ def main() -> None:
             print(f"{case} {method}: {json.dumps(e)}", file=sys.stderr, flush=True)
         result["cases"][case] = entry
     result["machine"]["load_avg_end"] = os.getloadavg()
+    result["baseline"] = None if baseline is None else args.baseline
     result["targets"] = {
         "city seed median <= 0.3 s": _ok(result, "city", "seed", 0.3),
         "city optimal median <= 1.5 s": _ok(result, "city", "optimal", 1.5),
@@ -269,6 +278,8 @@ def main() -> None:
 
 
 def _ok(result, case, method, limit):
+    if case not in result["cases"]:
+        return None
     s = result["cases"][case][method]["current_s"]
     return None if s is None else bool(s["median"] <= limit) if math.isfinite(s["median"]) \
         else False

@@ -97,8 +97,9 @@ def test_plan_json_records_every_stage_and_the_map_input(tmp_path):
 
 
 def test_the_mesh_stage_stops_at_its_budget_through_the_cli(tmp_path, monkeypatch, capsys):
-    """The mesh's clearance refinement calls a checkpoint each round: with a clock that
-    advances 100 s a reading, the first round is past a 50 s budget."""
+    """The mesh build calls a checkpoint at each phase (free-space rings, constraints,
+    triangulation, each clearance refinement round): with a clock that advances 100 s a
+    reading, the first one is past a 50 s budget."""
     monkeypatch.setattr(stages_mod, "_perf_counter", FakeClock(100.0))
     out = tmp_path / "plan"
     code = main(["plan", "--preset", "chicago-paper", "--method", "seed", "--out", str(out),
@@ -108,7 +109,7 @@ def test_the_mesh_stage_stops_at_its_budget_through_the_cli(tmp_path, monkeypatc
     assert code == 4, err
     assert err[-1].startswith("gcs-planner plan: error: stage 'mesh' exceeded its time budget "
                               "of 50 s"), err
-    assert "clearance refinement" in err[-1]
+    assert "free-space rings" in err[-1]
     assert not out.exists()  # a failed plan leaves no empty output folder
 
 

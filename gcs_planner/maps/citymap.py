@@ -34,17 +34,17 @@ from shapely.geometry import MultiPolygon, Polygon
 from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import GeodataError
 from gcs_planner.inputfiles import read_input_bytes
+from gcs_planner.maps.crs import (  # noqa: F401 - re-exported: the names the loader had
+    CONVERT_HINT,
+    PROJECTED_MIN_ABS,
+    WGS84_CRS_NAMES,
+    _check_crs,
+    _out_of_range_hint,
+    describe_crs,
+)
 from gcs_planner.maps.heights import HeightField, HeightInfo, HeightSource, read_height
 
 log = logging.getLogger(__name__)
-
-#: ``crs`` names accepted as WGS84 longitude/latitude.
-WGS84_CRS_NAMES = frozenset({
-    "urn:ogc:def:crs:ogc:1.3:crs84", "urn:ogc:def:crs:ogc::crs84", "ogc:crs84", "crs84",
-    "epsg:4326", "urn:ogc:def:crs:epsg::4326", "urn:ogc:def:crs:epsg:6.6:4326",
-    "http://www.opengis.net/def/crs/ogc/1.3/crs84", "http://www.opengis.net/def/crs/epsg/0/4326",
-})
-
 
 @dataclass(frozen=True)
 class Building:
@@ -201,45 +201,6 @@ def parse_feature_collection(doc: Any, *, path: str | None = None,
                    repaired_count=repaired, name=name, property_keys=keys)
 
 
-#: How to convert a file to WGS84 lon/lat (the message of a projected or non-WGS84 file).
-CONVERT_HINT = ("convert it to WGS84 lon/lat first, e.g. `ogr2ogr -t_srs EPSG:4326 out.geojson "
-                "in.geojson` (GDAL) or geopandas' `to_crs(4326)`")
-
-
-def describe_crs(crs_name: str) -> str:
-    """``'urn:ogc:def:crs:EPSG::2263'`` → ``"'urn:ogc:def:crs:EPSG::2263' (EPSG:2263, NAD83 /
-    New York Long Island (ftUS), units US survey foot)"`` when pyproj knows it, else the name
-    as given."""
-    try:
-        from pyproj import CRS
-        from pyproj.exceptions import CRSError
-
-        try:
-            crs = CRS.from_user_input(crs_name)
-        except CRSError:
-            return repr(crs_name)
-        code = crs.to_epsg()
-        axis = crs.axis_info[0] if crs.axis_info else None
-        units = f", units {axis.unit_name}" if axis is not None and axis.unit_name else ""
-        epsg = f"EPSG:{code}, " if code and crs_name.upper() != f"EPSG:{code}" else ""
-        return f"{crs_name!r} ({epsg}{crs.name}{units})"
-    except Exception:  # noqa: BLE001 - naming the CRS is best effort; the error stands anyway
-        return repr(crs_name)
-
-
-def _check_crs(crs: Any, *, path: str | None, index: int | None) -> None:
-    if crs is None:
-        return
-    crs_name = None
-    if isinstance(crs, dict) and isinstance(crs.get("properties"), dict):
-        crs_name = crs["properties"].get("name")
-    if not isinstance(crs_name, str) or crs_name.strip().lower() not in WGS84_CRS_NAMES:
-        what = describe_crs(crs_name.strip()) if isinstance(crs_name, str) else repr(crs)
-        raise GeodataError(
-            f"the file's coordinates are in {what}, not WGS84 lon/lat (RFC 7946 GeoJSON); "
-            f"{CONVERT_HINT}", path=path, feature_index=index, field="crs")
-
-
 def _parse_feature(feature: Any, *, index: int, path: str | None,
                    height_fields: tuple[HeightField, ...] = (),
                    defer: bool = False) -> Building | _Pending:
@@ -295,11 +256,14 @@ def _parse_feature(feature: Any, *, index: int, path: str | None,
 
 def _finish_building(parts: list[Polygon], valid: bool | None, repaired: bool, *, index: int,
                      path: str | None, properties: Mapping[str, Any] | None,
-                     height_fields: tuple[HeightField, ...], span_ok: bool = False) -> Building:
+                     height_fields: tuple[HeightField, ...], span_ok: bool = False,
+                     area_ok: bool = False) -> Building:
     """The :class:`Building` of a feature's polygons: repaired (never shrunk) when invalid,
-    checked for area and span, with its height.  ``valid`` / ``span_ok``: already known from
-    a vectorised check (None / False: check here)."""
+    checked for area and span, with its height.  ``valid`` / ``span_ok`` / ``area_ok``:
+    already known from a vectorised check (None / False: check here)."""
     where = {"path": path, "feature_index": index}
+    if valid and span_ok and area_ok and len(parts) == 1:  # all known from vectorised checks
+        return _building(parts[0], repaired, index, path, properties, height_fields)
     try:
         geom: Polygon | MultiPolygon | None = (
             parts[0] if len(parts) == 1 else MultiPolygon(parts))
@@ -315,6 +279,10 @@ def _finish_building(parts: list[Polygon], valid: bool | None, repaired: bool, *
                            field="geometry.coordinates", **where)
     if not span_ok:
         _check_span(geom, where)
+    return _building(geom, repaired, index, path, properties, height_fields)
+
+
+def _building(geom, repaired, index, path, properties, height_fields) -> Building:
     height = read_height(properties, index=index, path=path, fields=height_fields)
     name = properties.get("name") if properties else None
     return Building(index=index, footprint_lonlat=geom, height=height,
@@ -368,6 +336,7 @@ def _build_pending(pending: list[_Pending], *, path: str | None,
         span = np.hypot(np.radians(b[:, 2] - b[:, 0]) * np.cos(lat) * 6_371_008.8,
                         np.radians(b[:, 3] - b[:, 1]) * 6_371_008.8)
         span_ok = span <= FOOTPRINT_SPAN_LIMIT_M
+        has_area = shapely.area(polys) > 0.0
     for k, p in enumerate(pending):
         if polys is None:
             try:
@@ -375,14 +344,14 @@ def _build_pending(pending: list[_Pending], *, path: str | None,
             except (shapely.errors.GEOSException, ValueError) as exc:
                 raise GeodataError(f"polygon 0: {exc}", field="geometry.coordinates", path=path,
                                    feature_index=p.index) from None
-            ok, sp = None, False
+            ok, sp, big = None, False, False
         else:
-            parts, ok, sp = [polys[k]], bool(valid[k]), bool(span_ok[k])
+            parts, ok, sp, big = [polys[k]], bool(valid[k]), bool(span_ok[k]), bool(has_area[k])
         if p.multi and ok:
             parts = [MultiPolygon(parts)]
         yield p.slot, _finish_building(parts, ok, p.fixed, index=p.index, path=path,
                                        properties=p.properties, height_fields=height_fields,
-                                       span_ok=sp)
+                                       span_ok=sp, area_ok=big)
 
 
 #: Largest footprint accepted, across its bounding box (m).  The largest buildings are about
@@ -430,10 +399,18 @@ def _plain_ring(ring: list) -> list[tuple[float, float]] | None:
     """The positions of a ring of plain [lon, lat] number pairs (their ranges are checked for
     all rings at once in :func:`_build_pending`); None for anything else (then
     :func:`_checked_positions` names the fault)."""
-    if not all(type(p) is list and len(p) == 2 and type(p[0]) in _NUMBER_TYPES
-               and type(p[1]) in _NUMBER_TYPES for p in ring):
+    # set-of-types tests run in C (a 14,000-building map: 88,000 positions)
+    if not ring or set(map(type, ring)) != _LIST_TYPE or set(map(len, ring)) != _PAIR_LEN:
         return None
-    return list(map(tuple, ring))
+    points = list(map(tuple, ring))
+    lons, lats = zip(*points, strict=True)
+    if not (set(map(type, lons)) | set(map(type, lats))) <= _NUMBER_TYPES:
+        return None
+    return points
+
+
+_LIST_TYPE = {list}
+_PAIR_LEN = {2}
 
 
 def _checked_positions(ring: list, *, where: dict, what: str) -> list[tuple[float, float]]:
@@ -458,24 +435,6 @@ def _checked_positions(ring: list, *, where: dict, what: str) -> list[tuple[floa
                                field=field_name, **where)
         points.append((lon, lat))
     return points
-
-
-#: Beyond these magnitudes a coordinate is no angle at all: projected metres or feet.
-PROJECTED_MIN_ABS = 360.0
-
-
-def _out_of_range_hint(lon: float, lat: float) -> str:
-    """Why a position is not lon/lat: projected (metres or feet), swapped, or just out of range."""
-    shown = f"[{lon:.10g}, {lat:.10g}]"
-    if abs(lon) > PROJECTED_MIN_ABS or abs(lat) > PROJECTED_MIN_ABS:
-        return (f"coordinate {shown} is not lon/lat: the file looks projected (metres or feet, "
-                f"for example EPSG:2263 NY State Plane feet in New York City open data) and "
-                f"names no 'crs'; {CONVERT_HINT} (with -s_srs EPSG:NNNN, the file's own CRS)")
-    if -90.0 <= lon <= 90.0 and -180.0 <= lat <= 180.0:
-        return (f"coordinate {shown} has latitude {lat:.10g} outside [-90, 90] but would be "
-                f"valid swapped: GeoJSON positions are [lon, lat], is the file [lat, lon]?")
-    return (f"coordinate {shown} out of range (lon within [-180, 180], lat within [-90, 90]; "
-            f"is the file projected, or lat/lon swapped?)")
 
 
 def _repair_never_shrinking(parts: list[Polygon]) -> Polygon | MultiPolygon | None:

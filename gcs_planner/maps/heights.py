@@ -187,6 +187,10 @@ def _length_with_unit(value: Any, *, field: str, index: int | None, path: str | 
     return _number(value, field=field, index=index, path=path) * factor
 
 
+#: Every property read here (a feature with none of them has no height: one set test).
+_KNOWN_KEY_SET = frozenset(KNOWN_HEIGHT_KEYS)
+
+
 def read_height(
     properties: dict[str, Any] | None, *, index: int | None = None, path: str | None = None,
     fields: tuple[HeightField, ...] = (),
@@ -205,8 +209,8 @@ def read_height(
     GeodataError
         When the winning property is present but unreadable (names ``properties.<key>``).
     """
-    if not properties:
-        return HeightInfo(None, None, HeightSource.UNKNOWN)
+    if not properties or (not fields and _KNOWN_KEY_SET.isdisjoint(properties)):
+        return HeightInfo(None, None, HeightSource.UNKNOWN)  # no height property at all
     for f in fields:
         value = properties.get(f.name)
         if value is None:

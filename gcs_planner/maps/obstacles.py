@@ -127,12 +127,14 @@ class ObstacleMap:
             raise ConfigError(f"ObstacleMap.heights_m: {len(self.heights_m)} heights for "
                               f"{len(self.obstacles)} obstacles")
         if self.obstacles:
-            arr = np.asarray(self.obstacles, dtype=object)
-            if not all(isinstance(p, Polygon) for p in self.obstacles):
+            arr = np.empty(len(self.obstacles), dtype=object)
+            for k, p in enumerate(self.obstacles):
+                arr[k] = p
+            if not (shapely.is_geometry(arr).all() and (shapely.get_type_id(arr) == 3).all()):
                 raise ConfigError("ObstacleMap.obstacles: every obstacle must be a Polygon")
             if not shapely.is_valid(arr).all():
                 raise ConfigError("ObstacleMap.obstacles: every obstacle must be valid")
-            if any(len(p.interiors) for p in self.obstacles):
+            if shapely.get_num_interior_rings(arr).any():
                 raise ConfigError("ObstacleMap.obstacles: obstacles must have no holes")
         if not (math.isfinite(self.cutoff_m) and math.isfinite(self.alt_cap_m)):
             raise ConfigError("ObstacleMap.cutoff_m / alt_cap_m must be finite")

@@ -242,7 +242,9 @@ class NavMesh:
         for i, o in enumerate(obstacles):
             if not isinstance(o, Polygon):
                 raise InputError(f"obstacles[{i}] must be a shapely Polygon, got {type(o).__name__}")
+        checkpoint("free-space rings")
         V, lens, simple = _free_space_rings(area, obstacles)
+        checkpoint("constraint edges")
         V, E = _rings_to_constraints(V, lens, max_edge_m)
         # merge duplicate coordinates (rings touching at a vertex, repeated ring points)
         key = np.sort(np.ascontiguousarray(V).view(np.complex128).ravel())
@@ -255,7 +257,9 @@ class NavMesh:
         n_orig = V.shape[0]
 
         rounds = 0
+        checkpoint("triangulation")
         Vm, tri, nb = triangulate(V, E, rings_simple=simple and not np.any(dup))
+        checkpoint("corner widths")
         fixed = E
         eseg = constrained_edges(tri, fixed, Vm.shape[0], nb)
         cons = eseg >= 0
