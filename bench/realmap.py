@@ -28,7 +28,8 @@ max seconds per case and method, the outcome counts, and, with ``--baseline REV`
 per-plan time limit (the old exact reference is all-pairs over the whole map: minutes).
 
 Usage: ``python bench/realmap.py [--quick] [--pairs N] [--optimal-pairs N] [--out FILE]
-[--baseline REV | --no-baseline] [--baseline-limit-s S] [--cases CASE,...]``
+[--baseline REV | --no-baseline] [--baseline-limit-s S] [--cases CASE,...]
+[--update FILE]``
 """
 
 from __future__ import annotations
@@ -198,6 +199,8 @@ def main() -> None:
                     help="time limit of one baseline plan (s)")
     ap.add_argument("--baseline-pairs", type=int, default=2, help="baseline plans per case")
     ap.add_argument("--out", type=Path, help="also write the JSON here")
+    ap.add_argument("--update", type=Path, help="merge the cases run into this earlier "
+                    "result file (each case keeps its own 'run': date, load, arguments)")
     ap.add_argument("--cases", help="comma-separated cases to run (default: all): city, "
                     "city_no_heights, synthetic_60k_all_tall, synthetic_60k_no_heights")
     args = ap.parse_args()
@@ -259,9 +262,18 @@ def main() -> None:
                 e["speedup_is_lower_bound"] = any(timed_out[:k])
             entry[method] = e
             print(f"{case} {method}: {json.dumps(e)}", file=sys.stderr, flush=True)
+        entry["run"] = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                        "load_avg_end": os.getloadavg(), "argv": sys.argv[1:]}
         result["cases"][case] = entry
     result["machine"]["load_avg_end"] = os.getloadavg()
     result["baseline"] = None if baseline is None else args.baseline
+    if args.update:  # the cases run replace theirs in an earlier run's file; the rest stay
+        prev = json.loads(args.update.read_text())
+        prev["cases"].update(result["cases"])
+        prev.setdefault("updates", []).append({"cases": list(result["cases"]),
+                                              "machine": result["machine"],
+                                              "baseline": result["baseline"]})
+        result = prev
     result["targets"] = {
         "city seed median <= 0.3 s": _ok(result, "city", "seed", 0.3),
         "city optimal median <= 1.5 s": _ok(result, "city", "optimal", 1.5),
@@ -273,8 +285,8 @@ def main() -> None:
             _ok(result, "synthetic_60k_no_heights", "seed", 1.0)}
     text = json.dumps(result, indent=2)
     print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
+    if args.out or args.update:
+        (args.out or args.update).write_text(text + "\n")
 
 
 def _ok(result, case, method, limit):
