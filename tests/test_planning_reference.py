@@ -102,3 +102,38 @@ def test_reference_simple_square():
     for mode in SearchMode:
         p = plan_seed(mesh, s, g, r, mode=mode)
         assert p.length_m == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_reference_past_its_corner_budget_is_a_lower_bound(seed):
+    """Past the corner budget the reference is built over the obstacles nearest the route only:
+    never longer than the exact length (a relaxation), and labelled as not proven exact; with
+    ``relax=False`` it is skipped with BudgetExceeded, as a seed plan does."""
+    from gcs_planner.errors import BudgetExceeded
+    from gcs_planner.planning.reference import bounded_shortest_length_m
+
+    om = synthetic_city(seed, n_segments=600)
+    import shapely
+
+    x0, y0, x1, y1 = om.area.bounds
+    r = 3.0
+    free = om.area.buffer(-3 * r).difference(shapely.union_all(om.obstacles).buffer(3 * r))
+    xs = np.linspace(x0, x1, 400)
+    row = [(x, y0 + 0.5 * (y1 - y0)) for x in xs]
+    inside = [p for p in row if free.contains(shapely.Point(p))]
+    s, g = inside[0], inside[-1]  # the free points nearest the west and east edges
+    try:
+        exact, info = bounded_shortest_length_m(om.obstacles, om.area, s, g, r,
+                                                corner_budget=10**6)
+    except (InputError, NoPathError) as exc:  # the seeded city must give a query
+        pytest.fail(f"seeded query has no exact reference: {exc}")
+    assert info["proven_exact"] is True and info["corners"] > 60
+    budget = info["corners"] // 3
+    relaxed, rinfo = bounded_shortest_length_m(om.obstacles, om.area, s, g, r,
+                                               corner_budget=budget)
+    assert rinfo["proven_exact"] is False and rinfo["relaxed"] is True
+    assert 0 < rinfo["corners"] <= budget < rinfo["corners_in_ellipse"]
+    assert math.hypot(g[0] - s[0], g[1] - s[1]) <= relaxed <= exact + 1e-6
+    with pytest.raises(BudgetExceeded, match="exceed the budget"):
+        bounded_shortest_length_m(om.obstacles, om.area, s, g, r, corner_budget=budget,
+                                  relax=False)

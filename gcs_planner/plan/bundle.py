@@ -230,7 +230,10 @@ class PlanBounds:
     inside the optimum's corridor over max speed; no trajectory confined to that corridor can be
     faster (it is at least the lower bound).  ``seed_clearance_shortest_length_m``: the exact
     shortest path keeping the seed's clearance radius (not a bound on the optimum, which keeps
-    only the safety margin); ``seed_clearance_shortest_s`` is it over max speed.
+    only the safety margin); ``seed_clearance_shortest_s`` is it over max speed.  Where a
+    reference was computed over the obstacles nearest the route only (its corner budget:
+    ``computation[...]["proven_exact"]`` false), the length is a lower bound of the exact one and
+    ``lower_bound_s`` is still a lower bound.
     """
 
     lower_bound_s: float | None = None

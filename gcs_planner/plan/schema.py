@@ -24,7 +24,8 @@ Every key is SI with the unit in its name.  Top level:
 - bounds: ``lower_bound_s`` (shortest obstacle-free path over max speed), ``corridor_bound_s``
   (shortest zero-clearance path inside the optimum's corridor over max speed),
   ``seed_clearance_shortest_length_m`` / ``seed_clearance_shortest_s`` (exact shortest path at
-  the seed's clearance radius; not a bound on the optimum), ``gap_to_lower_bound`` and
+  the seed's clearance radius, or a lower bound of it where ``bounds_computation`` says
+  ``proven_exact`` false; not a bound on the optimum), ``gap_to_lower_bound`` and
   ``gap_to_corridor_bound`` (``objective / bound - 1``);
 - ``obstacles_count``, ``mesh_build_s``, ``mission`` (``items``, ``fence_polygons``,
   ``fence_items``, ``source``, ``end_action`` rtl | land | loiter, ``fence`` route | all | none,

@@ -349,10 +349,12 @@ def exact_shortest_length_m(
     return ExactReference(obstacles, area, radius_m).shortest_length_m(start_xy_m, goal_xy_m)
 
 
-#: Largest number of convex corners the restricted reference builds its graph over (its cost
-#: grows with their square: about 1 s at this size on one core); beyond it the bound is skipped
-#: and the reason recorded.
-REFERENCE_CORNER_BUDGET = 1500
+#: Largest number of obstacle corners the restricted reference builds its graph over.  Its cost
+#: grows faster than their square (measured on one core: 250 corners 0.2-0.5 s, 1,000 corners
+#: 8-15 s); past the budget the graph is built over the obstacles nearest the straight line only,
+#: up to the budget: a relaxation, so the result is a lower bound of the exact length, recorded
+#: as such (``proven_exact`` false).
+REFERENCE_CORNER_BUDGET = 400
 
 
 def _ellipse_polygon(start: NDArray, goal: NDArray, length_m: float, grow_m: float) -> Polygon:
@@ -379,6 +381,7 @@ def bounded_shortest_length_m(
     radius_m: float,
     upper_bound_m: float | None = None,
     corner_budget: int = REFERENCE_CORNER_BUDGET,
+    relax: bool = True,
 ) -> tuple[float, dict]:
     """Exact shortest clearance-r length, built only over the obstacles that can matter.
 
@@ -398,8 +401,18 @@ def bounded_shortest_length_m(
     ------
     NoPathError, InputError
         As :meth:`ExactReference.shortest_length_m`.
+
+    Past ``corner_budget`` corners in the ellipse, the graph is built over the obstacles nearest
+    the straight line start-goal, as many as fit the budget: fewer obstacles, so the length is a
+    lower bound of the exact one (``info["proven_exact"]`` false, ``info["relaxed"]`` true).
+    With ``relax=False`` it raises instead.
+
+    Raises
+    ------
+    NoPathError, InputError
+        As :meth:`ExactReference.shortest_length_m`.
     BudgetExceeded
-        The ellipse holds more corners than ``corner_budget``.
+        With ``relax=False``: the ellipse holds more corners than ``corner_budget``.
     """
     S = np.asarray(start_xy_m, float)
     G = np.asarray(goal_xy_m, float)
@@ -415,12 +428,16 @@ def bounded_shortest_length_m(
         region = _ellipse_polygon(S, G, L, r + 1e-3)
         idx = np.sort(tree.query(region, predicate="intersects")) if tree is not None else []
         kept = [obs[i] for i in idx]
-        corners = int(sum(len(o.exterior.coords) - 1 for o in kept))
-        if corners > corner_budget:
+        counts = np.array([_corners(o) for o in kept], dtype=int)
+        corners = int(counts.sum())
+        if corners > corner_budget and not relax:
             raise BudgetExceeded(
                 f"exact reference skipped: {corners} obstacle corners within reach of the "
                 f"route (ellipse of length {L:.0f} m) exceed the budget of {corner_budget}",
                 stage="reference", size=corners, budget=corner_budget)
+        if corners > corner_budget:
+            return _relaxed_length_m(kept, counts, area, S, G, r, L, corner_budget, len(obs),
+                                     corners, rounds)
         length = ExactReference(kept, area, r).shortest_length_m(S, G)
         everything = len(kept) == len(obs)
         if length <= L or everything:
@@ -438,3 +455,33 @@ def bounded_shortest_length_m(
             }
         L = max(1.5 * L, length * (1 + 1e-9))
 
+
+def _corners(poly: Polygon) -> int:
+    return len(poly.exterior.coords) - 1 + sum(len(h.coords) - 1 for h in poly.interiors)
+
+
+def _relaxed_length_m(kept: list, counts: NDArray, area: Polygon, S: NDArray, G: NDArray,
+                      r: float, L: float, corner_budget: int, n_total: int, corners: int,
+                      rounds: int) -> tuple[float, dict]:
+    """Shortest clearance-r length over the obstacles nearest the segment start-goal, as many as
+    fit ``corner_budget`` corners: a relaxation of the exact problem (a lower bound)."""
+    line = shapely.LineString([S, G])
+    order = np.argsort(shapely.distance(line, np.asarray(kept, dtype=object)), kind="stable")
+    fits = np.cumsum(counts[order]) <= corner_budget
+    subset = [kept[i] for i in order[fits]]
+    length = ExactReference(subset, area, r).shortest_length_m(S, G)
+    return length, {
+        "method": f"tangent visibility graph over the {len(subset)} obstacles nearest the "
+                  f"straight line start-goal ({int(counts[order[fits]].sum())} corners, the "
+                  f"budget of {corner_budget}) of the {len(kept)} within r of the ellipse "
+                  f"|p - start| + |p - goal| <= L ({corners} corners): a relaxation, so a "
+                  "lower bound of the exact length",
+        "proven_exact": False,
+        "relaxed": True,
+        "ellipse_length_m": L,
+        "obstacles_used": len(subset),
+        "obstacles_total": n_total,
+        "corners": int(counts[order[fits]].sum()),
+        "corners_in_ellipse": corners,
+        "rounds": rounds,
+    }

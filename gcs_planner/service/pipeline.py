@@ -370,11 +370,14 @@ def _seed_of(trajectory, seed, seed_other):
 #: Clearance used for the lower bound: the shortest path that merely avoids the obstacles
 #: (the exact reference needs r > 0; 1 mm changes a length by micrometres per corner).
 FREE_CLEARANCE_M = 1e-6
-#: Corner budgets of the exact references (their build grows with the square of the corners
-#: near the route): an optimal plan gives both the full budget; a seed plan (which solves no
-#: optimum to bound: the references are its report, not its route) gives both a small one,
-#: so that they stay a fraction of the plan's time (``computation`` says when one was skipped).
-REFERENCE_CORNER_BUDGET = 1500
+#: Corner budgets of the exact references (their build grows faster than the square of the
+#: corners near the route: 400 corners take 0.5-1.5 s on one core): an optimal plan gives both
+#: the full budget and, past it, computes
+#: them over the obstacles nearest the route only (a relaxation: still lower bounds, recorded as
+#: not proven exact); a seed plan (which solves no optimum to bound: the references are its
+#: report, not its route) gives both a small one and skips them past it, so that they stay a
+#: fraction of the plan's time (``computation`` says how each was computed, or why not).
+REFERENCE_CORNER_BUDGET = 400
 SEED_REFERENCE_CORNER_BUDGET = 300
 
 
@@ -401,7 +404,8 @@ def _bounds(context: PlanContext, start_xy, goal_xy, radius_m: float, speed_max_
         try:
             length, info = bounded_shortest_length_m(obstacles, area, start_xy, goal_xy, r,
                                                      upper_bound_m=upper_bound_m,
-                                                     corner_budget=budget)
+                                                     corner_budget=budget,
+                                                     relax=method is Method.OPTIMAL)
             lengths.append(float(length))
             info = {"computed": True, **info}
         except PlannerError as exc:  # the reference is reported, never fatal
