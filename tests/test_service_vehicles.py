@@ -451,10 +451,16 @@ def test_a_watch_breach_fails_the_flight_and_is_stored_with_it(tmp_path: Path) -
         kinds = events_of(client, uid)
         assert kinds.index("watch.fence_breach") < kinds.index("watch.action")
         assert "upload.failed" in kinds and "upload.done" not in kinds
-    # hold commanded after the mission had started: ArduPlane LOITER (12)
+    # one hold commanded after the mission had started: a DO_REPOSITION (changing the mode)
+    # to the last position the watch read, or, when the breach came before the watch read any
+    # position (the breach is sent as soon as the job says "flying", the position every 0.1 s:
+    # which comes first is the machine's timing), ArduPlane LOITER mode (12)
     cmds = veh.current.commands
     started = [c for c, _ in cmds].index(mavlink.MAV_CMD_MISSION_START)
-    assert [(c, p[1]) for c, p in cmds[started + 1:]] == [(mavlink.MAV_CMD_DO_SET_MODE, 12.0)]
+    after = [(c, p[1]) for c, p in cmds[started + 1:]]
+    assert after in ([(mavlink.MAV_CMD_DO_SET_MODE, 12.0)],
+                     [(mavlink.MAV_CMD_DO_REPOSITION,
+                       float(mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE))]), after
 
 
 def test_start_refused_by_the_pre_flight_checks_unless_forced(tmp_path: Path) -> None:
