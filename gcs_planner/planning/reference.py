@@ -6,7 +6,7 @@ arcs of those circles.  The graph holds every common tangent between two corner 
 the start and goal to each circle) whose tangent points lie in the corner's normal cone and whose
 segment keeps at least ``r`` from every boundary segment (exact GEOS distance), plus arcs between
 the tangent points of one circle that stay inside the normal cone and clear of other obstacles.
-Dijkstra (scipy) gives the length.  Independent of the mesh, the search and the funnel: it is the
+Dijkstra (:mod:`.shortest`) gives the length.  Independent of the mesh, the search and the funnel: it is the
 yardstick the seed planner is measured against (and a lower bound for the optimal-control
 solution at maximum speed).
 
@@ -22,12 +22,11 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import Polygon
 
 from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import BudgetExceeded, ConfigError, InputError, NoPathError
+from gcs_planner.planning.shortest import shortest_length
 
 __all__ = ["ExactReference", "bounded_shortest_length_m", "exact_shortest_length_m"]
 
@@ -330,9 +329,7 @@ class ExactReference:
         ew = np.concatenate(E_w)
         if eu.size == 0:
             raise NoPathError(f"no path with clearance {r:.2f} m", radius_m=r)
-        M = coo_matrix((ew, (eu, ev)), shape=(N, N)).tocsr()
-        dist = dijkstra(M, directed=True, indices=0)
-        L = float(dist[1])
+        L = shortest_length(N, eu, ev, ew, 0, 1)
         if not math.isfinite(L):
             raise NoPathError(f"no path with clearance {r:.2f} m", radius_m=r)
         return L
