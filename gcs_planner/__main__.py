@@ -1,5 +1,5 @@
 """``python -m gcs_planner`` — the same as the ``gcs-planner`` console script."""
 
-from gcs_planner.service.cli import main
+from gcs_planner.service.cli import run
 
-raise SystemExit(main())
+run()

@@ -22,6 +22,7 @@ import logging
 import re
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from gcs_planner.errors import PlannerError
 
@@ -142,5 +143,45 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+#: Commands after which :func:`run` ends the process with :func:`fast_exit`: one-shot commands
+#: whose every output is a closed file or a flushed stream by the time they return.
+FAST_EXIT_COMMANDS = frozenset({"plan"})
+
+
+def fast_exit(code: int) -> NoReturn:
+    """End the process now: the ``atexit`` handlers run (logging is flushed and closed,
+    multiprocessing stops its daemonic children, ``weakref.finalize`` callbacks such as temporary
+    directories' run), stdout and stderr are flushed, then ``os._exit``.  Skipped is only the
+    interpreter's teardown of its modules and objects (0.1-0.3 s after the numerical stack has
+    been imported), which writes nothing.  Falls back to a normal exit while another non-daemon
+    thread is alive (the interpreter would wait for it)."""
+    import atexit
+    import os
+    import threading
+
+    main_thread = threading.main_thread()
+    if any(t is not main_thread and not t.daemon and t.is_alive() for t in threading.enumerate()):
+        raise SystemExit(code)
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError, AttributeError):
+                pass
+        os._exit(code)
+
+
+def run(argv: Sequence[str] | None = None) -> NoReturn:
+    """The console script and ``python -m gcs_planner``: :func:`main`, then the exit (a
+    :func:`fast_exit` after the commands of :data:`FAST_EXIT_COMMANDS`)."""
+    words = normalize_argv(list(sys.argv[1:] if argv is None else argv))
+    code = main(words)
+    if _chosen_command(words) in FAST_EXIT_COMMANDS:
+        fast_exit(code)
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
+    run()
