@@ -62,3 +62,12 @@ def test_lazy_help_lines_match_the_command_modules():
     assert lazy.parse_args(["version", "--json"]).json is True
     with pytest.raises(SystemExit):
         build_parser("map").parse_args(["version", "--json"])  # version not loaded: no --json
+
+
+def test_plan_seed_imports_no_scipy_casadi_or_matplotlib(repo_dir, tmp_path):
+    """A seed plan needs neither the optimizer nor scipy (the exact reference's Dijkstra is
+    planning.shortest); its figures are drawn in the background process (``--no-figures`` here)."""
+    mods = _top_modules(repo_dir, "plan", "--preset", "chicago-paper", "--method", "seed",
+                        "--quiet", "--no-figures", "--out", str(tmp_path / "out"))
+    assert "shapely" in mods  # it did plan
+    assert not {"scipy", "casadi", "matplotlib", "fastapi", "pymavlink"} & mods, sorted(mods)
