@@ -97,8 +97,9 @@ def test_plan_json_records_every_stage_and_the_map_input(tmp_path):
 
 
 def test_the_mesh_stage_stops_at_its_budget_through_the_cli(tmp_path, monkeypatch, capsys):
-    """The mesh's clearance refinement calls a checkpoint each round: with a clock that
-    advances 100 s a reading, the first round is past a 50 s budget."""
+    """The mesh build calls a checkpoint at each phase (free-space rings, constraints,
+    triangulation, each clearance refinement round): with a clock that advances 100 s a
+    reading, the first one is past a 50 s budget."""
     monkeypatch.setattr(stages_mod, "_perf_counter", FakeClock(100.0))
     out = tmp_path / "plan"
     code = main(["plan", "--preset", "chicago-paper", "--method", "seed", "--out", str(out),
@@ -108,7 +109,7 @@ def test_the_mesh_stage_stops_at_its_budget_through_the_cli(tmp_path, monkeypatc
     assert code == 4, err
     assert err[-1].startswith("gcs-planner plan: error: stage 'mesh' exceeded its time budget "
                               "of 50 s"), err
-    assert "clearance refinement" in err[-1]
+    assert "free-space rings" in err[-1]
     assert not out.exists()  # a failed plan leaves no empty output folder
 
 
@@ -120,6 +121,19 @@ def test_the_seed_stage_stops_at_its_budget(tmp_path, monkeypatch):
                                 stage_budgets_s=(("load", 1e4), ("mesh", 1e4), ("seed", 1.5)))
     with pytest.raises(StageBudgetExceeded, match="stage 'seed'"):
         run_plan(req, tmp_path / "p", write_figures=False)
+
+
+def test_the_outputs_stage_stops_inside_the_mission_waypoint_selection(tmp_path, monkeypatch):
+    """The mission's waypoint selection calls a checkpoint each pass: with a clock that
+    advances 1 s a reading and an outputs budget of 1.5 s, it stops there, named."""
+    from gcs_planner.service.pipeline import run_plan
+
+    monkeypatch.setattr(stages_mod, "_perf_counter", FakeClock(1.0))
+    req = chicago_paper_request(method=Method.SEED, stage_budgets_s=(
+        ("load", 1e4), ("mesh", 1e4), ("seed", 1e4), ("bounds", 1e4), ("outputs", 1.5)))
+    with pytest.raises(StageBudgetExceeded, match="stage 'outputs'") as exc:
+        run_plan(req, tmp_path / "p", write_figures=False)
+    assert "waypoints" in str(exc.value)
 
 
 def test_an_optimal_stage_past_its_budget_keeps_the_seed_and_says_why(tmp_path, monkeypatch):
