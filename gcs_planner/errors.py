@@ -9,7 +9,8 @@ endpoint.  The CLI maps each class to an exit code (``exit_code``), as the READM
     ├── ConfigError(ValueError)           exit 2  usage or configuration error
     ├── InputError(ValueError)            exit 3  bad map or plan input
     │   ├── GeodataError                          a bad city map (file, feature index, field)
-    │   └── PlanFileError                         a bad .plan / .waypoints / plan directory
+    │   ├── PlanFileError                         a bad .plan / .waypoints / plan directory
+    │   └── LandingBlocked                        a NAV_LAND end near a building (any height)
     ├── NoPathError                       exit 4  no channel wide enough / start or goal blocked
     │   └── BudgetExceeded                        a stage's work budget (corners, expansions)
     │       └── StageBudgetExceeded               a plan stage's time budget (service.stages)
@@ -104,6 +105,18 @@ class PlanFileError(InputError):
         if item is not None:
             where.append(f"item {item}")
         super().__init__(f"{': '.join(where)}: {message}" if where else message)
+
+
+class LandingBlocked(InputError):
+    """``--end-action land`` whose descent (copter: at the goal; plane: the straight-in
+    approach, touchdown and rollout) comes within the clearance of a building footprint of any
+    height (:mod:`gcs_planner.mission.landing`); exit 3 like the other endpoint errors (a goal
+    in or near a tower).  Names the building and the distance; never gives a mission."""
+
+    def __init__(self, message: str, *, building: str = "", distance_m: float = 0.0) -> None:
+        self.building = building
+        self.distance_m = distance_m
+        super().__init__(bounded(message, 2 * MAX_REASON_CHARS))
 
 
 class NoPathError(PlannerError):

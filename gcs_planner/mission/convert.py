@@ -4,7 +4,7 @@ Item layout (``seq`` in brackets)::
 
     ArduPilot: [0] home (frame GLOBAL, NAV_WAYPOINT, AMSL)  [1] NAV_TAKEOFF  [2] DO_CHANGE_SPEED
                [3..] NAV_WAYPOINT ... (DO_CHANGE_SPEED after the waypoint where a new speed starts)
-               [last] end: NAV_LOITER_UNLIM / NAV_LAND at the goal, or a goal waypoint + RTL
+               [last] end: NAV_LOITER_UNLIM / NAV_LAND (see .landing) at the goal, or goal + RTL
                (RTL returning along the route: the route's waypoints back to the start, then
                RTL, when the straight line home crosses an obstacle)
     PX4:       the same without the home item (home is the plan's ``home``)
@@ -133,6 +133,8 @@ def build_mission(
     area: Polygon | None = None,
     return_via_route: bool = False,
     climb_gradient: float | None = None,
+    ground_footprints=None,
+    landing_clearance_m: float | None = None,
 ) -> MissionPlan:
     """Mission items that fly ``xy_m`` at ``cruise_alt_rel_home_m`` keeping ``clearance_m``.
 
@@ -184,6 +186,10 @@ def build_mission(
     return_via_route : bool
         ``end`` RTL: fly the route's legs back to the start before the RTL item (when the
         straight line home is not clear of obstacles), so the return is obstacle-checked too.
+    ground_footprints, landing_clearance_m : GroundFootprints, float, optional
+        ``end`` LAND: every building of the map (any height; default ``obstacles``) and the
+        clearance (default ``clearance_m``) the landing keeps (:mod:`.landing`: else
+        :class:`~gcs_planner.errors.LandingBlocked`).
 
     Returns
     -------
@@ -328,6 +334,12 @@ def build_mission(
                 param4=profile.yaw_param, x=lat, y=lon, z=alt)
             notes += _loiter_note(sel.xy_m[k], loiter_radius_m, obstacles, clearance_m)
         elif end is EndAction.LAND:
+            from gcs_planner.mission.landing import GroundFootprints, check_landing
+
+            notes.append(check_landing(
+                vehicle, sel.xy_m[k], ground_footprints or GroundFootprints.of(obstacles),
+                clearance_m=clearance_m if landing_clearance_m is None else landing_clearance_m,
+                approach_from_xy=sel.xy_m[k - 1], frame=frame))
             add(frame=rel, command=int(MavCmd.NAV_LAND), param4=profile.yaw_param,
                 x=lat, y=lon, z=0.0)
         else:

@@ -35,9 +35,38 @@ def min_distance_m(xy: np.ndarray, obstacles) -> float:
     return float(dist.min())
 
 
-def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
-    """Mission items along the flown path, and the obstacles/area as a fence plan."""
+def landing_footprints(request, om, city):
+    """What a NAV_LAND end must clear: every building of the loaded map (any height: the
+    obstacle map keeps only those above the cap less the margin), or, without the map, the
+    obstacles (callers that give none have no other buildings)."""
+    from gcs_planner.mission.landing import GroundFootprints
+
+    if city is None or not city.buildings:
+        return GroundFootprints.of(om.obstacles, om.heights_m)
+    return GroundFootprints.from_city(city, om.frame, request.level_height_m)
+
+
+def landing_clearance_m(request, radius_m: float) -> float:
+    """A landing's clearance: the plan's (the seed's clearance radius plus the safety margin),
+    the same as the endpoint check's."""
+    return float(radius_m) + float(request.safety_margin_m)
+
+
+def check_land_goal(request, om, city, goal_xy, radius_m: float) -> None:
+    """A land end's touchdown point against every building, before planning (fail fast)."""
+    from gcs_planner.mission.convert import EndAction
+    from gcs_planner.mission.landing import check_landing
+
+    if request.end_action is EndAction.LAND:
+        check_landing(request.vehicle, goal_xy, landing_footprints(request, om, city),
+                      clearance_m=landing_clearance_m(request, radius_m), frame=om.frame)
+
+
+def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float, city=None):
+    """Mission items along the flown path, and the obstacles/area as a fence plan (a land end
+    is checked against every building of ``city``, the loaded map: .mission.landing)."""
     from gcs_planner.mission import build_mission
+    from gcs_planner.mission.convert import EndAction
 
     # one sample per time (trajectory samples hold both sides of control jumps at one time)
     keep = np.concatenate([[True], np.diff(np.asarray(flown.t_s, float)) > 0])
@@ -62,6 +91,9 @@ def build_mission_and_fence(request, om, flown, seed, limits, radius_m: float):
         end=request.end_action,
         return_via_route=bool(crossed),
         climb_gradient=request.profile.climb_rate_max_m_s / float(np.max(flown.speed_m_s)),
+        ground_footprints=(landing_footprints(request, om, city)
+                           if request.end_action is EndAction.LAND else None),
+        landing_clearance_m=landing_clearance_m(request, radius_m),
     )
     mission = _with_return_note(mission, request, crossed)
     return mission, _route_fence(request, om, xy, seed, limits)

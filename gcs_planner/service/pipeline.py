@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 from gcs_planner.enums import Scenario
 from gcs_planner.errors import (
     ConfigError,
+    LandingBlocked,
     PlannerError,
     StageBudgetExceeded,
     TrajectoryInfeasible,
@@ -47,8 +48,11 @@ ProgressFn = Callable[[str, float, str], None]
 
 def check_endpoints(context: PlanContext, request: PlanRequest, start_xy, goal_xy,
                     radius_m: float) -> None:
-    """Endpoint errors in lat/lon naming the building (gcs_planner.maps.endpoints)."""
+    """Endpoint errors in lat/lon naming the building (gcs_planner.maps.endpoints); a land end's
+    touchdown point against every building of the map, before planning (the mission checks the
+    whole landing again: gcs_planner.mission.landing)."""
     from gcs_planner.maps.endpoints import check_enu_endpoint
+    from gcs_planner.service.outputs import check_land_goal
 
     pa = context.planning_area
     for name, xy in (("start", start_xy), ("goal", goal_xy)):
@@ -56,6 +60,7 @@ def check_endpoints(context: PlanContext, request: PlanRequest, start_xy, goal_x
                            clearance_m=radius_m + request.safety_margin_m,
                            level_height_m=request.level_height_m,
                            extent=None if pa is None else pa.extent)
+    check_land_goal(request, context.obstacle_map, context.city, goal_xy, radius_m)
 
 
 def _noop_progress(stage: str, fraction: float, message: str) -> None:
@@ -319,8 +324,8 @@ def run_plan(
         mission = fence = None
         try:
             mission, fence = outputs.build_mission_and_fence(request, om, flown, seed, limits,
-                                                             radius)
-        except StageBudgetExceeded:
+                                                             radius, city=context.city)
+        except (StageBudgetExceeded, LandingBlocked):  # a refusal, whichever path is flown
             raise
         except PlannerError as exc:
             if flown is not seed_traj:

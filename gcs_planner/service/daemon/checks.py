@@ -5,8 +5,10 @@ than the clearance radius to one or to the area's boundary, but only after the r
 queued.  The daemon keeps the obstacles of its default context (map ingestion only, ~20 ms; no
 mesh) and answers such requests at once with 422 naming ``start`` or ``goal`` and the distance,
 by the seed's own rule (:func:`gcs_planner.planning.check_endpoint`, on the same obstacles the
-seed plans around: the footprints grown by the safety margin).  Requests with other map
-parameters (their own origin, cap or margin) are left to the workers.
+seed plans around: the footprints grown by the safety margin), and a land end's touchdown point
+by the workers' landing rule (:func:`gcs_planner.service.outputs.check_land_goal`, every
+building of any height).  Requests with other map parameters (their own origin, cap or margin)
+are left to the workers.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ class EndpointChecker:
         self.preset = preset
         base = base_request(map_path, preset)
         self.key = PlanContext.key_for(base)
-        city = load_map(base.map_path)
+        city = self.city = load_map(base.map_path)
         origin = base.origin
         if origin is None:
             from gcs_planner.service.pipeline import _map_south_west
@@ -72,6 +74,7 @@ class EndpointChecker:
         """Problems of a normalised request (empty when fine or not checkable here)."""
         from gcs_planner.planning import check_endpoint
         from gcs_planner.service.daemon.planwork import to_plan_request
+        from gcs_planner.service.outputs import check_land_goal
         from gcs_planner.service.pipeline import PlanContext, resolve_limits, seed_radius_m
 
         try:
@@ -89,6 +92,12 @@ class EndpointChecker:
                                obstacles=self.planning_obstacles, tree=self._tree)
             except InputError as exc:
                 out.append(EndpointProblem(name, f"{exc} ({pos.as_text()})"))
+        if not out:
+            try:
+                check_land_goal(request, om, self.city, request.goal.to_enu(om.frame),
+                                radius)
+            except InputError as exc:
+                out.append(EndpointProblem("goal", f"{exc} ({request.goal.as_text()})"))
         return out
 
 
