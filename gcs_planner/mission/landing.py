@@ -4,21 +4,29 @@ building footprint of the map (any height), not only the obstacles of the cruise
 * Copter (ArduCopter and PX4 multicopter): NAV_LAND descends vertically at the land point; the
   point must keep ``clearance_m`` from every footprint.
 * Plane (ArduPlane and PX4 fixed wing): NAV_LAND is a straight-in approach from the previous
-  waypoint (ArduPlane descends on the line from the previous waypoint's altitude; PX4 takes the
-  approach direction from it, on its ``FW_LND_ANG`` glide slope), then the flare, touchdown and
-  a rollout on the same heading.  The approach line and a rollout of ``rollout_m`` beyond the
-  land point must keep ``clearance_m`` from every footprint.
+  waypoint, then the flare, touchdown and a rollout on the same heading.  ArduPlane
+  (``libraries/AP_Landing/AP_Landing_Slope.cpp``) glides on the slope from the previous
+  waypoint's altitude to the land point, aims through the land point at a point 500 m past it,
+  and keeps its navigation target 200 m ahead on the previous-waypoint → land-point bearing
+  ("prevents sudden turns if we overshoot the landing point"; the flare starts at
+  ``LAND_FLARE_ALT`` / ``LAND_FLARE_SEC``, at the latest once past the land point); PX4 takes the
+  approach direction from the previous waypoint too (glide slope ``FW_LND_ANG``, flare at
+  ``FW_LND_FLALT``).  The approach line and a rollout of ``rollout_m`` beyond the land point
+  must keep ``clearance_m`` from every footprint (the whole approach is checked: where on it the
+  descent passes below a roof depends on the slope and the wind, so none of it is assumed high).
 
-The rollout default :data:`LANDING_ROLLOUT_M` (100 m): neither firmware stops at the land point.
-ArduPlane aims its flare (``LAND_FLARE_ALT`` / ``LAND_FLARE_SEC``) at it and floats on past it,
-then rolls without brakes; PX4 flares at ``FW_LND_FLALT`` and touches down on the glide-slope
-extension beyond it.  100 m covers a small fixed wing's float and ground roll; a longer one can
-be given (:func:`check_landing`'s ``rollout_m``).
+The rollout default :data:`LANDING_ROLLOUT_M` (100 m) is a choice, not a firmware value: neither
+firmware stops at the land point; a small fixed wing floats past it in the flare (10-20 m/s for
+a few seconds) and rolls without brakes.  About twice the small fixed-wing profile's 49 m turn
+radius, it is the distance the plane keeps going straight after touchdown; a longer one can be
+given (:func:`check_landing`'s ``rollout_m``).
 
 One rule, one function (:func:`check_landing`): :func:`gcs_planner.mission.build_mission` applies
 it to every NAV_LAND it writes, and the plan pipeline calls it for the land point before planning
 (a copter learns at once that its goal is on a roof).  A blocked landing raises
-:class:`~gcs_planner.errors.LandingBlocked`: no mission and no plan directory are produced.
+:class:`~gcs_planner.errors.LandingBlocked` (exit 3): no mission and no plan files are
+written.  The plan pipeline's clearance is the plan's: the seed's clearance radius plus the
+safety margin, as for the endpoints (:func:`gcs_planner.service.outputs.landing_clearance_m`).
 """
 
 from __future__ import annotations

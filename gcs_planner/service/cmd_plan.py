@@ -64,8 +64,12 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
                    "default safety margin (default 2m)")
     p.add_argument("--end-action", default=None, metavar="rtl|land|loiter",
                    help="what the mission does at the goal: rtl (default; the vehicle's RTL "
-                   "altitude must clear the buildings between goal and home), land, or "
-                   "loiter (NAV_LOITER_UNLIM)")
+                   "altitude must clear the buildings between goal and home), land "
+                   "(NAV_LAND, refused with exit 3 naming the building when the landing comes "
+                   "within the plan's clearance of any building of the map, whatever its "
+                   "height: a copter's goal; a plane's straight-in approach from the last "
+                   "waypoint and a 100 m rollout beyond the goal), or loiter "
+                   "(NAV_LOITER_UNLIM)")
     p.add_argument("--fence", default=None, metavar="route|all|none",
                    help="geofence: the obstacles within the corridor plus twice the turn "
                    "radius of the route, and the area as an inclusion polygon (route, "
