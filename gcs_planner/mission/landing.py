@@ -133,9 +133,9 @@ def check_landing(vehicle: VehicleKind, land_xy, footprints: GroundFootprints, *
         how = (f"{'is inside' if point else 'crosses'} {footprints.label(i)}" if d <= 0 else
                f"{'is' if point else 'passes'} {d:.2f} m from {footprints.label(i)}")
         raise LandingBlocked(
-            f"--end-action land: the {kind}'s {what} {how}, less than the landing clearance "
-            f"{clearance_m:.2f} m (NAV_LAND at the goal {where} descends below the roofs, so "
-            f"every building of the map counts, whatever its height); {ALTERNATIVE}",
+            f"--end-action land: the {kind}'s {what} {how}; NAV_LAND at the goal {where} "
+            f"descends below the roofs, so a landing keeps {clearance_m:.2f} m from every "
+            f"building of the map, whatever its height; {ALTERNATIVE}",
             building=footprints.label(i), distance_m=d)
     checked = ", ".join(w for w, _ in parts)
     return (f"land: {checked} keep {clearance_m:.2f} m from every building footprint of the "
