@@ -27,9 +27,15 @@ max seconds per case and method, the outcome counts, and, with ``--baseline REV`
 ``gcs_planner`` package imported beside the current one and run in the same process, with a
 per-plan time limit (the old exact reference is all-pairs over the whole map: minutes).
 
+With the map already loaded (``seed_map_loaded`` per case, skipped by ``--no-map-loaded``):
+the same seed pairs through the daemon's planning-worker path, its context (map, obstacles,
+mesh) built once (``context_build_s``) and reused; see :data:`MAP_LOADED_CONDITION`.  This is
+what an operator waits for when the daemon already holds the map, not the issue's target
+condition (from the file), which stays in ``targets``.
+
 Usage: ``python bench/realmap.py [--quick] [--pairs N] [--optimal-pairs N] [--out FILE]
 [--baseline REV | --no-baseline] [--baseline-limit-s S] [--cases CASE,...]
-[--update FILE]``
+[--update FILE] [--no-map-loaded]``
 """
 
 from __future__ import annotations
@@ -59,6 +65,22 @@ HEIGHT_KEYS = ("height", "height_m", "height_ft", "levels", "building:levels", "
 #: the default safety margin of flight plans (>= 5 m, tracking + map error) and 4 m to spare;
 #: nearer, a plan is refused at its endpoint (InputError), which measures nothing.
 PAIR_CLEARANCE_M = 30.0
+
+#: What ``seed_map_loaded`` measures (each case's JSON says it beside its figures).
+MAP_LOADED_CONDITION = (
+    "map already loaded: a daemon planning-worker context (planwork.WorkerContexts -> "
+    "PlanContext.load: map, obstacles, grown obstacles, mesh) built once per map for the "
+    "first pair's lat/lon request (context_build_s, not in the per-plan figure), then each seed "
+    "plan timed from planwork.run_request (stored request -> PlanRequest -> run_plan with that "
+    "context) to its plan files written, request option figures=false (the daemon's default "
+    "draws them); context_reused says how many plans did reuse it")
+#: What ``seed_daemon_as_is`` measures: the daemon's worker initializer's context.
+DAEMON_AS_IS_CONDITION = (
+    "the daemon's worker as it is: context built by planwork.load_context (the daemon's "
+    "default request, local x/y endpoints, so the map's south-west corner as frame origin), "
+    "then the same seed requests through planwork.run_request, figures=false; a lat/lon "
+    "request chooses the map centre as origin, does not match that context and reloads the map "
+    "inside run_plan (context_reused)")
 
 
 def free_pairs(city_path: Path, n: int, seed: int):
@@ -173,6 +195,50 @@ def plan_once(pkg: str, map_path: Path, pair, method: str, out: Path, limit_s: f
     return time.perf_counter() - t0, str(label)
 
 
+def _seed_req(pair) -> dict:
+    (la, lo), (lb, lob), _ = pair
+    return {"method": "seed", "scenario": "heading", "start": {"lat_deg": la, "lon_deg": lo},
+            "goal": {"lat_deg": lb, "lon_deg": lob}, "options": {"figures": False}}
+
+
+def map_loaded_runs(map_path: Path, pairs, out: Path, *, as_is: bool = False):
+    """Seed plans through the daemon's planning-worker code (``planwork``): a
+    ``WorkerContexts`` whose context is built once (timed: ``context_build_s``), then each
+    pair's stored request through ``planwork.run_request`` (-> ``PlanRequest`` -> ``run_plan``
+    with that context, files written), request option ``figures: false``.
+
+    ``as_is=False``: the context is built for the first pair's lat/lon request (the frame every
+    lat/lon request on this map chooses: the map centre), so it is reused ("map already
+    loaded").  ``as_is=True``: built by the worker initializer ``planwork.load_context`` (the
+    daemon's default request, local x/y endpoints: the map's south-west corner as origin).
+    Returns (build seconds, plan seconds, outcome labels, how many plans reused the context:
+    a plan whose frame or area does not match reloads the map inside ``run_plan``)."""
+    from gcs_planner.errors import PlannerError
+    from gcs_planner.service.daemon import planwork
+
+    t0 = time.perf_counter()
+    if as_is:
+        contexts = planwork.load_context(str(map_path), None)
+    else:
+        contexts = planwork.WorkerContexts(str(map_path), None)
+        contexts.get(planwork.to_plan_request(str(map_path), None, _seed_req(pairs[0])))
+    build_s = time.perf_counter() - t0
+    times, labels, reused = [], [], 0
+    for i, pair in enumerate(pairs):
+        t0 = time.perf_counter()
+        try:
+            res = planwork.run_request(contexts, _seed_req(pair), out / f"loaded-{i}",
+                                       lambda _msg: None)
+            label = str(res["status"])
+            stages = (res.get("plan_json") or {}).get("stages") or {}
+            reused += bool((stages.get("load") or {}).get("reused"))
+        except PlannerError as exc:
+            label = type(exc).__name__
+        times.append(time.perf_counter() - t0)
+        labels.append(label)
+    return build_s, times, labels, reused
+
+
 def spread(xs):
     xs = [x for x in xs if x is not None]
     if not xs:
@@ -198,6 +264,8 @@ def main() -> None:
     ap.add_argument("--baseline-limit-s", type=float, default=120.0,
                     help="time limit of one baseline plan (s)")
     ap.add_argument("--baseline-pairs", type=int, default=2, help="baseline plans per case")
+    ap.add_argument("--no-map-loaded", action="store_true",
+                    help="skip the 'map already loaded' (daemon worker context) seed runs")
     ap.add_argument("--out", type=Path, help="also write the JSON here")
     ap.add_argument("--update", type=Path, help="merge the cases run into this earlier "
                     "result file (each case keeps its own 'run': date, load, arguments)")
@@ -262,6 +330,17 @@ def main() -> None:
                 e["speedup_is_lower_bound"] = any(timed_out[:k])
             entry[method] = e
             print(f"{case} {method}: {json.dumps(e)}", file=sys.stderr, flush=True)
+        if not args.no_map_loaded:
+            for key, as_is in (("seed_map_loaded", False), ("seed_daemon_as_is", True)):
+                load_before = os.getloadavg()
+                build_s, lt, ll, reused = map_loaded_runs(path, pairs[:n_seed],
+                                                          tmp / f"{case}-{key}", as_is=as_is)
+                entry[key] = {
+                    "condition": DAEMON_AS_IS_CONDITION if as_is else MAP_LOADED_CONDITION,
+                    "context_build_s": round(build_s, 4), f"{key}_s": spread(lt),
+                    "outcomes": counts(ll), "context_reused": f"{reused}/{len(lt)}",
+                    "load_avg_start_end": [load_before, os.getloadavg()]}
+                print(f"{case} {key}: {json.dumps(entry[key])}", file=sys.stderr, flush=True)
         entry["run"] = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                         "load_avg_end": os.getloadavg(), "argv": sys.argv[1:]}
         result["cases"][case] = entry
@@ -283,10 +362,27 @@ def main() -> None:
         "60k all-obstacle seed median <= 1 s": _ok(result, "synthetic_60k_all_tall", "seed", 1.0),
         "60k without heights seed median <= 1 s":
             _ok(result, "synthetic_60k_no_heights", "seed", 1.0)}
+    # not the issue's target condition (that is from the file, above): reported beside it
+    result["targets_map_already_loaded"] = {
+        "condition": MAP_LOADED_CONDITION + "; NOT the issue's target condition (from the file)",
+        **{f"{case} seed median <= {lim} s with the map already loaded":
+           _ok_loaded(result, case, lim)
+           for case, lim in (("city", 0.3), ("city_no_heights", 0.3),
+                             ("synthetic_60k_all_tall", 1.0),
+                             ("synthetic_60k_no_heights", 1.0))
+           if "seed_map_loaded" in result["cases"].get(case, {})}}
+    result["targets_map_already_loaded"]["daemon as is"] = (
+        "seed_daemon_as_is per case: lat/lon requests do not reuse the worker initializer's "
+        "context (context_reused), so today the daemon waits about as long as from the file")
     text = json.dumps(result, indent=2)
     print(text)
     if args.out or args.update:
         (args.out or args.update).write_text(text + "\n")
+
+
+def _ok_loaded(result, case, limit):
+    s = result["cases"][case]["seed_map_loaded"]["seed_map_loaded_s"]
+    return None if s is None else bool(s["median"] <= limit)
 
 
 def _ok(result, case, method, limit):
