@@ -23,25 +23,32 @@ _MAX_CONTEXTS = 4
 
 
 class WorkerContexts:
-    """Plan contexts of one worker, keyed by the map parameters (LRU, a few entries)."""
+    """Plan contexts of one worker (LRU, a few entries): a request is served by a cached
+    context that :meth:`~gcs_planner.service.pipeline.PlanContext.matches` it (the same map
+    parameters, frame and area), else by one built for it and kept."""
 
     def __init__(self, map_path: str, preset: str | None) -> None:
         self.map_path = map_path
         self.preset = preset
         self._cache: OrderedDict[tuple, Any] = OrderedDict()
+        #: contexts built (not served from the cache)
+        self.builds = 0
 
     def get(self, request) -> Any:
         from gcs_planner.service.pipeline import PlanContext
 
-        key = PlanContext.key_for(request)
-        ctx = self._cache.get(key)
-        if ctx is None:
-            ctx = PlanContext.load(request)
-            self._cache[key] = ctx
-            while len(self._cache) > _MAX_CONTEXTS:
-                self._cache.popitem(last=False)
-        else:
-            self._cache.move_to_end(key)
+        for key in reversed(self._cache):
+            ctx = self._cache[key]
+            if ctx.matches(request):
+                self._cache.move_to_end(key)
+                return ctx
+        ctx = PlanContext.load(request)
+        self.builds += 1
+        f = ctx.obstacle_map.frame
+        key = (ctx.key, f.origin_lat_deg, f.origin_lon_deg, ctx.obstacle_map.area.bounds)
+        self._cache[key] = ctx
+        while len(self._cache) > _MAX_CONTEXTS:
+            self._cache.popitem(last=False)
         return ctx
 
 
@@ -60,9 +67,22 @@ def base_request(map_path: str, preset: str | None):
 
 
 def load_context(map_path: str, preset: str | None) -> WorkerContexts:
-    """Worker initializer: load the map and build the mesh of the daemon's default context."""
+    """Worker initializer: load the map and build the mesh of the daemon's default context —
+    the preset's, or (no preset) the one lat/lon requests on this map share (the map-centre
+    frame, as the operator page's requests choose it); a request in x/y metres builds its own
+    on first use (the map's south-west frame), kept for the next."""
     contexts = WorkerContexts(map_path, preset)
-    contexts.get(base_request(map_path, preset))
+    base = base_request(map_path, preset)
+    ctx = contexts.get(base)
+    if preset is None and ctx.planning_area is not None:
+        from dataclasses import replace
+
+        from gcs_planner.service.request import Position
+
+        centre = ctx.planning_area.extent.centre
+        geo = replace(base, start=Position(geo=centre), goal=Position(geo=centre))
+        if not ctx.matches(geo):
+            contexts.get(geo)
     return contexts
 
 
