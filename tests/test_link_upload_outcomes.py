@@ -182,3 +182,53 @@ def test_a_vehicle_waiting_for_its_re_request_is_not_restarted_by_a_short_timeou
     result = client.upload(items())
     assert not any("restarted" in n for n in result.notes), result.notes
     assert len(vehicle.mission) == 8
+
+
+def _ends_download_at(veh, seq: int, times: int | None):
+    """The vehicle stops answering requests for item ``seq`` of a download (as MAVSDK's server
+    does once its own transfer timed out) until it gets a new MISSION_REQUEST_LIST; ``times``
+    such transfers (None: every one)."""
+    state = {"dead": False, "left": times}
+
+    def handler(msg, inner=veh.handler):
+        kind = msg.get_type()
+        if kind == "MISSION_REQUEST_LIST":
+            state["dead"] = False
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and int(msg.seq) == seq \
+                and not state["dead"] and state["left"] != 0:
+            state["dead"] = True
+            state["left"] = None if state["left"] is None else state["left"] - 1
+        if state["dead"] and kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            return
+        inner(msg)
+
+    veh.handler = handler
+
+
+def test_a_download_the_vehicle_ended_silently_is_restarted_from_the_missing_item(link):
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh)
+    MissionClient(gcs, 1).upload(items())
+    requested: list[int] = []
+    _ends_download_at(veh, 5, times=2)
+
+    def count(msg, inner=veh.handler):
+        if msg.get_type() == "MISSION_REQUEST_INT":
+            requested.append(int(msg.seq))
+        inner(msg)
+
+    veh.handler = count
+    got = MissionClient(gcs, 1, timeout_s=0.5, retries=2).download()
+    assert got == vehicle.mission
+    # items 0-4 were asked for once: each restart asked from item 5 on
+    assert [requested.count(s) for s in range(5)] == [1] * 5
+    assert requested.count(5) > 2
+
+
+def test_a_download_ended_silently_every_time_fails_after_the_restarts(link):
+    _, gcs, veh = link
+    ScriptedVehicle(veh)
+    MissionClient(gcs, 1).upload(items())
+    _ends_download_at(veh, 3, times=None)
+    with pytest.raises(LinkError, match="no MISSION_ITEM_INT 3/8"):
+        MissionClient(gcs, 1, timeout_s=0.5, retries=2).download()

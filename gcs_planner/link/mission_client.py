@@ -65,6 +65,14 @@ SILENCE_S = 3.0
 #: A vehicle's re-requests of one item restart the retry count at most this many times.
 MAX_REREQUESTS_PER_ITEM = 20
 
+#: A download whose vehicle stops answering inside the transfer (an item re-requested for the
+#: whole retry budget) is restarted with a new MISSION_REQUEST_LIST at most this many times.
+DOWNLOAD_RESTARTS = 2
+
+
+class _ItemSilence(Exception):
+    """No answer to an item's requests within the retry budget (inside :meth:`download`)."""
+
 
 class UploadUncertain(LinkError):
     """An upload whose end was not acknowledged and whose read-back did not show it.
@@ -465,12 +473,15 @@ class MissionClient:
 
     # -- download -----------------------------------------------------------------------------
     def download(self, mission_type: MissionType = MissionType.MISSION) -> tuple[MissionItem, ...]:
-        """Read the vehicle's list of ``mission_type``.
+        """Read the vehicle's list of ``mission_type``.  A vehicle that goes silent inside the
+        transfer (an item unanswered for the whole retry budget) is asked again with a new
+        MISSION_REQUEST_LIST, at most :data:`DOWNLOAD_RESTARTS` times, from the item that did
+        not come (the whole list when the count changed).
 
         Raises
         ------
         LinkError
-            No answer after the retries, or the vehicle NACKed the request.
+            No answer after the retries and restarts, or the vehicle NACKed the request.
         """
         mtype = MissionType(int(mission_type))
         mav = self.transport.mav
@@ -495,8 +506,31 @@ class MissionClient:
         count = int(count_msg.count)
         items: list[MissionItem] = []
         self.last_download_legacy = False
-        for seq in range(count):
-            items.append(self._download_item(seq, count, mtype))
+        restarts = 0
+        while True:
+            try:
+                for seq in range(len(items), count):
+                    items.append(self._download_item(seq, count, mtype))
+                break
+            except _ItemSilence as exc:
+                # the vehicle went silent inside the transfer (MAVSDK's server, for one, ends a
+                # transfer by itself after its own timeouts and then ignores its requests): a
+                # new transfer, asking from the item that did not come (same count) or afresh
+                if restarts >= DOWNLOAD_RESTARTS:
+                    raise LinkError(str(exc), endpoint=self.endpoint) from None
+                restarts += 1
+                log.warning("%s; restarting the download (%d of %d)", exc, restarts,
+                            DOWNLOAD_RESTARTS)
+                count_msg = self._request_with_retries(
+                    lambda: self.transport.send(
+                        mav.mission_request_list_encode(ts, tc, int(mtype))),
+                    ("MISSION_COUNT", "MISSION_ACK"), accept=accept_count, what="MISSION_COUNT")
+                if count_msg.get_type() == "MISSION_ACK":
+                    raise LinkError(f"{exc}; the restarted download was refused: "
+                                    f"{mission_result_name(int(count_msg.type))}",
+                                    endpoint=self.endpoint) from None
+                if int(count_msg.count) != count:
+                    count, items = int(count_msg.count), []
         self.transport.send(
             mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_ACCEPTED, int(mtype)))
         return tuple(items)
@@ -548,8 +582,8 @@ class MissionClient:
                 f"vehicle ended the {mtype.name.lower()} download at item {seq}/{count}: "
                 f"{mission_result_text(nack)} ({mission_result_name(nack)})",
                 endpoint=self.endpoint)
-        raise self._give_up(f"MISSION_ITEM_INT {seq}/{count}",
-                            f" (re-requested every {self.rerequest_s:g} s)")
+        raise _ItemSilence(str(self._give_up(f"MISSION_ITEM_INT {seq}/{count}",
+                                             f" (re-requested every {self.rerequest_s:g} s)")))
 
     def _request_with_retries(self, send, types, *, accept, what: str):
         send()
