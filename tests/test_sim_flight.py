@@ -69,10 +69,17 @@ def test_plane_square_cross_track_within_3m_and_tlog_reads_back(sim_factory, tmp
         assert gcs.upload(items).result == 0
         assert gcs.command(400, 1).result == 0
         assert gcs.command(300).result == 0              # MISSION_START → AUTO
-        last = len(items) - 1
-        # ~2.2 km of route at 9 m/s: 250 s of flight; twice that in simulated time
-        assert gcs.wait("MISSION_ITEM_REACHED", 500.0, lambda m: m.seq == last,
-                        sim=sim) is not None, sim.state()
+        # ~2.2 km of route at 9 m/s: 250 s of flight; twice that in simulated time.  The end
+        # is read from the sim's state (its control channel), not from the one
+        # MISSION_ITEM_REACHED over UDP: on a loaded machine a starved test process can lose a
+        # datagram from its full socket buffer; the tlog below holds every item reached
+        def complete(state: dict) -> bool:
+            while gcs.poll(0.0) is not None:  # the GCS keeps its 1 Hz heartbeat, reads on
+                pass
+            return state["mission_status"] == "complete"
+
+        st = sim.wait_until(complete, sim_s=500.0, what="the square flown to its last item")
+        assert st["mission_current"] == len(items) - 1, st
     sim.stop()
 
     # --- read the tlog back with pymavlink ---------------------------------------------------
