@@ -232,3 +232,27 @@ def test_a_download_ended_silently_every_time_fails_after_the_restarts(link):
     _ends_download_at(veh, 3, times=None)
     with pytest.raises(LinkError, match="no MISSION_ITEM_INT 3/8"):
         MissionClient(gcs, 1, timeout_s=0.5, retries=2).download()
+
+
+def test_an_upload_the_vehicle_abandoned_is_uploaded_again(link):
+    """The vehicle drops the whole first transfer at its last item (no ACK, nothing stored, as
+    PX4 does when its re-requests run out): the read-back shows nothing was stored, so a new
+    upload is safe and is made; the second one takes effect."""
+    _, gcs, veh = link
+    vehicle = ScriptedVehicle(veh)
+    last = len(items()) - 1
+    state = {"transfers": 0}
+
+    def handler(msg, inner=veh.handler):
+        if msg.get_type() == "MISSION_COUNT":
+            state["transfers"] += 1
+        if state["transfers"] == 1 and msg.get_type() == "MISSION_ITEM_INT" \
+                and msg.seq == last:
+            return  # the first transfer's last item never arrives, and the vehicle gives up
+        inner(msg)
+
+    veh.handler = handler
+    result = MissionClient(gcs, 1, timeout_s=0.5, retries=2).upload(items())
+    assert state["transfers"] >= 2
+    assert vehicle.mission == items()
+    assert result.count == 8

@@ -69,6 +69,9 @@ MAX_REREQUESTS_PER_ITEM = 20
 #: whole retry budget) is restarted with a new MISSION_REQUEST_LIST at most this many times.
 DOWNLOAD_RESTARTS = 2
 
+#: Whole uploads tried when the read-back shows an upload did not take effect.
+UPLOAD_ATTEMPTS = 2
+
 
 class _ItemSilence(Exception):
     """No answer to an item's requests within the retry budget (inside :meth:`download`)."""
@@ -219,6 +222,30 @@ class MissionClient:
 
     # -- upload -------------------------------------------------------------------------------
     def upload(
+        self,
+        items: Sequence[MissionItem],
+        mission_type: MissionType | None = None,
+        progress: ProgressCallback | None = None,
+        *,
+        normalize_current: bool = True,
+        firmware: Firmware | None = None,
+    ) -> UploadResult:
+        """:meth:`_upload_once`; an upload whose read-back shows it did not take effect (the
+        vehicle abandoned the transfer, its NACK lost) is uploaded again, at most
+        :data:`UPLOAD_ATTEMPTS` times in all: the vehicle is known not to hold it, so a new
+        transfer is safe.  Raises as :meth:`_upload_once`."""
+        for attempt in range(1, UPLOAD_ATTEMPTS + 1):
+            try:
+                return self._upload_once(items, mission_type, progress,
+                                         normalize_current=normalize_current, firmware=firmware)
+            except UploadUncertain as exc:
+                if exc.readback is None or attempt == UPLOAD_ATTEMPTS:
+                    raise
+                log.warning("%s; uploading again (attempt %d of %d)", exc, attempt + 1,
+                            UPLOAD_ATTEMPTS)
+        raise AssertionError("unreachable")
+
+    def _upload_once(
         self,
         items: Sequence[MissionItem],
         mission_type: MissionType | None = None,
