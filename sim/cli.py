@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latency-ms", type=float, default=0.0, help="one-way latency, both ways")
     p.add_argument("--latency-in-ms", type=float, default=None)
     p.add_argument("--latency-out-ms", type=float, default=None)
+    p.add_argument("--drop-in-msg", type=_msgids, default=frozenset(), metavar="NAME[,NAME]",
+                   help="lose every GCS→sim packet of these MAVLink message types (e.g. "
+                        "SET_POSITION_TARGET_LOCAL_NED: a router that filters setpoints)")
     p.add_argument("--tlog", default=None, help="record both directions to this .tlog")
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id of the vehicle")
     p.add_argument("--fence-action", choices=("report", "hold", "rtl", "land"), default="report")
@@ -114,13 +117,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _msgids(text: str) -> frozenset[int]:
+    """``NAME[,NAME]`` MAVLink message names → their ids (pymavlink's ardupilotmega dialect)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    ids = set()
+    for name in filter(None, (n.strip().upper() for n in text.split(","))):
+        msgid = getattr(mav, f"MAVLINK_MSG_ID_{name}", None)
+        if msgid is None:
+            raise argparse.ArgumentTypeError(f"unknown MAVLink message {name!r}")
+        ids.add(int(msgid))
+    return frozenset(ids)
+
+
 def config_from_args(args: argparse.Namespace) -> SimConfig:
     def pick(specific, common):
         return common if specific is None else specific
 
     faults_in = LinkFaults(pick(args.loss_in, args.loss), pick(args.dup_in, args.dup),
                            pick(args.reorder_in, args.reorder),
-                           pick(args.latency_in_ms, args.latency_ms))
+                           pick(args.latency_in_ms, args.latency_ms), args.drop_in_msg)
     faults_out = LinkFaults(pick(args.loss_out, args.loss), pick(args.dup_out, args.dup),
                             pick(args.reorder_out, args.reorder),
                             pick(args.latency_out_ms, args.latency_ms))

@@ -10,7 +10,8 @@ Connection strings (pymavlink spelling):
 
 Faults are applied per direction (``in`` = GCS → sim, ``out`` = sim → GCS), each with its own
 seeded ``random.Random``: loss, duplication, reordering (a packet is held back and released after
-the next one, or after :data:`REORDER_HOLD_S`) and latency.  Link timing (latency, the reorder
+the next one, or after :data:`REORDER_HOLD_S`) and latency; and, deterministically, the loss of
+every packet of chosen message types (``--drop-in-msg``, e.g. a router that filters setpoints).  Link timing (latency, the reorder
 hold) runs on the wall clock, like a radio; flight runs on the sim clock (see ``sim.autopilot``).
 
 The tlog holds both directions in the standard format: for each MAVLink packet an 8-byte
@@ -45,6 +46,7 @@ class LinkFaults:
     dup: float = 0.0
     reorder: float = 0.0
     latency_ms: float = 0.0
+    drop_msgids: frozenset[int] = frozenset()  # every packet of these MAVLink message ids is lost
 
     def __post_init__(self) -> None:
         for name in ("loss", "dup", "reorder"):
@@ -54,7 +56,7 @@ class LinkFaults:
         if not self.latency_ms >= 0.0:
             raise ValueError(f"LinkFaults.latency_ms must be >= 0, got {self.latency_ms!r}")
 
-    def updated(self, **changes: float) -> LinkFaults:
+    def updated(self, **changes: object) -> LinkFaults:
         """A copy with the given fields changed (unknown names raise ``TypeError``)."""
         return replace(self, **changes)
 
@@ -110,6 +112,16 @@ class TlogWriter:
             self._fh = None
 
 
+def packet_msgid(packet: object) -> int | None:
+    """The message id in a MAVLink 1 or 2 packet's header (None if it is neither)."""
+    if isinstance(packet, bytes):
+        if len(packet) >= 10 and packet[0] == 0xFD:
+            return packet[7] | packet[8] << 8 | packet[9] << 16
+        if len(packet) >= 6 and packet[0] == 0xFE:
+            return packet[5]
+    return None
+
+
 class _Direction:
     """Fault pipeline for one direction; ``push`` then ``due`` yields what to deliver now."""
 
@@ -130,6 +142,9 @@ class _Direction:
     def push(self, now: float, item: object) -> None:
         f = self.faults
         copies = 1
+        if f.drop_msgids and packet_msgid(item) in f.drop_msgids:
+            self.dropped += 1
+            return
         if f.loss and self.rng.random() < f.loss:
             self.dropped += 1
             copies = 0

@@ -159,18 +159,20 @@ def test_cli_fly_offboard_follows_trajectory(sim_factory, tmp_path, capsys, auto
     assert state["alt_rel_m"] > ALT_M / 2
 
 
-def test_cli_fly_offboard_refused_when_setpoints_too_slow(sim_factory, tmp_path, capsys):
-    """2 Hz of wall time against a sim at 40x is 0.05 Hz of sim time: PX4 refuses OFFBOARD
-    (no fresh setpoints) and ``fly`` exits 6 naming the refused DO_SET_MODE.  (At 8x a loaded
-    machine slows the sim enough for the stream to look fresh; 40x leaves a wide margin.)"""
+def test_cli_fly_offboard_refused_when_no_setpoints_arrive(sim_factory, tmp_path, capsys):
+    """The stream never reaches the vehicle (the sim loses every setpoint packet, as a router
+    filtering them would): PX4 refuses OFFBOARD ("no setpoints received") and ``fly`` exits 6
+    naming the refused DO_SET_MODE, without arming.  Deterministic on any machine, unlike a
+    slow stream against a sped-up sim, whose freshness depends on how the two are scheduled."""
     d = _write_plan_dir(tmp_path / "plan", Firmware.PX4, VehicleKind.COPTER, leg_m=150.0)
-    sim = sim_factory("px4", "copter", home=HOME, speedup=40.0)
-    code = main(["fly", "--connect", sim.gcs_connection, "--yes", "--mode", "offboard", "--rate-hz", "2",
-                 str(d)])
+    sim = sim_factory("px4", "copter", home=HOME, speedup=SPEEDUP, extra_args=[
+        "--drop-in-msg", "SET_POSITION_TARGET_LOCAL_NED,SET_POSITION_TARGET_GLOBAL_INT"])
+    code = main(["fly", "--connect", sim.gcs_connection, "--yes", "--mode", "offboard", str(d)])
     err = capsys.readouterr().err
     assert code == 6, err
-    assert "command 176" in err and "MAV_RESULT_TEMPORARILY_REJECTED" in err
-    assert not sim.state()["armed"]
+    assert "command 176" in err and "MAV_RESULT_TEMPORARILY_REJECTED" in err, err
+    state = sim.state()
+    assert not state["armed"] and state["last_setpoint_t_s"] is None, state
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])

@@ -244,8 +244,10 @@ def test_operator_page_plan_fly_and_replay(tmp_path: Path, repo_dir: Path, sim_f
         tlogs = sorted((d.data_dir / "tlogs").glob("*.tlog"))
         assert tlogs
         b.driver.find_element("id", "tlog-file").send_keys(str(tlogs[-1]))
-        b.wait_for(lambda: b.js("return gcsApp.replay && gcsApp.replay.track"), 60,
-                   "the replayed track")
+        # the daemon parses the whole flight's tlog (pymavlink, pure Python): seconds when
+        # quiet, and a stress run at twice its load once took over a minute; a generous cap
+        b.wait_for(lambda: b.js("return gcsApp.replay && gcsApp.replay.track"), 300,
+                   "the replayed track (the daemon parsing the flight's tlog)")
         flown = b.js("return gcsApp.layers.replay.getLatLngs().map(p => [p.lat, p.lng]);")
         assert len(flown) > 20
         fl = np.array(flown)
