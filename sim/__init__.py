@@ -7,6 +7,7 @@ Run it::
                   [--latency-ms N] [--seed N] [--tlog FILE] [--sysid N] ...
 
 (``python -m sim --help`` lists the extras: per-direction faults ``--loss-in/--loss-out`` etc.,
+``--drop-in-msg NAME[,NAME]`` (every GCS→sim packet of those message types is lost),
 ``--fence-action``, ``--reboot-at``, ``--cruise``, ``--turn-rate``, ``--heading-accel``,
 ``--control-port``, ``--max-wall-s``, ``--exit-with-parent``, ``--signing-key HEX`` (MAVLink 2
 signing: everything sent is signed, unsigned input other than RADIO_STATUS is dropped).)
