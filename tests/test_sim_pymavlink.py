@@ -4,7 +4,6 @@ commands, the mission protocol (MISSION_ITEM_INT and legacy), and a flown missio
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -204,8 +203,8 @@ def test_guided_global_int_position_and_local_velocity_setpoints(sim_factory):
                           and abs(s["alt_rel_m"] - 15) < 0.5, 30.0)
         assert st["mode_name"] == "GUIDED"
         # velocity in LOCAL_NED: 3 m/s north, held by repeating it (GUIDED expires it after 3 s)
-        end = time.monotonic() + 1.0                                       # 10 s of sim time
-        while time.monotonic() < end:
+        end = sim.sim_time_s() + 10.0          # 10 s of sim time, however loaded the machine
+        while sim.sim_time_s() < end:
             gcs.m.mav.set_position_target_local_ned_send(
                 0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b0000_1111_1100_0111, 0, 0, 0, 3.0, 0, 0,
                 0, 0, 0, 0, 0)
