@@ -37,6 +37,11 @@ class MiniGcs:
                                             source_component=GCS_COMPID, dialect="ardupilotmega",
                                             autoreconnect=True)
         self.m.mav.WIRE_PROTOCOL_VERSION = "2.0"
+        # a test process starved of CPU must not lose telemetry (and the one MISSION_ITEM_REACHED
+        # per item among it) to a full socket buffer: the product's own buffer size
+        from gcs_planner.link.pymavlink_transport import enlarge_receive_buffer
+
+        enlarge_receive_buffer(getattr(self.m, "port", None))
         self.target_system = target_system
         self.target_component = target_component
         self.seen: dict[str, list] = defaultdict(list)

@@ -189,6 +189,9 @@ class UdpLink:
             self.sock.bind((endpoint.host if endpoint.host != "0.0.0.0" else "127.0.0.1", 0))
             self._fixed_peer = (endpoint.host, endpoint.port)
         self.sock.setblocking(False)
+        from gcs_planner.link.pymavlink_transport import enlarge_receive_buffer
+
+        enlarge_receive_buffer(self.sock)  # a sim held off the CPU keeps what the GCS sent
         self.local_port = self.sock.getsockname()[1]
         self._peers: dict[tuple[str, int], float] = {}
         self.inbound = _Direction(faults_in, seed * 2 + 1)

@@ -69,6 +69,27 @@ class TlogWriter:
                 self._fh.close()
 
 
+#: UDP receive buffer asked for (bytes): telemetry at a few hundred datagrams a second fills the
+#: usual 208 KiB default (about 300 small datagrams, each charged ~700 B) when the process is held
+#: off the CPU for a second, and what overflows is lost, a MISSION_ITEM_REACHED or MISSION_ACK
+#: among it.  The kernel caps the request at ``net.core.rmem_max``.
+UDP_RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+
+
+def enlarge_receive_buffer(sock: object, size: int = UDP_RECEIVE_BUFFER_BYTES) -> int:
+    """Ask for a ``size``-byte receive buffer on a UDP socket (capped by the kernel); returns
+    the buffer the socket has afterwards (0 for anything that is not a datagram socket)."""
+    if not isinstance(sock, socket.socket) or sock.type != socket.SOCK_DGRAM:
+        return 0
+    try:
+        if sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) < size:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+        return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+    except OSError as exc:  # a platform without the option: keep its default
+        log.debug("SO_RCVBUF: %s", exc)
+        return 0
+
+
 class PymavlinkTransport:
     """A :class:`~gcs_planner.link.transport.Transport` over ``mavutil.mavlink_connection``.
 
@@ -122,6 +143,7 @@ class PymavlinkTransport:
             raise LinkError(f"cannot open: {exc}", endpoint=str(self.spec)) from exc
         if self.spec.kind is LinkKind.UDPOUT:
             self._bind_named_interface()
+        enlarge_receive_buffer(getattr(self._conn, "port", None))
         self.mav = self._conn.mav
         self.mav.robust_parsing = True
         self.signing_key: bytes | None = None
