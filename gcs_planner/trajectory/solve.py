@@ -18,6 +18,7 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import TrajectoryInfeasible, VerificationFailed
+from gcs_planner.trajectory.dense import dense_phase
 from gcs_planner.trajectory.guess import GuessPath, SeedTiming, retime_seed
 from gcs_planner.trajectory.limits import Scenario, VehicleLimits
 from gcs_planner.trajectory.problem import Corridor, OptimalControlProblem
@@ -126,10 +127,6 @@ def build_problem(corridor: Corridor, timing: SeedTiming, limits: VehicleLimits,
 
 
 # ---------------------------------------------------------------------- post-processing
-#: Dense samples per collocation point of each mesh interval (trajectory.csv's resolution).
-DENSE_PER_POINT = 12
-
-
 def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[Polygon],
              options: SolveOptions, *, dense: bool = True,
              verification: Any = None, method: str = "solve_ivp", events_out: list[float] | None = None,
@@ -140,7 +137,6 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     is instead of verifying again.  ``events_out`` / ``events_s``: see :func:`.verify.verify`."""
     lim = problem.limits
     cscale = problem.control_scale()
-    nu = problem.n_controls
     starts = np.concatenate([[0.0], np.cumsum([ph.duration_s for ph in phases])])
     breaks, coeffs = [], []
     st_t, st_xy = [], []
@@ -165,24 +161,7 @@ def assemble(problem: OptimalControlProblem, phases: list, obstacles: Sequence[P
     # (where they cross a limit between collocation points the verification's integrator clips,
     # as a vehicle does, and its bounds check measures by how much: ControlHistory.excess)
     for p, ph in enumerate(phases if dense else ()):
-        t0, T = starts[p], ph.duration_s
-        pieces = ph.control_pieces()
-        for k, (s0, s1, c) in enumerate(pieces):
-            if T * (s1 - s0) <= 1e-12 and (p or k):
-                continue
-            sig = np.linspace(0.0, 1.0, DENSE_PER_POINT * c.shape[1] + 1)
-            x, _ = ph.evaluate(s0 + (s1 - s0) * sig)
-            phys = problem.to_physical(p, x)
-            tt = t0 + T * (s0 + (s1 - s0) * sig)
-            tt[-1] = starts[p + 1] if k == len(pieces) - 1 else t0 + T * s1
-            cu = c * cscale[:, None]
-            u = np.stack([np.polyval(cu[i], sig) for i in range(nu)], -1)
-            samples["t_s"].append(tt)
-            for key in ("x_m", "y_m", "heading_rad", "heading_rate_rad_s", "speed_m_s"):
-                samples[key].append(np.asarray(phys[key]) * np.ones(len(tt)))
-            samples["u_heading_accel_rad_s2"].append(u[:, 0])
-            samples["u_accel_m_s2"].append(u[:, 1] if nu == 2 else np.zeros(len(tt)))
-            samples["phase"].append(np.full(len(tt), p))
+        dense_phase(problem, p, ph, float(starts[p]), float(starts[p + 1]), cscale, samples)
     arrays = {k: np.concatenate(v) for k, v in samples.items()} if dense else {}
     if dense:  # round-off at the joints must not make time go back
         arrays["t_s"] = np.maximum.accumulate(arrays["t_s"])
