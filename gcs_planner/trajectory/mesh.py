@@ -36,6 +36,7 @@ from gcs_planner.trajectory.collocation import (
     lgr_points,
     lgr_quadrature_weights,
 )
+from gcs_planner.trajectory.polybatch import outside_integrals
 from gcs_planner.trajectory.problem import OptimalControlProblem
 from gcs_planner.trajectory.reintegration import outside_integral, poly_range
 from gcs_planner.trajectory.verify import BOUNDS_REL_TOL
@@ -188,10 +189,16 @@ def pass_errors(problem: OptimalControlProblem, phases: list[PhaseSolution], *,
         coef = np.matmul(U, _control_fit_matrix(n))                               # (B, nu, n)
         spread = np.abs(coef[:, :, :-1]).sum(axis=2)
         inside = np.all((coef[:, :, -1] - spread > -1.0) & (coef[:, :, -1] + spread < 1.0), axis=1)
+        # where the cheap bound leaves it open: the exact ratio (control_impulse_ratio),
+        # batched over the group's open intervals
+        imps = np.zeros(len(members))
+        open_ = np.nonzero(~inside)[0]
+        if open_.size:
+            imps[open_] = _impulse_ratios(problem, coef[open_], width[open_])
         for i, (p, k) in enumerate(members):
             ei, ci = float(e[i]), bool(clipped[i])
-            if not inside[i]:  # the cheap bound leaves it open: the exact ratio
-                imp = control_impulse_ratio(problem, coef[i], float(width[i]))
+            if not inside[i]:
+                imp = float(imps[i])
                 if imp > CONTROL_IMPULSE_SHARE:
                     ci = True
                     ei = max(ei, tolerance * imp / CONTROL_IMPULSE_SHARE)
@@ -213,6 +220,19 @@ def control_impulse_ratio(problem: OptimalControlProblem, coeffs: np.ndarray, wi
         if lo >= -1.0 and hi <= 1.0:
             continue
         worst = max(worst, outside_integral(c, -1.0, 1.0) * width_s * sc / (BOUNDS_REL_TOL * cap))
+    return worst
+
+
+def _impulse_ratios(problem: OptimalControlProblem, coeffs: np.ndarray, width_s: np.ndarray) -> np.ndarray:
+    """:func:`control_impulse_ratio` of every interval of ``coeffs`` (B, nu, N), ``width_s`` (B,)
+    (the same arithmetic, its roots batched: :func:`.polybatch.outside_integrals`)."""
+    lim = problem.limits
+    caps = [lim.turn_rate_max_rad_s, lim.speed_max_m_s]
+    scale = problem.control_scale()
+    worst = np.zeros(len(coeffs))
+    for j, (sc, cap) in enumerate(zip(scale, caps, strict=False)):
+        worst = np.maximum(worst, outside_integrals(coeffs[:, j, :], -1.0, 1.0) * width_s * sc
+                           / (BOUNDS_REL_TOL * cap))
     return worst
 
 
