@@ -22,8 +22,9 @@ __all__ = ["corridor_shortest_length_m", "corridor_shortest_path_m"]
 def _portal(tri_a: np.ndarray, tri_b: np.ndarray, k: int):
     """(left, right) vertices of the edge shared by consecutive triangles, seen travelling
     from ``tri_a`` into ``tri_b``."""
-    shared = [i for i in range(3)
-              if np.min(np.hypot(*(tri_b - tri_a[i]).T)) <= 1e-9 * (1.0 + np.abs(tri_a).max())]
+    a, b = tri_a.tolist(), tri_b.tolist()  # Python floats: ~10x faster than numpy on 3 points
+    tol = 1e-9 * (1.0 + max(abs(v) for row in a for v in row))
+    shared = [i for i in range(3) if min(math.hypot(bx - a[i][0], by - a[i][1]) for bx, by in b) <= tol]
     if len(shared) != 2:
         raise ConfigError(f"corridor: triangles {k} and {k + 1} do not share an edge")
     p, q = tri_a[shared[0]], tri_a[shared[1]]

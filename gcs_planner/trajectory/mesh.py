@@ -293,11 +293,17 @@ def refine_phase(mesh: PhaseMesh, errors: np.ndarray, settings: RefinementSettin
     return PhaseMesh(tuple(f / total for f in fr), tuple(dg))
 
 
+def _same_mesh(a: PhaseMesh, b: PhaseMesh) -> bool:
+    """Equal degrees and fractions within 1e-13 (``np.allclose(rtol=0, atol=1e-13)`` without its
+    overhead: this runs for every phase of every pass, twice)."""
+    return a.degrees == b.degrees and all(abs(x - y) <= 1e-13 for x, y in zip(a.fractions, b.fractions, strict=True))
+
+
 def transfer(ph: PhaseSolution, new_mesh: PhaseMesh) -> PhaseSolution:
     """Interpolate ``ph`` onto ``new_mesh`` (warm start of the next pass); an unchanged mesh keeps
     the solution as it is."""
     old = ph.mesh
-    if old.degrees == new_mesh.degrees and np.allclose(old.fractions, new_mesh.fractions, rtol=0, atol=1e-13):
+    if _same_mesh(old, new_mesh):
         return PhaseSolution(new_mesh, ph.x.copy(), ph.u.copy(), ph.duration_s)
     s = new_mesh.state_points()
     x, _ = ph.evaluate(s)
@@ -331,7 +337,7 @@ def transfer_multipliers(old: LGRTranscription, lam_x: np.ndarray, lam_g: np.nda
     for p, (mo, mn) in enumerate(zip(old.meshes, new.meshes, strict=True)):
         oxo, ouo, oto = old.offsets[p]
         oxn, oun, otn = new.offsets[p]
-        same = mo.degrees == mn.degrees and np.allclose(mo.fractions, mn.fractions, rtol=0, atol=1e-13)
+        same = _same_mesh(mo, mn)
         if same:
             lx[oxn:otn + 1] = lam_x[oxo:oto + 1]
             for a, b, n in zip(old.defect_offsets[p], new.defect_offsets[p], mo.degrees, strict=True):

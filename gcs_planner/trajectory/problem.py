@@ -79,11 +79,9 @@ class Corridor:
 
 def shared_vertices(tri_a: np.ndarray, tri_b: np.ndarray, index: int = 0) -> tuple[tuple[int, int], tuple[int, int]]:
     """Indices of the two shared vertices in ``tri_a`` and the matching ones in ``tri_b``."""
-    pairs = []
-    for i in range(3):
-        for j in range(3):
-            if np.hypot(*(tri_a[i] - tri_b[j])) <= VERTEX_MATCH_TOL_M:
-                pairs.append((i, j))
+    a, b = np.asarray(tri_a, float).tolist(), np.asarray(tri_b, float).tolist()  # floats: ~10x faster
+    pairs = [(i, j) for i in range(3) for j in range(3)
+             if math.hypot(a[i][0] - b[j][0], a[i][1] - b[j][1]) <= VERTEX_MATCH_TOL_M]
     if len(pairs) != 2:
         raise InputError(
             f"Corridor triangles {index} and {index + 1} must share exactly one edge "

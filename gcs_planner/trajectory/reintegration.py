@@ -104,8 +104,11 @@ class ControlHistory:
         (exact, between the polynomial's crossings of the limit): by how much clipping the
         control to its limit changes the state it drives (ω for ψ, v for a) within a piece.
         """
+        from gcs_planner.trajectory.polybatch import outside_integrals
+
         peak, t_peak = 0.0, self.starts[0] if self.starts else 0.0
         impulses = [0.0] * len(self.lower)
+        outside: dict[tuple[int, int], tuple[list, list]] = {}  # (control, length): rows, widths
         for a, w, rows in zip(self.starts, self.widths, self.coeffs, strict=True):
             for i, (row, lo, hi) in enumerate(zip(rows, self.lower, self.upper, strict=True)):
                 c = np.asarray(row, float)
@@ -116,7 +119,12 @@ class ControlHistory:
                 if rel > peak:
                     sig = np.linspace(0.0, 1.0, 201)
                     peak, t_peak = rel, a + w * float(sig[np.argmax(np.abs(np.polyval(c, sig)))])
-                impulses[i] = max(impulses[i], w * outside_integral(c, lo, hi))
+                grp = outside.setdefault((i, len(c)), ([], []))
+                grp[0].append(c)
+                grp[1].append(w)
+        for (i, _), (cs, ws) in outside.items():  # outside_integral, batched per control and degree
+            imp = np.asarray(ws) * outside_integrals(np.array(cs), self.lower[i], self.upper[i])
+            impulses[i] = max(impulses[i], float(imp.max()))
         return peak, t_peak, impulses
 
     def eval_in(self, k: int, t: float) -> list[float]:
