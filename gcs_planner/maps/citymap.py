@@ -34,6 +34,8 @@ from shapely.geometry import MultiPolygon, Polygon
 from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import GeodataError
 from gcs_planner.inputfiles import read_input_bytes
+from gcs_planner.maps import fastjson
+from gcs_planner.maps.bulkrings import plain_rings
 from gcs_planner.maps.crs import (  # noqa: F401 - re-exported: the names the loader had
     CONVERT_HINT,
     PROJECTED_MIN_ABS,
@@ -139,6 +141,9 @@ def load_map(path: str | Path, *, height_fields: tuple[HeightField, ...] = ()) -
         raise GeodataError("file not found", path=name) from None
     except OSError as exc:
         raise GeodataError(f"cannot read: {exc.strerror or exc}", path=name) from None
+    doc = fastjson.decode(raw)
+    if doc is not fastjson.FALLBACK:
+        return parse_feature_collection(doc, path=name, height_fields=height_fields)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -174,11 +179,18 @@ def parse_feature_collection(doc: Any, *, path: str | None = None,
     repaired = 0
     keys: dict[str, int] = {}
     pending: list[_Pending] = []
+    plain = plain_rings(features)  # one-ring polygons, validated together
     for index, feature in enumerate(features):
         if not index & 255:
             checkpoint("reading features")
-        building = _parse_feature(feature, index=index, path=path, height_fields=height_fields,
-                                  defer=True)
+        hit = plain.get(index)
+        if hit is not None:
+            building = _Pending(index=index, shell=hit[0], fixed=hit[2],
+                                properties=feature.get("properties"),
+                                multi=feature["geometry"]["type"] == "MultiPolygon", xy=hit[1])
+        else:
+            building = _parse_feature(feature, index=index, path=path,
+                                      height_fields=height_fields, defer=True)
         if isinstance(building, _Pending):
             building.slot = len(buildings)
             pending.append(building)
@@ -300,6 +312,9 @@ class _Pending:
     properties: Mapping[str, Any] | None
     multi: bool = False  # a MultiPolygon of one polygon (kept one, as the file has it)
     slot: int = -1
+    #: the closed ring as floats, already checked (gcs_planner.maps.bulkrings); ``shell`` is
+    #: then the ring as the file has it
+    xy: np.ndarray | None = None
 
 
 def _build_pending(pending: list[_Pending], *, path: str | None,
@@ -309,10 +324,16 @@ def _build_pending(pending: list[_Pending], *, path: str | None,
     map: ~0.4 s instead of ~1.5 s)."""
     if not pending:
         return
-    counts = np.fromiter((len(p.shell) for p in pending), int, len(pending))
+    counts = np.fromiter((len(p.shell if p.xy is None else p.xy) for p in pending), int,
+                         len(pending))
     owner = np.repeat(np.arange(len(pending)), counts)
     try:
-        coords = np.array([pt for p in pending for pt in p.shell], float).reshape(-1, 2)
+        if all(p.xy is not None for p in pending):
+            coords = np.concatenate([p.xy for p in pending])
+        else:
+            coords = np.array([pt for p in pending for pt in
+                               (p.shell if p.xy is None else p.xy.tolist())],
+                              float).reshape(-1, 2)
     except OverflowError:  # an integer of hundreds of digits: found and named one by one
         coords = None
     bad = (np.ones(len(pending), bool) if coords is None else np.bincount(
@@ -340,7 +361,7 @@ def _build_pending(pending: list[_Pending], *, path: str | None,
     for k, p in enumerate(pending):
         if polys is None:
             try:
-                parts = [Polygon(p.shell)]
+                parts = [Polygon(p.shell if p.xy is None else p.xy)]
             except (shapely.errors.GEOSException, ValueError) as exc:
                 raise GeodataError(f"polygon 0: {exc}", field="geometry.coordinates", path=path,
                                    feature_index=p.index) from None
