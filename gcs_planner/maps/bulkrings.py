@@ -14,6 +14,7 @@ ring accepted here is one the per-feature path accepts with the same closure fla
 
 from __future__ import annotations
 
+from collections import Counter
 from itertools import chain
 from typing import Any
 
@@ -113,3 +114,15 @@ def plain_rings(features: list) -> dict[int, tuple[list, np.ndarray, bool]]:
     unclosed = (~closed).tolist()
     return {idx[k]: (rings[k], out[start[k]:stop[k]], unclosed[k])
             for k in np.flatnonzero(ok).tolist()}
+
+
+def property_key_counts(features: list) -> dict[str, int]:
+    """Property key -> number of features whose ``properties`` have it with a non-null value
+    (counted in C for the property objects without a null value)."""
+    dicts = [p for f in features if isinstance(f, dict)
+             and isinstance(p := f.get("properties"), dict)]
+    counts = Counter(chain.from_iterable(p for p in dicts if None not in p.values()))
+    for p in dicts:
+        if None in p.values():
+            counts.update(k for k, v in p.items() if v is not None)
+    return dict(counts)

@@ -35,7 +35,7 @@ from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import GeodataError
 from gcs_planner.inputfiles import read_input_bytes
 from gcs_planner.maps import fastjson
-from gcs_planner.maps.bulkrings import plain_rings
+from gcs_planner.maps.bulkrings import plain_rings, property_key_counts
 from gcs_planner.maps.crs import (  # noqa: F401 - re-exported: the names the loader had
     CONVERT_HINT,
     PROJECTED_MIN_ABS,
@@ -177,7 +177,6 @@ def parse_feature_collection(doc: Any, *, path: str | None = None,
         raise GeodataError("'features' must be a list", path=path, field="features")
     buildings = []
     repaired = 0
-    keys: dict[str, int] = {}
     pending: list[_Pending] = []
     plain = plain_rings(features)  # one-ring polygons, validated together
     for index, feature in enumerate(features):
@@ -198,11 +197,7 @@ def parse_feature_collection(doc: Any, *, path: str | None = None,
         else:
             repaired += building.repaired
             buildings.append(building)
-        props = feature.get("properties") if isinstance(feature, dict) else None
-        if isinstance(props, dict):
-            for k, v in props.items():
-                if v is not None:
-                    keys[k] = keys.get(k, 0) + 1
+    keys = property_key_counts(features)
     for slot, building in _build_pending(pending, path=path, height_fields=height_fields):
         repaired += building.repaired
         buildings[slot] = building
@@ -358,7 +353,14 @@ def _build_pending(pending: list[_Pending], *, path: str | None,
                         np.radians(b[:, 3] - b[:, 1]) * 6_371_008.8)
         span_ok = span <= FOOTPRINT_SPAN_LIMIT_M
         has_area = shapely.area(polys) > 0.0
+        # every check passed: the Building at once (the common case, one Python call)
+        done = (valid & span_ok & has_area).tolist()
+        poly_list = polys.tolist()
     for k, p in enumerate(pending):
+        if polys is not None and done[k] and not p.multi:
+            yield p.slot, _building(poly_list[k], p.fixed, p.index, path, p.properties,
+                                    height_fields)
+            continue
         if polys is None:
             try:
                 parts = [Polygon(p.shell if p.xy is None else p.xy)]

@@ -187,6 +187,8 @@ def _length_with_unit(value: Any, *, field: str, index: int | None, path: str | 
     return _number(value, field=field, index=index, path=path) * factor
 
 
+#: The height facts of a feature without any height property (frozen: one object serves all)
+_NO_HEIGHT = HeightInfo(None, None, HeightSource.UNKNOWN)
 #: Every property read here (a feature with none of them has no height: one set test).
 _KNOWN_KEY_SET = frozenset(KNOWN_HEIGHT_KEYS)
 
@@ -210,7 +212,7 @@ def read_height(
         When the winning property is present but unreadable (names ``properties.<key>``).
     """
     if not properties or (not fields and _KNOWN_KEY_SET.isdisjoint(properties)):
-        return HeightInfo(None, None, HeightSource.UNKNOWN)  # no height property at all
+        return _NO_HEIGHT  # no height property at all
     for f in fields:
         value = properties.get(f.name)
         if value is None:
