@@ -391,8 +391,9 @@ def _union_groups(arr: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
         rows = np.flatnonzero(bucket == b)
         width = int(sizes[rows].max())
         mat = np.full((rows.size, width), None, dtype=object)
-        for r, k in enumerate(rows):
-            mat[r, :sizes[k]] = arr[groups[k]]
+        members, n = np.concatenate([groups[k] for k in rows.tolist()]), sizes[rows]
+        col = np.arange(members.size) - np.repeat(np.cumsum(n) - n, n)
+        mat[np.repeat(np.arange(rows.size), n), col] = arr[members]
         out[rows] = shapely.union_all(mat, axis=1)
     return out
 
@@ -441,24 +442,26 @@ def _merge_and_clip(
     area = shapely.Polygon(area)  # a copy, prepared for the many "contains" below
     shapely.prepare(area)
     within = shapely.contains(area, marr)
-    cand: list[Polygon] = []
-    cand_h: list[float] = []
-    for m, h, ok in zip(merged, merged_h.tolist(), within, strict=True):
-        clipped = [m] if ok else _fill_parts(m.intersection(area))
-        cand.extend(clipped)
-        cand_h.extend([h] * len(clipped))
-    carr = np.asarray(cand, dtype=object).reshape(-1)
+    cand, cand_h, carr = merged, merged_h.tolist(), marr.reshape(-1)
+    if not within.all():  # clipped to the area (the loop below is the same when all are in)
+        cand, cand_h = [], []
+        for m, h, ok in zip(merged, merged_h.tolist(), within.tolist(), strict=True):
+            clipped = [m] if ok else _fill_parts(m.intersection(area))
+            cand.extend(clipped)
+            cand_h.extend([h] * len(clipped))
+        carr = np.asarray(cand, dtype=object).reshape(-1)
     big = shapely.area(carr) >= min_area_m2
     fragments = int((~big).sum())
     valid = shapely.is_valid(carr)
-    out: list[Polygon] = []
-    out_h: list[float] = []
-    for part, h, keep, ok in zip(cand, cand_h, big, valid, strict=True):
-        if not keep:
-            continue
-        fixed = [part] if ok else _fill_parts(shapely.make_valid(part))
-        out.extend(fixed)
-        out_h.extend([h] * len(fixed))
+    out, out_h = cand, cand_h
+    if not (big.all() and valid.all()):  # slivers dropped, invalid parts made valid
+        out, out_h = [], []
+        for part, h, keep, ok in zip(cand, cand_h, big.tolist(), valid.tolist(), strict=True):
+            if not keep:
+                continue
+            fixed = [part] if ok else _fill_parts(shapely.make_valid(part))
+            out.extend(fixed)
+            out_h.extend([h] * len(fixed))
     oriented = shapely.orient_polygons(np.asarray(out, dtype=object).reshape(-1),
                                        exterior_cw=False)
     return list(oriented), out_h, fragments
