@@ -317,8 +317,8 @@ def build_obstacles(
     prepared = shapely.Polygon(area_m)  # a copy, prepared for the many "intersects"
     shapely.prepare(prepared)
     inside = shapely.intersects(arr, prepared) if len(arr) else np.zeros(0, bool)
-    for filled, ok, a, hit, (_, h) in zip(filled_all, simple, areas, inside, candidates,
-                                          strict=True):
+    for filled, ok, a, hit, (_, h) in zip(filled_all, simple, areas.tolist(), inside.tolist(),
+                                          candidates, strict=True):
         if a < min_area_m2:
             slivers += 1
             continue
@@ -423,7 +423,7 @@ def _merge_and_clip(
                        np.maximum.reduceat(np.where(known, hs, -np.inf), starts), math.nan)
     multi = np.flatnonzero(sizes > 1)
     groups = [order[starts[k]:starts[k] + sizes[k]] for k in multi]
-    pieces = [[polys[int(order[s])]] for s in starts.tolist()]  # per group: merged polygons
+    pieces = [[p] for p in arr[order[starts]].tolist()]  # per group: merged polygons
     if multi.size:
         # union, fill holes, and unite again (filled parts may now contain or touch each other)
         parts, owner = _fill_parts_many(_union_groups(arr, groups))

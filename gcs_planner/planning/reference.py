@@ -415,7 +415,8 @@ def bounded_shortest_length_m(
     G = np.asarray(goal_xy_m, float)
     straight = float(np.hypot(*(G - S)))
     L = float(upper_bound_m) * (1 + 1e-9) + 1e-6 if upper_bound_m else max(1.2 * straight, 1.0)
-    obs = [o for o in obstacles if not o.is_empty]
+    arr = np.asarray(list(obstacles), dtype=object).reshape(-1)
+    obs = arr[~shapely.is_empty(arr)].tolist() if arr.size else []
     tree = shapely.STRtree(obs) if obs else None
     r = float(radius_m)
     rounds = 0
