@@ -299,6 +299,22 @@ def _same_mesh(a: PhaseMesh, b: PhaseMesh) -> bool:
     return a.degrees == b.degrees and all(abs(x - y) <= 1e-13 for x, y in zip(a.fractions, b.fractions, strict=True))
 
 
+def _interpolate(ph: PhaseSolution, s: np.ndarray, *, states: bool) -> np.ndarray:
+    """``ph.evaluate(s)[0]`` (``states``) or ``[1]`` alone: the same arithmetic, without
+    interpolating the other one."""
+    s = np.clip(np.atleast_1d(np.asarray(s, float)), 0.0, 1.0)
+    b = ph.mesh.breaks()
+    k_of = np.clip(np.searchsorted(b, s, side="right") - 1, 0, len(ph.mesh.degrees) - 1)
+    out = np.empty(((ph.x if states else ph.u).shape[0], len(s)))
+    for k in np.unique(k_of):
+        sel = k_of == k
+        xk, uk, n = ph.interval(int(k))
+        tau = 2.0 * (s[sel] - b[k]) / ph.mesh.fractions[k] - 1.0
+        nodes = np.append(lgr_points(n), 1.0) if states else lgr_points(n)
+        out[:, sel] = (xk if states else uk) @ lagrange_matrix(nodes, tau).T
+    return out
+
+
 def transfer(ph: PhaseSolution, new_mesh: PhaseMesh) -> PhaseSolution:
     """Interpolate ``ph`` onto ``new_mesh`` (warm start of the next pass); an unchanged mesh keeps
     the solution as it is."""
@@ -306,8 +322,8 @@ def transfer(ph: PhaseSolution, new_mesh: PhaseMesh) -> PhaseSolution:
     if _same_mesh(old, new_mesh):
         return PhaseSolution(new_mesh, ph.x.copy(), ph.u.copy(), ph.duration_s)
     s = new_mesh.state_points()
-    x, _ = ph.evaluate(s)
-    _, u = ph.evaluate(s[:-1])
+    x = _interpolate(ph, s, states=True)
+    u = _interpolate(ph, s[:-1], states=False)
     return PhaseSolution(new_mesh, x, u, ph.duration_s)
 
 
@@ -349,7 +365,7 @@ def transfer_multipliers(old: LGRTranscription, lam_x: np.ndarray, lam_g: np.nda
             cols.append(lam_g[a:a + nx * n].reshape((nx, n), order="F") / lgr_quadrature_weights(n)[None, :])
         costate = PhaseSolution(mo, np.zeros((nx, mo.n_collocation + 1)), np.hstack(cols), 1.0)
         s_new = mn.state_points()
-        _, lam_new = costate.evaluate(s_new[:-1])
+        lam_new = _interpolate(costate, s_new[:-1], states=False)
         col = 0
         for b, n in zip(new.defect_offsets[p], mn.degrees, strict=True):
             blk = lam_new[:, col:col + n] * lgr_quadrature_weights(n)[None, :]
