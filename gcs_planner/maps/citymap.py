@@ -34,6 +34,8 @@ from shapely.geometry import MultiPolygon, Polygon
 from gcs_planner.checkpoints import checkpoint
 from gcs_planner.errors import GeodataError
 from gcs_planner.inputfiles import read_input_bytes
+from gcs_planner.maps import fastjson
+from gcs_planner.maps.bulkrings import plain_rings, property_key_counts
 from gcs_planner.maps.crs import (  # noqa: F401 - re-exported: the names the loader had
     CONVERT_HINT,
     PROJECTED_MIN_ABS,
@@ -139,6 +141,9 @@ def load_map(path: str | Path, *, height_fields: tuple[HeightField, ...] = ()) -
         raise GeodataError("file not found", path=name) from None
     except OSError as exc:
         raise GeodataError(f"cannot read: {exc.strerror or exc}", path=name) from None
+    doc = fastjson.decode(raw)
+    if doc is not fastjson.FALLBACK:
+        return parse_feature_collection(doc, path=name, height_fields=height_fields)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -172,13 +177,19 @@ def parse_feature_collection(doc: Any, *, path: str | None = None,
         raise GeodataError("'features' must be a list", path=path, field="features")
     buildings = []
     repaired = 0
-    keys: dict[str, int] = {}
     pending: list[_Pending] = []
+    plain = plain_rings(features)  # one-ring polygons, validated together
     for index, feature in enumerate(features):
         if not index & 255:
             checkpoint("reading features")
-        building = _parse_feature(feature, index=index, path=path, height_fields=height_fields,
-                                  defer=True)
+        hit = plain.get(index)
+        if hit is not None:
+            building = _Pending(index=index, shell=hit[0], fixed=hit[2],
+                                properties=feature.get("properties"),
+                                multi=feature["geometry"]["type"] == "MultiPolygon", xy=hit[1])
+        else:
+            building = _parse_feature(feature, index=index, path=path,
+                                      height_fields=height_fields, defer=True)
         if isinstance(building, _Pending):
             building.slot = len(buildings)
             pending.append(building)
@@ -186,11 +197,7 @@ def parse_feature_collection(doc: Any, *, path: str | None = None,
         else:
             repaired += building.repaired
             buildings.append(building)
-        props = feature.get("properties") if isinstance(feature, dict) else None
-        if isinstance(props, dict):
-            for k, v in props.items():
-                if v is not None:
-                    keys[k] = keys.get(k, 0) + 1
+    keys = property_key_counts(features)
     for slot, building in _build_pending(pending, path=path, height_fields=height_fields):
         repaired += building.repaired
         buildings[slot] = building
@@ -300,6 +307,9 @@ class _Pending:
     properties: Mapping[str, Any] | None
     multi: bool = False  # a MultiPolygon of one polygon (kept one, as the file has it)
     slot: int = -1
+    #: the closed ring as floats, already checked (gcs_planner.maps.bulkrings); ``shell`` is
+    #: then the ring as the file has it
+    xy: np.ndarray | None = None
 
 
 def _build_pending(pending: list[_Pending], *, path: str | None,
@@ -309,10 +319,16 @@ def _build_pending(pending: list[_Pending], *, path: str | None,
     map: ~0.4 s instead of ~1.5 s)."""
     if not pending:
         return
-    counts = np.fromiter((len(p.shell) for p in pending), int, len(pending))
+    counts = np.fromiter((len(p.shell if p.xy is None else p.xy) for p in pending), int,
+                         len(pending))
     owner = np.repeat(np.arange(len(pending)), counts)
     try:
-        coords = np.array([pt for p in pending for pt in p.shell], float).reshape(-1, 2)
+        if all(p.xy is not None for p in pending):
+            coords = np.concatenate([p.xy for p in pending])
+        else:
+            coords = np.array([pt for p in pending for pt in
+                               (p.shell if p.xy is None else p.xy.tolist())],
+                              float).reshape(-1, 2)
     except OverflowError:  # an integer of hundreds of digits: found and named one by one
         coords = None
     bad = (np.ones(len(pending), bool) if coords is None else np.bincount(
@@ -337,10 +353,17 @@ def _build_pending(pending: list[_Pending], *, path: str | None,
                         np.radians(b[:, 3] - b[:, 1]) * 6_371_008.8)
         span_ok = span <= FOOTPRINT_SPAN_LIMIT_M
         has_area = shapely.area(polys) > 0.0
+        # every check passed: the Building at once (the common case, one Python call)
+        done = (valid & span_ok & has_area).tolist()
+        poly_list = polys.tolist()
     for k, p in enumerate(pending):
+        if polys is not None and done[k] and not p.multi:
+            yield p.slot, _building(poly_list[k], p.fixed, p.index, path, p.properties,
+                                    height_fields)
+            continue
         if polys is None:
             try:
-                parts = [Polygon(p.shell)]
+                parts = [Polygon(p.shell if p.xy is None else p.xy)]
             except (shapely.errors.GEOSException, ValueError) as exc:
                 raise GeodataError(f"polygon 0: {exc}", field="geometry.coordinates", path=path,
                                    feature_index=p.index) from None

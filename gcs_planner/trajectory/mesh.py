@@ -36,6 +36,7 @@ from gcs_planner.trajectory.collocation import (
     lgr_points,
     lgr_quadrature_weights,
 )
+from gcs_planner.trajectory.polybatch import outside_integrals
 from gcs_planner.trajectory.problem import OptimalControlProblem
 from gcs_planner.trajectory.reintegration import outside_integral, poly_range
 from gcs_planner.trajectory.verify import BOUNDS_REL_TOL
@@ -188,10 +189,16 @@ def pass_errors(problem: OptimalControlProblem, phases: list[PhaseSolution], *,
         coef = np.matmul(U, _control_fit_matrix(n))                               # (B, nu, n)
         spread = np.abs(coef[:, :, :-1]).sum(axis=2)
         inside = np.all((coef[:, :, -1] - spread > -1.0) & (coef[:, :, -1] + spread < 1.0), axis=1)
+        # where the cheap bound leaves it open: the exact ratio (control_impulse_ratio),
+        # batched over the group's open intervals
+        imps = np.zeros(len(members))
+        open_ = np.nonzero(~inside)[0]
+        if open_.size:
+            imps[open_] = _impulse_ratios(problem, coef[open_], width[open_])
         for i, (p, k) in enumerate(members):
             ei, ci = float(e[i]), bool(clipped[i])
-            if not inside[i]:  # the cheap bound leaves it open: the exact ratio
-                imp = control_impulse_ratio(problem, coef[i], float(width[i]))
+            if not inside[i]:
+                imp = float(imps[i])
                 if imp > CONTROL_IMPULSE_SHARE:
                     ci = True
                     ei = max(ei, tolerance * imp / CONTROL_IMPULSE_SHARE)
@@ -213,6 +220,19 @@ def control_impulse_ratio(problem: OptimalControlProblem, coeffs: np.ndarray, wi
         if lo >= -1.0 and hi <= 1.0:
             continue
         worst = max(worst, outside_integral(c, -1.0, 1.0) * width_s * sc / (BOUNDS_REL_TOL * cap))
+    return worst
+
+
+def _impulse_ratios(problem: OptimalControlProblem, coeffs: np.ndarray, width_s: np.ndarray) -> np.ndarray:
+    """:func:`control_impulse_ratio` of every interval of ``coeffs`` (B, nu, N), ``width_s`` (B,)
+    (the same arithmetic, its roots batched: :func:`.polybatch.outside_integrals`)."""
+    lim = problem.limits
+    caps = [lim.turn_rate_max_rad_s, lim.speed_max_m_s]
+    scale = problem.control_scale()
+    worst = np.zeros(len(coeffs))
+    for j, (sc, cap) in enumerate(zip(scale, caps, strict=False)):
+        worst = np.maximum(worst, outside_integrals(coeffs[:, j, :], -1.0, 1.0) * width_s * sc
+                           / (BOUNDS_REL_TOL * cap))
     return worst
 
 
@@ -273,15 +293,37 @@ def refine_phase(mesh: PhaseMesh, errors: np.ndarray, settings: RefinementSettin
     return PhaseMesh(tuple(f / total for f in fr), tuple(dg))
 
 
+def _same_mesh(a: PhaseMesh, b: PhaseMesh) -> bool:
+    """Equal degrees and fractions within 1e-13 (``np.allclose(rtol=0, atol=1e-13)`` without its
+    overhead: this runs for every phase of every pass, twice)."""
+    return a.degrees == b.degrees and all(abs(x - y) <= 1e-13 for x, y in zip(a.fractions, b.fractions, strict=True))
+
+
+def _interpolate(ph: PhaseSolution, s: np.ndarray, *, states: bool) -> np.ndarray:
+    """``ph.evaluate(s)[0]`` (``states``) or ``[1]`` alone: the same arithmetic, without
+    interpolating the other one."""
+    s = np.clip(np.atleast_1d(np.asarray(s, float)), 0.0, 1.0)
+    b = ph.mesh.breaks()
+    k_of = np.clip(np.searchsorted(b, s, side="right") - 1, 0, len(ph.mesh.degrees) - 1)
+    out = np.empty(((ph.x if states else ph.u).shape[0], len(s)))
+    for k in np.unique(k_of):
+        sel = k_of == k
+        xk, uk, n = ph.interval(int(k))
+        tau = 2.0 * (s[sel] - b[k]) / ph.mesh.fractions[k] - 1.0
+        nodes = np.append(lgr_points(n), 1.0) if states else lgr_points(n)
+        out[:, sel] = (xk if states else uk) @ lagrange_matrix(nodes, tau).T
+    return out
+
+
 def transfer(ph: PhaseSolution, new_mesh: PhaseMesh) -> PhaseSolution:
     """Interpolate ``ph`` onto ``new_mesh`` (warm start of the next pass); an unchanged mesh keeps
     the solution as it is."""
     old = ph.mesh
-    if old.degrees == new_mesh.degrees and np.allclose(old.fractions, new_mesh.fractions, rtol=0, atol=1e-13):
+    if _same_mesh(old, new_mesh):
         return PhaseSolution(new_mesh, ph.x.copy(), ph.u.copy(), ph.duration_s)
     s = new_mesh.state_points()
-    x, _ = ph.evaluate(s)
-    _, u = ph.evaluate(s[:-1])
+    x = _interpolate(ph, s, states=True)
+    u = _interpolate(ph, s[:-1], states=False)
     return PhaseSolution(new_mesh, x, u, ph.duration_s)
 
 
@@ -311,7 +353,7 @@ def transfer_multipliers(old: LGRTranscription, lam_x: np.ndarray, lam_g: np.nda
     for p, (mo, mn) in enumerate(zip(old.meshes, new.meshes, strict=True)):
         oxo, ouo, oto = old.offsets[p]
         oxn, oun, otn = new.offsets[p]
-        same = mo.degrees == mn.degrees and np.allclose(mo.fractions, mn.fractions, rtol=0, atol=1e-13)
+        same = _same_mesh(mo, mn)
         if same:
             lx[oxn:otn + 1] = lam_x[oxo:oto + 1]
             for a, b, n in zip(old.defect_offsets[p], new.defect_offsets[p], mo.degrees, strict=True):
@@ -323,7 +365,7 @@ def transfer_multipliers(old: LGRTranscription, lam_x: np.ndarray, lam_g: np.nda
             cols.append(lam_g[a:a + nx * n].reshape((nx, n), order="F") / lgr_quadrature_weights(n)[None, :])
         costate = PhaseSolution(mo, np.zeros((nx, mo.n_collocation + 1)), np.hstack(cols), 1.0)
         s_new = mn.state_points()
-        _, lam_new = costate.evaluate(s_new[:-1])
+        lam_new = _interpolate(costate, s_new[:-1], states=False)
         col = 0
         for b, n in zip(new.defect_offsets[p], mn.degrees, strict=True):
             blk = lam_new[:, col:col + n] * lgr_quadrature_weights(n)[None, :]
