@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 from pymavlink import mavutil
 
+from sim.link import big_receive_buffer
+
 GCS_SYSID = 255
 GCS_COMPID = 190
 
@@ -38,10 +40,9 @@ class MiniGcs:
                                             autoreconnect=True)
         self.m.mav.WIRE_PROTOCOL_VERSION = "2.0"
         # a test process starved of CPU must not lose telemetry (and the one MISSION_ITEM_REACHED
-        # per item among it) to a full socket buffer: the product's own buffer size
-        from gcs_planner.link.pymavlink_transport import enlarge_receive_buffer
-
-        enlarge_receive_buffer(getattr(self.m, "port", None))
+        # per item among it) to a full socket buffer
+        if getattr(self.m, "port", None) is not None:
+            big_receive_buffer(self.m.port)
         self.target_system = target_system
         self.target_component = target_component
         self.seen: dict[str, list] = defaultdict(list)

@@ -86,6 +86,19 @@ class Endpoint:
         return cls(mode, parts[1] or "127.0.0.1", port)
 
 
+#: receive buffer asked for (capped by the kernel's net.core.rmem_max): the usual 208 KiB holds
+#: only ~256 small datagrams, a fraction of a second of telemetry at a high speed-up
+RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+
+
+def big_receive_buffer(sock: socket.socket) -> None:
+    """Ask for :data:`RECEIVE_BUFFER_BYTES` of receive buffer on ``sock`` (best effort)."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+    except OSError as exc:
+        log.debug("SO_RCVBUF: %s", exc)
+
+
 class TlogWriter:
     """Append MAVLink packets to a ``.tlog`` (timestamp µs big-endian + raw bytes)."""
 
@@ -189,9 +202,7 @@ class UdpLink:
             self.sock.bind((endpoint.host if endpoint.host != "0.0.0.0" else "127.0.0.1", 0))
             self._fixed_peer = (endpoint.host, endpoint.port)
         self.sock.setblocking(False)
-        from gcs_planner.link.pymavlink_transport import enlarge_receive_buffer
-
-        enlarge_receive_buffer(self.sock)  # a sim held off the CPU keeps what the GCS sent
+        big_receive_buffer(self.sock)  # a sim held off the CPU keeps what the GCS sent
         self.local_port = self.sock.getsockname()[1]
         self._peers: dict[tuple[str, int], float] = {}
         self.inbound = _Direction(faults_in, seed * 2 + 1)

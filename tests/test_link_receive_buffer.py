@@ -63,3 +63,15 @@ def test_not_a_datagram_socket_is_left_alone():
     assert enlarge_receive_buffer(None) == 0
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         assert enlarge_receive_buffer(s) == 0
+
+
+def test_the_sims_link_asks_for_a_large_receive_buffer_too():
+    from sim.link import RECEIVE_BUFFER_BYTES, Endpoint, LinkFaults, UdpLink
+
+    link = UdpLink(Endpoint.parse("udpin:127.0.0.1:0"), faults_in=LinkFaults(),
+                   faults_out=LinkFaults(), seed=0)
+    try:
+        got = link.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    finally:
+        link.close()
+    assert got >= min(RECEIVE_BUFFER_BYTES, _kernel_cap())
