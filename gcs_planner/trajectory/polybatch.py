@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs_planner.trajectory.reintegration import _horner, outside_integral
+from gcs_planner.trajectory.reintegration import outside_between, outside_integral
 
 
 def _real_roots01(p: np.ndarray) -> list[list[float]]:
@@ -48,15 +48,7 @@ def outside_integrals(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
         prim = np.concatenate((row / div, [0.0])).tolist()
         coeffs = row.tolist()
         edges = sorted({0.0, 1.0, *roots_lo[j], *roots_hi[j]})
-        total = 0.0
-        for s0, s1 in zip(edges[:-1], edges[1:], strict=True):
-            mid = _horner(coeffs, 0.5 * (s0 + s1))
-            area = _horner(prim, s1) - _horner(prim, s0)
-            if mid > hi:
-                total += area - hi * (s1 - s0)
-            elif mid < lo:
-                total += lo * (s1 - s0) - area
-        out[i] = total
+        out[i] = outside_between(coeffs, prim, edges, lo, hi)
     for i in np.nonzero(~fast)[0]:
         out[i] = outside_integral(c[i], lo, hi)
     return out

@@ -219,8 +219,12 @@ def outside_integral(c: np.ndarray, lo: float, hi: float) -> float:
         if len(c) > 1:
             r = np.roots(np.polysub(c, [bound]))
             cuts.update(float(z.real) for z in r if abs(z.imag) < 1e-9 and 0.0 < z.real < 1.0)
-    prim = np.polyint(c)
-    edges = sorted(cuts)
+    return outside_between(c, np.polyint(c), sorted(cuts), lo, hi)
+
+
+def outside_between(c, prim, edges: Sequence[float], lo: float, hi: float) -> float:
+    """∫ over [edges[0], edges[-1]] of the part of ``c`` outside [lo, hi], where ``edges`` hold
+    every crossing of lo and hi between them and ``prim`` is an antiderivative of ``c``."""
     total = 0.0
     for s0, s1 in zip(edges[:-1], edges[1:], strict=True):
         mid = _horner(c, 0.5 * (s0 + s1))
