@@ -230,30 +230,6 @@ class MissionClient:
         normalize_current: bool = True,
         firmware: Firmware | None = None,
     ) -> UploadResult:
-        """:meth:`_upload_once`; an upload whose read-back shows it did not take effect (the
-        vehicle abandoned the transfer, its NACK lost) is uploaded again, at most
-        :data:`UPLOAD_ATTEMPTS` times in all: the vehicle is known not to hold it, so a new
-        transfer is safe.  Raises as :meth:`_upload_once`."""
-        for attempt in range(1, UPLOAD_ATTEMPTS + 1):
-            try:
-                return self._upload_once(items, mission_type, progress,
-                                         normalize_current=normalize_current, firmware=firmware)
-            except UploadUncertain as exc:
-                if exc.readback is None or attempt == UPLOAD_ATTEMPTS:
-                    raise
-                log.warning("%s; uploading again (attempt %d of %d)", exc, attempt + 1,
-                            UPLOAD_ATTEMPTS)
-        raise AssertionError("unreachable")
-
-    def _upload_once(
-        self,
-        items: Sequence[MissionItem],
-        mission_type: MissionType | None = None,
-        progress: ProgressCallback | None = None,
-        *,
-        normalize_current: bool = True,
-        firmware: Firmware | None = None,
-    ) -> UploadResult:
         """Upload ``items`` (seq 0..n-1) as ``mission_type`` (default: the items' type).
 
         Returns an :class:`UploadResult` with ``verified=False`` once the vehicle ACKs
@@ -276,6 +252,10 @@ class MissionClient:
           (``verified=True``, with a note); otherwise :class:`UploadUncertain` says what the
           vehicle holds.
 
+        An upload whose read-back shows it did not take effect (the vehicle abandoned the
+        transfer, its NACK lost) is uploaded again, at most :data:`UPLOAD_ATTEMPTS` times in
+        all: the vehicle is known not to hold it, so a new transfer is safe.
+
         Raises
         ------
         UploadRejected
@@ -287,6 +267,21 @@ class MissionClient:
             No answer after the retries, with how far the transfer got (the vehicle never
             received the whole mission).
         """
+        for attempt in range(1, UPLOAD_ATTEMPTS + 1):
+            try:
+                return self._upload_once(items, mission_type, progress, normalize_current,
+                                         firmware)
+            except UploadUncertain as exc:
+                if exc.readback is None or attempt == UPLOAD_ATTEMPTS:
+                    raise
+                log.warning("%s; uploading again (attempt %d of %d)", exc, attempt + 1,
+                            UPLOAD_ATTEMPTS)
+        raise AssertionError("unreachable")
+
+    def _upload_once(self, items: Sequence[MissionItem], mission_type: MissionType | None,
+                     progress: ProgressCallback | None, normalize_current: bool,
+                     firmware: Firmware | None) -> UploadResult:
+        """One upload attempt of :meth:`upload` (its outcomes and errors, without the retry)."""
         items = tuple(items)
         mtype = self._check_items(items, mission_type)
         notes: list[str] = []
